@@ -1,0 +1,98 @@
+"""Household simulator speed against MiniGrid, measured in the same run on the same machine.
+
+Prints one JSON object:
+  household_steps_per_s          one boss/Household-v0 env through gymnasium.make
+  household_batched_steps_per_s  HouseholdVectorEnv stepping NUM_ENVS households at once, one
+                                 process (so: per core); includes its autoresets
+  minigrid_steps_per_s           MiniGrid BabyAI-GoToObj-v0 through gymnasium.make
+All three take uniformly random actions and reset when an episode ends.
+Usage: python benchmarks/env_speed.py [--seconds-per-measurement S] [--num-envs N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import boss  # noqa: F401  (registers boss/Household-v0)
+
+
+def steps_per_second(step, seconds: float) -> float:
+    step(50)  # warm-up
+    done, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        done += step(200)
+    return done / (time.perf_counter() - start)
+
+
+def single_env_stepper(env_id: str, seed: int = 0, **kwargs):
+    env = gym.make(env_id, **kwargs)
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    n = env.action_space.n
+
+    rng = np.random.default_rng(seed)
+
+    def step(count: int) -> int:
+        for a in rng.integers(n, size=count).tolist():
+            _, _, terminated, truncated, _ = env.step(a)
+            if terminated or truncated:
+                env.reset()
+        return count
+
+    return step
+
+
+def batched_stepper(num_envs: int, seed: int = 0):
+    envs = gym.make_vec("boss/Household-v0", num_envs=num_envs,
+                        vectorization_mode="vector_entry_point")
+    envs.reset(seed=seed)
+    n = envs.single_action_space.n
+    rng = np.random.default_rng(seed)
+
+    def step(count: int) -> int:
+        batches = max(1, count // num_envs)
+        for _ in range(batches):
+            envs.step(rng.integers(n, size=num_envs))
+        return batches * num_envs
+
+    return step
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds-per-measurement", type=float, default=8.0)
+    parser.add_argument("--num-envs", type=int, default=1024)
+    args = parser.parse_args()
+    started = time.perf_counter()
+
+    import minigrid  # noqa: F401  (registers the MiniGrid and BabyAI ids)
+
+    result = {
+        "household_steps_per_s": steps_per_second(
+            single_env_stepper("boss/Household-v0"), args.seconds_per_measurement),
+        "household_batched_steps_per_s": steps_per_second(
+            batched_stepper(args.num_envs), args.seconds_per_measurement),
+        "minigrid_steps_per_s": steps_per_second(
+            single_env_stepper("BabyAI-GoToObj-v0"), args.seconds_per_measurement),
+    }
+    result = {k: round(v, 1) for k, v in result.items()}
+    result["batched_num_envs"] = args.num_envs
+    result["batched_over_minigrid"] = round(
+        result["household_batched_steps_per_s"] / result["minigrid_steps_per_s"], 2)
+    result["single_over_minigrid"] = round(
+        result["household_steps_per_s"] / result["minigrid_steps_per_s"], 2)
+    result["machine"] = {"python": platform.python_version(), "cpus": os.cpu_count(),
+                         "processor": platform.processor() or platform.machine()}
+    result["seconds"] = round(time.perf_counter() - started, 1)
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,258 @@
+"""The ``boss`` command line: one console command, one subcommand per job.
+
+Each subcommand is a frozen dataclass (its fields are the flags, their docstrings the help)
+with a ``run()`` method; tyro turns them into the parser. User errors end in one line on stderr
+and a non-zero exit status: 2 for malformed arguments, 1 for inputs that are well-formed but
+wrong (a missing directory, an unknown floorplan). Set ``BOSS_DEBUG=1`` for the traceback.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import re
+import sys
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Literal
+
+import tyro
+
+from boss.config import DatasetConfig
+from boss.envs.household import floorplan as F
+from boss.envs.household.catalog import TYPES
+from boss.envs.household.tasks import evaluation_suite, suite_floorplan
+
+Env = Annotated[Literal["household"], tyro.conf.Positional]
+
+
+class UserError(Exception):
+    """A problem with what the user asked for; printed as one line, exit status 1."""
+
+
+@dataclass(frozen=True)
+class DatasetCommand:
+    """Generate a language-annotated primitive-skill dataset from the training floorplans."""
+
+    env: Env
+    out: Path
+    """Directory to write; it must not exist or be empty (see --overwrite)."""
+    config: Annotated[DatasetConfig, tyro.conf.OmitArgPrefixes] = DatasetConfig()
+    overwrite: bool = False
+    """Replace an existing dataset at --out (the old one stays until the new one is complete)."""
+
+    def run(self) -> int:
+        from boss.data.household_dataset import generate_dataset
+
+        manifest = generate_dataset(self.out, self.config, overwrite=self.overwrite)
+        print(dataset_summary(self.out, manifest))
+        return 0
+
+
+@dataclass(frozen=True)
+class TasksCommand:
+    """Print the evaluation suite: the unseen floorplans, their tasks and skill libraries."""
+
+    env: Env
+    json: bool = False
+    """Print JSON instead of a table."""
+    floorplan: str | None = None
+    """Only this unseen floorplan (e.g. unseen-0)."""
+
+    def run(self) -> int:
+        suite = evaluation_suite()
+        if self.floorplan is not None:
+            try:
+                suite = (suite_floorplan(self.floorplan),)
+            except ValueError as err:
+                raise UserError(str(err)) from None
+        print(json.dumps(suite_json(suite), indent=2) if self.json else suite_table(suite))
+        return 0
+
+
+@dataclass(frozen=True)
+class FloorplansCommand:
+    """List the floorplans, or draw one with its furniture and objects."""
+
+    env: Env
+    show: str | None = None
+    """Draw this floorplan (e.g. train-3 or unseen-0) instead of listing them all."""
+
+    def run(self) -> int:
+        if self.show is None:
+            for floorplan_id in F.floorplan_ids():
+                plan = F.get_floorplan(floorplan_id)
+                print(f"{plan.id:<10} {plan.width:>2}x{plan.height:<2} "
+                      f"{len(plan.receptacles):>2} furniture  {', '.join(plan.rooms)}")
+            return 0
+        try:
+            plan = F.get_floorplan(self.show)
+        except ValueError as err:
+            raise UserError(str(err)) from None
+        print(floorplan_text(plan))
+        return 0
+
+
+@dataclass(frozen=True)
+class QuickstartCommand:
+    """The main job on the embedded default: a small dataset, then the evaluation suite."""
+
+    out: Path = Path("runs/quickstart")
+    """Run directory; the dataset goes to OUT/dataset (replaced if present)."""
+    num_trajectories: int = 2000
+    """Size of the small dataset."""
+    seed: int = 0
+
+    def run(self) -> int:
+        from boss.data.household_dataset import generate_dataset
+
+        dataset_dir = self.out / "dataset"
+        config = DatasetConfig(num_trajectories=self.num_trajectories, seed=self.seed)
+        manifest = generate_dataset(dataset_dir, config, overwrite=True)
+        print(dataset_summary(dataset_dir, manifest))
+        print()
+        print(suite_table(evaluation_suite()))
+        return 0
+
+
+Command = (
+    Annotated[QuickstartCommand, tyro.conf.subcommand("quickstart")]
+    | Annotated[DatasetCommand, tyro.conf.subcommand("dataset")]
+    | Annotated[TasksCommand, tyro.conf.subcommand("tasks")]
+    | Annotated[FloorplansCommand, tyro.conf.subcommand("floorplans")]
+)
+
+
+# ----------------------------------------------------------------------------------------------
+# output
+
+
+def dataset_summary(path: Path, manifest: dict) -> str:
+    lines = [f"dataset: {path}  ({manifest['num_trajectories']} trajectories, "
+             f"{manifest['num_transitions']} transitions, "
+             f"{manifest['bytes_on_disk'] / 2**20:.1f} MiB, "
+             f"{manifest['num_annotations']} distinct annotations)",
+             f"generated in {manifest['generation_seconds']:.1f} s: "
+             f"{manifest['steps_per_second']:.0f} steps/s, "
+             f"{manifest['trajectories_per_second']:.0f} trajectories/s",
+             f"{'skill type':<14}{'trajs':>7}{'expert':>8}{'noisy':>7}"
+             f"{'expert ok':>11}{'noisy ok':>10}{'mean len':>10}"]
+    for name, row in manifest["skill_types"].items():
+        pct = lambda r: "-" if r is None else f"{100 * r:.1f}%"  # noqa: E731
+        mean = "-" if row["mean_length"] is None else f"{row['mean_length']:.1f}"
+        lines.append(f"{name:<14}{row['trajectories']:>7}{row['expert']:>8}{row['noisy']:>7}"
+                     f"{pct(row['expert_success_rate']):>11}{pct(row['noisy_success_rate']):>10}"
+                     f"{mean:>10}")
+    return "\n".join(lines)
+
+
+def suite_json(suite) -> dict:
+    out = []
+    for entry in suite:
+        plan = F.get_floorplan(entry.id)
+        objects = []
+        for p in plan.arrangement:
+            rec = plan.receptacles[p.receptacle]
+            objects.append({"type": TYPES[p.type_id].name, "receptacle": rec.type.name,
+                            "x": rec.x, "y": rec.y})
+        out.append({
+            "id": entry.id,
+            "rooms": list(plan.rooms),
+            "skill_library": list(entry.skill_library),
+            "objects": objects,
+            "tasks": [{"instruction": t.instruction, "primitives": list(t.primitives),
+                       "length": t.length, "skills": [str(s) for s in t.skills],
+                       "start": {"x": t.start[0], "y": t.start[1],
+                                 "facing": F.DIRECTIONS[t.start[2]]},
+                       "expert_steps": list(t.expert_steps)}
+                      for t in entry.tasks],
+        })
+    return {"floorplans": out}
+
+
+def suite_table(suite) -> str:
+    lines = []
+    lengths = Counter()
+    for entry in suite:
+        plan = F.get_floorplan(entry.id)
+        lines.append(f"{entry.id}  ({', '.join(r.replace('_', ' ') for r in plan.rooms)}): "
+                     f"{len(entry.tasks)} tasks, {len(entry.skill_library)} primitive skills "
+                     "in its initial library")
+        for t in entry.tasks:
+            lengths[t.length] += 1
+            lines.append(f"  [{t.length}] {t.instruction}  (expert: {sum(t.expert_steps)} steps)")
+    total = sum(lengths.values())
+    lines.append(f"task lengths over {total} tasks: " + ", ".join(
+        f"{n} skills x{lengths[n]}" for n in sorted(lengths)))
+    return "\n".join(lines)
+
+
+def floorplan_text(plan: F.Floorplan) -> str:
+    legend = ", ".join(f"{c}={t.replace('_', ' ')}" for c, t in F.CHAR_TO_TYPE.items())
+    lines = [f"{plan.id}: {plan.width}x{plan.height}, rooms: {', '.join(plan.rooms)}",
+             plan.to_text(), f"legend: #=wall, .=floor, +=door, {legend}", "objects:"]
+    for p in plan.arrangement:
+        r = plan.receptacles[p.receptacle]
+        lines.append(f"  {TYPES[p.type_id].name} @ {r.type.name} ({r.x}, {r.y}) in {r.room}")
+    if plan.randomize_objects:
+        lines.append("  (a training floorplan: objects are re-arranged at every reset)")
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------------------------
+# entry point
+
+_BOX = re.compile(r"[\u2500-\u257f]+")
+
+
+def _one_line(tyro_error: str) -> str:
+    """Condense tyro's boxed error message into its title and first paragraph."""
+    lines = [_BOX.sub(" ", line).strip() for line in tyro_error.splitlines()]
+    title, body = (lines[0], lines[1:]) if lines else ("invalid arguments", [])
+    paragraph = []
+    for line in body:
+        if not line:
+            if paragraph:
+                break
+            continue
+        if line.startswith("For full helptext"):
+            break
+        paragraph.append(line)
+    text = " ".join(" ".join(paragraph).split())
+    if title and not text.startswith(title):
+        text = f"{title}: {text}" if text else title
+    return text + " (see boss --help)"
+
+
+def parse(argv: list[str] | None) -> object:
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return tyro.cli(Command, args=argv, prog="boss",
+                            config=(tyro.conf.OmitSubcommandPrefixes,))
+    except SystemExit as exit_:
+        if exit_.code not in (0, None):
+            print(f"boss: error: {_one_line(captured.getvalue())}", file=sys.stderr)
+        raise
+
+
+def main(argv: list[str] | None = None) -> int:
+    command = parse(argv)
+    try:
+        return command.run()
+    except (UserError, ValueError, FileExistsError, FileNotFoundError, NotADirectoryError,
+            PermissionError) as err:
+        if os.environ.get("BOSS_DEBUG"):
+            raise
+        print(f"boss: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("boss: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,90 @@
+"""The ``boss`` command through its real entry point: outputs, exit codes, one-line errors."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BOSS = shutil.which("boss", path=str(Path(sys.executable).parent)) or "boss"
+
+
+def boss(*args, cwd=None, timeout=600):
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    return subprocess.run([BOSS, *args], capture_output=True, text=True, cwd=cwd, env=env,
+                          timeout=timeout)
+
+
+@pytest.mark.parametrize("args", [
+    ["dataset", "household"],  # --out missing
+    ["dataset", "household", "--out", "x", "--num-trajectories", "many"],
+    ["dataset", "jaco-kitchen", "--out", "x"],
+    ["tasks", "household", "--jsn"],
+    ["launch-rockets"],
+    [],
+])
+def test_malformed_arguments_exit_2_with_one_line(args, tmp_path):
+    result = boss(*args, cwd=tmp_path)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("boss: error: "), result.stderr
+    assert not list(tmp_path.iterdir())  # nothing written
+
+
+@pytest.mark.parametrize("args, message", [
+    (["tasks", "household", "--floorplan", "unseen-7"], "has no evaluation tasks"),
+    (["floorplans", "household", "--show", "train-99"], "unknown floorplan id"),
+    (["dataset", "household", "--out", "d", "--num-trajectories", "0"], "at least 1"),
+])
+def test_wrong_values_exit_1_with_one_line(args, message, tmp_path):
+    result = boss(*args, cwd=tmp_path)
+    assert result.returncode == 1
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], result.stderr
+
+
+def test_tasks_json_lists_the_suite():
+    result = boss("tasks", "household", "--json")
+    assert result.returncode == 0, result.stderr
+    suite = json.loads(result.stdout)
+    assert [f["id"] for f in suite["floorplans"]] == [f"unseen-{i}" for i in range(4)]
+    for floorplan in suite["floorplans"]:
+        assert 15 <= len(floorplan["skill_library"]) <= 40
+        assert len(floorplan["tasks"]) == 10
+        for task in floorplan["tasks"]:
+            assert {"instruction", "primitives", "length"} <= set(task)
+            assert task["length"] == len(task["primitives"]) and 2 <= task["length"] <= 8
+
+
+def test_dataset_command_writes_and_refuses_to_overwrite(tmp_path):
+    out = tmp_path / "ds"
+    args = ["dataset", "household", "--out", str(out), "--num-trajectories", "40", "--seed", "5",
+            "--num-parallel-envs", "8"]
+    result = boss(*args)
+    assert result.returncode == 0, result.stderr
+    assert "40 trajectories" in result.stdout and "PickupObject" in result.stdout
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["num_trajectories"] == 40 and manifest["config"]["seed"] == 5
+    again = boss(*args)
+    assert again.returncode == 1 and "--overwrite" in again.stderr
+    assert json.loads((out / "manifest.json").read_text()) == manifest
+
+
+def test_floorplans_command_lists_and_draws():
+    listing = boss("floorplans", "household")
+    assert listing.returncode == 0 and len(listing.stdout.splitlines()) == 44
+    drawing = boss("floorplans", "household", "--show", "unseen-2")
+    assert drawing.returncode == 0 and "#FCCSCO" not in drawing.stdout
+    assert "fridge" in drawing.stdout and drawing.stdout.count("\n") > 20
+
+
+def test_quickstart_end_to_end(tmp_path):
+    """The README's first command, on a small budget: dataset, then the evaluation suite."""
+    result = boss("quickstart", "--out", str(tmp_path / "run"), "--num-trajectories", "300")
+    assert result.returncode == 0, result.stderr
+    assert "300 trajectories" in result.stdout
+    assert "task lengths over 40 tasks" in result.stdout
+    assert (tmp_path / "run" / "dataset" / "manifest.json").is_file()
