@@ -143,7 +143,6 @@ class HouseholdWorld:
         self.chain_len = np.zeros(B, np.int64)
         self.chain_pos = np.zeros(B, np.int64)
         self.steps_since_progress = np.zeros(B, np.int64)
-        self.episode_steps = np.zeros(B, np.int64)
 
         k = view_size
         self.obs: dict[str, np.ndarray] = {
@@ -211,12 +210,15 @@ class HouseholdWorld:
         for o, p in enumerate(arrangement):
             self.obj_type[env, o] = p.type_id
             self.obj_rec[env, o] = p.receptacle
-            if static.rec_type[p.receptacle] == C.FRIDGE:
+            rtype = static.rec_type[p.receptacle]
+            if rtype < 0 or fill[p.receptacle] >= C.CAPACITY[rtype]:
+                raise ValueError(f"{plan.id}: cannot place a {C.TYPES[p.type_id].name} in "
+                                 f"receptacle {p.receptacle}")
+            if rtype == C.FRIDGE:
                 self.obj_flags[env, o] = C.COOLED  # what starts in the fridge is cold
             self.rec_contents[env, p.receptacle, fill[p.receptacle]] = o
             fill[p.receptacle] += 1
         self.set_skills(env, skills)
-        self.episode_steps[env] = 0
         self._refresh_receptacles(np.full(NO_REC, env), np.arange(NO_REC))
         if refresh:
             self.refresh(np.array([env]))
@@ -287,7 +289,6 @@ class HouseholdWorld:
         completed = detect_completion(prev, self) & acting
         self.chain_pos += completed
         self.steps_since_progress = np.where(completed, 0, self.steps_since_progress + acting)
-        self.episode_steps += acting
         chain_done = acting & (self.chain_len > 0) & (self.chain_pos >= self.chain_len)
         timed_out = acting & ~chain_done & (self.steps_since_progress >= self.max_steps_per_skill)
         self._refresh_derived()

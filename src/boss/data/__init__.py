@@ -1,0 +1,1 @@
+"""Datasets: generation, on-disk layout and loading."""

@@ -1,0 +1,387 @@
+"""The language-annotated primitive-skill dataset of the household (BOSS's D^L).
+
+Generation drives a batch of training households with the scripted expert through ALFRED-style
+task families and cuts the experience into one trajectory per primitive skill, each with its
+own natural-language annotation. A share of episodes take ε-random actions, so offline RL has
+sub-optimal data to improve on; every trajectory records its ε.
+
+On disk (``DIR``)::
+
+    manifest.json       counts, settings, seeds, versions, timings
+    strings.json        annotation / skill / floorplan tables that ids point into
+    transitions/        memory-mapped TensorDict, one row per step (TorchRL-loadable)
+    trajectories/       memory-mapped TensorDict, one row per trajectory
+
+A transition row holds ``view``, ``held``, ``direction``, ``action_mask``, ``action`` and
+``("next", ·)`` with the next observation, ``reward``, ``done``, ``terminated``, ``truncated``,
+plus ``episode`` (trajectory id, TorchRL's default trajectory key), ``step``,
+``annotation_id``, ``skill_kind``, ``floorplan_id`` and ``epsilon``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from tqdm import tqdm
+
+from boss.config import DatasetConfig
+from boss.envs.household import floorplan as F
+from boss.envs.household.expert import Expert, SkillInfeasible
+from boss.envs.household.language import annotate
+from boss.envs.household.skills import ALFRED_NAMES, Skill, SkillKind
+from boss.envs.household.state import HouseState
+from boss.envs.household.tasks import family_skills, random_start, sample_family_task
+from boss.envs.household.world import NUM_ACTIONS, HouseholdWorld
+
+FORMAT_VERSION = 1
+OBS_KEYS = ("view", "held", "direction")
+
+
+@dataclass
+class _Slot:
+    """What one env of the generating batch is doing."""
+
+    expert: Expert | None = None
+    skills: list[Skill] = field(default_factory=list)
+    epsilon: float = 0.0
+    traj: int = -1  # current trajectory id, -1 when between trajectories
+    step: int = 0
+
+
+@dataclass
+class _Tables:
+    annotations: dict[str, int] = field(default_factory=dict)
+    skills: dict[str, int] = field(default_factory=dict)
+
+    @staticmethod
+    def intern(table: dict[str, int], text: str) -> int:
+        return table.setdefault(text, len(table))
+
+
+class _Generator:
+    def __init__(self, config: DatasetConfig):
+        self.config = config
+        self.plans = [F.get_floorplan(i) for i in F.floorplan_ids("train")]
+        self.experts = {p.id: Expert(p) for p in self.plans}
+        self.plan_index = {p.id: i for i, p in enumerate(self.plans)}
+        n = config.num_parallel_envs
+        self.world = HouseholdWorld(n, config.view_size, config.max_steps_per_skill)
+        self.rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(config.seed).spawn(n)]
+        self.slots = [_Slot() for _ in range(n)]
+        self.tables = _Tables()
+        self.traj_meta: list[dict] = []  # by trajectory id, as started
+        self.finished: list[int] = []  # trajectory ids in the order they ended
+        self.blocks: list[dict[str, np.ndarray]] = []
+
+    # --- episodes and trajectories ----------------------------------------------------------
+
+    def start_episode(self, env: int) -> None:
+        rng, slot = self.rngs[env], self.slots[env]
+        while True:
+            plan = self.plans[rng.integers(len(self.plans))]
+            self.world.load(env, plan, F.sample_arrangement(plan, rng), random_start(plan, rng))
+            task = sample_family_task(HouseState.of(self.world, env), rng)
+            if task is not None:
+                break
+        slot.expert = self.experts[plan.id]
+        slot.skills = family_skills(*task)
+        noisy = rng.random() < self.config.noisy_fraction
+        slot.epsilon = float(rng.choice(self.config.noise_epsilons)) if noisy else 0.0
+        self.world.set_skills(env, slot.skills)
+        self.start_trajectory(env)
+
+    def start_trajectory(self, env: int) -> None:
+        slot = self.slots[env]
+        skill = slot.skills[self.world.chain_pos[env]]
+        state = HouseState.of(self.world, env)
+        text = annotate(skill, state, slot.expert, self.rngs[env])
+        slot.traj, slot.step = len(self.traj_meta), 0
+        self.traj_meta.append({
+            "annotation_id": _Tables.intern(self.tables.annotations, text),
+            "skill_id": _Tables.intern(self.tables.skills, str(skill)),
+            "skill_kind": int(skill.kind),
+            "floorplan_id": self.plan_index[state.plan.id],
+            "epsilon": slot.epsilon,
+            "success": False,
+            "length": 0,
+        })
+
+    def end_trajectory(self, env: int, success: bool) -> None:
+        slot = self.slots[env]
+        meta = self.traj_meta[slot.traj]
+        meta["success"], meta["length"] = success, slot.step
+        if slot.step > 0:
+            self.finished.append(slot.traj)
+        slot.traj = -1
+
+    # --- stepping ---------------------------------------------------------------------------
+
+    def choose_actions(self) -> tuple[np.ndarray, np.ndarray]:
+        world = self.world
+        actions = np.zeros(world.num_envs, np.int64)
+        acting = np.ones(world.num_envs, bool)
+        for env, slot in enumerate(self.slots):
+            rng = self.rngs[env]
+            if slot.epsilon and rng.random() < slot.epsilon:
+                actions[env] = rng.choice(np.flatnonzero(world.action_mask[env]))
+                continue
+            skill = slot.skills[world.chain_pos[env]]
+            try:
+                actions[env] = slot.expert.act(HouseState.of(world, env), skill)
+            except SkillInfeasible:  # noise made the skill impossible: drop the episode
+                acting[env] = False
+        return actions, acting
+
+    def step(self) -> None:
+        world = self.world
+        for env in np.flatnonzero([s.traj < 0 for s in self.slots]):
+            self.start_episode(int(env))
+        actions, acting = self.choose_actions()
+        before = {k: world.obs[k].copy() for k in OBS_KEYS}
+        mask = world.action_mask.copy()
+        outcome = world.step(actions, acting)
+        rows = np.flatnonzero(acting)
+        block = {f"obs/{k}": v[rows] for k, v in before.items()}
+        block.update({f"next/{k}": world.obs[k][rows].copy() for k in OBS_KEYS})
+        block["action_mask"] = mask[rows]
+        block["action"] = actions[rows]
+        block["reward"] = outcome.reward[rows]
+        block["terminated"] = outcome.skill_completed[rows]
+        block["truncated"] = outcome.timed_out[rows]
+        block["episode"] = np.array([self.slots[e].traj for e in rows], np.int64)
+        block["step"] = np.array([self.slots[e].step for e in rows], np.int64)
+        self.blocks.append(block)
+        for env in rows:
+            self.slots[env].step += 1
+        for env in np.flatnonzero(~acting):
+            self.end_trajectory(int(env), success=False)
+        for env in np.flatnonzero(outcome.skill_completed):
+            self.end_trajectory(int(env), success=True)
+            if not outcome.chain_completed[env]:
+                self.start_trajectory(int(env))
+        for env in np.flatnonzero(outcome.timed_out):
+            self.end_trajectory(int(env), success=False)
+
+    # --- assembling -------------------------------------------------------------------------
+
+    def assemble(self, num_trajectories: int):
+        """Keep the first ``num_trajectories`` finished trajectories, renumbered in order."""
+        keep = np.array(self.finished[:num_trajectories], np.int64)
+        new_id = np.full(len(self.traj_meta), -1, np.int64)
+        new_id[keep] = np.arange(len(keep))
+        columns = {k: np.concatenate([b[k] for b in self.blocks]) for k in self.blocks[0]}
+        traj = new_id[columns["episode"]]
+        rows = np.flatnonzero(traj >= 0)
+        rows = rows[np.lexsort((columns["step"][rows], traj[rows]))]
+        columns = {k: v[rows] for k, v in columns.items()}
+        columns["episode"] = traj[rows]
+        meta = [self.traj_meta[t] for t in keep]
+        return columns, meta
+
+
+def _transitions_tensordict(columns: dict[str, np.ndarray], meta: list[dict]) -> TensorDict:
+    n = len(columns["action"])
+    per_traj = {k: np.array([m[k] for m in meta]) for k in meta[0]}
+    traj = columns["episode"]
+    done = columns["terminated"] | columns["truncated"]
+    t = torch.from_numpy
+    return TensorDict({
+        "view": t(columns["obs/view"]),
+        "held": t(columns["obs/held"]),
+        "direction": t(columns["obs/direction"].astype(np.uint8)),
+        "action_mask": t(columns["action_mask"]),
+        "action": t(columns["action"]),
+        "episode": t(traj),
+        "step": t(columns["step"].astype(np.int32)),
+        "annotation_id": t(per_traj["annotation_id"][traj].astype(np.int32)),
+        "skill_kind": t(per_traj["skill_kind"][traj].astype(np.int8)),
+        "floorplan_id": t(per_traj["floorplan_id"][traj].astype(np.int16)),
+        "epsilon": t(per_traj["epsilon"][traj].astype(np.float32)),
+        "next": {
+            "view": t(columns["next/view"]),
+            "held": t(columns["next/held"]),
+            "direction": t(columns["next/direction"].astype(np.uint8)),
+            "reward": t(columns["reward"].astype(np.float32)[:, None]),
+            "done": t(done[:, None]),
+            "terminated": t(columns["terminated"][:, None]),
+            "truncated": t(columns["truncated"][:, None]),
+        },
+    }, batch_size=[n])
+
+
+def _trajectories_tensordict(columns: dict[str, np.ndarray], meta: list[dict]) -> TensorDict:
+    traj = columns["episode"]
+    starts = np.searchsorted(traj, np.arange(len(meta)))
+    col = lambda k, dtype: torch.from_numpy(np.array([m[k] for m in meta], dtype))  # noqa: E731
+    return TensorDict({
+        "start": torch.from_numpy(starts.astype(np.int64)),
+        "length": col("length", np.int32),
+        "annotation_id": col("annotation_id", np.int32),
+        "skill_id": col("skill_id", np.int32),
+        "skill_kind": col("skill_kind", np.int8),
+        "floorplan_id": col("floorplan_id", np.int16),
+        "epsilon": col("epsilon", np.float32),
+        "success": col("success", bool),
+    }, batch_size=[len(meta)])
+
+
+def _versions() -> dict[str, str]:
+    import gymnasium
+    import tensordict
+    import torchrl
+
+    import boss
+    return {"boss": boss.__version__, "numpy": np.__version__, "torch": torch.__version__,
+            "tensordict": tensordict.__version__, "torchrl": torchrl.__version__,
+            "gymnasium": gymnasium.__version__}
+
+
+def _summary(meta: list[dict], num_transitions: int) -> dict:
+    by_kind = {}
+    for kind in SkillKind:
+        rows = [m for m in meta if m["skill_kind"] == kind]
+        expert = [m for m in rows if m["epsilon"] == 0.0]
+        noisy = [m for m in rows if m["epsilon"] > 0.0]
+        rate = lambda ms: round(sum(m["success"] for m in ms) / len(ms), 4) if ms else None  # noqa: E731,E501
+        by_kind[ALFRED_NAMES[kind]] = {
+            "trajectories": len(rows), "expert": len(expert), "noisy": len(noisy),
+            "expert_success_rate": rate(expert), "noisy_success_rate": rate(noisy),
+            "mean_length": round(float(np.mean([m["length"] for m in rows])), 2) if rows else None,
+        }
+    return {
+        "num_trajectories": len(meta),
+        "num_transitions": num_transitions,
+        "num_expert_trajectories": sum(m["epsilon"] == 0.0 for m in meta),
+        "num_noisy_trajectories": sum(m["epsilon"] > 0.0 for m in meta),
+        "skill_types": by_kind,
+    }
+
+
+def generate_dataset(out: Path, config: DatasetConfig, overwrite: bool = False,
+                     progress: bool = True) -> dict:
+    """Generate the dataset into ``out`` atomically; returns the manifest."""
+    config.validate()
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not overwrite:
+        raise FileExistsError(f"{out} already exists and is not empty; pass --overwrite to "
+                              "replace it")
+    started = time.perf_counter()
+    gen = _Generator(config)
+    bar = tqdm(total=config.num_trajectories, unit="traj", disable=not progress,
+               desc="household dataset")
+    while len(gen.finished) < config.num_trajectories:
+        gen.step()
+        bar.update(min(len(gen.finished), config.num_trajectories) - bar.n)
+    bar.close()
+    columns, meta = gen.assemble(config.num_trajectories)
+    generation_s = time.perf_counter() - started
+
+    staging = out.parent / f".{out.name}.partial-{os.getpid()}"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    try:
+        transitions = _transitions_tensordict(columns, meta)
+        transitions.memmap_(staging / "transitions")
+        _trajectories_tensordict(columns, meta).memmap_(staging / "trajectories")
+        strings = {
+            "annotations": list(gen.tables.annotations),
+            "skills": list(gen.tables.skills),
+            "floorplans": [p.id for p in gen.plans],
+            "skill_kinds": [ALFRED_NAMES[k] for k in SkillKind],
+        }
+        (staging / "strings.json").write_text(json.dumps(strings, indent=1))
+        total_s = time.perf_counter() - started
+        manifest = {
+            "format": "boss-household-dataset",
+            "format_version": FORMAT_VERSION,
+            "config": asdict(config),
+            **_summary(meta, len(transitions)),
+            "num_annotations": len(strings["annotations"]),
+            "num_actions": NUM_ACTIONS,
+            "observation": {k: {"shape": list(transitions[k].shape[1:]),
+                                "dtype": str(transitions[k].dtype)} for k in OBS_KEYS},
+            "generation_seconds": round(generation_s, 2),
+            "total_seconds": round(total_s, 2),
+            "steps_per_second": round(len(transitions) / generation_s, 1),
+            "trajectories_per_second": round(len(meta) / generation_s, 1),
+            "bytes_on_disk": sum(f.stat().st_size for f in staging.rglob("*") if f.is_file()),
+            "versions": _versions(),
+        }
+        (staging / "manifest.json").write_text(json.dumps(manifest, indent=2))
+        _replace_dir(staging, out)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return manifest
+
+
+def _replace_dir(staging: Path, out: Path) -> None:
+    """Move the finished ``staging`` dir to ``out``; the old ``out`` survives until then."""
+    if out.exists():
+        retired = out.parent / f".{out.name}.old-{os.getpid()}"
+        out.rename(retired)
+        staging.rename(out)
+        shutil.rmtree(retired, ignore_errors=True)
+    else:
+        staging.rename(out)
+
+
+@dataclass(frozen=True)
+class HouseholdDataset:
+    """A generated dataset, loaded memory-mapped."""
+
+    path: Path
+    manifest: dict
+    transitions: TensorDict
+    trajectories: TensorDict
+    annotations: list[str]
+    skills: list[str]
+    floorplans: list[str]
+
+    @classmethod
+    def load(cls, path: Path) -> HouseholdDataset:
+        path = Path(path)
+        manifest_file = path / "manifest.json"
+        if not manifest_file.is_file():
+            raise FileNotFoundError(f"{path} is not a boss dataset: {manifest_file} is missing")
+        try:
+            manifest = json.loads(manifest_file.read_text())
+            strings = json.loads((path / "strings.json").read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise ValueError(f"{path} is not a readable boss dataset: {err}") from None
+        if manifest.get("format") != "boss-household-dataset":
+            raise ValueError(f"{path} is not a boss household dataset")
+        if manifest.get("format_version") != FORMAT_VERSION:
+            raise ValueError(f"{path} has dataset format {manifest.get('format_version')}, this "
+                             f"boss reads format {FORMAT_VERSION}; regenerate it")
+        try:
+            transitions = TensorDict.load_memmap(path / "transitions")
+            trajectories = TensorDict.load_memmap(path / "trajectories")
+        except Exception as err:  # tensordict raises several types for damaged files
+            raise ValueError(f"{path}: cannot load the memory-mapped tensors ({err})") from None
+        if (len(transitions) != manifest["num_transitions"]
+                or len(trajectories) != manifest["num_trajectories"]):
+            raise ValueError(f"{path}: tensor sizes disagree with manifest.json")
+        return cls(path, manifest, transitions, trajectories, strings["annotations"],
+                   strings["skills"], strings["floorplans"])
+
+    def replay_buffer(self, batch_size: int = 64):
+        """A TorchRL replay buffer sampling transitions uniformly from the memory-mapped data."""
+        from torchrl.data import ReplayBuffer, TensorStorage
+        from torchrl.data.replay_buffers import RandomSampler
+
+        return ReplayBuffer(storage=TensorStorage(self.transitions), sampler=RandomSampler(),
+                            batch_size=batch_size)
+
+    def trajectory(self, index: int) -> TensorDict:
+        start, length = int(self.trajectories["start"][index]), int(
+            self.trajectories["length"][index])
+        return self.transitions[start:start + length]
