@@ -5,8 +5,10 @@ Prints one JSON object:
   household_batched_steps_per_s  HouseholdVectorEnv stepping NUM_ENVS households at once, one
                                  process (so: per core); includes its autoresets
   minigrid_steps_per_s           MiniGrid BabyAI-GoToObj-v0 through gymnasium.make
-All three take uniformly random actions and reset when an episode ends.
-Usage: python benchmarks/env_speed.py [--seconds-per-measurement S] [--num-envs N]
+All three take uniformly random actions and reset when an episode ends. The three are measured
+in interleaved rounds and each figure is the median over rounds, so that a burst of load on the
+machine hits all of them alike.
+Usage: python benchmarks/env_speed.py [--rounds R] [--seconds-per-round S] [--num-envs N]
 """
 
 from __future__ import annotations
@@ -24,7 +26,6 @@ import boss  # noqa: F401  (registers boss/Household-v0)
 
 
 def steps_per_second(step, seconds: float) -> float:
-    step(50)  # warm-up
     done, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
         done += step(200)
@@ -67,27 +68,32 @@ def batched_stepper(num_envs: int, seed: int = 0):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds-per-measurement", type=float, default=8.0)
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--seconds-per-round", type=float, default=1.6)
     parser.add_argument("--num-envs", type=int, default=1024)
     args = parser.parse_args()
     started = time.perf_counter()
 
     import minigrid  # noqa: F401  (registers the MiniGrid and BabyAI ids)
 
-    result = {
-        "household_steps_per_s": steps_per_second(
-            single_env_stepper("boss/Household-v0"), args.seconds_per_measurement),
-        "household_batched_steps_per_s": steps_per_second(
-            batched_stepper(args.num_envs), args.seconds_per_measurement),
-        "minigrid_steps_per_s": steps_per_second(
-            single_env_stepper("BabyAI-GoToObj-v0"), args.seconds_per_measurement),
+    steppers = {
+        "household_steps_per_s": single_env_stepper("boss/Household-v0"),
+        "household_batched_steps_per_s": batched_stepper(args.num_envs),
+        "minigrid_steps_per_s": single_env_stepper("BabyAI-GoToObj-v0"),
     }
-    result = {k: round(v, 1) for k, v in result.items()}
+    for step in steppers.values():
+        step(1)  # warm-up: first floorplans, caches
+    rounds = {name: [] for name in steppers}
+    for _ in range(args.rounds):
+        for name, step in steppers.items():
+            rounds[name].append(steps_per_second(step, args.seconds_per_round))
+    result = {name: round(float(np.median(values)), 1) for name, values in rounds.items()}
     result["batched_num_envs"] = args.num_envs
     result["batched_over_minigrid"] = round(
         result["household_batched_steps_per_s"] / result["minigrid_steps_per_s"], 2)
     result["single_over_minigrid"] = round(
         result["household_steps_per_s"] / result["minigrid_steps_per_s"], 2)
+    result["rounds"] = {name: [round(v) for v in values] for name, values in rounds.items()}
     result["machine"] = {"python": platform.python_version(), "cpus": os.cpu_count(),
                          "processor": platform.processor() or platform.machine()}
     result["seconds"] = round(time.perf_counter() - started, 1)

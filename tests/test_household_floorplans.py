@@ -71,6 +71,7 @@ def test_training_arrangements_are_resampled_and_respect_capacity():
 
 @pytest.mark.parametrize("text, message", [
     ("map:\n###\n#X#\n###\n", "unknown map character 'X'"),
+    ("map:\n###\n#..\n###\nrooms:\na 1 1\n", "outer ring"),
     ("map:\n#####\n#.#.#\n#####\nrooms:\na 1 1\nb 3 1\n", "cut off"),
     ("map:\n####\n#.F#\n####\nrooms:\nk 1 1\nobjects:\napple @ fridge 2 1\nrocket @ fridge 2 1\n",
      "unknown object"),

@@ -197,6 +197,7 @@ def parse_floorplan(floorplan_id: str, text: str) -> Floorplan:
             elif ch != "#":
                 fail(f"unknown map character {ch!r} at ({x}, {y})")
 
+    _check_border(floorplan_id, cells)
     room_seeds = []
     for line in sections.get("rooms", []):
         name, x, y = line.split()
@@ -232,6 +233,13 @@ def parse_floorplan(floorplan_id: str, text: str) -> Floorplan:
                      description=" ".join(description))
     validate_floorplan(plan)
     return plan
+
+
+def _check_border(floorplan_id: str, cells: np.ndarray) -> None:
+    border = np.ones(cells.shape, bool)
+    border[1:-1, 1:-1] = False
+    if (cells[border] != WALL).any():
+        raise ValueError(f"{floorplan_id}: the outer ring of the map must be wall")
 
 
 def _flood_rooms(cells, seeds, fail) -> np.ndarray:
@@ -285,6 +293,7 @@ def _reachable(walkable: np.ndarray) -> np.ndarray:
 def validate_floorplan(plan: Floorplan) -> None:
     """Raise ValueError unless every room is reachable and every piece of furniture usable."""
     walkable = plan.walkable
+    _check_border(plan.id, plan.cells)
     seen = _reachable(walkable)
     if (walkable & ~seen).any():
         y, x = np.argwhere(walkable & ~seen)[0]

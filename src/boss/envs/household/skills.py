@@ -134,6 +134,9 @@ class Snapshot:
                    world.obj_rec.copy(), world.rec_open.copy(), world.rec_on.copy())
 
 
+_PICKUP, _PUT, _HEAT, _COOL, _CLEAN, _TOGGLE, _SLICE = (int(k) for k in SkillKind)  # plain ints
+
+
 def _none_of(world, states, rtype) -> np.ndarray:
     return ~(states & (world.rec_type == rtype)).any(1)
 
@@ -153,23 +156,23 @@ def detect_completion(prev: Snapshot, world) -> np.ndarray:
 
     put_into = world.rec_type[b, world.obj_rec[b, prev.held]]
     done = np.zeros(world.num_envs, bool)
-    for k in np.unique(kind[kind >= 0]):
+    for k in set(kind.tolist()) - {-1}:
         sel = kind == k
-        if k == SkillKind.PICKUP:
+        if k == _PICKUP:
             came_from = world.rec_type[b, prev.obj_rec[b, held]]
             hit = (held_type == obj) & (held != prev.held) & (came_from != rec)
-        elif k == SkillKind.PUT:
+        elif k == _PUT:
             hit = (prev.held_type == obj) & (held != prev.held) & (put_into == rec)
-        elif k == SkillKind.HEAT:
+        elif k == _HEAT:
             hit = holding_with(C.HEATED, _none_of(world, world.rec_open, C.MICROWAVE),
                                _none_of(world, prev.rec_open, C.MICROWAVE))
-        elif k == SkillKind.COOL:
+        elif k == _COOL:
             hit = holding_with(C.COOLED, _none_of(world, world.rec_open, C.FRIDGE),
                                _none_of(world, prev.rec_open, C.FRIDGE))
-        elif k == SkillKind.CLEAN:
+        elif k == _CLEAN:
             hit = holding_with(C.CLEANED, _none_of(world, world.rec_on, C.SINK),
                                _none_of(world, prev.rec_on, C.SINK))
-        elif k == SkillKind.TOGGLE:
+        elif k == _TOGGLE:
             switched_on = world.rec_on & ~prev.rec_on
             hit = (switched_on & (C.TOGGLE_AS[world.rec_type] == obj[:, None])).any(1)
         else:  # SLICE

@@ -206,18 +206,22 @@ class HouseholdWorld:
         self.rec_open[env] = False
         self.rec_on[env] = False
         self.rec_contents[env] = NO_OBJ
-        fill = np.zeros(NO_REC + 1, np.int64)
-        for o, p in enumerate(arrangement):
-            self.obj_type[env, o] = p.type_id
-            self.obj_rec[env, o] = p.receptacle
-            rtype = static.rec_type[p.receptacle]
-            if rtype < 0 or fill[p.receptacle] >= C.CAPACITY[rtype]:
-                raise ValueError(f"{plan.id}: cannot place a {C.TYPES[p.type_id].name} in "
-                                 f"receptacle {p.receptacle}")
-            if rtype == C.FRIDGE:
-                self.obj_flags[env, o] = C.COOLED  # what starts in the fridge is cold
-            self.rec_contents[env, p.receptacle, fill[p.receptacle]] = o
-            fill[p.receptacle] += 1
+        n = len(arrangement)
+        types = np.fromiter((p.type_id for p in arrangement), np.int64, n)
+        recs = np.fromiter((p.receptacle for p in arrangement), np.int64, n)
+        order = np.argsort(recs, kind="stable")
+        slot = np.empty(n, np.int64)  # each object's position among its receptacle's contents
+        slot[order] = np.arange(n) - np.searchsorted(recs[order], recs[order])
+        rtype = static.rec_type[recs]
+        bad = (rtype < 0) | (slot >= C.CAPACITY[rtype])
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ValueError(f"{plan.id}: cannot place a {C.TYPES[types[i]].name} in "
+                             f"receptacle {recs[i]}")
+        self.obj_type[env, :n] = types
+        self.obj_rec[env, :n] = recs
+        self.obj_flags[env, :n] = np.where(rtype == C.FRIDGE, C.COOLED, 0)  # fridge food is cold
+        self.rec_contents[env, recs, slot] = np.arange(n)
         self.set_skills(env, skills)
         self._refresh_receptacles(np.full(NO_REC, env), np.arange(NO_REC))
         if refresh:
@@ -370,7 +374,8 @@ class HouseholdWorld:
         if rows is None:
             rows = self._b
         front = self.agent_xy[rows] + F.DIR_VECTORS[self.agent_dir[rows]]
-        fx, fy = front[:, 0].clip(0, W - 1), front[:, 1].clip(0, H - 1)
+        # the border is always wall, so the cell in front is always on the grid
+        fx, fy = front[:, 0], front[:, 1]
         self._front_walkable[rows] = self.walkable[rows, fy, fx]
         self._front_rec[rows] = self.rec_at[rows, fy, fx]
         self.action_mask[rows] = self._compute_mask(rows)
@@ -423,7 +428,8 @@ class HouseholdWorld:
         inside = (x >= 0) & (x < W) & (y >= 0) & (y < H)
         seen = inside & self._visible_bank[self.plan_slot[b], xy[:, 1], xy[:, 0], facing]
         # flat indices: one take per array is much faster than broadcast fancy indexing
-        cell = (b[:, None, None] * H + y.clip(0, H - 1)) * W + x.clip(0, W - 1)
+        cell = (b[:, None, None] * H + np.minimum(np.maximum(y, 0), H - 1)) * W + np.minimum(
+            np.maximum(x, 0), W - 1)
         kind = self.cell_code.reshape(-1).take(cell) * seen
         rec = np.where(seen, self.rec_at.reshape(-1).take(cell), NO_REC)
         rec += b[:, None, None] * (NO_REC + 1)
