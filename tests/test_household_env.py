@@ -178,3 +178,23 @@ def test_action_id_names_the_action():
     with pytest.raises(ValueError, match="out of range"):
         action_name(NUM_ACTIONS)
     assert placements(F.get_floorplan("unseen-0"), [("mug", 2, 1)])[0].receptacle >= 0
+
+
+def test_bad_facing_and_finished_chain_are_reported_clearly():
+    with pytest.raises(ValueError, match="facing must be 0-3"):
+        scene([], agent=(2, 2, 4))
+    env = HouseholdEnv("unseen-0")
+    env.reset(seed=0, options={"skills": ["PickupObject(mug)"], "agent": (3, 2, 0)})
+    while not env.step(env.expert_action())[2]:
+        pass
+    with pytest.raises(RuntimeError, match="chain is complete"):
+        env.expert_action()
+
+
+def test_make_vec_accepts_the_single_env_floorplan_keyword():
+    envs = gym.make_vec("boss/Household-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                        floorplan="unseen-2")
+    assert {p.id for p in envs.unwrapped.plans} == {"unseen-2"}
+    with pytest.raises(ValueError, match="grow chains"):
+        gym.make_vec("boss/Household-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                     terminate_on_chain_end=False)

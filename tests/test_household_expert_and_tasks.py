@@ -130,3 +130,57 @@ def test_primitive_sampling_covers_all_seven_kinds():
         world.load(0, plan, F.sample_arrangement(plan, rng), T.random_start(plan, rng))
         kinds[T.sample_primitive(HouseState.of(world, 0), rng).kind] += 1
     assert set(kinds) == set(SkillKind)
+
+
+def _solve(plan, arrangement, start, skills, limit=200):
+    world = HouseholdWorld(1, max_steps_per_skill=limit)
+    world.load(0, plan, arrangement, start, skills)
+    expert = Expert(plan)
+    for _ in range(limit * len(skills)):
+        if world.chain_pos[0] == len(skills):
+            return True
+        state = HouseState.of(world, 0)
+        action = expert.act(state, skills[world.chain_pos[0]])
+        assert world.action_mask[0, action], "the expert chose a masked action"
+        world.step(np.array([action]))
+    return world.chain_pos[0] == len(skills)
+
+
+@pytest.mark.parametrize("chain", [
+    ["HeatObject(potato)", "HeatObject(potato)"],  # the second starts already satisfied
+    ["CleanObject(knife)", "CleanObject(knife)"],
+    ["CoolObject(tomato)", "CoolObject(tomato)"],
+    ["PickupObject(mug)", "PickupObject(mug)"],
+])
+def test_expert_completes_a_skill_whose_condition_already_holds(chain):
+    from household_helpers import placements, skill
+    plan = F.get_floorplan("unseen-0")
+    items = [("potato", 5, 1), ("knife", 2, 1), ("tomato", 3, 1), ("mug", 3, 1)]
+    assert _solve(plan, placements(plan, items), (4, 3, 0), [skill(c) for c in chain])
+
+
+def test_expert_toggles_an_open_microwave_and_empties_a_full_one():
+    from household_helpers import act, placements, scene, skill
+    plan = F.get_floorplan("unseen-0")
+    world = scene([], agent=(2, 3, 3))
+    act(world, "open microwave")
+    expert = Expert(plan)
+    toggle = skill("ToggleObject(microwave)")
+    for _ in range(2):  # close the door, then switch on
+        world.step(np.array([expert.act(HouseState.of(world, 0), toggle)]))
+    assert world.rec_on[0].any() and not world.rec_open[0].any()
+    full = [("cup", 1, 3), ("plate", 1, 3), ("potato", 5, 1)]
+    assert _solve(plan, placements(plan, full), (4, 3, 0), [skill("HeatObject(potato)")])
+
+
+def test_line_of_sight_is_mirror_symmetric():
+    from boss.envs.household.world import _line_of_sight, view_offsets
+    plan = F.get_floorplan("unseen-1")
+    mirrored = type("Mirrored", (), {"cells": plan.cells[:, ::-1], "height": plan.height,
+                                     "width": plan.width})()
+    offsets = view_offsets(7)
+    seen, seen_mirrored = _line_of_sight(plan, offsets), _line_of_sight(mirrored, offsets)
+    for y in range(plan.height):
+        for x in range(plan.width):
+            north = seen[y, x, 0]
+            assert np.array_equal(north, seen_mirrored[y, plan.width - 1 - x, 0][:, ::-1])

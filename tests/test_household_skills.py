@@ -154,3 +154,12 @@ def test_skill_string_round_trip(text):
 def test_invalid_skills_are_rejected_clearly(kind, args, message):
     with pytest.raises(ValueError, match=message):
         Skill(kind, *args)
+
+
+def test_appliances_only_change_objects_they_apply_to():
+    # a bowl cannot be heated (catalogue), a mug can; bread cannot be cleaned
+    world = scene([("bowl", 1, 3), ("mug", 1, 3)], agent=(2, 3, 3))
+    act(world, "toggle_on microwave")
+    flags = {int(t): int(f) for t, f in zip(world.obj_type[0], world.obj_flags[0], strict=True)
+             if t >= 0}
+    assert flags[C.type_id("mug")] & C.HEATED and not flags[C.type_id("bowl")] & C.HEATED

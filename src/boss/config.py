@@ -37,3 +37,84 @@ class DatasetConfig:
             raise ValueError(f"noise_epsilons must be in (0, 1], got {self.noise_epsilons}")
         if self.num_parallel_envs < 1:
             raise ValueError(f"num_parallel_envs must be positive, got {self.num_parallel_envs}")
+
+
+@dataclass(frozen=True)
+class IQLConfig:
+    """IQL hyper-parameters. Defaults are the paper's (appendix, shared hyper-parameters);
+    TorchRL's own defaults differ (expectile 0.5, temperature 1, smooth-L1), so every one is
+    passed explicitly. The advantage weight exp(β·A) is clipped to [0, 100] by TorchRL itself
+    (the paper's "advantage clipping [0, 100]"); a test pins that behaviour."""
+
+    expectile: float = 0.8
+    """Expectile τ of the value regression."""
+    beta: float = 5.0
+    """Inverse temperature β of the advantage-weighted policy update."""
+    gamma: float = 0.97
+    """Discount factor."""
+    polyak: float = 0.005
+    """Target-network averaging coefficient (per update)."""
+    lr: float = 1e-4
+    """AdamW learning rate."""
+    weight_decay: float = 0.1
+    """AdamW weight decay."""
+    batch_size: int = 64
+    """Transitions per update (half offline, half online once online data exists)."""
+    q_loss: str = "l2"
+    """Regression loss of the Q heads: l2 (IQL's) or smooth_l1 (TorchRL's default)."""
+
+    def validate(self) -> None:
+        if not 0.0 < self.expectile < 1.0:
+            raise ValueError(f"expectile must be in (0, 1), got {self.expectile}")
+        if not 0.0 < self.gamma <= 1.0:
+            raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
+        if not 0.0 < self.polyak <= 1.0:
+            raise ValueError(f"polyak must be in (0, 1], got {self.polyak}")
+        if self.beta < 0 or self.lr <= 0 or self.weight_decay < 0 or self.batch_size < 2:
+            raise ValueError("beta, weight_decay must be >= 0, lr > 0 and batch_size >= 2")
+        if self.q_loss not in ("l2", "smooth_l1"):
+            raise ValueError(f"q_loss must be l2 or smooth_l1, got {self.q_loss!r}")
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Sizes of the policy and critic networks (household)."""
+
+    hidden: int = 256
+    """Width of the MLP layers."""
+    channels: int = 32
+    """Feature maps of the two view convolutions."""
+    language_hidden: int = 128
+    """Width of the projected language embedding that drives FiLM."""
+    history: int = 1
+    """Observations stacked as input (1 = the current one only)."""
+    dropout: float = 0.1
+    """Dropout in the MLP layers (the paper's 0.1)."""
+    view_size: int = 7
+    """Side of the egocentric view; must match the dataset."""
+
+    def validate(self) -> None:
+        if min(self.hidden, self.channels, self.language_hidden, self.history) < 1:
+            raise ValueError("network sizes and history must be positive")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+
+
+@dataclass(frozen=True)
+class PretrainConfig:
+    """The offline pretraining run."""
+
+    num_updates: int = 60_000
+    """Gradient updates in total (a resumed run continues up to this many)."""
+    seed: int = 0
+    """Seed for initialisation and sampling."""
+    checkpoint_every: int = 5_000
+    """Write a checkpoint every this many updates (and at the end)."""
+    log_every: int = 100
+    """TensorBoard scalars every this many updates."""
+    num_threads: int = 2
+    """Torch CPU threads."""
+
+    def validate(self) -> None:
+        if self.num_updates < 1 or self.checkpoint_every < 1 or self.log_every < 1:
+            raise ValueError("num_updates, checkpoint_every and log_every must be positive")

@@ -8,7 +8,8 @@ sub-optimal data to improve on; every trajectory records its ε.
 On disk (``DIR``)::
 
     manifest.json       counts, settings, seeds, versions, timings
-    strings.json        annotation / skill / floorplan tables that ids point into
+    strings.json        annotation / skill / floorplan tables that ids point into, and the
+                        household episodes (task, instruction, skill chain) trajectories came from
     transitions/        memory-mapped TensorDict, one row per step (TorchRL-loadable)
     trajectories/       memory-mapped TensorDict, one row per trajectory
 
@@ -38,7 +39,12 @@ from boss.envs.household.expert import Expert, SkillInfeasible
 from boss.envs.household.language import annotate
 from boss.envs.household.skills import ALFRED_NAMES, Skill, SkillKind
 from boss.envs.household.state import HouseState
-from boss.envs.household.tasks import family_skills, random_start, sample_family_task
+from boss.envs.household.tasks import (
+    family_instruction,
+    family_skills,
+    random_start,
+    sample_family_task,
+)
 from boss.envs.household.world import NUM_ACTIONS, HouseholdWorld
 
 FORMAT_VERSION = 1
@@ -52,6 +58,7 @@ class _Slot:
     expert: Expert | None = None
     skills: list[Skill] = field(default_factory=list)
     epsilon: float = 0.0
+    episode: int = -1  # index of the household episode (task) being played
     traj: int = -1  # current trajectory id, -1 when between trajectories
     step: int = 0
 
@@ -78,7 +85,14 @@ class _Generator:
         self.slots = [_Slot() for _ in range(n)]
         self.tables = _Tables()
         self.traj_meta: list[dict] = []  # by trajectory id, as started
-        self.finished: list[int] = []  # trajectory ids in the order they ended
+        self.episodes: list[dict] = []  # the household episodes (tasks) trajectories come from
+        # Trajectories are kept in the order they *started*, so that long ones are not
+        # under-represented: the dataset is the first N complete ones of the started sequence.
+        self.ended: list[bool] = []
+        self.kept: list[bool] = []
+        self.prefix_end = 0  # every trajectory id below this has ended
+        self.kept_in_prefix = 0
+        self.dropped = 0
         self.blocks: list[dict[str, np.ndarray]] = []
 
     # --- episodes and trajectories ----------------------------------------------------------
@@ -95,6 +109,11 @@ class _Generator:
         slot.skills = family_skills(*task)
         noisy = rng.random() < self.config.noisy_fraction
         slot.epsilon = float(rng.choice(self.config.noise_epsilons)) if noisy else 0.0
+        slot.episode = len(self.episodes)
+        self.episodes.append({
+            "floorplan": plan.id, "family": task[0], "args": list(task[1]),
+            "instruction": family_instruction(*task, template=int(rng.integers(1000))),
+            "skills": [str(s) for s in slot.skills], "epsilon": slot.epsilon})
         self.world.set_skills(env, slot.skills)
         self.start_trajectory(env)
 
@@ -104,7 +123,11 @@ class _Generator:
         state = HouseState.of(self.world, env)
         text = annotate(skill, state, slot.expert, self.rngs[env])
         slot.traj, slot.step = len(self.traj_meta), 0
+        self.ended.append(False)
+        self.kept.append(False)
         self.traj_meta.append({
+            "household_episode": slot.episode,
+            "position": int(self.world.chain_pos[env]),
             "annotation_id": _Tables.intern(self.tables.annotations, text),
             "skill_id": _Tables.intern(self.tables.skills, str(skill)),
             "skill_kind": int(skill.kind),
@@ -114,12 +137,16 @@ class _Generator:
             "length": 0,
         })
 
-    def end_trajectory(self, env: int, success: bool) -> None:
+    def end_trajectory(self, env: int, success: bool, keep: bool = True) -> None:
         slot = self.slots[env]
         meta = self.traj_meta[slot.traj]
         meta["success"], meta["length"] = success, slot.step
-        if slot.step > 0:
-            self.finished.append(slot.traj)
+        keep = keep and slot.step > 0
+        self.dropped += not keep
+        self.ended[slot.traj], self.kept[slot.traj] = True, keep
+        while self.prefix_end < len(self.ended) and self.ended[self.prefix_end]:
+            self.kept_in_prefix += self.kept[self.prefix_end]
+            self.prefix_end += 1
         slot.traj = -1
 
     # --- stepping ---------------------------------------------------------------------------
@@ -136,7 +163,7 @@ class _Generator:
             skill = slot.skills[world.chain_pos[env]]
             try:
                 actions[env] = slot.expert.act(HouseState.of(world, env), skill)
-            except SkillInfeasible:  # noise made the skill impossible: drop the episode
+            except SkillInfeasible:  # noise made the skill impossible: drop the trajectory
                 acting[env] = False
         return actions, acting
 
@@ -162,7 +189,8 @@ class _Generator:
         for env in rows:
             self.slots[env].step += 1
         for env in np.flatnonzero(~acting):
-            self.end_trajectory(int(env), success=False)
+            # its last recorded step has no done flag, so it is not a complete trajectory
+            self.end_trajectory(int(env), success=False, keep=False)
         for env in np.flatnonzero(outcome.skill_completed):
             self.end_trajectory(int(env), success=True)
             if not outcome.chain_completed[env]:
@@ -173,16 +201,19 @@ class _Generator:
     # --- assembling -------------------------------------------------------------------------
 
     def assemble(self, num_trajectories: int):
-        """Keep the first ``num_trajectories`` finished trajectories, renumbered in order."""
-        keep = np.array(self.finished[:num_trajectories], np.int64)
+        """The first ``num_trajectories`` kept trajectories in start order, renumbered."""
+        keep = np.flatnonzero(self.kept[:self.prefix_end])[:num_trajectories]
         new_id = np.full(len(self.traj_meta), -1, np.int64)
         new_id[keep] = np.arange(len(keep))
-        columns = {k: np.concatenate([b[k] for b in self.blocks]) for k in self.blocks[0]}
-        traj = new_id[columns["episode"]]
+        traj = new_id[np.concatenate([b["episode"] for b in self.blocks])]
+        step = np.concatenate([b["step"] for b in self.blocks])
         rows = np.flatnonzero(traj >= 0)
-        rows = rows[np.lexsort((columns["step"][rows], traj[rows]))]
-        columns = {k: v[rows] for k, v in columns.items()}
-        columns["episode"] = traj[rows]
+        rows = rows[np.lexsort((step[rows], traj[rows]))]
+        columns = {"episode": traj[rows]}
+        for key in list(self.blocks[0]):
+            if key != "episode":  # one key at a time, to keep peak memory near 2x one column
+                columns[key] = np.concatenate([b.pop(key) for b in self.blocks])[rows]
+        self.blocks = []
         meta = [self.traj_meta[t] for t in keep]
         return columns, meta
 
@@ -230,6 +261,8 @@ def _trajectories_tensordict(columns: dict[str, np.ndarray], meta: list[dict]) -
         "floorplan_id": col("floorplan_id", np.int16),
         "epsilon": col("epsilon", np.float32),
         "success": col("success", bool),
+        "household_episode": col("household_episode", np.int32),
+        "position": col("position", np.int16),
     }, batch_size=[len(meta)])
 
 
@@ -277,9 +310,9 @@ def generate_dataset(out: Path, config: DatasetConfig, overwrite: bool = False,
     gen = _Generator(config)
     bar = tqdm(total=config.num_trajectories, unit="traj", disable=not progress,
                desc="household dataset")
-    while len(gen.finished) < config.num_trajectories:
+    while gen.kept_in_prefix < config.num_trajectories:
         gen.step()
-        bar.update(min(len(gen.finished), config.num_trajectories) - bar.n)
+        bar.update(min(gen.kept_in_prefix, config.num_trajectories) - bar.n)
     bar.close()
     columns, meta = gen.assemble(config.num_trajectories)
     generation_s = time.perf_counter() - started
@@ -291,8 +324,10 @@ def generate_dataset(out: Path, config: DatasetConfig, overwrite: bool = False,
         transitions = _transitions_tensordict(columns, meta)
         transitions.memmap_(staging / "transitions")
         _trajectories_tensordict(columns, meta).memmap_(staging / "trajectories")
+        used_episodes = sorted({m["household_episode"] for m in meta})
         strings = {
             "annotations": list(gen.tables.annotations),
+            "episodes": {str(i): gen.episodes[i] for i in used_episodes},
             "skills": list(gen.tables.skills),
             "floorplans": [p.id for p in gen.plans],
             "skill_kinds": [ALFRED_NAMES[k] for k in SkillKind],
@@ -304,6 +339,8 @@ def generate_dataset(out: Path, config: DatasetConfig, overwrite: bool = False,
             "format_version": FORMAT_VERSION,
             "config": asdict(config),
             **_summary(meta, len(transitions)),
+            "num_household_episodes": len(used_episodes),
+            "dropped_trajectories": gen.dropped,
             "num_annotations": len(strings["annotations"]),
             "num_actions": NUM_ACTIONS,
             "observation": {k: {"shape": list(transitions[k].shape[1:]),
@@ -329,7 +366,10 @@ def _replace_dir(staging: Path, out: Path) -> None:
         retired = out.parent / f".{out.name}.old-{os.getpid()}"
         out.rename(retired)
         staging.rename(out)
-        shutil.rmtree(retired, ignore_errors=True)
+        if retired.is_dir():
+            shutil.rmtree(retired, ignore_errors=True)
+        else:
+            retired.unlink()
     else:
         staging.rename(out)
 
@@ -345,6 +385,7 @@ class HouseholdDataset:
     annotations: list[str]
     skills: list[str]
     floorplans: list[str]
+    episodes: dict[str, dict]  # household episode id -> task, instruction, skill chain
 
     @classmethod
     def load(cls, path: Path) -> HouseholdDataset:
@@ -371,7 +412,7 @@ class HouseholdDataset:
                 or len(trajectories) != manifest["num_trajectories"]):
             raise ValueError(f"{path}: tensor sizes disagree with manifest.json")
         return cls(path, manifest, transitions, trajectories, strings["annotations"],
-                   strings["skills"], strings["floorplans"])
+                   strings["skills"], strings["floorplans"], strings["episodes"])
 
     def replay_buffer(self, batch_size: int = 64):
         """A TorchRL replay buffer sampling transitions uniformly from the memory-mapped data."""

@@ -38,22 +38,21 @@ def _movable(name, category, noun=None, plural=None, **props) -> ThingType:
     return ThingType(name, noun, plural or noun + "s", movable=True, category=category, **props)
 
 
-_FOOD = dict(heatable=True, coolable=True, cleanable=True)
-_DISH = dict(heatable=True, coolable=True, cleanable=True)
+_HCC = dict(heatable=True, coolable=True, cleanable=True)  # heat, cool and clean all apply
 
 MOVABLES: tuple[ThingType, ...] = (
-    _movable("apple", "food", sliceable=True, **_FOOD),
-    _movable("tomato", "food", plural="tomatoes", sliceable=True, **_FOOD),
+    _movable("apple", "food", sliceable=True, **_HCC),
+    _movable("tomato", "food", plural="tomatoes", sliceable=True, **_HCC),
     _movable("lettuce", "food", plural="heads of lettuce", sliceable=True, coolable=True,
              cleanable=True),
     _movable("bread", "food", noun="loaf of bread", plural="loaves of bread", sliceable=True,
              heatable=True, coolable=True),
-    _movable("potato", "food", plural="potatoes", sliceable=True, **_FOOD),
-    _movable("egg", "food", **_FOOD),
-    _movable("mug", "dish", **_DISH),
-    _movable("cup", "dish", **_DISH),
+    _movable("potato", "food", plural="potatoes", sliceable=True, **_HCC),
+    _movable("egg", "food", **_HCC),
+    _movable("mug", "dish", **_HCC),
+    _movable("cup", "dish", **_HCC),
     _movable("bowl", "dish", coolable=True, cleanable=True),
-    _movable("plate", "dish", **_DISH),
+    _movable("plate", "dish", **_HCC),
     _movable("pan", "cookware", coolable=True, cleanable=True),
     _movable("pot", "cookware", coolable=True, cleanable=True),
     _movable("knife", "utensil", plural="knives", is_knife=True, cleanable=True),

@@ -153,6 +153,8 @@ class HouseholdEnv(gym.Env):
 
     def expert_action(self) -> int:
         """What the scripted expert would do now (for tests and demonstrations only)."""
+        if self.skills_completed >= len(self._chain):
+            raise RuntimeError("the chain is complete; append a skill or reset")
         return self._expert.act(self._state(), self._chain[self.skills_completed])
 
     # --- helpers ----------------------------------------------------------------------------
@@ -193,16 +195,28 @@ class HouseholdVectorEnv(gym.vector.VectorEnv):
     """Many households stepped together by one vectorised world (``gymnasium.make_vec``).
 
     Each sub-env practises random primitive skills in its floorplan (``floorplans`` are cycled
-    over the sub-envs). Finished sub-envs reset on the next step (gymnasium's NEXT_STEP
-    autoreset): that step's action for them is ignored and they return a first observation.
+    over the sub-envs; ``floorplan`` names a single one, as for :class:`HouseholdEnv`; the
+    default is all training floorplans). Finished sub-envs reset on the next step (gymnasium's
+    NEXT_STEP autoreset): that step's action for them is ignored and they return a first
+    observation. Sub-envs practise one primitive each, so a chain always ends the episode.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
     def __init__(self, num_envs: int = 8, floorplans: Sequence[str] | str | None = None,
                  view_size: int = 7, max_steps_per_skill: int = 40,
-                 randomize_objects: bool | None = None):
-        if floorplans is None:
+                 randomize_objects: bool | None = None, floorplan: str | None = None,
+                 terminate_on_chain_end: bool = True, render_mode: str | None = None):
+        if not terminate_on_chain_end:
+            raise ValueError("HouseholdVectorEnv always ends an episode with its skill; use "
+                             "HouseholdEnv (or the world directly) to grow chains")
+        if render_mode is not None:
+            raise ValueError("HouseholdVectorEnv does not render; render a HouseholdEnv")
+        if floorplan is not None and floorplans is not None:
+            raise ValueError("pass floorplan or floorplans, not both")
+        if floorplan is not None:
+            floorplans = [floorplan]
+        elif floorplans is None:
             floorplans = F.floorplan_ids("train")
         elif isinstance(floorplans, str):
             floorplans = [floorplans]

@@ -29,6 +29,10 @@ _NOT_FOR_STASHING = {C.MICROWAVE, C.FRIDGE, C.SINK, C.type_id("garbage_can"),
                      C.type_id("stove_burner")}
 
 
+_APPLIANCE = {SkillKind.HEAT: (C.MICROWAVE, C.HEATED), SkillKind.COOL: (C.FRIDGE, C.COOLED),
+              SkillKind.CLEAN: (C.SINK, C.CLEANED)}
+
+
 class SkillInfeasible(RuntimeError):
     """The skill cannot be achieved from this state (e.g. no object of the type exists)."""
 
@@ -107,6 +111,11 @@ class Expert:
 
     # --- object handling --------------------------------------------------------------------
 
+    def destinations(self, s: HouseState, rec_type: int, obj_type: int) -> list[int]:
+        """Receptacles of ``rec_type`` that can take an object of ``obj_type`` right now."""
+        return [r for r, t in enumerate(self.rec_type)
+                if t == rec_type and s.has_room(r) and C.ACCEPTS[t, obj_type]]
+
     def _stash(self, s: HouseState) -> int:
         """Put the held object down somewhere harmless to free the hands."""
         held_type = s.held_type
@@ -120,31 +129,45 @@ class Expert:
             raise SkillInfeasible("nowhere to put down the held object")
         return self._access_then(s, rec, action_id("put", C.TYPES[self.rec_type[rec]].name))
 
-    def _acquire(self, s: HouseState, type_ids, avoid_flag: int = 0,
-                 not_from: int = -1) -> int | None:
-        """Next action towards holding an object of one of ``type_ids`` (None: holding one)."""
-        if s.held_type in type_ids:
+    def choose_object(self, s: HouseState, skill: Skill) -> int | None:
+        """The object instance the expert works on for ``skill`` (None: toggles, or none left).
+
+        Acting and language both use this, so an annotation names the object the
+        demonstration really handles.
+        """
+        obj = C.type_id(skill.object)
+        if skill.kind == SkillKind.TOGGLE:
             return None
+        if skill.kind == SkillKind.SLICE:
+            candidates = s.instances(obj)
+        else:
+            if s.held_type == obj and skill.kind != SkillKind.PICKUP:
+                return s.held
+            if skill.kind in _APPLIANCE:
+                appliance, flag = _APPLIANCE[skill.kind]
+                inside = [o for r, t in enumerate(self.rec_type) if t == appliance
+                          for o in s.contents[r] if s.obj_type[o] == obj]
+                if inside:
+                    return min(inside, key=lambda o: (self.distance(s, s.obj_rec[o]), o))
+                fresh = [o for o in s.instances(obj) if not s.has_flag(o, flag)]
+                candidates = fresh or s.instances(obj)
+            else:
+                not_from = C.type_id(skill.not_from) if skill.not_from else -1
+                candidates = [o for o in s.instances(obj)
+                              if self.rec_type[s.obj_rec[o]] != not_from]
+        reachable = [o for o in candidates if self.distance(s, s.obj_rec[o]) < UNREACHABLE]
+        return min(reachable, key=lambda o: (self.distance(s, s.obj_rec[o]), o)) if reachable \
+            else None
+
+    def _pick_up(self, s: HouseState, skill: Skill) -> int:
+        """Next action towards holding the object :meth:`choose_object` names."""
         if s.held is not None:
             return self._stash(s)
-        candidates = [o for t in type_ids for o in s.instances(t)
-                      if self.rec_type[s.obj_rec[o]] != not_from]
-        if not candidates:
-            names = "/".join(C.TYPES[t].name for t in type_ids)
-            raise SkillInfeasible(f"there is no {names} to pick up")
-        fresh = [o for o in candidates if not s.has_flag(o, avoid_flag)] if avoid_flag else []
-        pool = fresh or candidates
-        obj = min(pool, key=lambda o: (self.distance(s, s.obj_rec[o]), o))
-        return self._access_then(s, s.obj_rec[obj],
-                                 action_id("pickup", C.TYPES[s.obj_type[obj]].name))
-
-    def _deliver(self, s: HouseState, rec_type: int) -> int:
-        recs = [r for r, t in enumerate(self.rec_type)
-                if t == rec_type and s.has_room(r) and C.ACCEPTS[t, s.held_type]]
-        rec = self.nearest(s, recs)
-        if rec is None:
-            raise SkillInfeasible(f"no {C.TYPES[rec_type].name} with room")
-        return self._access_then(s, rec, action_id("put", C.TYPES[rec_type].name))
+        obj = self.choose_object(s, skill)
+        if obj is None:
+            raise SkillInfeasible(f"there is no {skill.object} to pick up")
+        return self._access_then(s, s.obj_rec[obj], action_id("pickup",
+                                                                C.TYPES[s.obj_type[obj]].name))
 
     # --- skills -----------------------------------------------------------------------------
 
@@ -153,71 +176,94 @@ class Expert:
         obj = C.type_id(skill.object)
         kind = skill.kind
         if kind == SkillKind.PICKUP:
-            if s.held_type == obj:
-                return self._stash(s)  # the skill asks for picking one up, so put this down
-            not_from = C.type_id(skill.not_from) if skill.not_from else -1
-            return self._acquire(s, [obj], not_from=not_from)
+            return self._pick_up(s, skill)  # holding one already: put it down and pick again
         if kind == SkillKind.PUT:
             if s.held_type != obj:
-                return self._acquire(s, [obj])
-            return self._deliver(s, C.type_id(skill.receptacle))
-        if kind == SkillKind.HEAT:
-            return self._process(s, obj, C.MICROWAVE, C.HEATED, self._heat_inside)
-        if kind == SkillKind.COOL:
-            return self._process(s, obj, C.FRIDGE, C.COOLED, self._cool_inside)
-        if kind == SkillKind.CLEAN:
-            return self._process(s, obj, C.SINK, C.CLEANED, self._clean_inside)
+                return self._pick_up(s, skill)
+            rtype = C.type_id(skill.receptacle)
+            rec = self.nearest(s, self.destinations(s, rtype, obj))
+            if rec is None:
+                raise SkillInfeasible(f"no {skill.receptacle} with room")
+            return self._access_then(s, rec, action_id("put", skill.receptacle))
+        if kind in _APPLIANCE:
+            return self._process(s, skill)
         if kind == SkillKind.TOGGLE:
-            recs = [r for r, t in enumerate(self.rec_type) if C.TOGGLE_AS[t] == obj]
-            rec = self.nearest(s, recs)
+            rec = self.target_receptacle(s, skill)
             if rec is None:
                 raise SkillInfeasible(f"there is no {skill.object} here")
-            verb = "toggle_off" if s.rec_on[rec] else "toggle_on"
-            return self._go_and(s, rec, action_id(verb, skill.object))
+            name = C.TYPES[self.rec_type[rec]].name
+            if s.rec_on[rec]:  # switch it off first, so that switching on completes the skill
+                return self._go_and(s, rec, action_id("toggle_off", skill.object))
+            if C.IS_OPENABLE[self.rec_type[rec]] and s.rec_open[rec]:
+                return self._go_and(s, rec, action_id("close", name))
+            return self._go_and(s, rec, action_id("toggle_on", skill.object))
         if kind == SkillKind.SLICE:
             knives = [t for t in range(C.NUM_TYPES) if C.IS_KNIFE[t]]
             if s.held_type not in knives:
-                return self._acquire(s, knives)
-            targets = s.instances(obj)
-            if not targets:
+                if s.held is not None:
+                    return self._stash(s)
+                knife = self.nearest(s, {s.obj_rec[o] for t in knives for o in s.instances(t)})
+                if knife is None:
+                    raise SkillInfeasible("there is no knife to slice with")
+                name = next(C.TYPES[s.obj_type[o]].name for o in s.contents[knife]
+                            if C.IS_KNIFE[s.obj_type[o]])
+                return self._access_then(s, knife, action_id("pickup", name))
+            target = self.choose_object(s, skill)
+            if target is None:
                 raise SkillInfeasible(f"there is no {skill.object} to slice")
-            rec = self.nearest(s, {s.obj_rec[o] for o in targets})
-            if rec is None:
-                raise SkillInfeasible(f"the {skill.object} is unreachable")
-            return self._access_then(s, rec, action_id("slice", skill.object))
+            return self._access_then(s, s.obj_rec[target], action_id("slice", skill.object))
         raise ValueError(f"unknown skill kind {kind}")  # pragma: no cover
 
-    def _process(self, s: HouseState, obj: int, appliance: int, flag: int, inside_step) -> int:
+    def _process(self, s: HouseState, skill: Skill) -> int:
         """Heat / cool / clean: get the object into the appliance, run it, and hold it again."""
+        appliance, flag = _APPLIANCE[skill.kind]
+        obj = C.type_id(skill.object)
         appliances = [r for r, t in enumerate(self.rec_type) if t == appliance]
         if not appliances:
             raise SkillInfeasible(f"there is no {C.TYPES[appliance].name} here")
-        if s.held_type == obj:
-            if s.has_flag(s.held, flag):
+        target = self.choose_object(s, skill)
+        if target is None:
+            raise SkillInfeasible(f"there is no {skill.object} here")
+        if target == s.held:
+            if s.has_flag(target, flag):
                 return self._finish(s, appliances, appliance)
-            rec = self.nearest(s, [r for r in appliances if s.has_room(r)])
+            rec = self.nearest(s, self.destinations(s, appliance, obj))
             if rec is None:
-                raise SkillInfeasible(f"no {C.TYPES[appliance].name} with room")
+                return self._make_room(s, appliances, obj)
             return self._access_then(s, rec, action_id("put", C.TYPES[appliance].name))
-        inside = [(o, r) for r in appliances for o in s.contents[r] if s.obj_type[o] == obj]
-        if inside:
-            o, rec = min(inside, key=lambda p: (self.distance(s, p[1]), p))
-            return inside_step(s, o, rec)
-        return self._acquire(s, [obj], avoid_flag=flag)
+        rec = s.obj_rec[target]
+        if self.rec_type[rec] == appliance:
+            return {C.MICROWAVE: self._heat_inside, C.FRIDGE: self._cool_inside,
+                    C.SINK: self._clean_inside}[appliance](s, target, rec)
+        if not self.destinations(s, appliance, obj):
+            return self._make_room(s, appliances, obj)
+        return self._pick_up(s, skill)
+
+    def _make_room(self, s: HouseState, appliances, obj: int) -> int:
+        """Every appliance is full: put down what is held, then take something else out."""
+        if s.held is not None:
+            return self._stash(s)
+        blockers = [(r, o) for r in appliances for o in s.contents[r] if s.obj_type[o] != obj]
+        if not blockers:
+            raise SkillInfeasible("the appliance is full of the object itself")
+        rec, o = min(blockers, key=lambda p: (self.distance(s, p[0]), p))
+        return self._access_then(s, rec, action_id("pickup", C.TYPES[s.obj_type[o]].name))
 
     def _finish(self, s: HouseState, appliances, appliance) -> int:
-        """Holding a processed object: close / switch off whatever the detector checks."""
+        """Holding a processed object: close / switch off whatever the detector checks. If all
+        is closed already, the condition held before the skill began and went unrewarded, so
+        undo it once (open a door, run the water) to complete it afresh."""
+        name = C.TYPES[appliance].name
         if appliance == C.SINK:
             running = [r for r in appliances if s.rec_on[r]]
             if running:
                 return self._go_and(s, self.nearest(s, running), action_id("toggle_off",
                                                                            "faucet"))
-        else:
-            name = C.TYPES[appliance].name
-            opened = [r for r in appliances if s.rec_open[r]]
-            if opened:
-                return self._go_and(s, self.nearest(s, opened), action_id("close", name))
-        raise SkillInfeasible("nothing left to do; the skill should already be complete")
+            return self._go_and(s, self.nearest(s, appliances), action_id("toggle_on", "faucet"))
+        opened = [r for r in appliances if s.rec_open[r]]
+        if opened:
+            return self._go_and(s, self.nearest(s, opened), action_id("close", name))
+        return self._access_then(s, self.nearest(s, appliances), action_id("close", name))
 
     def _take_out(self, s: HouseState, obj: int, rec: int) -> int:
         if s.held is not None:
@@ -234,9 +280,8 @@ class Expert:
         return self._take_out(s, obj, rec)
 
     def _cool_inside(self, s: HouseState, obj: int, rec: int) -> int:
-        if not s.has_flag(obj, C.COOLED):
-            verb = "close" if s.rec_open[rec] else "open"  # closing the door cools the contents
-            return self._go_and(s, rec, action_id(verb, "fridge"))
+        if not s.has_flag(obj, C.COOLED):  # only an open fridge holds warm things
+            return self._go_and(s, rec, action_id("close", "fridge"))  # closing cools
         return self._take_out(s, obj, rec)
 
     def _clean_inside(self, s: HouseState, obj: int, rec: int) -> int:
@@ -248,26 +293,15 @@ class Expert:
         return self._take_out(s, obj, rec)
 
     def target_object(self, s: HouseState, skill: Skill) -> int | None:
-        """The object instance the expert would work on (for referring expressions)."""
-        obj = C.type_id(skill.object)
-        if skill.kind == SkillKind.TOGGLE:
-            return None
-        if s.held_type == obj and skill.kind != SkillKind.PICKUP:
-            return s.held
-        not_from = C.type_id(skill.not_from) if skill.not_from else -1
-        candidates = [o for o in s.instances(obj) if self.rec_type[s.obj_rec[o]] != not_from]
-        if not candidates:
-            return None
-        return min(candidates, key=lambda o: (self.distance(s, s.obj_rec[o]), o))
+        """The object instance an annotation of ``skill`` should refer to."""
+        return self.choose_object(s, skill)
 
     def target_receptacle(self, s: HouseState, skill: Skill) -> int | None:
         """The receptacle instance a Put or Toggle skill would use."""
+        obj = C.type_id(skill.object)
         if skill.kind == SkillKind.PUT:
-            rtype = C.type_id(skill.receptacle)
-            return self.nearest(s, [r for r, t in enumerate(self.rec_type)
-                                    if t == rtype and s.has_room(r)])
+            return self.nearest(s, self.destinations(s, C.type_id(skill.receptacle), obj))
         if skill.kind == SkillKind.TOGGLE:
-            obj = C.type_id(skill.object)
             return self.nearest(s, [r for r, t in enumerate(self.rec_type)
                                     if C.TOGGLE_AS[t] == obj])
         return None

@@ -290,17 +290,26 @@ def _reachable(walkable: np.ndarray) -> np.ndarray:
     return labels == int(np.argmax(sizes))
 
 
-def validate_floorplan(plan: Floorplan) -> None:
-    """Raise ValueError unless every room is reachable and every piece of furniture usable."""
-    walkable = plan.walkable
-    _check_border(plan.id, plan.cells)
+def _layout_problem(cells: np.ndarray) -> str | None:
+    """Why this grid is not usable (cut-off floor, unreachable furniture), or None."""
+    walkable = (cells == FLOOR) | (cells == DOOR)
     seen = _reachable(walkable)
     if (walkable & ~seen).any():
         y, x = np.argwhere(walkable & ~seen)[0]
-        raise ValueError(f"{plan.id}: floor cell ({x}, {y}) is cut off from the rest of the floor")
-    for r in plan.receptacles:
-        if not any(seen[r.y + dy, r.x + dx] for dx, dy in DIR_VECTORS):
-            raise ValueError(f"{plan.id}: {r.type.name} at ({r.x}, {r.y}) has no floor next to it")
+        return f"floor cell ({x}, {y}) is cut off from the rest of the floor"
+    for y, x in np.argwhere(cells >= FURNITURE_BASE):
+        if not any(seen[y + dy, x + dx] for dx, dy in DIR_VECTORS):
+            name = C.TYPES[int(cells[y, x]) - FURNITURE_BASE].name
+            return f"{name} at ({x}, {y}) has no floor next to it"
+    return None
+
+
+def validate_floorplan(plan: Floorplan) -> None:
+    """Raise ValueError unless every room is reachable and every piece of furniture usable."""
+    _check_border(plan.id, plan.cells)
+    problem = _layout_problem(plan.cells)
+    if problem:
+        raise ValueError(f"{plan.id}: {problem}")
     if len(plan.receptacles) > MAX_RECEPTACLES:
         raise ValueError(f"{plan.id}: {len(plan.receptacles)} receptacles, at most "
                          f"{MAX_RECEPTACLES}")
@@ -444,14 +453,7 @@ def _place_furniture(cells, room_of, room, type_id, rng) -> bool:
 
 
 def _still_usable(cells) -> bool:
-    walkable = (cells == FLOOR) | (cells == DOOR)
-    seen = _reachable(walkable)
-    if (walkable & ~seen).any():
-        return False
-    for y, x in np.argwhere(cells >= FURNITURE_BASE):
-        if not any(seen[y + dy, x + dx] for dx, dy in DIR_VECTORS):
-            return False
-    return True
+    return _layout_problem(cells) is None
 
 
 # ----------------------------------------------------------------------------------------------

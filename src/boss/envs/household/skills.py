@@ -27,9 +27,6 @@ from enum import IntEnum
 import numpy as np
 
 from boss.envs.household import catalog as C
-from boss.envs.household.floorplan import MAX_OBJECTS
-
-NO_OBJ = MAX_OBJECTS
 
 
 class SkillKind(IntEnum):

@@ -84,15 +84,22 @@ def _line_of_sight(plan: F.Floorplan, offsets: np.ndarray) -> np.ndarray:
     ys, xs = np.mgrid[0:H, 0:W]
     samples = np.linspace(0.0, 1.0, 2 * k + 1)[1:-1]  # interior points of each ray
     visible = np.ones((H, W, 4, k, k), bool)
+    eps = 1e-9
     for d in range(4):
         off = offsets[d]  # [k, k, 2]
+        tx = xs[..., None, None] + off[..., 0] + k
+        ty = ys[..., None, None] + off[..., 1] + k
         for s in samples:
-            px = np.rint(xs[..., None, None] + s * off[..., 0]).astype(int) + k
-            py = np.rint(ys[..., None, None] + s * off[..., 1]).astype(int) + k
-            tx = xs[..., None, None] + off[..., 0] + k
-            ty = ys[..., None, None] + off[..., 1] + k
-            interior = (px != tx) | (py != ty)
-            visible[:, :, d] &= ~(wall[py, px] & interior)
+            fx = xs[..., None, None] + s * off[..., 0] + k
+            fy = ys[..., None, None] + s * off[..., 1] + k
+            # a point on a cell boundary touches two cells: it is blocked if either is a wall,
+            # so what the agent sees does not depend on which way rounding goes
+            xs_lo, xs_hi = np.floor(fx + 0.5 - eps).astype(int), np.ceil(fx - 0.5 + eps).astype(int)
+            ys_lo, ys_hi = np.floor(fy + 0.5 - eps).astype(int), np.ceil(fy - 0.5 + eps).astype(int)
+            for px in (xs_lo, xs_hi):
+                for py in (ys_lo, ys_hi):
+                    interior = (px != tx) | (py != ty)
+                    visible[:, :, d] &= ~(wall[py, px] & interior)
     return visible
 
 
@@ -189,6 +196,8 @@ class HouseholdWorld:
         x, y, d = agent
         if not (0 <= y < plan.height and 0 <= x < plan.width and plan.walkable[y, x]):
             raise ValueError(f"{plan.id}: agent start ({x}, {y}) is not a walkable cell")
+        if d not in (0, 1, 2, 3):
+            raise ValueError(f"facing must be 0-3 (N, E, S, W), got {d}")
         if len(arrangement) > F.MAX_OBJECTS:
             raise ValueError(f"at most {F.MAX_OBJECTS} objects, got {len(arrangement)}")
         self.plans[env] = plan
@@ -294,7 +303,8 @@ class HouseholdWorld:
         self.chain_pos += completed
         self.steps_since_progress = np.where(completed, 0, self.steps_since_progress + acting)
         chain_done = acting & (self.chain_len > 0) & (self.chain_pos >= self.chain_len)
-        timed_out = acting & ~chain_done & (self.steps_since_progress >= self.max_steps_per_skill)
+        timed_out = (acting & ~chain_done & (self.chain_len > 0)
+                     & (self.steps_since_progress >= self.max_steps_per_skill))
         self._refresh_derived()
         return StepOutcome(completed.astype(np.float32), completed, chain_done, timed_out,
                            feasible)
@@ -327,13 +337,14 @@ class HouseholdWorld:
 
     def _close(self, envs, recs, target):
         self.rec_open[envs, recs] = False
-        self._mark_contents(envs, recs, self.rec_type[envs, recs] == C.FRIDGE, C.COOLED)
+        self._mark_contents(envs, recs, self.rec_type[envs, recs] == C.FRIDGE, C.COOLED,
+                            C.IS_COOLABLE)
 
     def _toggle_on(self, envs, recs, target):
         self.rec_on[envs, recs] = True
         rtype = self.rec_type[envs, recs]
-        self._mark_contents(envs, recs, rtype == C.MICROWAVE, C.HEATED)
-        self._mark_contents(envs, recs, rtype == C.SINK, C.CLEANED)
+        self._mark_contents(envs, recs, rtype == C.MICROWAVE, C.HEATED, C.IS_HEATABLE)
+        self._mark_contents(envs, recs, rtype == C.SINK, C.CLEANED, C.IS_CLEANABLE)
 
     def _toggle_off(self, envs, recs, target):
         self.rec_on[envs, recs] = False
@@ -347,13 +358,15 @@ class HouseholdWorld:
     _EFFECTS = {PICKUP: _pickup, PUT: _put, OPEN: _open, CLOSE: _close, TOGGLE_ON: _toggle_on,
                 TOGGLE_OFF: _toggle_off, SLICE: _slice}
 
-    def _mark_contents(self, envs, recs, which, flag):
+    def _mark_contents(self, envs, recs, which, flag, applies_to):
+        """Set ``flag`` on the contents of the chosen receptacles whose type it applies to."""
         if not which.any():
             return
         envs, recs = envs[which], recs[which]
         contents = self.rec_contents[envs, recs]
-        self.obj_flags[envs[:, None], contents] |= flag
-        self.obj_flags[:, NO_OBJ] = 0
+        rows = envs[:, None]
+        applies = applies_to[self.obj_type[rows, contents]]  # False for empty slots
+        self.obj_flags[rows, contents] |= (flag * applies).astype(np.uint8)
 
     # ------------------------------------------------------------------------------------------
     # derived state: receptacle features, action mask, observation

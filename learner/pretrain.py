@@ -1,0 +1,138 @@
+"""Offline pretraining of the primitive-skill policy with IQL (``boss pretrain``).
+
+Reads a household dataset, trains :class:`~learner.iql.IQLLearner` on it for a number of
+updates, and writes into the run directory: ``config.json`` (the resolved configuration),
+``checkpoints/latest.pt`` (atomic, every ``checkpoint_every`` updates and at the end) and
+``tensorboard/`` (losses, V, Q, advantage statistics, learning rate, updates/s).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from boss.config import IQLConfig, NetworkConfig, PretrainConfig
+from boss.data.household_dataset import HouseholdDataset
+from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
+from learner.checkpoint import (
+    CheckpointError,
+    check_compatible,
+    load_checkpoint,
+    restore_rng_state,
+    save_checkpoint,
+)
+from learner.iql import IQLLearner
+from learner.replay import MixedReplay
+
+CHECKPOINT = Path("checkpoints") / "latest.pt"
+# settings a resumed run must share with its checkpoint (they shape the networks or the data)
+RESUME_MUST_MATCH = ("view_size", "history", "hidden", "channels", "language_hidden")
+
+
+def run_config(dataset: HouseholdDataset, network: NetworkConfig, iql: IQLConfig,
+               pretrain: PretrainConfig) -> dict:
+    return {"network": asdict(network), "iql": asdict(iql), "pretrain": asdict(pretrain),
+            "dataset": {"path": str(dataset.path),
+                        "num_trajectories": dataset.manifest["num_trajectories"],
+                        "seed": dataset.manifest["config"]["seed"]}}
+
+
+def load_learner(checkpoint: Path) -> tuple[IQLLearner, dict]:
+    """The learner saved in ``checkpoint`` (with its configuration), ready to act."""
+    payload = load_checkpoint(checkpoint)
+    try:
+        network = NetworkConfig(**payload["config"]["network"])
+        iql = IQLConfig(**payload["config"]["iql"])
+        learner = IQLLearner.household(network, iql)
+        learner.load_state_dict(payload["learner"])
+    except (KeyError, TypeError, RuntimeError) as err:
+        first = str(err).strip().splitlines()[0]
+        raise CheckpointError(f"checkpoint {checkpoint} does not fit this boss ({first})"
+                              ) from None
+    return learner, payload["config"]
+
+
+def pretrain(dataset_dir: Path, out: Path, network: NetworkConfig, iql: IQLConfig,
+             config: PretrainConfig, resume: bool = False, progress: bool = True) -> dict:
+    """Train (or resume training) and return a summary of the run."""
+    network.validate()
+    iql.validate()
+    config.validate()
+    out = Path(out)
+    checkpoint_path = out / CHECKPOINT
+    if checkpoint_path.exists() and not resume:
+        raise FileExistsError(f"{out} already holds a checkpoint; pass --resume to continue it "
+                              "or choose another --out")
+    if resume and not checkpoint_path.exists():
+        raise FileNotFoundError(f"nothing to resume: {checkpoint_path} does not exist")
+    dataset = HouseholdDataset.load(dataset_dir)
+    view_size = dataset.manifest["observation"]["view"]["shape"][0]
+    if view_size != network.view_size:
+        raise ValueError(f"the dataset's views are {view_size}x{view_size} but view_size is "
+                         f"{network.view_size}")
+
+    torch.set_num_threads(config.num_threads)
+    resolved = run_config(dataset, network, iql, config)
+    learner = IQLLearner.household(network, iql)
+    if resume:
+        payload = load_checkpoint(checkpoint_path)
+        check_compatible(payload["config"]["network"], resolved["network"], RESUME_MUST_MATCH,
+                         checkpoint_path)
+        learner.load_state_dict(payload["learner"])
+        restore_rng_state(payload["rng"])
+    else:
+        torch.manual_seed(config.seed)
+        np.random.seed(config.seed)
+    if learner.step >= config.num_updates:
+        raise ValueError(f"the checkpoint is already at update {learner.step}; raise "
+                         f"--num-updates above it to train further")
+
+    table = LanguageTable(LanguageEmbedder(default_cache_dir()))
+    replay = MixedReplay(dataset, table, iql.batch_size, network.history)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(resolved, indent=2))
+
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(str(out / "tensorboard"), purge_step=learner.step)
+    bar = tqdm(total=config.num_updates, initial=learner.step, unit="upd", disable=not progress,
+               desc="pretrain", dynamic_ncols=True)
+    started, first_step = time.perf_counter(), learner.step
+    window_start, window_step = started, learner.step
+    metrics: dict[str, float] = {}
+    try:
+        while learner.step < config.num_updates:
+            batch = replay.sample()
+            metrics = learner.update(batch)
+            bar.update(1)
+            if learner.step % config.log_every == 0:
+                now = time.perf_counter()
+                rate = (learner.step - window_step) / (now - window_start)
+                window_start, window_step = now, learner.step
+                stats = learner.critic_stats(batch)
+                for name, value in {**metrics, **stats}.items():
+                    writer.add_scalar(f"train/{name}", value, learner.step)
+                writer.add_scalar("train/lr", learner.optimizer.param_groups[0]["lr"],
+                                  learner.step)
+                writer.add_scalar("perf/updates_per_s", rate, learner.step)
+                bar.set_postfix(q=f"{metrics['loss_qvalue']:.3f}",
+                                v=f"{metrics['loss_value']:.4f}",
+                                pi=f"{metrics['loss_actor']:.3f}", upd_s=f"{rate:.0f}")
+            if (learner.step % config.checkpoint_every == 0
+                    or learner.step == config.num_updates):
+                save_checkpoint(checkpoint_path, learner.state_dict(), resolved)
+    finally:
+        bar.close()
+        writer.close()
+    seconds = time.perf_counter() - started
+    return {"run_dir": str(out), "checkpoint": str(checkpoint_path), "updates": learner.step,
+            "updates_this_run": learner.step - first_step, "seconds": round(seconds, 1),
+            "updates_per_s": round((learner.step - first_step) / seconds, 1),
+            "final_losses": {k: round(v, 5) for k, v in metrics.items()},
+            "parameters": learner.num_parameters()}

@@ -1,0 +1,89 @@
+"""Replay for the learner: the offline dataset plus online experience, mixed 50/50 per batch.
+
+Both sides are TorchRL replay buffers: the offline one is a :class:`TensorStorage` over the
+dataset's memory-mapped transitions (nothing is copied into RAM), the online one a
+:class:`LazyTensorStorage` that bootstrapping fills. Batches carry ``language`` (the frozen
+sentence embedding of the row's annotation, looked up in a shared :class:`LanguageTable`) and
+observations with a leading history axis (``view: [B, K, k, k, C]``).
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorStorage
+from torchrl.data.replay_buffers import RandomSampler
+
+from boss.data.household_dataset import HouseholdDataset
+from boss.models.language import LanguageTable
+
+OBS_KEYS = ("view", "held", "direction")
+TRANSITION_KEYS = (*OBS_KEYS, "action", "action_mask", "language_id")
+NEXT_KEYS = (*OBS_KEYS, "reward", "done", "terminated")
+
+
+def _history_index(index: torch.Tensor, step: torch.Tensor, history: int) -> torch.Tensor:
+    """Rows of the last ``history`` observations up to ``index`` (repeating the trajectory's
+    first row when it is shorter): [B] -> [B, history], oldest first."""
+    back = torch.arange(history - 1, -1, -1)
+    return index[:, None] - torch.minimum(back[None, :], step[:, None])
+
+
+class MixedReplay:
+    """Samples batches half from the offline dataset and half from online data."""
+
+    def __init__(self, dataset: HouseholdDataset, language: LanguageTable, batch_size: int,
+                 history: int = 1, online_capacity: int = 200_000):
+        self.dataset = dataset
+        self.language = language
+        self.batch_size = batch_size
+        self.history = history
+        # dataset annotation id -> row of the language table
+        self.offline_language = torch.tensor(language.add(dataset.annotations))
+        self.offline = ReplayBuffer(storage=TensorStorage(dataset.transitions),
+                                    sampler=RandomSampler(), batch_size=batch_size)
+        self.online = ReplayBuffer(storage=LazyTensorStorage(online_capacity),
+                                   sampler=RandomSampler())
+
+    def extend_online(self, transitions: TensorDict) -> None:
+        """Add online transitions: TRANSITION_KEYS and ("next", NEXT_KEYS), observations with
+        their history axis already stacked by the actor that collected them."""
+        self.online.extend(transitions.select(*TRANSITION_KEYS, *(("next", k) for k in NEXT_KEYS)))
+
+    def sample(self) -> TensorDict:
+        online_n = self.batch_size // 2 if len(self.online) else 0
+        parts = [self._offline_batch(self.batch_size - online_n)]
+        if online_n:
+            parts.append(self.online.sample(online_n))
+        batch = torch.cat(parts) if len(parts) > 1 else parts[0]
+        return self._with_language(batch)
+
+    def _offline_batch(self, n: int) -> TensorDict:
+        rows, info = self.offline.sample(n, return_info=True)
+        index = torch.as_tensor(info["index"])
+        out = TensorDict({
+            "action": rows["action"],
+            "action_mask": rows["action_mask"],
+            "language_id": self.offline_language[rows["annotation_id"].long()],
+            "next": {"reward": rows["next", "reward"], "done": rows["next", "done"],
+                     "terminated": rows["next", "terminated"]},
+        }, batch_size=[n])
+        if self.history == 1:
+            for key in OBS_KEYS:
+                out[key] = rows[key].unsqueeze(1)
+                out["next", key] = rows["next", key].unsqueeze(1)
+            return out
+        frames = _history_index(index, rows["step"].long(), self.history)  # [n, K]
+        stacked = self.offline.storage[frames.reshape(-1)]
+        for key in OBS_KEYS:
+            past = stacked[key].reshape(n, self.history, *stacked[key].shape[1:])
+            out[key] = past
+            # the next observation's history: drop the oldest frame, append s'
+            out["next", key] = torch.cat([past[:, 1:], rows["next", key].unsqueeze(1)], dim=1)
+        return out
+
+    def _with_language(self, batch: TensorDict) -> TensorDict:
+        language = self.language.vectors[batch["language_id"].long()]
+        batch["language"] = language
+        batch["next", "language"] = language
+        return batch

@@ -1,0 +1,1 @@
+"""Networks and language embeddings shared by the learner, the actors and evaluation."""

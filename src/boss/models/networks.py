@@ -1,0 +1,135 @@
+"""Language-conditioned networks for the policy π(a|s,z) and the critics Q(s,a,z), V(s,z).
+
+Observations of the household are symbolic: every view cell holds categorical channels (what is
+there, its state, its contents). Each channel is embedded, the cell embeddings pass through two
+3×3 convolutions whose feature maps the language modulates with FiLM (so z decides what the
+network looks for), then an MLP mixes in the held object, the facing and z itself.
+
+History is a short frame stack: the last ``history`` observations are stacked along the channel
+axis (see the learner issue's note for why a frame stack rather than a recurrent net).
+
+Critics follow the paper: one shared trunk, separate heads with LayerNorm, two for Q (one Q
+value per discrete action) and one for V.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from boss.envs.household.catalog import MAX_CAPACITY, NUM_TYPES
+from boss.envs.household.floorplan import FURNITURE_BASE
+from boss.models.language import EMBEDDING_DIM
+
+_TYPE_EMBED = 16
+_STATE_EMBED = 4
+
+
+class FiLM(nn.Module):
+    """Feature-wise affine modulation of a [B, C, H, W] map by a conditioning vector."""
+
+    def __init__(self, condition_dim: int, channels: int):
+        super().__init__()
+        self.affine = nn.Linear(condition_dim, 2 * channels)
+        nn.init.zeros_(self.affine.weight)  # starts as the identity
+        nn.init.zeros_(self.affine.bias)
+
+    def forward(self, x: torch.Tensor, condition: torch.Tensor) -> torch.Tensor:
+        gamma, beta = self.affine(condition)[:, :, None, None].chunk(2, dim=1)
+        return x * (1 + gamma) + beta
+
+
+class HouseholdEncoder(nn.Module):
+    """(view, held, direction, language) -> features.
+
+    Shapes: view [B, K, k, k, C] uint8, held [B, K, 2] uint8, direction [B, K] integer,
+    language [B, 384] float; output [B, hidden]. K is the history length.
+    """
+
+    def __init__(self, view_size: int = 7, history: int = 1, hidden: int = 256,
+                 channels: int = 64, language_hidden: int = 128, dropout: float = 0.1):
+        super().__init__()
+        self.view_size, self.history = view_size, history
+        self.kind = nn.Embedding(FURNITURE_BASE + NUM_TYPES, _TYPE_EMBED)
+        self.cell_state = nn.Embedding(4, _STATE_EMBED)
+        self.content_type = nn.Embedding(NUM_TYPES + 1, _TYPE_EMBED, padding_idx=0)
+        self.content_state = nn.Embedding(8, _STATE_EMBED)
+        cell_dim = 2 * (_TYPE_EMBED + _STATE_EMBED)
+        self.held_type = nn.Embedding(NUM_TYPES + 1, _TYPE_EMBED)
+        self.held_state = nn.Embedding(8, _STATE_EMBED)
+        self.direction = nn.Embedding(4, _STATE_EMBED)
+        self.language = nn.Sequential(nn.Linear(EMBEDDING_DIM, language_hidden), nn.ReLU())
+        self.conv1 = nn.Conv2d(history * cell_dim, channels, 3, padding=1)
+        self.film1 = FiLM(language_hidden, channels)
+        self.conv2 = nn.Conv2d(channels, channels, 3, padding=1)
+        self.film2 = FiLM(language_hidden, channels)
+        self.project = nn.Linear(channels * view_size * view_size, hidden)
+        extra = history * (_TYPE_EMBED + 2 * _STATE_EMBED) + language_hidden
+        self.mix = nn.Sequential(nn.Linear(hidden + extra, hidden), nn.ReLU(), nn.Dropout(dropout))
+        self.output_dim = hidden
+
+    def embed_cells(self, view: torch.Tensor) -> torch.Tensor:
+        """[B, K, k, k, C] uint8 -> [B, K * cell_dim, k, k] float."""
+        view = view.long()
+        cap = MAX_CAPACITY
+        contents = self.content_type(view[..., 2:2 + cap])  # [B, K, k, k, cap, E]
+        content_states = self.content_state(view[..., 2 + cap:2 + 2 * cap])
+        cells = torch.cat([self.kind(view[..., 0]), self.cell_state(view[..., 1]),
+                           contents.sum(-2), content_states.sum(-2)], dim=-1)
+        return cells.permute(0, 1, 4, 2, 3).reshape(len(cells), -1, self.view_size,
+                                                     self.view_size)
+
+    def forward(self, view, held, direction, language) -> torch.Tensor:
+        z = self.language(language)
+        x = torch.relu(self.film1(self.conv1(self.embed_cells(view)), z))
+        x = torch.relu(self.film2(self.conv2(x), z))
+        x = torch.relu(self.project(x.flatten(1)))
+        held = held.long()
+        agent = torch.cat([self.held_type(held[..., 0]), self.held_state(held[..., 1]),
+                           self.direction(direction.long())], dim=-1).flatten(1)
+        return self.mix(torch.cat([x, agent, z], dim=-1))
+
+
+class HouseholdPolicy(nn.Module):
+    """π(a|s,z): logits over the discrete actions (masking happens in the distribution)."""
+
+    def __init__(self, num_actions: int, **encoder_kwargs):
+        super().__init__()
+        self.encoder = HouseholdEncoder(**encoder_kwargs)
+        h = self.encoder.output_dim
+        dropout = encoder_kwargs.get("dropout", 0.1)
+        self.head = nn.Sequential(nn.Linear(h, h), nn.ReLU(), nn.Dropout(dropout),
+                                  nn.Linear(h, num_actions))
+
+    def forward(self, view, held, direction, language) -> torch.Tensor:
+        return self.head(self.encoder(view, held, direction, language))
+
+
+def critic_head(in_dim: int, out_dim: int, hidden: int, dropout: float) -> nn.Sequential:
+    """An MLP head with LayerNorm, as the paper uses for its critic heads."""
+    return nn.Sequential(nn.Linear(in_dim, hidden), nn.LayerNorm(hidden), nn.ReLU(),
+                         nn.Dropout(dropout), nn.Linear(hidden, out_dim))
+
+
+class VectorEncoder(nn.Module):
+    """(observation vector, language) -> features, for continuous-control observations such as
+    the Jaco kitchen's proprioception and image features. Language enters by FiLM on the hidden
+    layer and by concatenation. Shapes: observation [B, D], language [B, 384] -> [B, hidden]."""
+
+    def __init__(self, obs_dim: int, hidden: int = 256, language_hidden: int = 128,
+                 dropout: float = 0.1):
+        super().__init__()
+        self.language = nn.Sequential(nn.Linear(EMBEDDING_DIM, language_hidden), nn.ReLU())
+        self.inp = nn.Linear(obs_dim, hidden)
+        self.film = nn.Linear(language_hidden, 2 * hidden)
+        nn.init.zeros_(self.film.weight)
+        nn.init.zeros_(self.film.bias)
+        self.out = nn.Sequential(nn.Linear(hidden + language_hidden, hidden), nn.ReLU(),
+                                 nn.Dropout(dropout))
+        self.output_dim = hidden
+
+    def forward(self, observation, language) -> torch.Tensor:
+        z = self.language(language)
+        gamma, beta = self.film(z).chunk(2, dim=-1)
+        x = torch.relu(self.inp(observation) * (1 + gamma) + beta)
+        return self.out(torch.cat([x, z], dim=-1))
