@@ -33,7 +33,7 @@ OBS_KEYS = ("view", "held", "direction")
 POLICY_IN_KEYS = (*OBS_KEYS, "language")
 
 
-class NonFiniteLossError(RuntimeError):
+class NonFiniteLossError(FloatingPointError):
     """A loss became NaN or infinite; the update was not applied."""
 
 
@@ -45,10 +45,14 @@ class _Parts:
     critic_in_keys: tuple[str, ...]
 
 
+def household_encoder_kwargs(network: NetworkConfig) -> dict:
+    return dict(view_size=network.view_size, history=network.history, hidden=network.hidden,
+                channels=network.channels, language_hidden=network.language_hidden,
+                dropout=network.dropout, stride=network.stride)
+
+
 def _household_parts(network: NetworkConfig, iql: IQLConfig) -> _Parts:
-    kwargs = dict(view_size=network.view_size, history=network.history, hidden=network.hidden,
-                  channels=network.channels, language_hidden=network.language_hidden,
-                  dropout=network.dropout)
+    kwargs = household_encoder_kwargs(network)
     policy = HouseholdPolicy(NUM_ACTIONS, **kwargs)
     trunk = HouseholdEncoder(**kwargs)
     actor = ProbabilisticActor(
@@ -73,7 +77,9 @@ class _ContinuousPolicy(nn.Module):
                                      network.dropout)
         self.head = nn.Linear(self.encoder.output_dim, 2 * action_dim)
 
-    def forward(self, observation, language):
+    def forward(self, observation, language, critic_features=None):
+        # critic_features is ignored: it is an input key only because TorchRL's continuous
+        # qvalue_loss keeps just the actor's input keys when it evaluates the Q network
         loc, log_scale = self.head(self.encoder(observation, language)).chunk(2, dim=-1)
         return loc, log_scale.clamp(-5.0, 2.0).exp()
 
@@ -94,7 +100,8 @@ def _continuous_parts(obs_dim: int, action_dim: int, network: NetworkConfig,
     policy = _ContinuousPolicy(obs_dim, action_dim, network)
     trunk = VectorEncoder(obs_dim, network.hidden, network.language_hidden, network.dropout)
     actor = ProbabilisticActor(
-        TensorDictModule(policy, in_keys=["observation", "language"], out_keys=["loc", "scale"]),
+        TensorDictModule(policy, in_keys=["observation", "language", "critic_features"],
+                         out_keys=["loc", "scale"]),
         in_keys=["loc", "scale"], out_keys=["action"], distribution_class=TanhNormal)
     qvalue = TensorDictModule(_ContinuousQ(trunk.output_dim, action_dim, network),
                               in_keys=["critic_features", "action"],
@@ -160,8 +167,7 @@ class IQLLearner:
 
     def update(self, batch: TensorDict) -> dict[str, float]:
         """One gradient step on ``batch``; returns the losses as floats."""
-        self.policy.train()
-        self.critic_trunk.train()
+        self._mode(training=True)
         terms = self.losses(batch)
         total = terms["loss_qvalue"] + terms["loss_value"] + terms["loss_actor"]
         if not torch.isfinite(total):
@@ -176,10 +182,17 @@ class IQLLearner:
 
     # --- queries ----------------------------------------------------------------------------
 
+    def _mode(self, training: bool) -> None:
+        """Dropout on for updates, off for queries. TorchRL's loss keeps its networks out of
+        its module tree, so each one is switched explicitly."""
+        for net in (self.loss.actor_network, self.loss.qvalue_network, self.loss.value_network,
+                    self.critic_trunk):
+            net.train(training)
+
     @torch.no_grad()
     def critic_stats(self, batch: TensorDict) -> dict[str, float]:
         """Mean V, mean min-Q of the data action, and advantage statistics on ``batch``."""
-        self.critic_trunk.eval()
+        self._mode(training=False)
         td = self._with_features(batch)
         with self.loss.value_network_params.to_module(self.loss.value_network):
             value = self.loss.value_network(td.clone(False))["state_value"].squeeze(-1)
@@ -201,7 +214,7 @@ class IQLLearner:
     @torch.no_grad()
     def values(self, batch: TensorDict) -> torch.Tensor:
         """V(s, z) for each row of ``batch`` (observation keys and ``language``): [B]."""
-        self.critic_trunk.eval()
+        self._mode(training=False)
         td = TensorDict({"critic_features": self._critic_features(batch, grad=False)},
                         batch_size=batch.batch_size)
         with self.loss.value_network_params.to_module(self.loss.value_network):
@@ -210,7 +223,7 @@ class IQLLearner:
     @torch.no_grad()
     def action_logits(self, view, held, direction, language) -> torch.Tensor:
         """Unmasked policy logits [B, num_actions] (evaluation mode, no dropout)."""
-        self.policy.eval()
+        self._mode(training=False)
         params = self.loss.actor_network_params
         with params.to_module(self.loss.actor_network):
             return self.policy(view, held, direction, language)
@@ -225,6 +238,8 @@ class IQLLearner:
         self.loss.load_state_dict(state["loss"])
         self.critic_trunk.load_state_dict(state["critic_trunk"])
         self.optimizer.load_state_dict(state["optimizer"])
+        for group in self.optimizer.param_groups:  # this run's settings, not the saved ones
+            group["lr"], group["weight_decay"] = self.iql.lr, self.iql.weight_decay
         self.step = int(state["step"])
 
     def num_parameters(self) -> int:

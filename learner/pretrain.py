@@ -32,15 +32,20 @@ from learner.replay import MixedReplay
 
 CHECKPOINT = Path("checkpoints") / "latest.pt"
 # settings a resumed run must share with its checkpoint (they shape the networks or the data)
-RESUME_MUST_MATCH = ("view_size", "history", "hidden", "channels", "language_hidden")
+RESUME_MUST_MATCH = ("view_size", "history", "hidden", "channels", "language_hidden", "stride")
 
 
 def run_config(dataset: HouseholdDataset, network: NetworkConfig, iql: IQLConfig,
                pretrain: PretrainConfig) -> dict:
+    data = dataset.manifest["config"]
     return {"network": asdict(network), "iql": asdict(iql), "pretrain": asdict(pretrain),
             "dataset": {"path": str(dataset.path),
                         "num_trajectories": dataset.manifest["num_trajectories"],
-                        "seed": dataset.manifest["config"]["seed"]}}
+                        "seed": data["seed"]},
+            # how the policy sees the world; evaluation and actors must match it
+            "observation": {"view_size": data["view_size"],
+                            "view_centered": data.get("view_centered", False),
+                            "see_through_walls": data.get("see_through_walls", False)}}
 
 
 def load_learner(checkpoint: Path) -> tuple[IQLLearner, dict]:
@@ -82,8 +87,9 @@ def pretrain(dataset_dir: Path, out: Path, network: NetworkConfig, iql: IQLConfi
     learner = IQLLearner.household(network, iql)
     if resume:
         payload = load_checkpoint(checkpoint_path)
-        check_compatible(payload["config"]["network"], resolved["network"], RESUME_MUST_MATCH,
-                         checkpoint_path)
+        # through the dataclass, so settings added since the checkpoint take their defaults
+        saved = asdict(NetworkConfig(**payload["config"]["network"]))
+        check_compatible(saved, resolved["network"], RESUME_MUST_MATCH, checkpoint_path)
         learner.load_state_dict(payload["learner"])
         restore_rng_state(payload["rng"])
     else:

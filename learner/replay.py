@@ -41,7 +41,7 @@ class MixedReplay:
         # dataset annotation id -> row of the language table
         self.offline_language = torch.tensor(language.add(dataset.annotations))
         self.offline = ReplayBuffer(storage=TensorStorage(dataset.transitions),
-                                    sampler=RandomSampler(), batch_size=batch_size)
+                                    sampler=RandomSampler())
         self.online = ReplayBuffer(storage=LazyTensorStorage(online_capacity),
                                    sampler=RandomSampler())
 

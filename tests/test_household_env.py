@@ -198,3 +198,19 @@ def test_make_vec_accepts_the_single_env_floorplan_keyword():
     with pytest.raises(ValueError, match="grow chains"):
         gym.make_vec("boss/Household-v0", num_envs=2, vectorization_mode="vector_entry_point",
                      terminate_on_chain_end=False)
+
+
+def test_centered_view_and_see_through_walls():
+    plan = F.get_floorplan("unseen-0")
+    walls = HouseholdWorld(1, view_size=11, view_centered=True)
+    xray = HouseholdWorld(1, view_size=11, view_centered=True, see_through_walls=True)
+    for world in (walls, xray):
+        world.load(0, plan, plan.arrangement, (5, 3, 1))  # kitchen, facing east
+    k = 11
+    centre = walls.obs["view"][0, k // 2, k // 2]
+    assert centre[0] == F.FLOOR  # the agent's own cell is in the middle
+    # 5 cells ahead lies the living room behind the wall at x=9: hidden, unless x-ray
+    assert walls.obs["view"][0, k // 2 - 5, k // 2, 0] == 0
+    assert xray.obs["view"][0, k // 2 - 5, k // 2, 0] == F.FLOOR
+    # behind the agent (west) is visible in a centred view: the microwave wall at x=0
+    assert walls.obs["view"][0, k // 2 + 5, k // 2, 0] == F.WALL

@@ -21,10 +21,11 @@ from typing import Annotated, Literal
 
 import tyro
 
-from boss.config import DatasetConfig
+from boss.config import DatasetConfig, IQLConfig, NetworkConfig, PretrainConfig
 from boss.envs.household import floorplan as F
 from boss.envs.household.catalog import TYPES
 from boss.envs.household.tasks import evaluation_suite, suite_floorplan
+from boss.evaluation import SkillEvalConfig
 
 Env = Annotated[Literal["household"], tyro.conf.Positional]
 
@@ -44,7 +45,7 @@ class DatasetCommand:
     overwrite: bool = False
     """Replace an existing dataset at --out (the old one stays until the new one is complete)."""
 
-    def run(self) -> int:
+    def run_command(self) -> int:
         from boss.data.household_dataset import generate_dataset
 
         manifest = generate_dataset(self.out, self.config, overwrite=self.overwrite)
@@ -62,7 +63,7 @@ class TasksCommand:
     floorplan: str | None = None
     """Only this unseen floorplan (e.g. unseen-0)."""
 
-    def run(self) -> int:
+    def run_command(self) -> int:
         suite = evaluation_suite()
         if self.floorplan is not None:
             try:
@@ -81,7 +82,7 @@ class FloorplansCommand:
     show: str | None = None
     """Draw this floorplan (e.g. train-3 or unseen-0) instead of listing them all."""
 
-    def run(self) -> int:
+    def run_command(self) -> int:
         if self.show is None:
             for floorplan_id in F.floorplan_ids():
                 plan = F.get_floorplan(floorplan_id)
@@ -106,7 +107,7 @@ class QuickstartCommand:
     """Size of the small dataset."""
     seed: int = 0
 
-    def run(self) -> int:
+    def run_command(self) -> int:
         from boss.data.household_dataset import generate_dataset
 
         dataset_dir = self.out / "dataset"
@@ -118,11 +119,65 @@ class QuickstartCommand:
         return 0
 
 
+@dataclass(frozen=True)
+class PretrainCommand:
+    """Offline IQL pretraining of the language-conditioned primitive-skill policy."""
+
+    dataset: Path
+    """Dataset directory written by `boss dataset household`."""
+    out: Path
+    """Run directory: config.json, checkpoints/latest.pt, tensorboard/."""
+    resume: bool = False
+    """Continue the run in --out from its checkpoint (same network settings required)."""
+    run: Annotated[PretrainConfig, tyro.conf.OmitArgPrefixes] = PretrainConfig()
+    iql: Annotated[IQLConfig, tyro.conf.OmitArgPrefixes] = IQLConfig()
+    network: Annotated[NetworkConfig, tyro.conf.OmitArgPrefixes] = NetworkConfig()
+
+    def run_command(self) -> int:
+        from learner.pretrain import pretrain
+
+        summary = pretrain(self.dataset, self.out, self.network, self.iql, self.run,
+                           resume=self.resume)
+        print(json.dumps(summary))
+        return 0
+
+
+@dataclass(frozen=True)
+class EvalSkillsCommand:
+    """Success rate of a checkpoint's policy on primitive skills, per skill type."""
+
+    checkpoint: Path
+    """A checkpoint written by `boss pretrain` (RUN_DIR/checkpoints/latest.pt)."""
+    eval: Annotated[SkillEvalConfig, tyro.conf.OmitArgPrefixes] = SkillEvalConfig()
+    json: bool = False
+    """Print the report as JSON."""
+
+    def run_command(self) -> int:
+        import torch
+
+        from boss.evaluation import evaluate_skills
+        from boss.models.language import LanguageEmbedder, default_cache_dir
+        from learner.pretrain import load_learner
+
+        torch.set_num_threads(2)
+        learner, config = load_learner(self.checkpoint)
+        embedder = LanguageEmbedder(default_cache_dir())
+        report = evaluate_skills(learner, embedder.embed, self.eval,
+                                 history=config["network"]["history"],
+                                 observation=config["observation"])
+        report["checkpoint"] = str(self.checkpoint)
+        report["updates"] = learner.step
+        print(json.dumps(report, indent=2) if self.json else skills_table(report))
+        return 0
+
+
 Command = (
     Annotated[QuickstartCommand, tyro.conf.subcommand("quickstart")]
     | Annotated[DatasetCommand, tyro.conf.subcommand("dataset")]
     | Annotated[TasksCommand, tyro.conf.subcommand("tasks")]
     | Annotated[FloorplansCommand, tyro.conf.subcommand("floorplans")]
+    | Annotated[PretrainCommand, tyro.conf.subcommand("pretrain")]
+    | Annotated[EvalSkillsCommand, tyro.conf.subcommand("eval-skills")]
 )
 
 
@@ -146,6 +201,22 @@ def dataset_summary(path: Path, manifest: dict) -> str:
         lines.append(f"{name:<14}{row['trajectories']:>7}{row['expert']:>8}{row['noisy']:>7}"
                      f"{pct(row['expert_success_rate']):>11}{pct(row['noisy_success_rate']):>10}"
                      f"{mean:>10}")
+    return "\n".join(lines)
+
+
+def skills_table(report: dict) -> str:
+    lines = [f"primitive skills on {report['floorplans']} floorplans, checkpoint at update "
+             f"{report['updates']} ({'greedy' if report['greedy'] else 'sampled'} actions, "
+             f"{report['episodes_per_type']} episodes per type):",
+             f"{'skill type':<14}{'success':>9}{'episodes':>10}{'mean steps':>12}"]
+    for name, row in report["skill_types"].items():
+        rate = "-" if row["success_rate"] is None else f"{100 * row['success_rate']:.1f}%"
+        steps = row["mean_steps_when_successful"]
+        lines.append(f"{name:<14}{rate:>9}{row['episodes']:>10}"
+                     f"{'-' if steps is None else steps:>12}")
+    mean = report["success_rate_mean_over_types"]
+    lines.append(f"mean over skill types: {'-' if mean is None else f'{100 * mean:.1f}%'}  "
+                 f"(all episodes: {100 * report['success_rate_overall']:.1f}%)")
     return "\n".join(lines)
 
 
@@ -242,9 +313,9 @@ def parse(argv: list[str] | None) -> object:
 def main(argv: list[str] | None = None) -> int:
     command = parse(argv)
     try:
-        return command.run()
+        return command.run_command()
     except (UserError, ValueError, FileExistsError, FileNotFoundError, NotADirectoryError,
-            PermissionError) as err:
+            PermissionError, FloatingPointError) as err:
         if os.environ.get("BOSS_DEBUG"):
             raise
         print(f"boss: error: {err}", file=sys.stderr)

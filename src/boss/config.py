@@ -27,6 +27,10 @@ class DatasetConfig:
     """A primitive that takes longer is cut off and stored as a failure (above the paper's 40)."""
     view_size: int = 7
     """Side of the egocentric view, in cells."""
+    view_centered: bool = False
+    """Put the agent at the centre of its view (seeing behind it) instead of the bottom row."""
+    see_through_walls: bool = False
+    """Let the view show cells behind walls (MiniGrid's see_through_walls)."""
 
     def validate(self) -> None:
         if self.num_trajectories < 1:
@@ -92,9 +96,11 @@ class NetworkConfig:
     """Dropout in the MLP layers (the paper's 0.1)."""
     view_size: int = 7
     """Side of the egocentric view; must match the dataset."""
+    stride: int = 1
+    """Stride of the second view convolution (2 shrinks the feature map of large views)."""
 
     def validate(self) -> None:
-        if min(self.hidden, self.channels, self.language_hidden, self.history) < 1:
+        if min(self.hidden, self.channels, self.language_hidden, self.history, self.stride) < 1:
             raise ValueError("network sizes and history must be positive")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")

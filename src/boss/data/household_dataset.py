@@ -80,7 +80,8 @@ class _Generator:
         self.experts = {p.id: Expert(p) for p in self.plans}
         self.plan_index = {p.id: i for i, p in enumerate(self.plans)}
         n = config.num_parallel_envs
-        self.world = HouseholdWorld(n, config.view_size, config.max_steps_per_skill)
+        self.world = HouseholdWorld(n, config.view_size, config.max_steps_per_skill,
+                                    config.view_centered, config.see_through_walls)
         self.rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(config.seed).spawn(n)]
         self.slots = [_Slot() for _ in range(n)]
         self.tables = _Tables()

@@ -74,11 +74,13 @@ class HouseholdEnv(gym.Env):
 
     def __init__(self, floorplan: str = "train-0", view_size: int = 7,
                  max_steps_per_skill: int = 40, randomize_objects: bool | None = None,
-                 terminate_on_chain_end: bool = True, render_mode: str | None = None):
+                 terminate_on_chain_end: bool = True, render_mode: str | None = None,
+                 view_centered: bool = False, see_through_walls: bool = False):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.plan = F.get_floorplan(floorplan)
-        self.world = HouseholdWorld(1, view_size, max_steps_per_skill)
+        self.world = HouseholdWorld(1, view_size, max_steps_per_skill, view_centered,
+                                    see_through_walls)
         self.observation_space = observation_space(view_size)
         self.action_space = spaces.Discrete(NUM_ACTIONS)
         self.render_mode = render_mode
@@ -206,7 +208,8 @@ class HouseholdVectorEnv(gym.vector.VectorEnv):
     def __init__(self, num_envs: int = 8, floorplans: Sequence[str] | str | None = None,
                  view_size: int = 7, max_steps_per_skill: int = 40,
                  randomize_objects: bool | None = None, floorplan: str | None = None,
-                 terminate_on_chain_end: bool = True, render_mode: str | None = None):
+                 terminate_on_chain_end: bool = True, render_mode: str | None = None,
+                 view_centered: bool = False, see_through_walls: bool = False):
         if not terminate_on_chain_end:
             raise ValueError("HouseholdVectorEnv always ends an episode with its skill; use "
                              "HouseholdEnv (or the world directly) to grow chains")
@@ -222,7 +225,8 @@ class HouseholdVectorEnv(gym.vector.VectorEnv):
             floorplans = [floorplans]
         self.num_envs = num_envs
         self.plans = [F.get_floorplan(floorplans[i % len(floorplans)]) for i in range(num_envs)]
-        self.world = HouseholdWorld(num_envs, view_size, max_steps_per_skill)
+        self.world = HouseholdWorld(num_envs, view_size, max_steps_per_skill, view_centered,
+                                    see_through_walls)
         self._experts = {p.id: Expert(p) for p in self.plans}
         self._randomize = randomize_objects
         self.single_observation_space = observation_space(view_size)

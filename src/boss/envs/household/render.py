@@ -75,7 +75,8 @@ def _agent(img: np.ndarray, facing: int, held_type: int) -> None:
         img[c - r:c + r, c - r:c + r] = _CATEGORY[C.TYPES[held_type].category]
 
 
-def render_view(view: np.ndarray, held: np.ndarray, tile: int = 12) -> np.ndarray:
+def render_view(view: np.ndarray, held: np.ndarray, tile: int = 12,
+                centered: bool = False) -> np.ndarray:
     """Picture of an egocentric observation: view [k, k, channels], held [2]."""
     k = view.shape[0]
     cap = (view.shape[2] - 2) // 2
@@ -85,7 +86,9 @@ def render_view(view: np.ndarray, held: np.ndarray, tile: int = 12) -> np.ndarra
             cell = view[i, j]
             out[i * tile:(i + 1) * tile, j * tile:(j + 1) * tile] = _tile(
                 int(cell[0]), int(cell[1]), cell[2:2 + cap], cell[2 + cap:], tile)
-    _agent(out[(k - 1) * tile:, (k // 2) * tile:(k // 2 + 1) * tile], 0, int(held[0]) - 1)
+    row = k // 2 if centered else k - 1
+    _agent(out[row * tile:(row + 1) * tile, (k // 2) * tile:(k // 2 + 1) * tile], 0,
+           int(held[0]) - 1)
     return out
 
 
@@ -110,7 +113,8 @@ def render_world(world, env: int, tile: int = 12) -> np.ndarray:
     held_type = int(world.obj_type[env, world.held[env]])
     _agent(full[ay * tile:(ay + 1) * tile, ax * tile:(ax + 1) * tile],
            int(world.agent_dir[env]), held_type)
-    view = render_view(world.obs["view"][env], world.obs["held"][env], tile)
+    view = render_view(world.obs["view"][env], world.obs["held"][env], tile,
+                       world.view_centered)
     gap = tile // 2
     canvas = np.full((max(full.shape[0], view.shape[0]), full.shape[1] + gap + view.shape[1], 3),
                      255, np.uint8)

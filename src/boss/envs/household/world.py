@@ -61,13 +61,15 @@ class _StaticPlan:
     visible: np.ndarray  # [H, W, 4, k, k] bool, line of sight from each pose
 
 
-def view_offsets(view_size: int) -> np.ndarray:
+def view_offsets(view_size: int, centered: bool = False) -> np.ndarray:
     """World (dx, dy) of each egocentric view cell, per facing: ``[4, k, k, 2]``.
 
-    The agent sits at the bottom row, centre column, looking "up" the view.
+    The agent looks "up" the view from the bottom row's centre (as in MiniGrid) or, with
+    ``centered``, from the centre of the window, seeing as far behind as ahead.
     """
     k = view_size
-    forward = (k - 1) - np.arange(k)[:, None]  # row i is k-1-i cells ahead
+    agent_row = k // 2 if centered else k - 1
+    forward = agent_row - np.arange(k)[:, None]  # row i is this many cells ahead
     right = np.arange(k)[None, :] - k // 2
     out = np.zeros((4, k, k, 2), np.int64)
     for d in range(4):
@@ -76,9 +78,12 @@ def view_offsets(view_size: int) -> np.ndarray:
     return out
 
 
-def _line_of_sight(plan: F.Floorplan, offsets: np.ndarray) -> np.ndarray:
+def _line_of_sight(plan: F.Floorplan, offsets: np.ndarray,
+                   see_through_walls: bool = False) -> np.ndarray:
     """visible[y, x, d, i, j]: no wall strictly between the agent's cell and view cell (i, j)."""
     k = offsets.shape[1]
+    if see_through_walls:
+        return np.ones((H, W, 4, k, k), bool)
     wall = np.ones((H + 2 * k, W + 2 * k), bool)  # pad so rays never leave the array
     wall[k:k + plan.height, k:k + plan.width] = plan.cells == F.WALL
     ys, xs = np.mgrid[0:H, 0:W]
@@ -111,7 +116,8 @@ class HouseholdWorld:
     load or step, :attr:`obs` and :attr:`action_mask` describe the current state.
     """
 
-    def __init__(self, num_envs: int, view_size: int = 7, max_steps_per_skill: int = 40):
+    def __init__(self, num_envs: int, view_size: int = 7, max_steps_per_skill: int = 40,
+                 view_centered: bool = False, see_through_walls: bool = False):
         if num_envs < 1:
             raise ValueError(f"num_envs must be at least 1, got {num_envs}")
         if view_size < 3 or view_size % 2 == 0:
@@ -120,7 +126,8 @@ class HouseholdWorld:
             raise ValueError(f"max_steps_per_skill must be positive, got {max_steps_per_skill}")
         B, R, N = num_envs, NO_REC + 1, NO_OBJ + 1
         self.num_envs, self.view_size, self.max_steps_per_skill = B, view_size, max_steps_per_skill
-        self._offsets = view_offsets(view_size)
+        self.view_centered, self.see_through_walls = view_centered, see_through_walls
+        self._offsets = view_offsets(view_size, view_centered)
         self._statics: dict[str, _StaticPlan] = {}
         self._bank_index: dict[str, int] = {}
         self._visible_bank = np.zeros((0, H, W, 4, view_size, view_size), bool)
@@ -178,7 +185,7 @@ class HouseholdWorld:
             rec_at[r.y, r.x] = i
             rec_type[i] = r.type_id
         static = _StaticPlan(plan, cell_code, walkable, rec_at, rec_type,
-                             _line_of_sight(plan, self._offsets))
+                             _line_of_sight(plan, self._offsets, self.see_through_walls))
         self._statics[plan.id] = static
         self._visible_bank = np.concatenate([self._visible_bank, static.visible[None]])
         self._bank_index[plan.id] = len(self._visible_bank) - 1

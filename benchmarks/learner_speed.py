@@ -1,0 +1,144 @@
+"""IQL update speed: boss's learner against TorchRL's IQL driven the plain way, same run.
+
+The reference follows TorchRL's own IQL example (sota-implementations/iql): a DiscreteIQLLoss
+over an actor, a Q network and a V network that each have their own observation encoder, one
+optimiser per network grouped into one, the three loss terms summed, one backward pass, one
+optimiser step, one soft update. Both sides use the same encoder and head sizes, the same
+batch size and the same batches (real household transitions with precomputed language
+embeddings). boss differs in what it was designed for: one critic trunk shared by both Q heads
+and V (as in the paper), and one fused AdamW step.
+
+Prints one JSON object with ``boss_updates_per_s``, ``torchrl_reference_updates_per_s`` and
+their ratio (medians over interleaved rounds). Usage: python benchmarks/learner_speed.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.modules import MaskedCategorical, ProbabilisticActor
+from torchrl.objectives import DiscreteIQLLoss, SoftUpdate, group_optimizers
+
+from boss.config import DatasetConfig, IQLConfig, NetworkConfig
+from boss.data.household_dataset import HouseholdDataset, generate_dataset
+from boss.envs.household.world import NUM_ACTIONS
+from boss.models.language import LanguageTable
+from boss.models.networks import HouseholdEncoder, HouseholdPolicy, critic_head
+from learner.iql import POLICY_IN_KEYS, IQLLearner, household_encoder_kwargs
+from learner.replay import MixedReplay
+
+
+class _HashEmbedder:
+    """Fixed pseudo-embeddings: the benchmark measures updates, not the sentence model."""
+
+    def embed(self, texts):
+        vectors = [torch.randn(384, generator=torch.Generator().manual_seed(hash(t) % 2**31))
+                   for t in texts]
+        return torch.stack(vectors) if vectors else torch.zeros(0, 384)
+
+
+class _EncoderHead(nn.Module):
+    def __init__(self, network: NetworkConfig, out_dim: int):
+        super().__init__()
+        self.encoder = HouseholdEncoder(**household_encoder_kwargs(network))
+        self.head = critic_head(self.encoder.output_dim, out_dim, network.hidden,
+                                network.dropout)
+
+    def forward(self, view, held, direction, language):
+        return self.head(self.encoder(view, held, direction, language))
+
+
+def torchrl_reference(network: NetworkConfig, iql: IQLConfig):
+    """TorchRL's IQL the plain way; returns update(batch)."""
+    kwargs = household_encoder_kwargs(network)
+    actor = ProbabilisticActor(
+        TensorDictModule(HouseholdPolicy(NUM_ACTIONS, **kwargs), in_keys=list(POLICY_IN_KEYS),
+                         out_keys=["logits"]),
+        in_keys={"logits": "logits", "mask": "action_mask"}, out_keys=["action"],
+        distribution_class=MaskedCategorical)
+    qvalue = TensorDictModule(_EncoderHead(network, NUM_ACTIONS), in_keys=list(POLICY_IN_KEYS),
+                              out_keys=["state_action_value"])
+    value = TensorDictModule(_EncoderHead(network, 1), in_keys=list(POLICY_IN_KEYS),
+                             out_keys=["state_value"])
+    loss = DiscreteIQLLoss(actor, qvalue, value, action_space="categorical", num_qvalue_nets=2,
+                           loss_function=iql.q_loss, temperature=iql.beta,
+                           expectile=iql.expectile)
+    loss.make_value_estimator(gamma=iql.gamma)
+    target_updater = SoftUpdate(loss, tau=iql.polyak)
+    optimizer = group_optimizers(
+        *(torch.optim.AdamW(params, lr=iql.lr, weight_decay=iql.weight_decay) for params in (
+            loss.actor_network_params.flatten_keys().values(),
+            loss.qvalue_network_params.flatten_keys().values(),
+            loss.value_network_params.flatten_keys().values())))
+
+    def update(batch):
+        optimizer.zero_grad(set_to_none=True)
+        actor_loss, _ = loss.actor_loss(batch)
+        value_loss, _ = loss.value_loss(batch)
+        q_loss, _ = loss.qvalue_loss(batch)
+        (actor_loss + value_loss + q_loss).backward()
+        optimizer.step()
+        target_updater.step()
+
+    return update
+
+
+def rate(update, batches, seconds: float) -> float:
+    done, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        update(batches[done % len(batches)])
+        done += 1
+    return done / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=int, default=4)
+    parser.add_argument("--seconds-per-round", type=float, default=4.0)
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args()
+    started = time.perf_counter()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    network, iql = NetworkConfig(), IQLConfig()
+
+    with tempfile.TemporaryDirectory() as tmp:
+        generate_dataset(Path(tmp) / "ds", DatasetConfig(num_trajectories=400, seed=0),
+                         progress=False)
+        dataset = HouseholdDataset.load(Path(tmp) / "ds")
+        replay = MixedReplay(dataset, LanguageTable(_HashEmbedder()), iql.batch_size)
+        batches = [replay.sample() for _ in range(64)]
+        sampling = rate(lambda _: replay.sample(), batches, 1.0)
+
+    boss = IQLLearner.household(network, iql)
+    reference = torchrl_reference(network, iql)
+    for _ in range(3):  # warm-up
+        boss.update(batches[0])
+        reference(batches[0].clone())
+    rounds = {"boss_updates_per_s": [], "torchrl_reference_updates_per_s": []}
+    for _ in range(args.rounds):
+        rounds["boss_updates_per_s"].append(rate(boss.update, batches, args.seconds_per_round))
+        rounds["torchrl_reference_updates_per_s"].append(
+            rate(lambda b: reference(b.clone()), batches, args.seconds_per_round))
+    result = {k: round(float(np.median(v)), 1) for k, v in rounds.items()}
+    result["ratio"] = round(result["boss_updates_per_s"]
+                            / result["torchrl_reference_updates_per_s"], 2)
+    result["batch_size"] = iql.batch_size
+    result["replay_samples_per_s"] = round(sampling, 1)
+    result["parameters"] = {"boss": boss.num_parameters()}
+    result["rounds"] = {k: [round(x, 1) for x in v] for k, v in rounds.items()}
+    result["threads"] = args.threads
+    result["seconds"] = round(time.perf_counter() - started, 1)
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,222 @@
+"""IQL learner: configuration wiring, TorchRL behaviour it relies on, both action-space paths,
+checkpoints, replay mixing and history stacking."""
+
+import pickle
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from boss.config import DatasetConfig, IQLConfig, NetworkConfig
+from boss.envs.household.world import NUM_ACTIONS
+from learner.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from learner.iql import IQLLearner, NonFiniteLossError
+
+TINY = NetworkConfig(hidden=32, channels=8, language_hidden=8)
+
+
+def household_batch(n=16, history=1, seed=0) -> TensorDict:
+    g = torch.Generator().manual_seed(seed)
+
+    def obs():
+        view = torch.zeros(n, history, 7, 7, 10, dtype=torch.uint8)
+        view[..., 0] = torch.randint(0, 8, (n, history, 7, 7), generator=g, dtype=torch.uint8)
+        view[..., 2] = torch.randint(0, 5, (n, history, 7, 7), generator=g, dtype=torch.uint8)
+        return {"view": view,
+                "held": torch.randint(0, 5, (n, history, 2), generator=g, dtype=torch.uint8),
+                "direction": torch.randint(0, 4, (n, history), generator=g),
+                "language": torch.randn(n, 384, generator=g)}
+
+    mask = torch.rand(n, NUM_ACTIONS, generator=g) < 0.05
+    mask[:, :3] = True
+    action = torch.multinomial(mask.float(), 1, generator=g).squeeze(-1)
+    done = torch.rand(n, 1, generator=g) < 0.2
+    return TensorDict({**obs(), "action_mask": mask, "action": action,
+                       "next": {**obs(), "reward": done.float(), "done": done,
+                                "terminated": done}}, batch_size=[n])
+
+
+def test_non_default_config_values_reach_the_loss_and_optimiser():
+    iql = IQLConfig(expectile=0.65, beta=2.5, gamma=0.9, polyak=0.02, lr=3e-4,
+                    weight_decay=0.05, q_loss="smooth_l1")
+    network = NetworkConfig(hidden=24, channels=4, language_hidden=8, dropout=0.25, history=3)
+    learner = IQLLearner.household(network, iql)
+    loss = learner.loss
+    assert loss.expectile == 0.65 and loss.temperature == 2.5
+    assert loss.loss_function == "smooth_l1"
+    assert float(loss.value_estimator.gamma) == pytest.approx(0.9)
+    assert learner.target_updater.eps == pytest.approx(1 - 0.02)
+    group = learner.optimizer.param_groups[0]
+    assert group["lr"] == 3e-4 and group["weight_decay"] == 0.05
+    dropouts = [m.p for m in [*learner.policy.modules(), *learner.critic_trunk.modules(),
+                              *loss.value_network.modules()] if isinstance(m, torch.nn.Dropout)]
+    assert dropouts and set(dropouts) == {0.25}
+    assert learner.policy.encoder.history == 3 and learner.critic_trunk.output_dim == 24
+    learner.update(household_batch(history=3))  # the history axis really feeds the nets
+
+
+def test_paper_defaults():
+    iql = IQLConfig()
+    assert (iql.expectile, iql.beta, iql.gamma, iql.polyak, iql.lr, iql.weight_decay,
+            iql.batch_size) == (0.8, 5.0, 0.97, 0.005, 1e-4, 0.1, 64)
+    assert NetworkConfig().dropout == 0.1
+
+
+def test_torchrl_clips_the_advantage_weight_at_100():
+    """The paper's advantage clipping [0, 100] is TorchRL's hard-coded clamp: pin it."""
+    learner = IQLLearner.household(TINY, IQLConfig(beta=1000.0))
+    learner.policy.eval()  # no dropout, so both log-likelihoods below are the same
+    batch = household_batch()
+    td = learner._with_features(batch)
+    log_prob = learner.loss.actor_network.get_dist(td).log_prob(td["action"]).detach()
+    with torch.no_grad():
+        # make every advantage huge: the weight must saturate at exactly 100
+        for params in (learner.loss.target_qvalue_network_params,):
+            params.apply(lambda p: p.data.fill_(0.0))
+            params["module", "4", "bias"].data.fill_(10.0)
+    loss, _ = learner.loss.actor_loss(td)
+    assert loss.item() == pytest.approx((-100.0 * log_prob).mean().item(), rel=1e-5)
+
+
+def test_discrete_updates_reduce_the_losses():
+    torch.manual_seed(0)
+    learner = IQLLearner.household(TINY, IQLConfig(lr=1e-3))
+    batch = household_batch(n=32)
+    first = learner.update(batch)
+    for _ in range(60):
+        last = learner.update(batch)
+    assert last["loss_actor"] < first["loss_actor"] and last["loss_qvalue"] < first["loss_qvalue"]
+    assert learner.step == 61
+    assert learner.values(batch).shape == (32,)
+    stats = learner.critic_stats(batch)
+    assert set(stats) >= {"value_mean", "q_mean", "advantage_mean", "advantage_std"}
+
+
+def test_continuous_iql_path_trains_and_answers_value_queries():
+    torch.manual_seed(0)
+    learner = IQLLearner.continuous(obs_dim=6, action_dim=3, network=TINY, iql=IQLConfig(lr=1e-3))
+    n = 64
+    obs, nxt = torch.randn(n, 6), torch.randn(n, 6)
+    action = torch.tanh(obs[:, :3])  # an action that depends on the observation
+    reward = -((action - 0.5) ** 2).sum(-1, keepdim=True)
+    batch = TensorDict({"observation": obs, "language": torch.randn(n, 384), "action": action,
+                        "next": {"observation": nxt, "language": torch.randn(n, 384),
+                                 "reward": reward, "done": torch.zeros(n, 1, dtype=torch.bool),
+                                 "terminated": torch.zeros(n, 1, dtype=torch.bool)}},
+                       batch_size=[n])
+    first = learner.update(batch)
+    for _ in range(80):
+        last = learner.update(batch)
+    assert all(np.isfinite(v) for v in last.values())
+    assert last["loss_qvalue"] < first["loss_qvalue"]
+    assert learner.values(batch).shape == (n,)
+
+
+def test_non_finite_loss_raises_before_any_step():
+    learner = IQLLearner.household(TINY, IQLConfig())
+    batch = household_batch()
+    batch["next", "reward"][0] = float("nan")
+    before = [p.detach().clone() for p in learner.policy.parameters()]
+    with pytest.raises(NonFiniteLossError, match="non-finite loss at update 1"):
+        learner.update(batch)
+    assert learner.step == 0
+    assert all(torch.equal(a, b) for a, b in zip(before, learner.policy.parameters(),
+                                                 strict=True))
+
+
+def test_checkpoint_round_trip_restores_weights_optimiser_and_rng(tmp_path):
+    learner = IQLLearner.household(TINY, IQLConfig())
+    for _ in range(3):
+        learner.update(household_batch())
+    path = tmp_path / "ckpt.pt"
+    torch.manual_seed(123)
+    save_checkpoint(path, learner.state_dict(), {"network": {"hidden": 32}})
+    expected_draw = torch.rand(3)
+    torch.manual_seed(999)
+    payload = load_checkpoint(path)
+    other = IQLLearner.household(TINY, IQLConfig())
+    other.load_state_dict(payload["learner"])
+    assert other.step == 3 and payload["config"] == {"network": {"hidden": 32}}
+    batch = household_batch(seed=5)
+    assert torch.allclose(other.values(batch), learner.values(batch))
+    from learner.checkpoint import restore_rng_state
+    restore_rng_state(payload["rng"])
+    assert torch.equal(torch.rand(3), expected_draw)
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_broken_checkpoints_are_reported_and_never_replace_good_ones(tmp_path):
+    path = tmp_path / "ckpt.pt"
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_checkpoint(path)
+    path.write_bytes(b"definitely not a checkpoint")
+    with pytest.raises(CheckpointError, match="corrupt or not a checkpoint"):
+        load_checkpoint(path)
+    torch.save({"format": "something-else"}, path)
+    with pytest.raises(CheckpointError, match="not a boss checkpoint"):
+        load_checkpoint(path)
+    learner = IQLLearner.household(TINY, IQLConfig())
+    save_checkpoint(path, learner.state_dict(), {})
+    good = path.read_bytes()
+
+    with pytest.raises((TypeError, AttributeError, RuntimeError, pickle.PicklingError)):
+        save_checkpoint(path, {"bad": lambda: None}, {})  # torch.save fails mid-way
+    assert path.read_bytes() == good
+    assert load_checkpoint(path)["learner"]["step"] == 0
+
+
+@pytest.fixture(scope="module")
+def small_dataset(tmp_path_factory):
+    from boss.data.household_dataset import HouseholdDataset, generate_dataset
+    out = tmp_path_factory.mktemp("replay") / "ds"
+    generate_dataset(out, DatasetConfig(num_trajectories=60, num_parallel_envs=8, seed=1),
+                     progress=False)
+    return HouseholdDataset.load(out)
+
+
+class FakeEmbedder:
+    """Deterministic stand-in for the sentence model (the real one runs in the CLI tests)."""
+
+    def embed(self, texts):
+        out = []
+        for text in texts:
+            g = torch.Generator().manual_seed(hash(text) % 2**31)
+            out.append(torch.randn(384, generator=g))
+        return torch.stack(out) if out else torch.zeros(0, 384)
+
+
+def test_mixed_replay_is_half_online_once_online_data_exists(small_dataset):
+    from boss.models.language import LanguageTable
+    from learner.replay import MixedReplay
+    table = LanguageTable(FakeEmbedder())
+    replay = MixedReplay(small_dataset, table, batch_size=32)
+    offline_only = replay.sample()
+    assert offline_only.batch_size == torch.Size([32])
+    assert offline_only["view"].shape == (32, 1, 7, 7, 10)
+    online = replay.sample()[:20].clone()
+    online["language_id"] = torch.tensor(table.add(["Put the mug in the sink."] * 20))
+    replay.extend_online(online)
+    batch = replay.sample()
+    from_online = (batch["language_id"] == online["language_id"][0]).sum().item()
+    assert from_online == 16
+    expected = table.vectors[batch["language_id"]]
+    assert torch.equal(batch["language"], expected)
+
+
+def test_history_frames_come_from_the_same_trajectory(small_dataset):
+    from boss.models.language import LanguageTable
+    from learner.replay import MixedReplay
+    replay = MixedReplay(small_dataset, LanguageTable(FakeEmbedder()), batch_size=64, history=3)
+    torch.manual_seed(0)
+    batch = replay.sample()
+    assert batch["view"].shape == (64, 3, 7, 7, 10)
+    # the newest frame's next observation equals next/view's newest frame, and history shifts
+    assert torch.equal(batch["next", "view"][:, :-1], batch["view"][:, 1:])
+    transitions = small_dataset.transitions
+    start = small_dataset.trajectories["start"][0].item()
+    index = torch.tensor([start, start + 1, start + 2])
+    from learner.replay import _history_index
+    rows = _history_index(index, transitions["step"][index].long(), 3)
+    assert rows.tolist() == [[start] * 3, [start, start, start + 1],
+                             [start, start + 1, start + 2]]

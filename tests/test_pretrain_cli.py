@@ -1,0 +1,84 @@
+"""`boss pretrain` and `boss eval-skills` through the real CLI, with the real sentence model."""
+
+import json
+
+import pytest
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from test_cli import boss
+
+TINY = ["--hidden", "32", "--channels", "8", "--language-hidden", "8"]
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pretrain") / "ds"
+    result = boss("dataset", "household", "--out", str(out), "--num-trajectories", "80",
+                  "--num-parallel-envs", "16", "--seed", "2")
+    assert result.returncode == 0, result.stderr
+    return out
+
+
+def pretrain(dataset, run, *extra):
+    return boss("pretrain", "--dataset", str(dataset), "--out", str(run), *TINY,
+                "--checkpoint-every", "20", "--log-every", "10", *extra)
+
+
+def test_pretrain_resume_and_evaluate(dataset, tmp_path):
+    run = tmp_path / "run"
+    first = pretrain(dataset, run, "--num-updates", "40", "--expectile", "0.7")
+    assert first.returncode == 0, first.stderr
+    summary = json.loads(first.stdout.strip().splitlines()[-1])
+    assert summary["updates"] == 40 and summary["updates_per_s"] > 0
+    config = json.loads((run / "config.json").read_text())
+    assert config["iql"]["expectile"] == 0.7 and config["network"]["hidden"] == 32
+    checkpoint = run / "checkpoints" / "latest.pt"
+    assert checkpoint.is_file()
+    events = EventAccumulator(str(run / "tensorboard"))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"train/loss_actor", "train/loss_qvalue", "train/loss_value", "train/value_mean",
+            "train/q_mean", "train/advantage_mean", "train/lr", "perf/updates_per_s"} <= tags
+
+    again = pretrain(dataset, run, "--num-updates", "60")
+    assert again.returncode == 1 and "--resume" in again.stderr
+    resumed = pretrain(dataset, run, "--num-updates", "60", "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    summary = json.loads(resumed.stdout.strip().splitlines()[-1])
+    assert summary["updates"] == 60 and summary["updates_this_run"] == 20
+
+    wrong = boss("pretrain", "--dataset", str(dataset), "--out", str(run), "--resume",
+                 "--num-updates", "80", "--hidden", "64", "--channels", "8",
+                 "--language-hidden", "8")
+    assert wrong.returncode == 1 and "trained with hidden=32" in wrong.stderr
+
+    good = checkpoint.read_bytes()
+    broken = pretrain(dataset, run, "--num-updates", "100", "--resume", "--lr", "1e30")
+    assert broken.returncode == 1
+    errors = [line for line in broken.stderr.splitlines() if line.startswith("boss: error")]
+    assert len(errors) == 1 and "non-finite loss" in errors[0]
+    assert broken.stderr.strip().splitlines()[-1] == errors[0]  # after the progress bar
+    assert checkpoint.read_bytes() == good  # the last good checkpoint survives
+
+    report = boss("eval-skills", "--checkpoint", str(checkpoint), "--episodes", "2",
+                  "--floorplans", "unseen", "--json")
+    assert report.returncode == 0, report.stderr
+    report = json.loads(report.stdout)
+    assert report["floorplans"] == "unseen" and report["updates"] == 60
+    assert len(report["skill_types"]) == 7
+    assert all(row["episodes"] + report["setup_failures"] >= 2
+               for row in report["skill_types"].values())
+    table = boss("eval-skills", "--checkpoint", str(checkpoint), "--episodes", "1")
+    assert table.returncode == 0 and "mean over skill types" in table.stdout
+
+
+@pytest.mark.parametrize("setup, args, message", [
+    ("missing", ["pretrain", "--dataset", "nowhere", "--out", "r"], "not a boss dataset"),
+    ("corrupt", ["eval-skills", "--checkpoint", "bad.pt"], "corrupt or not a checkpoint"),
+    ("none", ["eval-skills", "--checkpoint", "absent.pt"], "does not exist"),
+])
+def test_bad_inputs_exit_1_with_one_line(tmp_path, setup, args, message):
+    (tmp_path / "bad.pt").write_bytes(b"\x00" * 100)
+    result = boss(*args, cwd=tmp_path)
+    assert result.returncode == 1, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], result.stderr
