@@ -60,7 +60,11 @@ def load_learner(checkpoint: Path) -> tuple[IQLLearner, dict]:
         first = str(err).strip().splitlines()[0]
         raise CheckpointError(f"checkpoint {checkpoint} does not fit this boss ({first})"
                               ) from None
-    return learner, payload["config"]
+    config = payload["config"]
+    # checkpoints from before the view settings were recorded used the default view
+    config.setdefault("observation", {"view_size": network.view_size, "view_centered": False,
+                                      "see_through_walls": False})
+    return learner, config
 
 
 def pretrain(dataset_dir: Path, out: Path, network: NetworkConfig, iql: IQLConfig,

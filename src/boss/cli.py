@@ -21,7 +21,7 @@ from typing import Annotated, Literal
 
 import tyro
 
-from boss.config import DatasetConfig, IQLConfig, NetworkConfig, PretrainConfig
+from boss.config import DatasetConfig, IQLConfig, LLMConfig, NetworkConfig, PretrainConfig
 from boss.envs.household import floorplan as F
 from boss.envs.household.catalog import TYPES
 from boss.envs.household.tasks import evaluation_suite, suite_floorplan
@@ -171,6 +171,83 @@ class EvalSkillsCommand:
         return 0
 
 
+@dataclass(frozen=True)
+class LLMProposeCommand:
+    """Ask the LLM which library skill should follow a chain of executed skills."""
+
+    skills: Path
+    """Text file with the skill library, one skill per line."""
+    chain: tuple[str, ...]
+    """The executed skills, in order (one or more)."""
+    llm: Annotated[LLMConfig, tyro.conf.OmitArgPrefixes] = LLMConfig()
+    json: bool = False
+    """Print the distribution and the transcript as JSON."""
+
+    def run_command(self) -> int:
+        from llm_service.service import LLMService
+
+        try:
+            library = [s.strip() for s in self.skills.read_text().splitlines() if s.strip()]
+        except OSError as err:
+            raise UserError(f"cannot read the skill file {self.skills}: {err.strerror}"
+                            ) from None
+        if not library:
+            raise UserError(f"{self.skills} lists no skills")
+        answer = LLMService(self.llm).propose(library, list(self.chain))
+        ranked = sorted(zip(answer.value, library, strict=True), reverse=True)
+        if self.json:
+            print(json.dumps({"distribution": [{"skill": s, "p": round(p, 6)}
+                                               for p, s in ranked],
+                              "transcript": answer.transcript}, indent=2))
+        else:
+            t = answer.transcript
+            print(f"next skill after {len(self.chain)} step(s), {t['mode']} mode, "
+                  f"{t['latency_ms']:.0f} ms, model {t['model']}:")
+            for p, s in ranked:
+                if p > 0:
+                    print(f"  {p:6.3f}  {s}")
+            for sample in t.get("samples", []):
+                mark = "" if sample["kept"] else "  (dropped)"
+                print(f"  sample: {sample['sample']!r} p={sample['mean_token_prob']:.3f} -> "
+                      f"{sample['skill']!r} sim={sample['similarity']:.2f}{mark}")
+        return 0
+
+
+@dataclass(frozen=True)
+class LLMSummarizeCommand:
+    """Ask the LLM for a one-sentence name of a chain of skills (a new composite skill)."""
+
+    steps: tuple[str, ...]
+    """The chain's skills, in order."""
+    llm: Annotated[LLMConfig, tyro.conf.OmitArgPrefixes] = LLMConfig()
+    json: bool = False
+    """Print the summary and the transcript as JSON."""
+
+    def run_command(self) -> int:
+        from llm_service.service import LLMService
+
+        answer = LLMService(self.llm).summarize(list(self.steps))
+        if self.json:
+            print(json.dumps({"summary": answer.value, "transcript": answer.transcript},
+                             indent=2))
+        else:
+            t = answer.transcript
+            print(f"{answer.value}\n  ({t['source']}, {t['latency_ms']:.0f} ms, "
+                  f"attempts: {[a['text'] for a in t['attempts']]})")
+        return 0
+
+
+@dataclass(frozen=True)
+class LLMCommand:
+    """The LLM proposal service from the command line."""
+
+    command: (Annotated[LLMProposeCommand, tyro.conf.subcommand("propose")]
+              | Annotated[LLMSummarizeCommand, tyro.conf.subcommand("summarize")])
+
+    def run_command(self) -> int:
+        return self.command.run_command()
+
+
 Command = (
     Annotated[QuickstartCommand, tyro.conf.subcommand("quickstart")]
     | Annotated[DatasetCommand, tyro.conf.subcommand("dataset")]
@@ -178,6 +255,7 @@ Command = (
     | Annotated[FloorplansCommand, tyro.conf.subcommand("floorplans")]
     | Annotated[PretrainCommand, tyro.conf.subcommand("pretrain")]
     | Annotated[EvalSkillsCommand, tyro.conf.subcommand("eval-skills")]
+    | Annotated[LLMCommand, tyro.conf.subcommand("llm")]
 )
 
 
@@ -315,7 +393,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return command.run_command()
     except (UserError, ValueError, FileExistsError, FileNotFoundError, NotADirectoryError,
-            PermissionError, FloatingPointError) as err:
+            PermissionError, FloatingPointError, ConnectionError) as err:
         if os.environ.get("BOSS_DEBUG"):
             raise
         print(f"boss: error: {err}", file=sys.stderr)

@@ -7,6 +7,7 @@ arguments and printing ``--help`` stay fast; components import their config from
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 
 @dataclass(frozen=True)
@@ -124,3 +125,48 @@ class PretrainConfig:
     def validate(self) -> None:
         if self.num_updates < 1 or self.checkpoint_every < 1 or self.log_every < 1:
             raise ValueError("num_updates, checkpoint_every and log_every must be positive")
+
+
+@dataclass(frozen=True)
+class LLMConfig:
+    """The LLM proposal service."""
+
+    model: str = "gemma3-270m"
+    """gemma3-270m (default), smollm2-135m (the weaker model) or a path to a .gguf file."""
+    server_url: str | None = None
+    """Use an OpenAI-compatible completions server at this URL instead of a local model."""
+    mode: Literal["sample", "exact"] = "sample"
+    """How propose() builds its distribution: sample (the paper's procedure) or exact."""
+    num_samples: int = 10
+    """Continuations sampled per proposal (the paper's N)."""
+    temperature: float = 0.5
+    """Sampling temperature of proposals and summary retries (the paper gives none; 0.5 put
+    more mass on sensible next skills than 0.8 with Gemma 3 270M)."""
+    max_tokens: int = 32
+    """Longest continuation, in tokens."""
+    exact_scoring: Literal["pmi", "sum", "mean"] = "pmi"
+    """Exact-mode weight of a skill: pmi (log-likelihood minus its no-steps prior), sum, mean."""
+    match_threshold: float = 0.3
+    """Samples whose nearest library skill is less similar than this are discarded."""
+    verb_prefix: bool = True
+    """Prefix sentences with their main verb before embedding (the paper's fix)."""
+    summary_retries: int = 2
+    """Extra attempts when a summary fails validation, before falling back."""
+    answer_cache: bool = True
+    """Reuse answers for a repeated (library, chain) request."""
+    n_ctx: int = 2048
+    """Context window of a local model."""
+    n_threads: int = 2
+    """CPU threads of a local model."""
+    seed: int = 0
+    """Base seed of the sampler."""
+
+    def validate(self) -> None:
+        if self.mode not in ("sample", "exact"):
+            raise ValueError(f"mode must be sample or exact, got {self.mode!r}")
+        if self.exact_scoring not in ("pmi", "sum", "mean"):
+            raise ValueError(f"exact_scoring must be pmi, sum or mean, got {self.exact_scoring!r}")
+        if self.num_samples < 1 or self.max_tokens < 1 or self.summary_retries < 0:
+            raise ValueError("num_samples and max_tokens must be >= 1, summary_retries >= 0")
+        if self.temperature < 0:
+            raise ValueError(f"temperature must be >= 0, got {self.temperature}")

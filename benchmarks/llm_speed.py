@@ -1,0 +1,122 @@
+"""LLM proposal speed: the paper's procedure against boss's, same model, same run.
+
+* ``paper_procedure_ms_per_call``: N fresh samples per proposal with no caches at all (the KV
+  cache is cleared before every sample, and every text is embedded anew);
+* ``boss_ms_per_call``: boss's default mode with the prompt prefix warm in the KV cache and the
+  embedding cache on, but no answer cache;
+* ``boss_ms_per_call_amortized``: boss with its answer cache over a realistic stream of
+  requests (first skills recur during bootstrapping: chains drawn Zipf-like from a few);
+* ``exact_ms_per_call``: exact mode (every library skill scored), warm prefix;
+* agreement of sample and exact mode: top-1 agreement and mean total-variation distance.
+
+40-skill library, Gemma 3 270M, 2 threads. Prints one JSON object.
+Usage: python benchmarks/llm_speed.py [--num-samples N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import time
+
+import numpy as np
+
+from boss.config import LLMConfig
+from boss.envs.household.tasks import suite_floorplan
+from boss.models.language import LanguageEmbedder
+from llm_service.backends import LlamaCppBackend
+from llm_service.matching import SkillMatcher
+from llm_service.prompts import proposal_prompt
+from llm_service.service import LLMService
+
+
+def library_of_40() -> list[str]:
+    skills = list(suite_floorplan("unseen-2").skill_library)
+    for extra in suite_floorplan("unseen-0").skill_library:
+        if len(skills) == 40:
+            break
+        if extra not in skills:
+            skills.append(extra)
+    return skills
+
+
+def paper_procedure(backend: LlamaCppBackend, model, library, chain, n, temperature):
+    """N samples, each from a cold KV cache, each sample and skill embedded afresh."""
+    prompt = proposal_prompt(library, chain)
+    samples = []
+    for i in range(n):
+        backend.llm.reset()  # forget the KV cache: the prompt is processed again
+        samples.append(backend.sample(prompt, 32, temperature, seed=i))
+    embedder = LanguageEmbedder(None)
+    embedder._model = model  # the loaded sentence model, but an empty embedding cache
+    matches = SkillMatcher(embedder).match([s.text for s in samples], library)
+    probs = np.zeros(len(library))
+    for sample, (index, _) in zip(samples, matches, strict=True):
+        probs[index] += sample.mean_token_prob
+    return probs / max(probs.sum(), 1e-12)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--num-samples", type=int, default=LLMConfig().num_samples)
+    parser.add_argument("--paper-calls", type=int, default=2)
+    parser.add_argument("--agreement-chains", type=int, default=8)
+    args = parser.parse_args()
+    started = time.perf_counter()
+    library = library_of_40()
+    rng = np.random.default_rng(0)
+    config = LLMConfig(num_samples=args.num_samples, answer_cache=False)
+    backend = LlamaCppBackend(config.model)
+    embedder = LanguageEmbedder(None)
+    service = LLMService(config, backend=backend, embedder=embedder)
+    service.propose(library, [library[0]])  # load the sentence model, warm the prefix
+
+    chains = [[s] for s in library[1:1 + args.agreement_chains]]
+    paper_ms = []
+    for chain in chains[:args.paper_calls]:
+        t = time.perf_counter()
+        paper_procedure(backend, embedder._model, library, chain, args.num_samples,
+                        config.temperature)
+        paper_ms.append((time.perf_counter() - t) * 1000)
+
+    boss_ms, exact_ms, top1, tv = [], [], [], []
+    for chain in chains:
+        sampled = service.propose(library, chain, mode="sample")
+        exact = service.propose(library, chain, mode="exact")
+        boss_ms.append(sampled.transcript["latency_ms"])
+        exact_ms.append(exact.transcript["latency_ms"])
+        top1.append(int(np.argmax(sampled.value) == np.argmax(exact.value)))
+        tv.append(0.5 * float(np.abs(np.array(sampled.value) - np.array(exact.value)).sum()))
+
+    # a bootstrapping-like stream: 60 requests over 12 chains, frequencies ~ 1/rank
+    distinct = [[s] for s in library[10:22]]
+    weights = 1 / np.arange(1, len(distinct) + 1)
+    stream = rng.choice(len(distinct), size=60, p=weights / weights.sum())
+    cached = LLMService(LLMConfig(num_samples=args.num_samples), backend=backend,
+                        embedder=embedder)
+    t = time.perf_counter()
+    for i in stream:
+        cached.propose(library, distinct[i])
+    amortized_ms = (time.perf_counter() - t) * 1000 / len(stream)
+
+    result = {
+        "paper_procedure_ms_per_call": round(float(np.mean(paper_ms)), 1),
+        "boss_ms_per_call": round(float(np.mean(boss_ms)), 1),
+        "boss_ms_per_call_amortized": round(amortized_ms, 1),
+        "exact_ms_per_call": round(float(np.mean(exact_ms)), 1),
+        "speedup_amortized_vs_paper": round(float(np.mean(paper_ms)) / amortized_ms, 1),
+        "speedup_per_call_vs_paper": round(float(np.mean(paper_ms) / np.mean(boss_ms)), 1),
+        "top1_agreement_sample_vs_exact": round(float(np.mean(top1)), 3),
+        "mean_total_variation_sample_vs_exact": round(float(np.mean(tv)), 3),
+        "library_size": len(library), "num_samples": args.num_samples,
+        "stream": {"requests": len(stream), "distinct_chains": int(len(set(stream.tolist())))},
+        "model": config.model, "seconds": round(time.perf_counter() - started, 1),
+        # one replica's footprint: the llama context plus the sentence-embedding model
+        "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
+    }
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

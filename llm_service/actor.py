@@ -1,0 +1,92 @@
+"""The LLM service as Ray actors: replicas, request timeouts, fallbacks that never fail a run.
+
+Each replica is a Ray actor owning one :class:`LLMService` (one llama context); Ray runs one
+method of an actor at a time, which serialises access to the context. :class:`LLMPool` spreads
+requests over the replicas round-robin and waits at most ``timeout_s`` for an answer. On any
+failure (timeout, crashed replica, bad reply) it logs a warning and answers with the fallback:
+a uniform distribution over the library for proposals, the concatenated steps for summaries,
+equal scores for SayCan, so a bootstrapping run never dies because the LLM misbehaved.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from collections.abc import Callable
+
+import ray
+
+from boss.config import LLMConfig
+from llm_service.service import Answer, LLMService, concatenation
+
+log = logging.getLogger(__name__)
+
+
+@ray.remote(max_restarts=2, max_task_retries=0)
+class LLMReplica:
+    """One language model. ``backend_factory`` (optional) builds the backend, for tests."""
+
+    def __init__(self, config: LLMConfig, backend_factory: Callable | None = None,
+                 embedder_factory: Callable | None = None):
+        backend = backend_factory() if backend_factory is not None else None
+        embedder = embedder_factory() if embedder_factory is not None else None
+        self.service = LLMService(config, backend=backend, embedder=embedder)
+
+    def propose(self, library, chain, mode=None) -> Answer:
+        return self.service.propose(library, chain, mode)
+
+    def summarize(self, chain) -> Answer:
+        return self.service.summarize(chain)
+
+    def score(self, instruction, executed, candidates) -> Answer:
+        return self.service.score(instruction, executed, candidates)
+
+
+class LLMPool:
+    """Round-robin over ``num_replicas`` replicas with a per-request timeout."""
+
+    def __init__(self, config: LLMConfig, num_replicas: int = 1, timeout_s: float = 120.0,
+                 backend_factory: Callable | None = None, num_cpus_per_replica: float = 1.0,
+                 embedder_factory: Callable | None = None):
+        if num_replicas < 1:
+            raise ValueError(f"num_replicas must be at least 1, got {num_replicas}")
+        self.timeout_s = timeout_s
+        self.replicas = [LLMReplica.options(num_cpus=num_cpus_per_replica).remote(
+            config, backend_factory, embedder_factory) for _ in range(num_replicas)]
+        self._next = itertools.cycle(range(num_replicas))
+        self.failures = 0
+
+    def _call(self, method: str, args: tuple, fallback: Callable[[str], Answer]) -> Answer:
+        replica = self.replicas[next(self._next)]
+        try:
+            return ray.get(getattr(replica, method).remote(*args), timeout=self.timeout_s)
+        except Exception as err:  # a run must survive whatever the model does
+            self.failures += 1
+            cause = err.cause if isinstance(err, ray.exceptions.RayTaskError) else err
+            message = str(cause).strip().splitlines()[0] if str(cause).strip() else ""
+            reason = f"{type(cause).__name__}: {message}"
+            log.warning("LLM %s failed (%s); using the fallback", method, reason)
+            return fallback(reason)
+
+    def propose(self, library: list[str], chain: list[str], mode: str | None = None) -> Answer:
+        def uniform(reason):
+            p = 1.0 / len(library)
+            return Answer([p] * len(library), {"operation": "propose", "chain": list(chain),
+                                               "fallback": "uniform", "error": reason})
+        return self._call("propose", (library, chain, mode), uniform)
+
+    def summarize(self, chain: list[str]) -> Answer:
+        def concatenated(reason):
+            return Answer(concatenation(chain), {"operation": "summarize", "chain": list(chain),
+                                                 "source": "fallback", "error": reason})
+        return self._call("summarize", (chain,), concatenated)
+
+    def score(self, instruction: str, executed: list[str], candidates: list[str]) -> Answer:
+        def equal(reason):
+            return Answer([0.0] * len(candidates), {"operation": "score", "fallback": "equal",
+                                                    "error": reason})
+        return self._call("score", (instruction, executed, candidates), equal)
+
+    def shutdown(self) -> None:
+        for replica in self.replicas:
+            ray.kill(replica)

@@ -1,0 +1,253 @@
+"""The LLM service: next-skill proposals, composite-skill summaries, SayCan scores.
+
+``propose(library, chain)`` is the paper's "guiding skill chaining via LLMs": in ``sample``
+mode it samples N continuations of the prompt, keeps each one's average token probability,
+maps each to its nearest library skill (verb-prefixed sentence embeddings) and aggregates the
+probabilities into a categorical distribution over the library. ``exact`` mode scores every
+library skill as the continuation instead (teacher-forced log-likelihood over the shared prompt
+prefix), which is the LLM's distribution over the library with no embedding mismatch.
+
+``summarize(chain)`` names a chain (the new composite skill); ``score(...)`` gives the
+log-likelihoods SayCan needs. Every answer carries a transcript (prompt hash, raw samples with
+token probabilities, matches and similarities, latency, cache hit) for the episode logs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from boss.config import LLMConfig
+from boss.models.language import LanguageEmbedder, default_cache_dir
+from llm_service.backends import BackendError, LlamaCppBackend, OpenAIBackend, prompt_hash
+from llm_service.matching import SkillMatcher
+from llm_service.prompts import proposal_prompt, saycan_prompt, summary_prompt
+
+
+@dataclass
+class Answer:
+    """An answer and its transcript."""
+
+    value: object
+    transcript: dict = field(default_factory=dict)
+
+
+def library_version(library: list[str]) -> str:
+    return hashlib.sha256("\n".join(library).encode()).hexdigest()[:12]
+
+
+def make_backend(config: LLMConfig):
+    if config.server_url:
+        return OpenAIBackend(config.server_url, model=config.model)
+    return LlamaCppBackend(config.model, n_ctx=config.n_ctx, n_threads=config.n_threads,
+                           seed=config.seed)
+
+
+def _normalised(text: str) -> str:
+    return re.sub(r"[^a-z0-9 ]", "", text.lower()).strip()
+
+
+def valid_summary(text: str, chain: list[str]) -> str | None:
+    """Why ``text`` is not a usable composite-skill name, or None if it is."""
+    words = text.split()
+    if not words:
+        return "empty"
+    if len(words) > 25:
+        return "too long"
+    if re.search(r"[.!?]\s+\S", text.strip()):
+        return "more than one sentence"
+    if len(chain) > 1 and any(_normalised(text) == _normalised(step) for step in chain):
+        return "a copy of one of the steps"
+    return None
+
+
+def concatenation(chain: list[str]) -> str:
+    """The fallback name: the steps' annotations as consecutive sentences."""
+    return " ".join(s.strip().rstrip(".") + "." for s in chain)
+
+
+class LLMService:
+    """One language model behind the three operations. Not thread-safe (one llama context);
+    the Ray actor serialises access."""
+
+    def __init__(self, config: LLMConfig | None = None, backend=None,
+                 embedder: LanguageEmbedder | None = None):
+        config = config or LLMConfig()
+        config.validate()
+        self.config = config
+        self.backend = backend if backend is not None else make_backend(config)
+        self.embedder = embedder or LanguageEmbedder(default_cache_dir())
+        self.matcher = SkillMatcher(self.embedder, verb_prefix=config.verb_prefix)
+        self._answers: dict[tuple, Answer] = {}
+        self._priors: dict[str, np.ndarray] = {}
+        self._prior_hit = False
+
+    # --- proposals --------------------------------------------------------------------------
+
+    def propose(self, library: list[str], chain: list[str], mode: str | None = None) -> Answer:
+        """A distribution over ``library`` for the skill that should follow ``chain``.
+
+        ``value`` is a list of probabilities aligned with ``library``.
+        """
+        if not library:
+            raise ValueError("the skill library is empty")
+        if not chain:
+            raise ValueError("propose needs the executed chain (at least one skill)")
+        mode = mode or self.config.mode
+        key = ("propose", mode, library_version(library), tuple(chain))
+        cached = self._cached(key)
+        if cached is not None:
+            return cached
+        started = time.perf_counter()
+        prompt = proposal_prompt(library, chain)
+        if mode == "exact":
+            probs, details = self._exact(prompt, library)
+        elif mode == "sample":
+            probs, details = self._sampled(prompt, library)
+        else:
+            raise ValueError(f"mode must be sample or exact, got {mode!r}")
+        transcript = {"operation": "propose", "mode": mode, "model": self.backend.name,
+                      "prompt_hash": prompt_hash(prompt), "library_version": key[2],
+                      "chain": list(chain), **details,
+                      "distribution": {s: round(float(p), 6) for s, p in zip(
+                          library, probs, strict=True) if p > 0},
+                      "latency_ms": round((time.perf_counter() - started) * 1000, 1),
+                      "cache_hit": False}
+        return self._remember(key, Answer(list(map(float, probs)), transcript))
+
+    def _sampled(self, prompt: str, library: list[str]):
+        samples = []
+        # seeds depend on the sample's index only, so an answer does not depend on the
+        # requests that came before it
+        for i in range(self.config.num_samples):
+            samples.append(self.backend.sample(prompt, self.config.max_tokens,
+                                               self.config.temperature,
+                                               seed=self.config.seed + i))
+        matches = self.matcher.match([s.text for s in samples], library)
+        probs = np.zeros(len(library))
+        kept = []
+        for sample, (index, similarity) in zip(samples, matches, strict=True):
+            keep = similarity >= self.config.match_threshold and sample.text != ""
+            if keep:
+                probs[index] += sample.mean_token_prob
+            kept.append({"sample": sample.text, "mean_token_prob": round(sample.mean_token_prob, 5),
+                         "token_logprobs": [round(x, 4) for x in sample.token_logprobs],
+                         "skill": library[index], "similarity": round(similarity, 4),
+                         "kept": keep})
+        fallback = probs.sum() <= 0
+        probs = np.full(len(library), 1 / len(library)) if fallback else probs / probs.sum()
+        return probs, {"samples": kept, "fallback": "uniform" if fallback else None}
+
+    def _exact(self, prompt: str, library: list[str]):
+        scores = self._line_scores(prompt, library)
+        logliks = np.array([s for s, _ in scores])
+        details = {}
+        if self.config.exact_scoring == "mean":
+            weights = logliks / np.array([max(n, 1) for _, n in scores])
+        elif self.config.exact_scoring == "pmi":
+            prior = self._prior_scores(library)
+            weights = logliks - prior
+            details["prior_cache_hit"] = self._prior_hit
+        else:
+            weights = logliks
+        probs = np.exp(weights - weights.max())
+        probs /= probs.sum()
+        details["scores"] = [{"skill": s, "loglik": round(float(ll), 4), "tokens": n,
+                              "weight": round(float(w), 4)}
+                             for s, (ll, n), w in zip(library, scores, weights, strict=True)]
+        details["fallback"] = None
+        return probs, details
+
+    def _line_scores(self, prompt: str, library: list[str]):
+        # the newline makes each score the probability of the whole line being that skill
+        return self.backend.score(prompt, [f" {s}\n" for s in library])
+
+    def _prior_scores(self, library: list[str]) -> np.ndarray:
+        """Each skill's log-likelihood as the first step, before anything was executed: the
+        baseline that PMI scoring subtracts. Computed once per library version."""
+        key = library_version(library)
+        self._prior_hit = key in self._priors
+        if not self._prior_hit:
+            scores = self._line_scores(proposal_prompt(library, []), library)
+            self._priors[key] = np.array([s for s, _ in scores])
+        return self._priors[key]
+
+    # --- summaries --------------------------------------------------------------------------
+
+    def summarize(self, chain: list[str]) -> Answer:
+        """A one-sentence name for the composite skill ``chain``; ``value`` is the name."""
+        if not chain:
+            raise ValueError("summarize needs at least one step")
+        key = ("summarize", tuple(chain))
+        cached = self._cached(key)
+        if cached is not None:
+            return cached
+        started = time.perf_counter()
+        prompt = summary_prompt(chain)
+        attempts = []
+        name, source = None, "fallback"
+        for attempt in range(1 + self.config.summary_retries):
+            temperature = 0.0 if attempt == 0 else self.config.temperature
+            sample = self.backend.sample(prompt, self.config.max_tokens, temperature,
+                                         seed=self.config.seed + attempt)
+            problem = valid_summary(sample.text, chain)
+            attempts.append({"text": sample.text, "temperature": temperature,
+                             "mean_token_prob": round(sample.mean_token_prob, 5),
+                             "rejected": problem})
+            if problem is None:
+                name, source = sample.text, "llm" if attempt == 0 else "llm_retry"
+                break
+        if name is None:
+            name = concatenation(chain)
+        transcript = {"operation": "summarize", "model": self.backend.name,
+                      "prompt_hash": prompt_hash(prompt), "chain": list(chain),
+                      "attempts": attempts, "source": source, "summary": name,
+                      "latency_ms": round((time.perf_counter() - started) * 1000, 1),
+                      "cache_hit": False}
+        return self._remember(key, Answer(name, transcript))
+
+    # --- SayCan -----------------------------------------------------------------------------
+
+    def score(self, instruction: str, executed: list[str], candidates: list[str]) -> Answer:
+        """Log-likelihood of each candidate as the next step of ``instruction``."""
+        if not candidates:
+            raise ValueError("score needs at least one candidate")
+        key = ("score", instruction, tuple(executed), library_version(candidates))
+        cached = self._cached(key)
+        if cached is not None:
+            return cached
+        started = time.perf_counter()
+        prompt = saycan_prompt(instruction, executed)
+        scores = self.backend.score(prompt, [f" {c}\n" for c in candidates])
+        transcript = {"operation": "score", "model": self.backend.name,
+                      "prompt_hash": prompt_hash(prompt), "instruction": instruction,
+                      "executed": list(executed),
+                      "scores": [{"candidate": c, "loglik": round(ll, 4), "tokens": n}
+                                 for c, (ll, n) in zip(candidates, scores, strict=True)],
+                      "latency_ms": round((time.perf_counter() - started) * 1000, 1),
+                      "cache_hit": False}
+        return self._remember(key, Answer([ll for ll, _ in scores], transcript))
+
+    # --- answer cache -----------------------------------------------------------------------
+
+    def _cached(self, key) -> Answer | None:
+        if not self.config.answer_cache or key not in self._answers:
+            return None
+        hit = self._answers[key]
+        return Answer(hit.value, {**hit.transcript, "cache_hit": True, "latency_ms": 0.0})
+
+    def _remember(self, key, answer: Answer) -> Answer:
+        if self.config.answer_cache:
+            self._answers[key] = answer
+        return answer
+
+    def clear_cache(self) -> None:
+        self._answers.clear()
+
+
+__all__ = ["Answer", "BackendError", "LLMService", "concatenation", "library_version",
+           "valid_summary"]

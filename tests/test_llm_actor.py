@@ -1,0 +1,107 @@
+"""The Ray wrapper of the LLM service: answers pass through, failures become fallbacks."""
+
+import sys
+import time
+
+import pytest
+import ray
+
+from boss.config import LLMConfig
+from llm_service.actor import LLMPool
+from llm_service.backends import BackendError, Sample
+
+LIBRARY = ["Pick up the knife.", "Slice the tomato.", "Turn on the lamp."]
+
+
+class Scripted:
+    name = "scripted"
+
+    def __init__(self, text="Slice the tomato.", delay_s=0.0, fail=False):
+        self.text, self.delay_s, self.fail = text, delay_s, fail
+
+    def sample(self, prompt, max_tokens, temperature, seed=0):
+        time.sleep(self.delay_s)
+        if self.fail:
+            raise BackendError("the model server is down")
+        return Sample(self.text, [-0.1, -0.2])
+
+    def score(self, prompt, continuations):
+        return [(-1.0, 2)] * len(continuations)
+
+
+class WordEmbedder:
+    def embed(self, texts):
+        import torch
+        vocab = ["pick", "knife", "slice", "tomato", "lamp", "turn"]
+        rows = [torch.tensor([float(w in t.lower()) for w in vocab]) + 1e-6 for t in texts]
+        return torch.stack([r / r.norm() for r in rows])
+
+
+def factory(**kwargs):
+    def build():
+        return Scripted(**kwargs)
+    return build
+
+
+@pytest.fixture(scope="module", autouse=True)
+def local_ray():
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             _node_ip_address="127.0.0.1")
+    yield
+    ray.shutdown()
+
+
+def pool(timeout_s=30.0, **kwargs):
+    config = LLMConfig(num_samples=2, verb_prefix=False)
+    return LLMPool(config, num_replicas=2, timeout_s=timeout_s,
+                   backend_factory=factory(**kwargs), num_cpus_per_replica=0.5,
+                   embedder_factory=WordEmbedder)
+
+
+def test_answers_pass_through_the_replicas():
+    p = pool()
+    answer = p.propose(LIBRARY, ["Pick up the knife."])
+    assert max(zip(answer.value, LIBRARY, strict=True))[1] == "Slice the tomato."
+    assert p.summarize(["Pick up the knife.", "Turn on the lamp."]).value == "Slice the tomato."
+    assert p.score("Slice a tomato.", [], LIBRARY).value == [-1.0] * 3
+    assert p.failures == 0
+    p.shutdown()
+
+
+def test_a_failing_model_gives_logged_fallbacks(caplog):
+    p = pool(fail=True)
+    answer = p.propose(LIBRARY, ["Pick up the knife."])
+    assert answer.value == pytest.approx([1 / 3] * 3)
+    assert answer.transcript["fallback"] == "uniform"
+    assert "server is down" in answer.transcript["error"]
+    summary = p.summarize(LIBRARY[:2])
+    assert summary.value == "Pick up the knife. Slice the tomato."
+    assert summary.transcript["source"] == "fallback"
+    assert p.failures == 2 and "using the fallback" in caplog.text
+    p.shutdown()
+
+
+def test_a_slow_model_times_out_into_the_fallback():
+    p = pool(timeout_s=1.0, delay_s=5.0)
+    started = time.perf_counter()
+    answer = p.propose(LIBRARY, ["Pick up the knife."])
+    assert time.perf_counter() - started < 4.0
+    assert answer.transcript["fallback"] == "uniform" and "Timeout" in answer.transcript["error"]
+    p.shutdown()
+
+
+def test_replica_count_is_validated():
+    with pytest.raises(ValueError, match="num_replicas"):
+        LLMPool(LLMConfig(), num_replicas=0)
+
+
+def test_a_replica_serves_the_real_model():
+    p = LLMPool(LLMConfig(model="smollm2-135m", num_samples=2), num_replicas=1,
+                num_cpus_per_replica=0.5)
+    answer = p.propose(LIBRARY, ["Pick up the knife."])
+    assert p.failures == 0 and answer.transcript["model"] == "smollm2-135m"
+    assert sum(answer.value) == pytest.approx(1.0) and len(answer.transcript["samples"]) == 2
+    exact = p.propose(LIBRARY, ["Pick up the knife."], mode="exact")
+    assert len(exact.transcript["scores"]) == 3
+    p.shutdown()

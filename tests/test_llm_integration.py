@@ -1,0 +1,128 @@
+"""The LLM service with real models: Gemma 3 270M in-process, and SmolLM2 behind a real
+``llama_cpp.server`` on 127.0.0.1 for the OpenAI-compatible backend."""
+
+import os
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+
+import numpy as np
+import pytest
+
+from boss.config import LLMConfig
+from boss.envs.household.tasks import suite_floorplan
+from llm_service.backends import LlamaCppBackend, OpenAIBackend, packaged_model_path
+from llm_service.service import LLMService
+
+LIBRARY = list(suite_floorplan("unseen-0").skill_library)
+KNIFE = "Go over to the counter next to the fridge and take the knife."
+MUG_IN_MICROWAVE = "Put the mug in the microwave."
+
+
+@pytest.fixture(scope="module")
+def gemma():
+    return LLMService(LLMConfig(num_samples=10))
+
+
+def mass(answer, words):
+    return sum(p for p, s in zip(answer.value, LIBRARY, strict=True)
+               if any(w in s.lower() for w in words))
+
+
+@pytest.mark.parametrize("mode", ["sample", "exact"])
+def test_proposals_are_sensible(gemma, mode):
+    assert KNIFE in LIBRARY
+    after_knife = gemma.propose(LIBRARY, [KNIFE], mode=mode)
+    assert mass(after_knife, ["cut", "slice", "chop"]) > mass(after_knife, ["lamp"])
+    after_mug = gemma.propose(LIBRARY, ["Pick up the mug on the counter next to the sink.",
+                                        MUG_IN_MICROWAVE], mode=mode)
+    assert mass(after_mug, ["microwave", "heat", "warm"]) > mass(after_mug, ["keys"])
+
+
+def test_summaries_mention_the_object(gemma):
+    for obj, chain in [("mug", ["Pick up the mug on the counter next to the sink.",
+                                "Heat the mug in the microwave."]),
+                       ("book", ["Grab the book on the desk.", "Turn on the lamp."]),
+                       ("apple", ["Take the apple from the fridge.",
+                                  "Put the apple on the dining table."])]:
+        answer = gemma.summarize(chain)
+        assert obj in answer.value.lower(), answer.transcript
+        assert answer.transcript["source"] in ("llm", "llm_retry")
+
+
+def test_prefix_cache_makes_repeat_calls_cheaper():
+    backend = LlamaCppBackend("smollm2-135m")
+    service = LLMService(LLMConfig(model="smollm2-135m", num_samples=2, answer_cache=False),
+                         backend=backend)
+    first = service.propose(LIBRARY, [KNIFE]).transcript["latency_ms"]
+    second = service.propose(LIBRARY, [KNIFE]).transcript["latency_ms"]
+    assert second < first / 2, (first, second)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server():
+    port = _free_port()
+    model = packaged_model_path("smollm2-135m")
+    process = subprocess.Popen(
+        [sys.executable, "-m", "llama_cpp.server", "--model", str(model), "--host", "127.0.0.1",
+         "--port", str(port), "--n_ctx", "2048", "--logits_all", "true", "--n_threads", "2"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ})
+    url = f"http://127.0.0.1:{port}"
+    try:
+        for _ in range(120):
+            try:
+                urllib.request.urlopen(f"{url}/v1/models", timeout=1).read()
+                break
+            except OSError:
+                if process.poll() is not None:
+                    pytest.fail("llama_cpp.server exited during start-up")
+                time.sleep(0.5)
+        else:
+            pytest.fail("llama_cpp.server did not start")
+        yield url
+    finally:
+        process.terminate()
+        process.wait(timeout=20)
+
+
+PROMPT = "Steps:\n1. Pick up the apple.\n2. Put the apple in the fridge.\n\nSteps:\n1."
+
+
+@pytest.fixture(scope="module")
+def local_smollm():
+    return LlamaCppBackend("smollm2-135m")
+
+
+def test_openai_compatible_backend_samples_like_the_local_model(server, local_smollm):
+    remote = OpenAIBackend(server)
+    sample = remote.sample(PROMPT, max_tokens=16, temperature=0.0)
+    local = local_smollm.sample(PROMPT, max_tokens=16, temperature=0.0)
+    assert sample.text == local.text != ""
+    assert sample.token_logprobs == pytest.approx(local.token_logprobs, abs=1e-3)
+    service = LLMService(LLMConfig(server_url=server, num_samples=3), backend=remote)
+    answer = service.propose(LIBRARY, [KNIFE])
+    assert abs(sum(answer.value) - 1) < 1e-6 and len(answer.transcript["samples"]) == 3
+    assert all(0 < s["mean_token_prob"] <= 1 for s in answer.transcript["samples"])
+
+
+def test_openai_compatible_backend_scores_continuations(server):
+    scores = OpenAIBackend(server).score(PROMPT, [" Pick up the apple.", " Zebra quantum fridge."])
+    assert [n for _, n in scores] == [5, 5]
+    assert all(np.isfinite(s) and s < 0 for s, _ in scores)
+
+
+@pytest.mark.xfail(strict=True, reason="llama-cpp-python 0.3.36 returns wrong logprobs for "
+                   "echoed prompt tokens (abetlen/llama-cpp-python#1276); vLLM's are right")
+def test_llama_cpp_server_echo_scores_match_the_local_model(server, local_smollm):
+    continuations = [" Pick up the apple.", " Zebra quantum fridge."]
+    remote = OpenAIBackend(server).score(PROMPT, continuations)
+    local = local_smollm.score(PROMPT, continuations)
+    assert [s for s, _ in remote] == pytest.approx([s for s, _ in local], abs=0.05)

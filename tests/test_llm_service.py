@@ -1,0 +1,189 @@
+"""The LLM service's logic with a scripted language model (the real one is tested in
+test_llm_integration.py): aggregation, thresholds, caching, summary validation, fallbacks."""
+
+import pytest
+
+from boss.config import LLMConfig
+from llm_service.backends import BackendError, Sample
+from llm_service.matching import main_verb, with_verb_prefix
+from llm_service.prompts import proposal_prompt, summary_prompt, training_examples
+from llm_service.service import LLMService, concatenation, valid_summary
+
+LIBRARY = ["Pick up the knife.", "Slice the tomato.", "Turn on the lamp.",
+           "Put the knife in the drawer."]
+
+
+class ScriptedLLM:
+    """Returns scripted samples in turn; scores by a fixed table."""
+
+    name = "scripted"
+
+    def __init__(self, samples=(), scores=None, fail=False):
+        self.samples = list(samples)
+        self.scores = scores or {}
+        self.fail = fail
+        self.sample_calls = 0
+        self.score_calls = 0
+
+    def sample(self, prompt, max_tokens, temperature, seed=0):
+        if self.fail:
+            raise BackendError("server down")
+        self.sample_calls += 1
+        text, p = self.samples[(self.sample_calls - 1) % len(self.samples)]
+        return Sample(text, [__import__("math").log(p)] * 3)
+
+    def score(self, prompt, continuations):
+        self.score_calls += 1
+        table = self.scores(prompt) if callable(self.scores) else self.scores
+        return [(table.get(c.strip(), -10.0), 4) for c in continuations]
+
+
+class ExactMatchEmbedder:
+    """Embeds by word overlap (a hashed bag of words): enough to check matching without the
+    sentence model."""
+
+    def embed(self, texts):
+        import zlib
+
+        import torch
+        rows = []
+        for t in texts:
+            v = torch.full((512,), 1e-6)
+            for w in t.lower().replace(".", "").split():
+                if ":" not in w:
+                    v[zlib.crc32(w.encode()) % 512] = 1.0
+            rows.append(v / v.norm())
+        return torch.stack(rows)
+
+
+def service(backend, **config):
+    return LLMService(LLMConfig(**config), backend=backend, embedder=ExactMatchEmbedder())
+
+
+def test_sampled_proposals_aggregate_token_probabilities_over_matches():
+    llm = ScriptedLLM([("Slice the tomato.", 0.8), ("Slice the tomato with it.", 0.4),
+                       ("Turn on the lamp.", 0.2), ("Sing a song.", 0.9)])
+    answer = service(llm, num_samples=4, match_threshold=0.5, verb_prefix=False).propose(
+        LIBRARY, ["Pick up the knife."])
+    probs = dict(zip(LIBRARY, answer.value, strict=True))
+    assert probs["Slice the tomato."] == pytest.approx((0.8 + 0.4) / 1.4)
+    assert probs["Turn on the lamp."] == pytest.approx(0.2 / 1.4)
+    assert sum(answer.value) == pytest.approx(1.0)
+    samples = answer.transcript["samples"]
+    assert [s["kept"] for s in samples] == [True, True, True, False]  # no skill is like singing
+    assert answer.transcript["prompt_hash"] and not answer.transcript["cache_hit"]
+
+
+def test_nothing_matching_falls_back_to_uniform():
+    llm = ScriptedLLM([("Sing a song.", 0.9)])
+    answer = service(llm, num_samples=3, match_threshold=0.9, verb_prefix=False).propose(
+        LIBRARY, ["Pick up the knife."])
+    assert answer.value == [0.25] * 4 and answer.transcript["fallback"] == "uniform"
+
+
+def test_exact_mode_scores_every_skill_and_normalises():
+    llm = ScriptedLLM(scores={"Slice the tomato.": -2.0, "Turn on the lamp.": -6.0})
+    answer = service(llm, mode="exact", exact_scoring="sum").propose(
+        LIBRARY, ["Pick up the knife."])
+    best = max(zip(answer.value, LIBRARY, strict=True))[1]
+    assert best == "Slice the tomato." and llm.score_calls == 1 and llm.sample_calls == 0
+    assert sum(answer.value) == pytest.approx(1.0)
+    assert len(answer.transcript["scores"]) == len(LIBRARY)
+
+
+def test_pmi_scoring_subtracts_the_no_steps_prior_computed_once_per_library():
+    def scores(prompt):
+        if prompt.endswith("Steps:\n1."):  # nothing executed yet: the prior
+            return {"Turn on the lamp.": -1.0, "Slice the tomato.": -5.0}
+        return {"Turn on the lamp.": -1.5, "Slice the tomato.": -3.0}
+
+    llm = ScriptedLLM(scores=scores)
+    svc = service(llm, mode="exact")
+    raw = service(ScriptedLLM(scores=scores), mode="exact", exact_scoring="sum")
+    unscaled = raw.propose(LIBRARY, ["Pick up the knife."]).value
+    assert max(zip(unscaled, LIBRARY, strict=True))[1] == "Turn on the lamp."
+    first = svc.propose(LIBRARY, ["Pick up the knife."])
+    assert max(zip(first.value, LIBRARY, strict=True))[1] == "Slice the tomato."
+    assert llm.score_calls == 2 and not first.transcript["prior_cache_hit"]
+    second = svc.propose(LIBRARY, ["Pick up the knife.", "Slice the tomato."])
+    assert llm.score_calls == 3 and second.transcript["prior_cache_hit"]
+    weights = {s["skill"]: s["weight"] for s in first.transcript["scores"]}
+    assert weights["Slice the tomato."] == pytest.approx(2.0)
+
+
+def test_repeated_requests_hit_the_answer_cache():
+    llm = ScriptedLLM([("Slice the tomato.", 0.8)])
+    svc = service(llm, num_samples=5, verb_prefix=False)
+    first = svc.propose(LIBRARY, ["Pick up the knife."])
+    again = svc.propose(LIBRARY, ["Pick up the knife."])
+    assert llm.sample_calls == 5 and again.value == first.value
+    assert again.transcript["cache_hit"] and again.transcript["latency_ms"] == 0.0
+    svc.propose(LIBRARY + ["Open the fridge."], ["Pick up the knife."])  # new library version
+    assert llm.sample_calls == 10
+    no_cache = service(ScriptedLLM([("Slice the tomato.", 0.8)]), num_samples=2,
+                       answer_cache=False, verb_prefix=False)
+    no_cache.propose(LIBRARY, ["x"])
+    no_cache.propose(LIBRARY, ["x"])
+    assert no_cache.backend.sample_calls == 4
+
+
+@pytest.mark.parametrize("text, chain, problem", [
+    ("", ["a", "b"], "empty"),
+    ("Pick up the knife.", ["Pick up the knife.", "Slice the tomato."], "a copy"),
+    ("Cut a tomato. Then rest.", ["a", "b"], "more than one sentence"),
+    ("Cut a tomato with the knife.", ["Pick up the knife.", "Slice the tomato."], None),
+    ("Pick up the knife.", ["Pick up the knife."], None),  # one step: its own name is fine
+])
+def test_summary_validation(text, chain, problem):
+    result = valid_summary(text, chain)
+    assert (result is None) if problem is None else problem in result
+
+
+def test_summary_retries_then_falls_back_and_says_which():
+    chain = ["Pick up the knife.", "Slice the tomato."]
+    good_on_retry = ScriptedLLM([("Pick up the knife.", 0.9), ("Slice a tomato.", 0.6)])
+    answer = service(good_on_retry, summary_retries=2).summarize(chain)
+    assert answer.value == "Slice a tomato." and answer.transcript["source"] == "llm_retry"
+    hopeless = ScriptedLLM([("", 0.9)])
+    answer = service(hopeless, summary_retries=1).summarize(chain)
+    assert answer.value == concatenation(chain) == "Pick up the knife. Slice the tomato."
+    assert answer.transcript["source"] == "fallback" and len(answer.transcript["attempts"]) == 2
+
+
+def test_score_returns_one_loglik_per_candidate():
+    llm = ScriptedLLM(scores={"Slice the tomato.": -1.5})
+    answer = service(llm).score("Put a tomato slice on the table.", ["Pick up the knife."],
+                                LIBRARY)
+    assert answer.value[1] == -1.5 and len(answer.value) == 4
+
+
+def test_bad_requests_are_rejected():
+    svc = service(ScriptedLLM([("x", 0.5)]))
+    with pytest.raises(ValueError, match="library is empty"):
+        svc.propose([], ["Pick up the knife."])
+    with pytest.raises(ValueError, match="executed chain"):
+        svc.propose(LIBRARY, [])
+    with pytest.raises(ValueError, match="mode must be"):
+        LLMConfig(mode="guess").validate()
+
+
+def test_verb_prefix_comes_from_the_parse():
+    assert main_verb("Place the apple in the sink.") == "PLACE"
+    assert main_verb("Pick up the apple from the sink.") == "PICK UP"
+    assert main_verb("Turn the lamp on.") == "TURN ON"
+    assert main_verb("Knife:") == ""
+    assert with_verb_prefix("Chill the egg in the fridge.") == "CHILL: Chill the egg in the fridge."
+
+
+def test_prompts_use_training_examples_only():
+    from boss.envs.household.tasks import evaluation_suite
+    examples = training_examples()
+    assert len(examples) == 7 and all(len(e.steps) >= 2 for e in examples)
+    evaluation_text = {p for entry in evaluation_suite() for t in entry.tasks
+                       for p in (t.instruction, *t.primitives)}
+    assert not {s for e in examples for s in (e.task, *e.steps)} & evaluation_text
+    prompt = proposal_prompt(LIBRARY, ["Pick up the knife."])
+    assert prompt.endswith("Steps:\n1. Pick up the knife.\n2.")
+    assert all(f"- {s}" in prompt for s in LIBRARY)
+    assert summary_prompt(["a", "b"]).endswith("Steps:\n1. a\n2. b\nSummary:")
+    assert training_examples() == examples  # fixed, so the prompt prefix stays cacheable
