@@ -26,6 +26,7 @@ from boss.envs.household import floorplan as F
 from boss.envs.household.catalog import TYPES
 from boss.envs.household.tasks import evaluation_suite, suite_floorplan
 from boss.evaluation import SkillEvalConfig
+from boss.zero_shot import TaskEvalConfig
 
 Env = Annotated[Literal["household"], tyro.conf.Positional]
 
@@ -172,6 +173,35 @@ class EvalSkillsCommand:
 
 
 @dataclass(frozen=True)
+class EvalCommand:
+    """Zero-shot evaluation: a floorplan's evaluation tasks from their instructions only."""
+
+    checkpoint: Path
+    """A checkpoint written by `boss pretrain` or `boss bootstrap`."""
+    eval: Annotated[TaskEvalConfig, tyro.conf.OmitArgPrefixes] = TaskEvalConfig()
+    json: bool = False
+    """Print the report as JSON."""
+
+    def run_command(self) -> int:
+        import torch
+
+        from boss.models.language import LanguageEmbedder, default_cache_dir
+        from boss.zero_shot import evaluate_tasks, tasks_table
+        from learner.pretrain import load_learner
+
+        torch.set_num_threads(2)
+        learner, config = load_learner(self.checkpoint)
+        embedder = LanguageEmbedder(default_cache_dir())
+        report = evaluate_tasks(learner, embedder.embed, self.eval,
+                                history=config["network"]["history"],
+                                observation=config["observation"])
+        report["checkpoint"] = str(self.checkpoint)
+        report["updates"] = learner.step
+        print(json.dumps(report, indent=2) if self.json else tasks_table(report))
+        return 0
+
+
+@dataclass(frozen=True)
 class LLMProposeCommand:
     """Ask the LLM which library skill should follow a chain of executed skills."""
 
@@ -255,6 +285,7 @@ Command = (
     | Annotated[FloorplansCommand, tyro.conf.subcommand("floorplans")]
     | Annotated[PretrainCommand, tyro.conf.subcommand("pretrain")]
     | Annotated[EvalSkillsCommand, tyro.conf.subcommand("eval-skills")]
+    | Annotated[EvalCommand, tyro.conf.subcommand("eval")]
     | Annotated[LLMCommand, tyro.conf.subcommand("llm")]
 )
 

@@ -88,7 +88,7 @@ def _pose_episode(kind: SkillKind, split: str, rng: np.random.Generator, world: 
     raise RuntimeError(f"could not pose a {ALFRED_NAMES[kind]} episode")  # pragma: no cover
 
 
-def _stack(history: list[dict[str, np.ndarray]]) -> dict[str, torch.Tensor]:
+def stack_frames(history: list[dict[str, np.ndarray]]) -> dict[str, torch.Tensor]:
     return {k: torch.from_numpy(np.stack([h[k] for h in history], axis=1)) for k in OBS_KEYS}
 
 
@@ -120,7 +120,7 @@ def evaluate_skills(policy: LanguagePolicy, embed, config: SkillEvalConfig,
     active = np.array([ep.valid for ep in episodes])
     frames = [{k: world.obs[k].copy() for k in OBS_KEYS}] * history
     while active.any():
-        obs = _stack(frames)
+        obs = stack_frames(frames)
         logits = policy.action_logits(obs["view"], obs["held"], obs["direction"], language)
         mask = torch.from_numpy(world.action_mask)
         logits = logits.masked_fill(~mask, float("-inf"))

@@ -92,6 +92,11 @@ class LanguageTable:
             self.vectors = torch.cat([self.vectors, self.embedder.embed(new)])
         return [self._ids[t] for t in texts]
 
+    def lookup(self, texts: Iterable[str]) -> torch.Tensor:
+        """Embeddings of ``texts`` (adding new ones to the table): [N, EMBEDDING_DIM]."""
+        ids = self.add(texts)
+        return self.vectors[ids]
+
     def __len__(self) -> int:
         return len(self.texts)
 

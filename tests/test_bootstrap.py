@@ -1,0 +1,240 @@
+"""The BOSS loop on a scripted tiny run: the expert stands in for the policy, a scripted LLM
+for the language model, so chains, relabelled records and library growth are exact."""
+
+import numpy as np
+import pytest
+import torch
+
+from boss.bootstrap import (
+    BootstrapConfig,
+    Bootstrapper,
+    Episode,
+    Label,
+    LibrarySkill,
+    Segment,
+    SkillLibrary,
+    labelled_transitions,
+    relabel,
+)
+from boss.envs.household.expert import Expert, SkillInfeasible
+from boss.envs.household.state import HouseState
+from boss.envs.household.world import NUM_ACTIONS, ROTATE_LEFT
+
+PICK_MUG = "Pick up the mug on the counter next to the sink."
+HEAT_MUG = "Microwave the mug and take it back out."
+PLACE_MUG = "Place the mug on the dining table in the kitchen."
+
+
+class OneHotEmbedder:
+    """Each distinct text gets its own axis, so values can single out a text."""
+
+    def __init__(self):
+        self.axes: dict[str, int] = {}
+
+    def __call__(self, texts):
+        rows = torch.zeros(len(texts), 512)
+        for i, t in enumerate(texts):
+            rows[i, self.axes.setdefault(t, len(self.axes))] = 1.0
+        return rows
+
+
+class Scripted:
+    """Expert actions for each household's current primitive; values prefer one text; the
+    LLM proposes a fixed next skill and names chains from a table."""
+
+    def __init__(self, first: str, proposals: dict, names: dict, act_expertly=True):
+        self.embed = OneHotEmbedder()
+        self.first, self.proposals, self.names = first, proposals, names
+        self.act_expertly = act_expertly
+        self.boss: Bootstrapper | None = None
+        self.propose_calls, self.summarize_calls = [], []
+
+    def values(self, obs, language):
+        target = self.embed([self.first])[0]
+        return (language @ target).float() + 0.0
+
+    def policy_logits(self, obs, language):
+        world = self.boss.world
+        logits = torch.full((world.num_envs, NUM_ACTIONS), -10.0)
+        for env in range(world.num_envs):
+            action = ROTATE_LEFT
+            skill = self.boss._pending[env]
+            if self.act_expertly and skill is not None:
+                primitive = skill.primitives[int(self.boss._prims_done[env])]
+                try:
+                    action = Expert(world.plans[env]).act(HouseState.of(world, env), primitive)
+                except SkillInfeasible:
+                    pass
+            logits[env, action] = 10.0
+        return logits
+
+    def propose(self, texts, chain):
+        self.propose_calls.append(list(chain))
+        probs = np.array([float(t == self.proposals[chain[-1]]) for t in texts])
+        return probs, {"operation": "propose", "chain": list(chain)}
+
+    def summarize(self, chain):
+        self.summarize_calls.append(list(chain))
+        return self.names[tuple(chain)], {"operation": "summarize", "chain": list(chain)}
+
+
+def bootstrapper(script: Scripted, library=None, **config):
+    config = BootstrapConfig(floorplan="unseen-0", epsilon=0.0, **config)
+    boss = Bootstrapper(config, library or SkillLibrary.initial("unseen-0"),
+                        script.policy_logits, script.values, script.embed, script.propose,
+                        script.summarize, num_envs=1)
+    script.boss = boss
+    return boss
+
+
+def run_episodes(boss: Bootstrapper, n: int, max_steps: int = 2000) -> list[Episode]:
+    done = []
+    for _ in range(max_steps):
+        done += boss.step()
+        if len(done) >= n:
+            return done
+    raise AssertionError("episodes did not finish")
+
+
+def test_initial_library_is_the_floorplans_primitives():
+    library = SkillLibrary.initial("unseen-0")
+    assert len(library.skills) == 35 and library.version == 0
+    assert not any(s.is_composite for s in library.skills)
+    composite = LibrarySkill("Heat the mug.", (), (PICK_MUG, HEAT_MUG))
+    assert library.add(composite) and library.version == 1
+    assert not library.add(composite)  # same name
+    assert not library.add(LibrarySkill("Warm a mug.", (), (PICK_MUG, HEAT_MUG)))  # same chain
+    assert library.version == 1 and len(library.skills) == 36
+
+
+def test_relabelling_gives_primitive_concatenation_and_summary_records():
+    episode = Episode("unseen-0", [PICK_MUG, HEAT_MUG],
+                      [Segment(PICK_MUG, 0, 7, True), Segment(HEAT_MUG, 7, 19, True)],
+                      [], [], [], [])
+    assert relabel(episode, "Heat the mug.") == [
+        Label(PICK_MUG, 0, 7, (6,), "primitive", True),
+        Label(HEAT_MUG, 7, 19, (18,), "primitive", True),
+        Label(f"{PICK_MUG} {HEAT_MUG}", 0, 19, (6, 18), "concatenation", True),
+        Label("Heat the mug.", 0, 19, (6, 18), "summary", True),
+    ]
+    failed = Episode("unseen-0", [PICK_MUG, HEAT_MUG],
+                     [Segment(PICK_MUG, 0, 7, True), Segment(HEAT_MUG, 7, 47, False)],
+                     [], [], [], [])
+    assert relabel(failed, None) == [Label(PICK_MUG, 0, 7, (6,), "primitive", True),
+                                     Label(HEAT_MUG, 7, 47, (), "primitive", False)]
+
+
+def test_scripted_run_chains_relabels_and_grows_the_library():
+    script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG, "Heat the mug.": PLACE_MUG},
+                      {(PICK_MUG, HEAT_MUG): "Heat the mug.",
+                       (PICK_MUG, HEAT_MUG, PLACE_MUG): "Put a hot mug on the dining table."})
+    boss = bootstrapper(script)
+    (first,) = run_episodes(boss, 1)
+    assert first.chain == [PICK_MUG, HEAT_MUG] and first.outcome == "success"
+    assert [s.annotation for s in first.segments] == [PICK_MUG, HEAT_MUG]
+    pick, heat = first.segments
+    assert pick.start == 0 and pick.end == heat.start and heat.end == first.length
+    assert first.rewards.count(1.0) == 2 and first.episode_return == 2.0
+    assert first.rewards[pick.end - 1] == 1.0 and first.rewards[heat.end - 1] == 1.0
+    assert [(lab.kind, lab.language, lab.start, lab.end) for lab in first.labels] == [
+        ("primitive", PICK_MUG, 0, pick.end), ("primitive", HEAT_MUG, pick.end, heat.end),
+        ("concatenation", f"{PICK_MUG} {HEAT_MUG}", 0, heat.end),
+        ("summary", "Heat the mug.", 0, heat.end)]
+    assert script.propose_calls == [[PICK_MUG]] and script.summarize_calls == [[PICK_MUG,
+                                                                               HEAT_MUG]]
+    assert first.added_skill == "Heat the mug." and boss.library.version == 1
+    composite = boss.library.skills[-1]
+    assert composite.annotations == (PICK_MUG, HEAT_MUG) and len(composite.primitives) == 2
+    # next episode: the value function now prefers the composite; the LLM extends it
+    script.first = "Heat the mug."
+    (second,) = run_episodes(boss, 1)
+    assert second.chain == ["Heat the mug.", PLACE_MUG] and second.outcome == "success"
+    assert [s.annotation for s in second.segments] == [PICK_MUG, HEAT_MUG, PLACE_MUG]
+    assert second.episode_return == 3.0 and boss.library.version == 2
+    assert boss.library.skills[-1].text == "Put a hot mug on the dining table."
+    assert len(boss.library.skills[-1].primitives) == 3
+    assert second.first_skill_probs["Heat the mug."] > 0.99
+
+
+def test_failed_chains_are_stored_but_not_added_to_the_library():
+    script = Scripted(PICK_MUG, {}, {}, act_expertly=False)
+    boss = bootstrapper(script)
+    (episode,) = run_episodes(boss, 1)
+    assert episode.outcome == "failure" and episode.length == 40
+    assert episode.labels == [Label(PICK_MUG, 0, 40, (), "primitive", False)]
+    assert script.summarize_calls == [] and boss.library.version == 0
+
+
+def test_boss_rand_draws_the_next_skill_without_the_llm():
+    script = Scripted(PICK_MUG, {}, {("x",): "y"})
+    script.names = type("AnyName", (dict,), {"__missing__": lambda self, k: "A named chain."})()
+    boss = bootstrapper(script, next_skill="random")
+    (episode,) = run_episodes(boss, 1)
+    assert script.propose_calls == [] and len(episode.chain) == 2
+    assert episode.chain[1] in SkillLibrary.initial("unseen-0").texts
+
+
+def test_labelled_transitions_match_the_replay_layout():
+    script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG}, {(PICK_MUG, HEAT_MUG): "Heat the mug."})
+    (episode,) = run_episodes(bootstrapper(script, max_chain_skills=2), 1)
+    label = episode.labels[-1]  # the summary over both primitives
+    rows = labelled_transitions(episode, label, language_id=7, history=2)
+    n = label.end - label.start
+    assert rows["view"].shape[:2] == (n, 2) and rows["next"]["view"].shape[:2] == (n, 2)
+    assert rows["next"]["reward"].sum() == 2 and rows["next"]["done"][-1] and \
+        rows["next"]["terminated"][-1] and not rows["next"]["done"][:-1].any()
+    assert torch.equal(rows["view"][0, 0], rows["view"][0, 1])  # history starts at the label
+    assert torch.equal(rows["next"]["view"][0, 1], rows["view"][1, 1])
+    assert (rows["language_id"] == 7).all() and rows["action_mask"][
+        torch.arange(n), rows["action"]].all()
+
+
+def test_config_is_validated():
+    with pytest.raises(ValueError, match="next_skill"):
+        BootstrapConfig(next_skill="oracle").validate()
+
+
+def test_the_real_llm_proposes_and_names_chains_in_the_loop():
+    from boss.bootstrap import llm_callables
+    from boss.config import LLMConfig
+    from llm_service.service import LLMService
+
+    script = Scripted(PICK_MUG, {}, {})
+    script.propose, script.summarize = llm_callables(
+        LLMService(LLMConfig(model="smollm2-135m", num_samples=3)))
+    boss = bootstrapper(script)
+    (episode,) = run_episodes(boss, 1)
+    assert episode.chain[0] == PICK_MUG and len(episode.chain) == 2
+    proposal = episode.llm_transcripts[0]
+    assert proposal["operation"] == "propose" and len(proposal["samples"]) == 3
+    if episode.outcome == "success":  # the expert may not manage whatever the LLM picked
+        assert episode.summary and episode.llm_transcripts[1]["operation"] == "summarize"
+
+
+def test_practise_stores_relabelled_data_and_updates_the_learner(tmp_path):
+    from boss.bootstrap import learner_callables, practise
+    from boss.config import DatasetConfig, IQLConfig, NetworkConfig
+    from boss.data.household_dataset import HouseholdDataset, generate_dataset
+    from boss.models.language import LanguageEmbedder, LanguageTable
+    from learner.iql import IQLLearner
+    from learner.replay import MixedReplay
+
+    generate_dataset(tmp_path / "ds", DatasetConfig(num_trajectories=40, num_parallel_envs=8))
+    dataset = HouseholdDataset.load(tmp_path / "ds")
+    learner = IQLLearner.household(NetworkConfig(hidden=32, channels=8, language_hidden=8),
+                                   IQLConfig(batch_size=16))
+    table = LanguageTable(LanguageEmbedder(tmp_path / "cache"))
+    replay = MixedReplay(dataset, table, batch_size=16)
+    policy_logits, values = learner_callables(learner)
+    script = Scripted(PICK_MUG, {}, {})
+    boss = Bootstrapper(BootstrapConfig(floorplan="unseen-0", next_skill="random"),
+                        SkillLibrary.initial("unseen-0"), policy_logits, values,
+                        table.lookup, script.propose,
+                        lambda chain: ("A practised chain.", {}), num_envs=2)
+    seen = []
+    stats = practise(boss, learner, replay, table, num_env_steps=200, updates_per_episode=3,
+                     on_episode=seen.append)
+    assert stats["episodes"] == len(seen) >= 2 and stats["updates"] == 3 * len(seen)
+    assert learner.step == stats["updates"]
+    assert len(replay.online) == sum(lab.end - lab.start for e in seen for lab in e.labels)
+    assert stats["env_steps"] >= 200
