@@ -242,6 +242,16 @@ class IQLLearner:
             group["lr"], group["weight_decay"] = self.iql.lr, self.iql.weight_decay
         self.step = int(state["step"])
 
+    def acting_state(self) -> dict:
+        """What a rollout worker needs to act and to query V: the networks, no optimiser."""
+        return {"loss": self.loss.state_dict(), "critic_trunk": self.critic_trunk.state_dict(),
+                "step": self.step}
+
+    def load_acting_state(self, state: dict) -> None:
+        self.loss.load_state_dict(state["loss"])
+        self.critic_trunk.load_state_dict(state["critic_trunk"])
+        self.step = int(state["step"])
+
     def num_parameters(self) -> int:
         seen = {id(p): p for p in list(self.loss.parameters()) + list(
             self.critic_trunk.parameters())}

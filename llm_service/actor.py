@@ -10,7 +10,6 @@ equal scores for SayCan, so a bootstrapping run never dies because the LLM misbe
 
 from __future__ import annotations
 
-import itertools
 import logging
 from collections.abc import Callable
 
@@ -53,11 +52,12 @@ class LLMPool:
         self.timeout_s = timeout_s
         self.replicas = [LLMReplica.options(num_cpus=num_cpus_per_replica).remote(
             config, backend_factory, embedder_factory) for _ in range(num_replicas)]
-        self._next = itertools.cycle(range(num_replicas))
+        self._next = 0
         self.failures = 0
 
     def _call(self, method: str, args: tuple, fallback: Callable[[str], Answer]) -> Answer:
-        replica = self.replicas[next(self._next)]
+        replica = self.replicas[self._next % len(self.replicas)]
+        self._next += 1
         try:
             return ray.get(getattr(replica, method).remote(*args), timeout=self.timeout_s)
         except Exception as err:  # a run must survive whatever the model does
@@ -86,6 +86,13 @@ class LLMPool:
             return Answer([0.0] * len(candidates), {"operation": "score", "fallback": "equal",
                                                     "error": reason})
         return self._call("score", (instruction, executed, candidates), equal)
+
+    @classmethod
+    def of_replicas(cls, replicas: list, timeout_s: float = 120.0) -> LLMPool:
+        """A pool over replicas started elsewhere (how rollout workers share the driver's)."""
+        pool = cls.__new__(cls)
+        pool.replicas, pool.timeout_s, pool._next, pool.failures = list(replicas), timeout_s, 0, 0
+        return pool
 
     def shutdown(self) -> None:
         for replica in self.replicas:

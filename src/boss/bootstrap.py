@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from boss.envs.household import floorplan as F
+from boss.envs.household.render import render_world
 from boss.envs.household.skills import Skill
 from boss.envs.household.tasks import suite_floorplan
 from boss.envs.household.world import HouseholdWorld
@@ -58,6 +59,9 @@ class BootstrapConfig:
     add_only_successful_chains: bool = True
     """Add a chain to the library only if all its skills succeeded (the paper's intent; the
     reference code also added attempted chains)."""
+    repeat_next_skill: bool = False
+    """Allow the next skill to be the one just executed (the paper does not exclude it; a
+    repeated primitive, e.g. picking up the knife twice, teaches no new chain)."""
     seed: int = 0
 
     def validate(self) -> None:
@@ -162,6 +166,16 @@ class Episode:
     added_skill: str | None = None
     llm_transcripts: list[dict] = field(default_factory=list)
     first_skill_probs: dict[str, float] = field(default_factory=dict)
+    skill_starts: list[int] = field(default_factory=list)  # step at which each chain skill began
+    policy_version: int = 0  # of the weights the episode was collected with
+    library_version: int = 0
+    images: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (step, RGB frame)
+
+    @property
+    def language_spans(self) -> list[tuple[str, int, int]]:
+        """(language the policy was given, first step, end step) per chain skill."""
+        ends = [*self.skill_starts[1:], self.length]
+        return list(zip(self.chain, self.skill_starts, ends, strict=True))
 
     @property
     def length(self) -> int:
@@ -206,12 +220,18 @@ class Bootstrapper:
 
     def __init__(self, config: BootstrapConfig, library: SkillLibrary, policy_logits: Callable,
                  values: Callable, embed: Callable, propose: Callable, summarize: Callable,
-                 num_envs: int = 4, history: int = 1, observation: dict | None = None):
+                 num_envs: int = 4, history: int = 1, observation: dict | None = None,
+                 frame_every: int = 0, add_skill: Callable | None = None):
         config.validate()
         self.config, self.library = config, library
         self.policy_logits, self.values, self.embed = policy_logits, values, embed
         self.propose, self.summarize = propose, summarize
         self.history = history
+        self.frame_every = frame_every  # render a picture every this many steps (0: never)
+        # where new composites go: this library, or (distributed) the learner's, which then
+        # sends the new version back
+        self.add_skill = add_skill or library.add
+        self.policy_version = 0  # stamped on episodes; the rollout worker keeps it current
         self.plan = F.get_floorplan(config.floorplan)
         self.entry = suite_floorplan(config.floorplan)
         self.rng = np.random.default_rng(config.seed)
@@ -232,6 +252,8 @@ class Bootstrapper:
         probs = self._first_skill_probs(obs)
         skill = self.library.skills[int(self.rng.choice(len(probs), p=probs))]
         episode = Episode(self.config.floorplan, [skill.text], [], [obs], [], [], [])
+        episode.policy_version = self.policy_version
+        episode.library_version = self.library.version
         episode.first_skill_probs = {t: round(float(p), 5)
                                      for t, p in zip(self.library.texts, probs, strict=True)}
         self._episodes[env] = episode
@@ -250,12 +272,17 @@ class Bootstrapper:
             self.world.append_skill(env, primitive)
         self._pending[env] = skill
         self._language[env] = skill.text
+        self._episodes[env].skill_starts.append(self._episodes[env].length)
         self._prims_done[env] = 0
 
     def _next_skill(self, env: int) -> LibrarySkill:
         episode = self._episodes[env]
         candidates = (self.library.primitive_indices() if self.config.next_skill_primitives_only
                       else list(range(len(self.library.skills))))
+        if not self.config.repeat_next_skill:
+            last = episode.chain[-1]
+            others = [i for i in candidates if self.library.skills[i].text != last]
+            candidates = others or candidates
         texts = [self.library.skills[i].text for i in candidates]
         if self.config.next_skill == "random":
             probs = np.full(len(texts), 1 / len(texts))
@@ -274,6 +301,9 @@ class Bootstrapper:
         for env in range(self.world.num_envs):
             if not self._frames[env]:
                 self._frames[env] = [self._episodes[env].frames[-1]] * self.history
+            episode = self._episodes[env]
+            if self.frame_every and episode.length % self.frame_every == 0:
+                episode.images.append((episode.length, render_world(self.world, env)))
         actions, mask = self._act()
         outcome = self.world.step(actions)
         finished = []
@@ -339,7 +369,7 @@ class Bootstrapper:
         if episode.summary and eligible:
             primitives = tuple(p for text in episode.chain
                                for p in self._skill(text).primitives)[:len(succeeded)]
-            added = self.library.add(LibrarySkill(
+            added = self.add_skill(LibrarySkill(
                 episode.summary, primitives, tuple(s.annotation for s in succeeded)))
             episode.added_skill = episode.summary if added else None
         self._episodes[env] = None

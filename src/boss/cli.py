@@ -21,6 +21,8 @@ from typing import Annotated, Literal
 
 import tyro
 
+from actors.launch import BootstrapRunConfig
+from boss.bootstrap import BootstrapConfig
 from boss.config import DatasetConfig, IQLConfig, LLMConfig, NetworkConfig, PretrainConfig
 from boss.envs.household import floorplan as F
 from boss.envs.household.catalog import TYPES
@@ -278,6 +280,111 @@ class LLMCommand:
         return self.command.run_command()
 
 
+@dataclass(frozen=True)
+class BootstrapCommand:
+    """Skill bootstrapping on Ray: rollout workers, the IQL learner and the LLM actor."""
+
+    env: Env
+    run: Annotated[BootstrapRunConfig, tyro.conf.OmitArgPrefixes]
+    loop: Annotated[BootstrapConfig, tyro.conf.OmitArgPrefixes] = BootstrapConfig()
+    llm: LLMConfig = LLMConfig()
+
+    def run_command(self) -> int:
+        from actors.launch import bootstrap
+
+        summary = bootstrap(self.run, self.loop, self.llm)
+        print(json.dumps({k: v for k, v in summary.items() if k != "workers"}))
+        print(f"episode logs: {summary['episode_logs']}  (boss episodes ls {summary['run_dir']})")
+        return 0
+
+
+@dataclass(frozen=True)
+class EpisodesLsCommand:
+    """One line per logged episode: id, worker, chain, return, length, outcome."""
+
+    run_dir: Annotated[Path, tyro.conf.Positional]
+    """A `boss bootstrap` run directory (its episodes/ holds the MCAP logs)."""
+
+    def run_command(self) -> int:
+        from boss.episode_log import log_files, read_episodes
+
+        if not log_files(self.run_dir):
+            raise UserError(f"{self.run_dir} has no episode logs (episodes/*.mcap)")
+        print(f"{'episode':<16}{'worker':>7}{'return':>8}{'length':>8}  {'outcome':<8} chain")
+        for e in read_episodes(self.run_dir):
+            print(f"{e['episode_id']:<16}{e['worker_id']:>7}{e['return']:>8.0f}{e['length']:>8}"
+                  f"  {e['outcome']:<8} {' -> '.join(e['chain'])}")
+        return 0
+
+
+@dataclass(frozen=True)
+class EpisodesShowCommand:
+    """An episode's metadata, skill events, LLM transcripts and step table."""
+
+    run_dir: Annotated[Path, tyro.conf.Positional]
+    """A `boss bootstrap` run directory."""
+    episode_id: Annotated[str, tyro.conf.Positional]
+    """An id from `boss episodes ls`."""
+    json: bool = False
+    """Print everything logged for the episode as JSON (frames left out)."""
+
+    def run_command(self) -> int:
+        episode = _read_episode(self.run_dir, self.episode_id)
+        if self.json:
+            print(json.dumps({k: v for k, v in episode.items() if k != "frames"}, indent=2))
+            return 0
+        print(episode_text(episode))
+        return 0
+
+
+@dataclass(frozen=True)
+class EpisodesExportCommand:
+    """Write an episode's rendered frames as an animated GIF."""
+
+    run_dir: Annotated[Path, tyro.conf.Positional]
+    """A `boss bootstrap` run directory."""
+    episode_id: Annotated[str, tyro.conf.Positional]
+    """An id from `boss episodes ls`."""
+    gif: Path
+    """Where to write the GIF."""
+    frame_ms: int = 120
+    """Milliseconds per frame."""
+
+    def run_command(self) -> int:
+        from boss.episode_log import export_gif
+
+        episode = _read_episode(self.run_dir, self.episode_id)
+        try:
+            n = export_gif(episode, self.gif, self.frame_ms)
+        except ValueError as err:
+            raise UserError(str(err)) from None
+        print(f"wrote {self.gif} ({n} frames)")
+        return 0
+
+
+def _read_episode(run_dir: Path, episode_id: str) -> dict:
+    from boss.episode_log import log_files, read_episode
+
+    if not log_files(run_dir):
+        raise UserError(f"{run_dir} has no episode logs (episodes/*.mcap)")
+    try:
+        return read_episode(run_dir, episode_id)
+    except KeyError as err:
+        raise UserError(err.args[0]) from None
+
+
+@dataclass(frozen=True)
+class EpisodesCommand:
+    """Inspect the MCAP episode logs of a run."""
+
+    command: (Annotated[EpisodesLsCommand, tyro.conf.subcommand("ls")]
+              | Annotated[EpisodesShowCommand, tyro.conf.subcommand("show")]
+              | Annotated[EpisodesExportCommand, tyro.conf.subcommand("export")])
+
+    def run_command(self) -> int:
+        return self.command.run_command()
+
+
 Command = (
     Annotated[QuickstartCommand, tyro.conf.subcommand("quickstart")]
     | Annotated[DatasetCommand, tyro.conf.subcommand("dataset")]
@@ -286,7 +393,9 @@ Command = (
     | Annotated[PretrainCommand, tyro.conf.subcommand("pretrain")]
     | Annotated[EvalSkillsCommand, tyro.conf.subcommand("eval-skills")]
     | Annotated[EvalCommand, tyro.conf.subcommand("eval")]
+    | Annotated[BootstrapCommand, tyro.conf.subcommand("bootstrap")]
     | Annotated[LLMCommand, tyro.conf.subcommand("llm")]
+    | Annotated[EpisodesCommand, tyro.conf.subcommand("episodes")]
 )
 
 
@@ -326,6 +435,28 @@ def skills_table(report: dict) -> str:
     mean = report["success_rate_mean_over_types"]
     lines.append(f"mean over skill types: {'-' if mean is None else f'{100 * mean:.1f}%'}  "
                  f"(all episodes: {100 * report['success_rate_overall']:.1f}%)")
+    return "\n".join(lines)
+
+
+def episode_text(episode: dict) -> str:
+    meta = episode["meta"]
+    lines = [f"episode {meta['episode_id']}: worker {meta['worker_id']}, {meta['floorplan']}, "
+             f"policy version {meta.get('policy_version')}, {meta['outcome']}, return "
+             f"{meta['return']:.0f} in {meta['length']} steps",
+             f"chain: {' -> '.join(meta['chain'])}",
+             f"summary: {meta['summary']}   added to the library: {meta['added_skill']}",
+             "skill events:"]
+    lines += [f"  t={e['t']:<4} {e['event']:<8} {e['annotation']}" for e in episode["skills"]]
+    for transcript in (t["transcript"] for t in episode["llm"]):
+        if transcript.get("operation") == "propose":
+            top = sorted(transcript.get("distribution", {}).items(), key=lambda kv: -kv[1])[:3]
+            lines.append(f"LLM proposal after {transcript.get('chain')}: "
+                         + "; ".join(f"{p:.2f} {s}" for s, p in top))
+        elif transcript.get("operation") == "summarize":
+            lines.append(f"LLM summary ({transcript.get('source')}): {transcript.get('summary')}")
+    lines.append(f"{'t':>4}  {'action':<28}{'reward':>7}  language")
+    lines += [f"{s['t']:>4}  {s['action_name']:<28}{s['reward']:>7.0f}  {s['language']}"
+              for s in episode["steps"]]
     return "\n".join(lines)
 
 

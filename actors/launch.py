@@ -1,0 +1,206 @@
+"""``boss bootstrap``: the actor-learner system on Ray.
+
+Starts (or joins) a Ray cluster, then: one learner actor (IQL, replay, the skill library), an
+LLM pool (``llm_service``), ``num_workers`` rollout workers. Workers stream episodes to the
+learner, which trains on them and hands back newer weights; the driver watches the learner's
+counters, writes TensorBoard scalars, the skill library over time and periodic checkpoints.
+
+Run directory: ``config.json``, ``checkpoints/latest.pt``, ``tensorboard/``,
+``library.json`` (final), ``library_history.jsonl`` (one line per observed library version),
+``episodes/worker*.mcap``, ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import ray
+
+from boss.bootstrap import BootstrapConfig, SkillLibrary
+from boss.config import LLMConfig
+from learner.checkpoint import load_checkpoint
+
+
+@dataclass(frozen=True)
+class BootstrapRunConfig:
+    """A bootstrapping run."""
+
+    checkpoint: Path
+    """The pretrained checkpoint (`boss pretrain`) the run starts from."""
+    out: Path
+    """Run directory."""
+    dataset: Path | None = None
+    """The offline dataset half of every batch comes from (default: the one the checkpoint
+    was trained on)."""
+    num_workers: int = 2
+    """Rollout workers (Ray actors)."""
+    envs_per_worker: int = 4
+    """Households each worker steps together, with one batched policy pass."""
+    num_env_steps: int = 4000
+    """Environment steps to collect in all, over all workers."""
+    updates_per_episode: int = 15
+    """IQL updates per collected episode (the paper's 15)."""
+    llm_replicas: int = 1
+    """LLM actors (one llama context each)."""
+    llm_timeout_s: float = 120.0
+    """A proposal or summary slower than this falls back (uniform / concatenation)."""
+    frame_every: int = 4
+    """Render a picture into the episode logs every this many steps (0: none)."""
+    episodes_per_file: int = 25
+    """Episodes per MCAP file (per worker)."""
+    checkpoint_every_s: float = 120.0
+    """Seconds between checkpoints."""
+    resume: bool = False
+    """Continue the run in `out` from its checkpoint (library, weights, counters)."""
+    ray_address: str | None = None
+    """Join this Ray cluster (default: $RAY_ADDRESS, else a local Ray bound to 127.0.0.1)."""
+
+    def validate(self) -> None:
+        if self.num_workers < 1 or self.envs_per_worker < 1 or self.num_env_steps < 1:
+            raise ValueError("num_workers, envs_per_worker and num_env_steps must be positive")
+        if not Path(self.checkpoint).is_file():
+            raise FileNotFoundError(f"checkpoint {self.checkpoint} does not exist")
+        if self.dataset is not None and not (Path(self.dataset) / "manifest.json").is_file():
+            raise FileNotFoundError(f"{self.dataset} is not a boss dataset")
+        existing = Path(self.out) / "checkpoints" / "latest.pt"
+        if existing.exists() and not self.resume:
+            raise FileExistsError(f"{self.out} already holds a run; pass --resume to continue "
+                                  "it or choose another --out")
+        if self.resume and not existing.exists():
+            raise FileNotFoundError(f"nothing to resume: {existing} does not exist")
+
+
+LEARNER_CPUS, WORKER_CPUS, LLM_CPUS = 1.0, 1.0, 1.0
+
+
+def _init_ray(address: str | None, cpus_needed: float) -> None:
+    if ray.is_initialized():
+        return
+    address = address or os.environ.get("RAY_ADDRESS")
+    if address:
+        ray.init(address=address, log_to_driver=False)
+    else:
+        # a local run shares the machine's cores between all actors (each uses one torch
+        # thread); advertise enough CPUs that every actor is scheduled
+        ray.init(num_cpus=max(os.cpu_count() or 2, int(cpus_needed + 0.999)),
+                 include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+
+
+def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
+              llm: LLMConfig | None = None, progress: bool = True) -> dict:
+    """Run BOSS (or BOSS-Rand, ``loop.next_skill="random"``) on ``loop.floorplan`` and return
+    the run's summary."""
+    loop, llm = loop or BootstrapConfig(), llm or LLMConfig()
+    run.validate()
+    loop.validate()
+    llm.validate()
+    from torch.utils.tensorboard import SummaryWriter
+    from tqdm import tqdm
+
+    from actors.rollout import RayLearnerClient, RolloutWorker
+    from learner.online import OnlineLearner
+    from llm_service.actor import LLMPool
+
+    out = Path(run.out)
+    checkpoint_path = out / "checkpoints" / "latest.pt"
+    resume_from = checkpoint_path if run.resume else None
+    pretrained = load_checkpoint(run.checkpoint)  # fails early, with one line, if unusable
+    dataset = Path(run.dataset or pretrained["config"]["dataset"]["path"])
+    if not (dataset / "manifest.json").is_file():
+        raise FileNotFoundError(f"the checkpoint's dataset {dataset} is gone; pass --dataset")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(
+        {"bootstrap": json.loads(json.dumps(asdict(run), default=str)), "loop": asdict(loop),
+         "llm": asdict(llm),
+         "pretrained": pretrained["config"]}, indent=2))
+
+    _init_ray(run.ray_address, LEARNER_CPUS + WORKER_CPUS * run.num_workers
+              + LLM_CPUS * run.llm_replicas)
+    learner = ray.remote(OnlineLearner).options(num_cpus=LEARNER_CPUS).remote(
+        run.checkpoint, dataset, SkillLibrary.initial(loop.floorplan),
+        run.updates_per_episode, 1, resume_from)
+    needs_llm = loop.next_skill == "llm"
+    pool = LLMPool(llm, run.llm_replicas, run.llm_timeout_s, num_cpus_per_replica=LLM_CPUS)
+    workers = [ray.remote(RolloutWorker).options(num_cpus=WORKER_CPUS).remote(
+        i, replace(loop, seed=loop.seed + 1000 * i), run.checkpoint,
+        RayLearnerClient(learner), LLMPool.of_replicas(pool.replicas, run.llm_timeout_s),
+        out, run.envs_per_worker, run.frame_every, run.episodes_per_file)
+        for i in range(run.num_workers)]
+    steps_per_worker = -(-run.num_env_steps // run.num_workers)
+    started = time.perf_counter()
+    pending = [w.run.remote(steps_per_worker) for w in workers]
+    writer = SummaryWriter(str(out / "tensorboard"))
+    bar = tqdm(total=run.num_env_steps, unit="step", disable=not progress, desc="bootstrap",
+               dynamic_ncols=True)
+    history_file = (out / "library_history.jsonl").open("a")
+    seen_version, last_checkpoint = -1, time.perf_counter()
+    results: list[dict] = []
+    try:
+        while pending:
+            done, pending = ray.wait(pending, timeout=2.0)
+            results += ray.get(done)
+            stats = ray.get(learner.stats.remote())
+            elapsed = time.perf_counter() - started
+            bar.n = min(stats["env_steps"], run.num_env_steps)
+            bar.set_postfix(episodes=stats["episodes"], skills=stats["library_size"],
+                            upd_s=stats["updates_per_s"], lag=stats["policy_lag_mean"])
+            bar.refresh()
+            for name, value in stats.items():
+                writer.add_scalar(name if "/" in name else f"bootstrap/{name}", value,
+                                  stats["episodes"])
+            writer.add_scalar("perf/env_steps_per_s", stats["env_steps"] / elapsed,
+                              stats["episodes"])
+            if stats["library_version"] != seen_version:
+                seen_version = stats["library_version"]
+                library = ray.get(learner.library_snapshot.remote())
+                history_file.write(json.dumps(_library_line(library, stats, elapsed)) + "\n")
+                history_file.flush()
+            if time.perf_counter() - last_checkpoint > run.checkpoint_every_s:
+                ray.get(learner.save.remote(checkpoint_path))
+                last_checkpoint = time.perf_counter()
+        ray.get(learner.save.remote(checkpoint_path))
+        library = ray.get(learner.library_snapshot.remote())
+        stats = ray.get(learner.stats.remote())
+    finally:
+        bar.close()
+        writer.close()
+        history_file.close()
+    seconds = time.perf_counter() - started
+    (out / "library.json").write_text(json.dumps(library.to_json(), indent=2))
+    summary = {
+        "run_dir": str(out), "checkpoint": str(checkpoint_path), "seconds": round(seconds, 1),
+        "floorplan": loop.floorplan, "next_skill": loop.next_skill,
+        "num_workers": run.num_workers,
+        "env_steps": sum(r["env_steps"] for r in results),
+        "env_steps_in_finished_episodes": stats["env_steps"],
+        "episodes": stats["episodes"], "updates": stats["updates"],
+        "env_steps_per_s": round(sum(r["env_steps"] for r in results) / seconds, 1),
+        "updates_per_s_learner": stats["updates_per_s"],
+        "policy_lag_mean": stats["policy_lag_mean"],
+        "llm_ms_per_episode": (round(sum(r["llm_ms_per_episode"] * r["episodes"]
+                                         for r in results) / max(stats["episodes"], 1), 1)
+                               if needs_llm else 0.0),
+        "llm_failures": sum(r["llm_failures"] for r in results),
+        "library_size": len(library.skills), "library_version": library.version,
+        "episode_logs": str(out / "episodes"), "workers": results}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    for w in workers:
+        ray.kill(w)
+    pool.shutdown()
+    ray.kill(learner)
+    return summary
+
+
+def _library_line(library: SkillLibrary, stats: dict, elapsed_s: float) -> dict:
+    lengths: dict[str, int] = {}
+    for skill in library.skills:
+        key = str(len(skill.primitives))
+        lengths[key] = lengths.get(key, 0) + 1
+    return {"library_version": library.version, "size": len(library.skills),
+            "skills_by_length": lengths, "episodes": stats["episodes"],
+            "env_steps": stats["env_steps"], "elapsed_s": round(elapsed_s, 1),
+            "newest": library.skills[-1].text}

@@ -1,0 +1,134 @@
+"""Rollout workers: several households and a policy copy each, streaming episodes to the learner.
+
+A :class:`RolloutWorker` runs the BOSS loop (:class:`boss.bootstrap.Bootstrapper`) over
+``num_envs`` households with one batched forward pass per step, logs every finished episode to
+its own MCAP files, and hands the episode to the learner. Weights come back from the learner
+stamped with a ``policy_version`` (Ray's object store carries them); every episode records the
+version it was collected with, so the learner can measure policy lag. The skill library lives
+in the learner: new composites are sent there, and the worker acts on the snapshot it returns.
+
+The worker talks to the learner and the LLM through small clients (:class:`RayLearnerClient`,
+``LLMPool``), so the same class runs in-process in tests.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import ray
+import torch
+
+from boss.bootstrap import BootstrapConfig, Bootstrapper, learner_callables, llm_callables
+from boss.episode_log import EpisodeLogWriter
+from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
+from learner.pretrain import load_learner
+
+
+class RayLearnerClient:
+    """The learner actor seen from a worker; ``ingest`` keeps at most ``max_in_flight``
+    episodes unacknowledged, so collection overlaps training without running away from it."""
+
+    def __init__(self, handle, max_in_flight: int = 2):
+        self.handle = handle
+        self.max_in_flight = max_in_flight
+        self._in_flight: list = []
+        self.last_stats: dict = {}
+
+    def ingest(self, episode) -> dict:
+        self._in_flight.append(self.handle.ingest.remote(episode))
+        while len(self._in_flight) > self.max_in_flight:
+            self.last_stats = ray.get(self._in_flight.pop(0))
+        return self.last_stats
+
+    def drain(self) -> dict:
+        for ref in self._in_flight:
+            self.last_stats = ray.get(ref)
+        self._in_flight = []
+        return self.last_stats
+
+    def weights_if_newer(self, version: int):
+        return ray.get(self.handle.weights_if_newer.remote(version))
+
+    def add_skill(self, skill):
+        return ray.get(self.handle.add_skill.remote(skill))
+
+    def library_snapshot(self):
+        return ray.get(self.handle.library_snapshot.remote())
+
+
+class RolloutWorker:
+    def __init__(self, worker_id: int, config: BootstrapConfig, checkpoint: Path, learner,
+                 llm, run_dir: Path, num_envs: int = 4, frame_every: int = 4,
+                 episodes_per_file: int = 25, num_threads: int = 1):
+        torch.set_num_threads(num_threads)
+        self.worker_id = worker_id
+        self.learner = learner
+        self.llm = llm
+        self.policy, self.checkpoint_config = load_learner(checkpoint)
+        table = LanguageTable(LanguageEmbedder(default_cache_dir()))
+        policy_logits, values = learner_callables(self.policy)
+        propose, summarize = llm_callables(llm)
+        self.llm_seconds = 0.0
+
+        def timed(fn):
+            def call(*args):
+                started = time.perf_counter()
+                try:
+                    return fn(*args)
+                finally:
+                    self.llm_seconds += time.perf_counter() - started
+            return call
+
+        self.loop = Bootstrapper(
+            config, learner.library_snapshot(), policy_logits, values, table.lookup,
+            timed(propose), timed(summarize), num_envs=num_envs,
+            history=self.checkpoint_config["network"]["history"],
+            observation=self.checkpoint_config["observation"], frame_every=frame_every,
+            add_skill=self._add_skill)
+        self.log = EpisodeLogWriter(Path(run_dir) / "episodes", worker_id, episodes_per_file)
+        self.episodes = 0
+        self.env_steps = 0
+        self.seed = config.seed
+
+    def _add_skill(self, skill) -> bool:
+        added, library = self.learner.add_skill(skill)
+        self.loop.library = library
+        return added
+
+    def _refresh_weights(self) -> None:
+        newer = self.learner.weights_if_newer(self.loop.policy_version)
+        if newer is not None:
+            version, state = newer
+            self.policy.load_acting_state(state)
+            self.loop.policy_version = version
+
+    def run(self, num_env_steps: int) -> dict:
+        """Collect until this worker has taken ``num_env_steps`` steps; returns its counters."""
+        started = time.perf_counter()
+        self._refresh_weights()
+        target = self.env_steps + num_env_steps
+        while self.env_steps < target:
+            finished = self.loop.step()
+            self.env_steps += self.loop.world.num_envs
+            for episode in finished:
+                episode_id = f"w{self.worker_id}-{self.episodes:05d}"
+                self.log.write(episode, episode_id, {
+                    "seed": self.seed, "policy_version": episode.policy_version,
+                    "library_version": episode.library_version})
+                episode.images = []  # the log has them; the learner does not need them
+                self.learner.ingest(episode)
+                self.episodes += 1
+            if finished:
+                self._refresh_weights()
+                self.loop.library = self.learner.library_snapshot()
+        if hasattr(self.learner, "drain"):
+            self.learner.drain()
+        self.log.close()
+        seconds = time.perf_counter() - started
+        return {"worker_id": self.worker_id, "env_steps": self.env_steps,
+                "episodes": self.episodes, "seconds": round(seconds, 1),
+                "env_steps_per_s": round(num_env_steps / seconds, 1),
+                "llm_ms_per_episode": round(1000 * self.llm_seconds / max(self.episodes, 1), 1),
+                "llm_failures": getattr(self.llm, "failures", 0),
+                "log_files": [str(p) for p in self.log.files]}

@@ -1,0 +1,123 @@
+"""The learner during bootstrapping: consumes episodes as they stream in, keeps training.
+
+:class:`OnlineLearner` owns the IQL learner, the replay buffer (TorchRL buffers mixing the
+offline dataset with online data 50/50 per batch) and the skill library, the one authoritative,
+versioned copy. Rollout workers send finished episodes to :meth:`ingest` and ask for weights
+newer than the ones they hold; the Ray actor in ``learner/actor.py`` wraps this class, so the
+logic stays plain Python (and is tested without Ray).
+
+Updates run at ``updates_per_episode`` per ingested episode (the paper's 15 per rollout).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+
+from boss.bootstrap import Episode, LibrarySkill, SkillLibrary, labelled_transitions
+from boss.data.household_dataset import HouseholdDataset
+from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
+from learner.checkpoint import load_checkpoint, save_checkpoint
+from learner.pretrain import load_learner
+from learner.replay import MixedReplay
+
+
+class OnlineLearner:
+    def __init__(self, checkpoint: Path, dataset: Path, library: SkillLibrary,
+                 updates_per_episode: int = 15, num_threads: int = 1,
+                 resume_from: Path | None = None):
+        torch.set_num_threads(num_threads)
+        self.learner, self.config = load_learner(checkpoint)
+        self.library = library
+        self.history = self.config["network"]["history"]
+        self.table = LanguageTable(LanguageEmbedder(default_cache_dir()))
+        self.replay = MixedReplay(HouseholdDataset.load(dataset), self.table,
+                                  self.config["iql"]["batch_size"], self.history)
+        self.updates_per_episode = updates_per_episode
+        self.policy_version = 0
+        self.episodes = 0
+        self.env_steps = 0
+        self.updates = 0
+        self.lags: list[int] = []
+        self.update_seconds = 0.0
+        self.metrics: dict[str, float] = {}
+        if resume_from is not None:
+            self._resume(resume_from)
+
+    # --- the library: one authoritative copy ------------------------------------------------
+
+    def add_skill(self, skill: LibrarySkill) -> tuple[bool, SkillLibrary]:
+        added = self.library.add(skill)
+        return added, self.library
+
+    def library_snapshot(self) -> SkillLibrary:
+        return self.library
+
+    # --- weights ----------------------------------------------------------------------------
+
+    def weights_if_newer(self, version: int) -> tuple[int, dict] | None:
+        if version >= self.policy_version:
+            return None
+        return self.policy_version, self.learner.acting_state()
+
+    # --- training ---------------------------------------------------------------------------
+
+    def ingest(self, episode: Episode) -> dict:
+        """Store every relabelled trajectory of ``episode`` and train on it."""
+        for label in episode.labels:
+            rows = labelled_transitions(episode, label, self.table.add([label.language])[0],
+                                        self.history)
+            self.replay.extend_online(TensorDict(rows, batch_size=[label.end - label.start]))
+        self.episodes += 1
+        self.env_steps += episode.length
+        self.lags.append(self.policy_version - episode.policy_version)
+        started = time.perf_counter()
+        for _ in range(self.updates_per_episode):
+            self.metrics = self.learner.update(self.replay.sample())
+            self.updates += 1
+        self.update_seconds += time.perf_counter() - started
+        self.policy_version += 1
+        return self.stats()
+
+    def stats(self) -> dict:
+        recent = self.lags[-100:]
+        return {"episodes": self.episodes, "env_steps": self.env_steps, "updates": self.updates,
+                "policy_version": self.policy_version, "library_version": self.library.version,
+                "library_size": len(self.library.skills),
+                "online_transitions": len(self.replay.online),
+                "updates_per_s": round(self.updates / self.update_seconds, 2)
+                if self.update_seconds else 0.0,
+                "policy_lag_mean": round(sum(recent) / len(recent), 2) if recent else 0.0,
+                **{f"loss/{k}": round(v, 5) for k, v in self.metrics.items()}}
+
+    # --- checkpoints ------------------------------------------------------------------------
+
+    def save(self, path: Path) -> None:
+        """Networks, optimiser, counters and the library, atomically (``torch.load``-able with
+        ``weights_only=True``: the library is stored as plain lists)."""
+        library = {"version": self.library.version,
+                   "skills": [{"text": s.text, "annotations": list(s.annotations),
+                               "primitives": [{**asdict(p), "kind": int(p.kind)}
+                                              for p in s.primitives]}
+                              for s in self.library.skills]}
+        save_checkpoint(path, self.learner.state_dict(), self.config, extra={
+            "bootstrap": {"library": library, "episodes": self.episodes,
+                          "env_steps": self.env_steps, "policy_version": self.policy_version}})
+
+    def _resume(self, path: Path) -> None:
+        from boss.envs.household.skills import Skill, SkillKind
+
+        payload = load_checkpoint(path)
+        self.learner.load_state_dict(payload["learner"])
+        state = payload["bootstrap"]
+        self.library = SkillLibrary(
+            [LibrarySkill(s["text"], tuple(Skill(**{**p, "kind": SkillKind(p["kind"])})
+                                          for p in s["primitives"]),
+                          tuple(s["annotations"])) for s in state["library"]["skills"]],
+            state["library"]["version"])
+        self.episodes, self.env_steps = state["episodes"], state["env_steps"]
+        self.policy_version = state["policy_version"]

@@ -1,0 +1,222 @@
+"""MCAP episode logs: one file per worker per chunk of episodes, readable by the stock reader.
+
+Channels (JSON-encoded, JSON-schema described):
+
+* ``/episode``: one message per episode with its metadata (floorplan, seed, policy version,
+  worker, chain, return, length, outcome, summary, the skill added to the library);
+* ``/step``: per step the observation (symbolic view, held object, facing), action, reward;
+* ``/skill``: skill events (start, success, timeout) with the skill's annotation;
+* ``/llm``: the LLM transcripts (proposal distributions, summaries);
+* ``/frame``: rendered pictures as ``foxglove.CompressedImage`` (PNG), every ``frame_every``
+  steps, so Foxglove shows them as a video.
+
+Files are written with zstd chunks and finished when a chunk of episodes is complete; a file
+cut short by a crash still reads up to its last complete chunk (:func:`read_episodes`).
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader
+from mcap.writer import CompressionType, Writer
+
+from boss.envs.household.world import action_name
+
+SCHEMAS = {
+    "/episode": {"type": "object", "title": "boss.Episode", "properties": {
+        "episode_id": {"type": "string"}, "floorplan": {"type": "string"},
+        "seed": {"type": "integer"}, "policy_version": {"type": "integer"},
+        "worker_id": {"type": "integer"}, "chain": {"type": "array", "items": {"type": "string"}},
+        "return": {"type": "number"}, "length": {"type": "integer"},
+        "outcome": {"type": "string"}, "summary": {"type": ["string", "null"]},
+        "added_skill": {"type": ["string", "null"]}, "library_version": {"type": "integer"}}},
+    "/step": {"type": "object", "title": "boss.Step", "properties": {
+        "episode_id": {"type": "string"}, "t": {"type": "integer"},
+        "view": {"type": "array", "description": "[k][k][channels] uint8 symbolic view"},
+        "held": {"type": "array", "description": "held object (type, state)"},
+        "direction": {"type": "integer"},
+        "action": {"type": "integer"}, "action_name": {"type": "string"},
+        "reward": {"type": "number"}, "language": {"type": "string"}}},
+    "/skill": {"type": "object", "title": "boss.SkillEvent", "properties": {
+        "episode_id": {"type": "string"}, "t": {"type": "integer"},
+        "event": {"type": "string", "enum": ["start", "success", "timeout"]},
+        "annotation": {"type": "string"}}},
+    "/llm": {"type": "object", "title": "boss.LLMTranscript", "properties": {
+        "episode_id": {"type": "string"}, "transcript": {"type": "object"}}},
+    "/frame": {"type": "object", "title": "foxglove.CompressedImage", "properties": {
+        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"},
+                                                       "nsec": {"type": "integer"}}},
+        "frame_id": {"type": "string"},
+        "data": {"type": "string", "contentEncoding": "base64"},
+        "format": {"type": "string"}}},
+}
+SCHEMA_NAMES = {"/frame": "foxglove.CompressedImage"}
+
+
+def _png(image: np.ndarray) -> bytes:
+    from PIL import Image
+
+    buffer = io.BytesIO()
+    Image.fromarray(image).save(buffer, format="PNG", optimize=False)
+    return buffer.getvalue()
+
+
+class EpisodeLogWriter:
+    """Writes finished episodes of one worker, ``episodes_per_file`` per MCAP file."""
+
+    def __init__(self, directory: Path, worker_id: int, episodes_per_file: int = 25):
+        if episodes_per_file < 1:
+            raise ValueError("episodes_per_file must be positive")
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.worker_id = worker_id
+        self.episodes_per_file = episodes_per_file
+        self._file_index = 0
+        self._in_file = 0
+        self._writer: Writer | None = None
+        self._stream = None
+        self._channels: dict[str, int] = {}
+        self.files: list[Path] = []
+
+    def _open(self) -> None:
+        path = self.directory / f"worker{self.worker_id:02d}-{self._file_index:05d}.mcap"
+        self._stream = open(path, "wb")  # noqa: SIM115 (closed in _close)
+        # small chunks: each episode ends up in complete chunks soon after it is written
+        self._writer = Writer(self._stream, chunk_size=256 * 1024,
+                              compression=CompressionType.ZSTD)
+        self._writer.start(profile="boss", library="boss")
+        self._channels = {}
+        for topic, schema in SCHEMAS.items():
+            schema_id = self._writer.register_schema(
+                name=SCHEMA_NAMES.get(topic, schema["title"]), encoding="jsonschema",
+                data=json.dumps(schema).encode())
+            self._channels[topic] = self._writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=schema_id)
+        self.files.append(path)
+
+    def _put(self, topic: str, payload: dict, log_time_ns: int) -> None:
+        self._writer.add_message(self._channels[topic], log_time=log_time_ns,
+                                 data=json.dumps(payload).encode(), publish_time=log_time_ns)
+
+    def write(self, episode, episode_id: str, meta: dict) -> None:
+        """Log one finished :class:`~boss.bootstrap.Episode` with its ``meta`` (seed, policy
+        version, library version, ...)."""
+        if self._writer is None:
+            self._open()
+        base = time.time_ns()
+        starts = {}
+        for segment in episode.segments:
+            starts.setdefault(segment.start, segment.annotation)
+        language = self._language_per_step(episode)
+        for t in range(episode.length):
+            frame = episode.frames[t]
+            if t in starts:
+                self._put("/skill", {"episode_id": episode_id, "t": t, "event": "start",
+                                     "annotation": starts[t]}, base + t)
+            self._put("/step", {
+                "episode_id": episode_id, "t": t, "view": frame["view"].tolist(),
+                "held": frame["held"].tolist(), "direction": int(frame["direction"]),
+                "action": episode.actions[t], "action_name": action_name(episode.actions[t]),
+                "reward": episode.rewards[t], "language": language[t]}, base + t)
+        for segment in episode.segments:
+            self._put("/skill", {"episode_id": episode_id, "t": segment.end - 1,
+                                 "event": "success" if segment.success else "timeout",
+                                 "annotation": segment.annotation}, base + segment.end - 1)
+        for t, image in episode.images:
+            self._put("/frame", {"timestamp": {"sec": (base + t) // 10**9,
+                                               "nsec": (base + t) % 10**9},
+                                 "frame_id": f"{episode_id}/{t}", "format": "png",
+                                 "data": base64.b64encode(_png(image)).decode()}, base + t)
+        for transcript in episode.llm_transcripts:
+            self._put("/llm", {"episode_id": episode_id, "transcript": transcript},
+                      base + episode.length)
+        self._put("/episode", {
+            "episode_id": episode_id, "worker_id": self.worker_id,
+            "floorplan": episode.floorplan, "chain": episode.chain,
+            "return": episode.episode_return, "length": episode.length,
+            "outcome": episode.outcome, "summary": episode.summary,
+            "added_skill": episode.added_skill, **meta}, base + episode.length)
+        self._writer.flush()  # the episode's chunk reaches the disk: a crash loses no episode
+        self._in_file += 1
+        if self._in_file >= self.episodes_per_file:
+            self.close()
+
+    @staticmethod
+    def _language_per_step(episode) -> list[str]:
+        language = [""] * episode.length
+        for segment_language, start, end in episode.language_spans:
+            for t in range(start, min(end, episode.length)):
+                language[t] = segment_language
+        return language
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.finish()
+            self._stream.close()
+            self._writer = None
+            self._file_index += 1
+            self._in_file = 0
+
+
+# --- reading -----------------------------------------------------------------------------------
+
+
+def iter_messages(path: Path) -> Iterator[tuple[str, dict]]:
+    """(topic, decoded JSON) of every message in ``path``, in file order. A file cut short
+    yields everything up to its last complete chunk."""
+    with open(path, "rb") as stream:
+        reader = NonSeekingReader(stream)
+        try:
+            for _schema, channel, message in reader.iter_messages(log_time_order=False):
+                yield channel.topic, json.loads(message.data)
+        except (McapError, EOFError, ValueError, KeyError):
+            return  # truncated: the complete chunks were read
+
+
+def log_files(run_dir: Path) -> list[Path]:
+    return sorted((Path(run_dir) / "episodes").glob("*.mcap"))
+
+
+def read_episodes(run_dir: Path) -> list[dict]:
+    """The ``/episode`` records of every log file of a run, with the file they are in."""
+    episodes = []
+    for path in log_files(run_dir):
+        for topic, payload in iter_messages(path):
+            if topic == "/episode":
+                episodes.append({**payload, "file": str(path)})
+    return episodes
+
+
+def read_episode(run_dir: Path, episode_id: str) -> dict:
+    """Everything logged for one episode: metadata, steps, skill events, LLM, frames."""
+    for meta in read_episodes(run_dir):
+        if meta["episode_id"] == episode_id:
+            out = {"meta": meta, "steps": [], "skills": [], "llm": [], "frames": []}
+            topics = {"/step": "steps", "/skill": "skills", "/llm": "llm", "/frame": "frames"}
+            for topic, payload in iter_messages(Path(meta["file"])):
+                owner = payload.get("episode_id") or payload.get("frame_id", "").split("/")[0]
+                if topic in topics and owner == episode_id:
+                    out[topics[topic]].append(payload)
+            out["skills"].sort(key=lambda e: e["t"])
+            return out
+    raise KeyError(f"no episode {episode_id!r} in {run_dir}")
+
+
+def export_gif(episode: dict, path: Path, frame_ms: int = 120) -> int:
+    """Write the episode's frames as an animated GIF; returns the number of frames."""
+    from PIL import Image
+
+    frames = [Image.open(io.BytesIO(base64.b64decode(f["data"]))).convert("RGB")
+              for f in episode["frames"]]
+    if not frames:
+        raise ValueError("the episode has no frames (it was logged with frame_every=0)")
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=frame_ms, loop=0)
+    return len(frames)
