@@ -86,7 +86,8 @@ def _init_ray(address: str | None, cpus_needed: float) -> None:
     else:
         # a local run shares the machine's cores between all actors (each uses one torch
         # thread); advertise enough CPUs that every actor is scheduled
-        ray.init(num_cpus=max(os.cpu_count() or 2, int(cpus_needed + 0.999)),
+        # address="local": a fresh instance even if another Ray runs on this machine
+        ray.init(address="local", num_cpus=max(os.cpu_count() or 2, int(cpus_needed + 0.999)),
                  include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
 
 

@@ -1,0 +1,148 @@
+"""`boss bootstrap` end to end on Ray with tiny budgets: two rollout workers, the learner actor,
+the real SmolLM2 LLM actor; weights reaching the workers; resume; `ray job submit` against a
+real local cluster started with `ray start --head`."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from test_cli import boss
+
+from boss.episode_log import read_episodes
+
+ROOT = Path(__file__).resolve().parents[1]
+VENV_BIN = Path(sys.executable).parent
+TINY_NET = ["--hidden", "32", "--channels", "8", "--language-hidden", "8"]
+TINY_RUN = ["--num-workers", "2", "--envs-per-worker", "2", "--updates-per-episode", "2",
+            "--frame-every", "10", "--llm.model", "smollm2-135m", "--llm.num-samples", "2",
+            "--checkpoint-every-s", "5"]
+
+
+@pytest.fixture(scope="module")
+def pretrained(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bootstrap")
+    dataset = root / "ds"
+    made = boss("dataset", "household", "--out", str(dataset), "--num-trajectories", "80",
+                "--num-parallel-envs", "16", "--seed", "3")
+    assert made.returncode == 0, made.stderr
+    trained = boss("pretrain", "--dataset", str(dataset), "--out", str(root / "pre"), *TINY_NET,
+                   "--num-updates", "20", "--checkpoint-every", "20")
+    assert trained.returncode == 0, trained.stderr
+    return root / "pre" / "checkpoints" / "latest.pt"
+
+
+def test_two_workers_through_the_cli_then_resume_and_evaluate(pretrained, tmp_path):
+    run = tmp_path / "run"
+    result = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
+                  "--num-env-steps", "320", *TINY_RUN, timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["env_steps"] >= 320 and summary["episodes"] >= 4
+    assert summary["updates"] == 2 * summary["episodes"] and summary["llm_failures"] == 0
+    for name in ("config.json", "library.json", "library_history.jsonl",
+                 "checkpoints/latest.pt"):
+        assert (run / name).exists(), name
+    assert list((run / "tensorboard").iterdir())
+    episodes = read_episodes(run)
+    assert {e["worker_id"] for e in episodes} == {0, 1}
+    # weights flow learner -> workers: later episodes were collected with newer versions
+    for worker in (0, 1):
+        versions = [e["policy_version"] for e in episodes if e["worker_id"] == worker]
+        assert versions[0] == 0 and max(versions) >= 1, versions
+    listing = boss("episodes", "ls", str(run))
+    assert listing.returncode == 0 and len(listing.stdout.splitlines()) == len(episodes) + 1
+
+    again = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
+                 "--num-env-steps", "80", *TINY_RUN)
+    assert again.returncode == 1 and "--resume" in again.stderr
+    resumed = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
+                   "--num-env-steps", "160", "--resume", *TINY_RUN, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    after = json.loads((run / "summary.json").read_text())
+    assert after["episodes"] > summary["episodes"]  # counters continue from the checkpoint
+
+    evaluated = boss("eval", "--checkpoint", str(run / "checkpoints" / "latest.pt"),
+                     "--episodes-per-task", "1", "--json")
+    assert evaluated.returncode == 0, evaluated.stderr
+    assert len(json.loads(evaluated.stdout)["tasks"]) == 10
+
+
+def test_bad_inputs_fail_with_one_line(pretrained, tmp_path):
+    missing = boss("bootstrap", "household", "--checkpoint", str(tmp_path / "nope.pt"),
+                   "--out", str(tmp_path / "r"))
+    assert missing.returncode == 1 and "does not exist" in missing.stderr
+    assert len(missing.stderr.strip().splitlines()) == 1
+    bad = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out",
+               str(tmp_path / "r"), "--num-workers", "0")
+    assert bad.returncode == 1 and "num_workers" in bad.stderr
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _stop_cluster(temp_dir: Path) -> None:
+    """Kill the processes of the cluster rooted at ``temp_dir`` and their children only
+    (`ray stop` would stop every Ray on the machine; the agents rename their command line)."""
+    parent, matched = {}, set()
+    for proc in Path("/proc").glob("[0-9]*"):
+        try:
+            parent[int(proc.name)] = int((proc / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            if str(temp_dir).encode() in (proc / "cmdline").read_bytes():
+                matched.add(int(proc.name))
+        except (OSError, ValueError, IndexError):
+            pass
+    doomed, grew = set(matched), True
+    while grew:
+        children = {pid for pid, ppid in parent.items() if ppid in doomed} - doomed
+        doomed |= children
+        grew = bool(children)
+    for pid in doomed:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+
+
+def test_ray_job_submit_against_a_local_cluster(pretrained, tmp_path):
+    ray = str(VENV_BIN / "ray")
+    # the job's entry point runs in the head node's environment, which must find `boss`
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    env["PATH"] = f"{VENV_BIN}{os.pathsep}{env['PATH']}"
+    port, dashboard = _free_port(), _free_port()
+    temp_dir = Path("/tmp") / f"ray-boss-test-{os.getpid()}"  # Ray's socket paths must be short
+    started = subprocess.run(
+        [ray, "start", "--head", "--port", str(port), "--node-ip-address", "127.0.0.1",
+         "--num-cpus", "4", "--include-dashboard", "true", "--dashboard-host", "127.0.0.1",
+         "--dashboard-port", str(dashboard), "--dashboard-agent-listen-port",
+         str(_free_port()), "--temp-dir", str(temp_dir),
+         "--disable-usage-stats"], env=env, capture_output=True, text=True, timeout=180)
+    try:
+        assert started.returncode == 0, started.stderr[-2000:]
+        run = tmp_path / "job-run"
+        command = [ray, "job", "submit", "--address", f"http://127.0.0.1:{dashboard}",
+                   "--working-dir", str(ROOT), "--", "boss", "bootstrap", "household",
+                   "--checkpoint", str(pretrained), "--out", str(run), "--num-env-steps",
+                   "160", *TINY_RUN]
+        for _ in range(30):  # the job agent comes up a little after the head node
+            submitted = subprocess.run(command, env=env, capture_output=True, text=True,
+                                       timeout=600)
+            if "No available agent" not in submitted.stderr:
+                break
+            time.sleep(2)
+        assert submitted.returncode == 0, (submitted.stdout + submitted.stderr)[-3000:]
+        assert "succeeded" in submitted.stdout.lower()
+        summary = json.loads((run / "summary.json").read_text())
+        assert summary["episodes"] >= 2 and {e["worker_id"] for e in read_episodes(run)} == {0, 1}
+        joined = json.loads((run / "config.json").read_text())
+        assert joined["bootstrap"]["ray_address"] is None  # it joined through $RAY_ADDRESS
+    finally:
+        _stop_cluster(temp_dir)
