@@ -124,7 +124,6 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
     learner = ray.remote(OnlineLearner).options(num_cpus=LEARNER_CPUS).remote(
         run.checkpoint, dataset, SkillLibrary.initial(loop.floorplan),
         run.updates_per_episode, 1, resume_from)
-    needs_llm = loop.next_skill == "llm"
     pool = LLMPool(llm, run.llm_replicas, run.llm_timeout_s, num_cpus_per_replica=LLM_CPUS)
     workers = [ray.remote(RolloutWorker).options(num_cpus=WORKER_CPUS).remote(
         i, replace(loop, seed=loop.seed + 1000 * i), run.checkpoint,
@@ -182,9 +181,9 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
         "env_steps_per_s": round(sum(r["env_steps"] for r in results) / seconds, 1),
         "updates_per_s_learner": stats["updates_per_s"],
         "policy_lag_mean": stats["policy_lag_mean"],
-        "llm_ms_per_episode": (round(sum(r["llm_ms_per_episode"] * r["episodes"]
-                                         for r in results) / max(stats["episodes"], 1), 1)
-                               if needs_llm else 0.0),
+        # BOSS-Rand still asks the LLM to name its chains
+        "llm_ms_per_episode": round(sum(r["llm_ms_per_episode"] * r["episodes"]
+                                        for r in results) / max(stats["episodes"], 1), 1),
         "llm_failures": sum(r["llm_failures"] for r in results),
         "library_size": len(library.skills), "library_version": library.version,
         "episode_logs": str(out / "episodes"), "workers": results}

@@ -82,9 +82,19 @@ def test_floorplans_command_lists_and_draws():
 
 
 def test_quickstart_end_to_end(tmp_path):
-    """The README's first command, on a small budget: dataset, then the evaluation suite."""
-    result = boss("quickstart", "--out", str(tmp_path / "run"), "--num-trajectories", "300")
-    assert result.returncode == 0, result.stderr
-    assert "300 trajectories" in result.stdout
-    assert "task lengths over 40 tasks" in result.stdout
-    assert (tmp_path / "run" / "dataset" / "manifest.json").is_file()
+    """The README's first command on a tiny budget: dataset, pretraining, BOSS-Rand and BOSS
+    bootstrapping on local Ray with a real LLM, zero-shot comparison of the three agents."""
+    run = tmp_path / "run"
+    result = boss("quickstart", "--out", str(run), "--num-trajectories", "80",
+                  "--num-updates", "20", "--num-env-steps", "200", "--num-workers", "1",
+                  "--episodes-per-task", "1", "--hidden", "32", "--channels", "8",
+                  "--language-hidden", "8", "--llm.model", "smollm2-135m",
+                  "--llm.num-samples", "2")
+    assert result.returncode == 0, result.stderr[-2000:]
+    for method in ("No Bootstrap", "BOSS-Rand", "BOSS"):
+        assert any(line.startswith(method + " ") for line in result.stdout.splitlines()), method
+    results = json.loads((run / "results.json").read_text())
+    assert set(results["evaluation"]) == {"No Bootstrap", "BOSS-Rand", "BOSS"}
+    assert all(len(r["tasks"]) == 10 for r in results["evaluation"].values())
+    for name in ("boss", "boss-rand"):
+        assert list((run / name / "episodes").glob("*.mcap"))

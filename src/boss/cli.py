@@ -22,6 +22,7 @@ from typing import Annotated, Literal
 import tyro
 
 from actors.launch import BootstrapRunConfig
+from actors.main_job import MainJobConfig
 from boss.bootstrap import BootstrapConfig
 from boss.config import DatasetConfig, IQLConfig, LLMConfig, NetworkConfig, PretrainConfig
 from boss.envs.household import floorplan as F
@@ -102,23 +103,20 @@ class FloorplansCommand:
 
 @dataclass(frozen=True)
 class QuickstartCommand:
-    """The main job on the embedded default: a small dataset, then the evaluation suite."""
+    """The main job: dataset, IQL pretraining, BOSS and BOSS-Rand bootstrapping on an unseen
+    floorplan (local Ray, packaged LLM), zero-shot comparison with No Bootstrap."""
 
-    out: Path = Path("runs/quickstart")
-    """Run directory; the dataset goes to OUT/dataset (replaced if present)."""
-    num_trajectories: int = 2000
-    """Size of the small dataset."""
-    seed: int = 0
+    job: Annotated[MainJobConfig, tyro.conf.OmitArgPrefixes] = MainJobConfig()
+    network: Annotated[NetworkConfig, tyro.conf.OmitArgPrefixes] = NetworkConfig()
+    llm: LLMConfig = LLMConfig()
 
     def run_command(self) -> int:
-        from boss.data.household_dataset import generate_dataset
+        from actors.main_job import comparison_table, run_main_job
 
-        dataset_dir = self.out / "dataset"
-        config = DatasetConfig(num_trajectories=self.num_trajectories, seed=self.seed)
-        manifest = generate_dataset(dataset_dir, config, overwrite=True)
-        print(dataset_summary(dataset_dir, manifest))
-        print()
-        print(suite_table(evaluation_suite()))
+        results = run_main_job(self.job, self.network, self.llm)
+        print(comparison_table(results))
+        print(f"results: {self.job.out / 'results.json'}  episode logs: boss episodes ls "
+              f"{self.job.out / 'boss'}")
         return 0
 
 

@@ -1,0 +1,122 @@
+"""The main job (``boss quickstart``): the whole BOSS pipeline on one machine, small budget.
+
+1. generate a household dataset of primitive skills;
+2. pretrain the language-conditioned policy with IQL (the No Bootstrap agent);
+3. bootstrap it on an unseen floorplan twice: BOSS (LLM-guided chaining) and BOSS-Rand (next
+   skill at random), on a local Ray with the packaged LLM;
+4. evaluate No Bootstrap, BOSS-Rand and BOSS zero-shot on the floorplan's 10 tasks with the
+   same function, and print the comparison.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from boss.bootstrap import BootstrapConfig
+from boss.config import DatasetConfig, IQLConfig, LLMConfig, NetworkConfig, PretrainConfig
+
+
+@dataclass(frozen=True)
+class MainJobConfig:
+    """Budgets of the main job (defaults: about 20 minutes on 2 cores)."""
+
+    out: Path = Path("runs/quickstart")
+    """Run directory (dataset/, pretrain/, boss/, boss-rand/, results.json)."""
+    num_trajectories: int = 10_000
+    """Size of the primitive-skill dataset."""
+    num_updates: int = 15_000
+    """IQL pretraining updates (the full-size run in the README uses 60,000)."""
+    floorplan: str = "unseen-0"
+    """Unseen floorplan to bootstrap in and evaluate on."""
+    num_env_steps: int = 3000
+    """Bootstrapping budget per method, environment steps over all workers."""
+    num_workers: int = 2
+    """Rollout workers per bootstrapping run."""
+    episodes_per_task: int = 5
+    """Zero-shot evaluation episodes per task."""
+    seed: int = 0
+
+
+def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
+                 llm: LLMConfig | None = None, progress: bool = True) -> dict:
+    from actors.launch import BootstrapRunConfig, bootstrap
+    from boss.data.household_dataset import generate_dataset
+    from boss.models.language import LanguageEmbedder, default_cache_dir
+    from boss.zero_shot import TaskEvalConfig, evaluate_tasks
+    from learner.pretrain import load_learner, pretrain
+
+    started = time.perf_counter()
+    out = Path(job.out)
+    timings = {}
+
+    # each stage is skipped when its output from an earlier run of the same job is there
+    t = time.perf_counter()
+    if not (out / "dataset" / "manifest.json").exists():
+        generate_dataset(out / "dataset", DatasetConfig(num_trajectories=job.num_trajectories,
+                                                        seed=job.seed))
+    timings["dataset_s"] = round(time.perf_counter() - t, 1)
+
+    t = time.perf_counter()
+    pretrained = out / "pretrain" / "checkpoints" / "latest.pt"
+    if not pretrained.exists():
+        pretrain(out / "dataset", out / "pretrain", network or NetworkConfig(), IQLConfig(),
+                 PretrainConfig(num_updates=job.num_updates, seed=job.seed), progress=progress)
+    timings["pretrain_s"] = round(time.perf_counter() - t, 1)
+
+    checkpoints = {"No Bootstrap": pretrained}
+    runs = {}
+    for name, mode in (("BOSS-Rand", "random"), ("BOSS", "llm")):
+        t = time.perf_counter()
+        run_dir = out / name.lower()
+        if (run_dir / "summary.json").exists():
+            summary = json.loads((run_dir / "summary.json").read_text())
+        else:
+            shutil.rmtree(run_dir, ignore_errors=True)  # an interrupted earlier attempt
+            summary = bootstrap(
+                BootstrapRunConfig(checkpoint=pretrained, out=run_dir,
+                                   num_workers=job.num_workers, num_env_steps=job.num_env_steps),
+                BootstrapConfig(floorplan=job.floorplan, next_skill=mode, seed=job.seed),
+                llm or LLMConfig(), progress=progress)
+        runs[name] = summary
+        checkpoints[name] = run_dir / "checkpoints" / "latest.pt"
+        timings[f"{name.lower()}_s"] = round(time.perf_counter() - t, 1)
+
+    t = time.perf_counter()
+    embedder = LanguageEmbedder(default_cache_dir())
+    evaluation = {}
+    for name, checkpoint in checkpoints.items():
+        learner, config = load_learner(checkpoint)
+        evaluation[name] = evaluate_tasks(
+            learner, embedder.embed, TaskEvalConfig(floorplan=job.floorplan,
+                                                    episodes_per_task=job.episodes_per_task,
+                                                    seed=job.seed),
+            history=config["network"]["history"], observation=config["observation"])
+    timings["evaluation_s"] = round(time.perf_counter() - t, 1)
+    timings["total_s"] = round(time.perf_counter() - started, 1)
+    results = {"config": json.loads(json.dumps(asdict(job), default=str)),
+               "evaluation": evaluation, "bootstrap": runs, "timings": timings}
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    return results
+
+
+def comparison_table(results: dict) -> str:
+    evaluation = results["evaluation"]
+    lengths = sorted({k for r in evaluation.values() for k in r["by_length"]}, key=int)
+    first = next(iter(evaluation.values()))
+    lines = [f"zero-shot on {first['floorplan']} ({first['episodes_per_task']} episodes per "
+             "task; return = primitives completed in order)",
+             f"{'method':<14}{'return':>8}{'success':>9}  " + "  ".join(
+                 f"len{n:>2}" for n in lengths)]
+    for name, r in evaluation.items():
+        lines.append(f"{name:<14}{r['mean_return']:>8.3f}{r['success_rate']:>9.1%}  " + "  ".join(
+            f"{r['by_length'][n]['mean_return']:>5.2f}" for n in lengths))
+    for name, s in results["bootstrap"].items():
+        lines.append(f"{name}: {s['episodes']} episodes, {s['env_steps']} steps, library "
+                     f"{s['library_size']} skills, {s['env_steps_per_s']} steps/s; logs in "
+                     f"{s['episode_logs']}")
+    lines.append(f"timings: {results['timings']}")
+    return "\n".join(lines)
