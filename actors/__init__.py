@@ -1,3 +1,3 @@
-"""Rollout workers: Ray actors that own several environment instances and a policy copy, run
-batched inference across them and stream trajectories to the learner. (Filled in by the
-bootstrapping issue.)"""
+"""Rollout workers (Ray actors that own several households and a policy copy, run batched
+inference across them and stream episodes to the learner), the `boss bootstrap` driver and the
+main job."""

@@ -1,3 +1,3 @@
 """The learner half of the actor-learner system: IQL on TorchRL losses, the replay buffer that
-mixes offline and online data, checkpoints. Plain PyTorch; Ray appears only in its actor
-wrapper. (Filled in by the IQL learner issue.)"""
+mixes offline and online data, checkpoints, pretraining and the online learner of
+bootstrapping. Plain PyTorch: `actors/launch.py` runs the online learner as a Ray actor."""

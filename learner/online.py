@@ -3,7 +3,7 @@
 :class:`OnlineLearner` owns the IQL learner, the replay buffer (TorchRL buffers mixing the
 offline dataset with online data 50/50 per batch) and the skill library, the one authoritative,
 versioned copy. Rollout workers send finished episodes to :meth:`ingest` and ask for weights
-newer than the ones they hold; the Ray actor in ``learner/actor.py`` wraps this class, so the
+newer than the ones they hold; ``actors/launch.py`` runs this class as a Ray actor, so the
 logic stays plain Python (and is tested without Ray).
 
 Updates run at ``updates_per_episode`` per ingested episode (the paper's 15 per rollout).
@@ -27,7 +27,7 @@ from learner.replay import MixedReplay
 
 
 class OnlineLearner:
-    def __init__(self, checkpoint: Path, dataset: Path, library: SkillLibrary,
+    def __init__(self, checkpoint: Path, dataset: Path | None, library: SkillLibrary,
                  updates_per_episode: int = 15, num_threads: int = 1,
                  resume_from: Path | None = None):
         torch.set_num_threads(num_threads)
@@ -35,6 +35,7 @@ class OnlineLearner:
         self.library = library
         self.history = self.config["network"]["history"]
         self.table = LanguageTable(LanguageEmbedder(default_cache_dir()))
+        dataset = dataset or self.config["dataset"]["path"]  # default: the pretraining data
         self.replay = MixedReplay(HouseholdDataset.load(dataset), self.table,
                                   self.config["iql"]["batch_size"], self.history)
         self.updates_per_episode = updates_per_episode

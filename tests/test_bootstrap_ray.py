@@ -146,3 +146,32 @@ def test_ray_job_submit_against_a_local_cluster(pretrained, tmp_path):
         assert joined["bootstrap"]["ray_address"] is None  # it joined through $RAY_ADDRESS
     finally:
         _stop_cluster(temp_dir)
+
+
+def test_online_learner_ingests_versions_weights_and_resumes_the_library(pretrained, tmp_path):
+    from test_bootstrap import HEAT_MUG, PICK_MUG, Scripted, bootstrapper, run_episodes
+
+    from boss.bootstrap import LibrarySkill, SkillLibrary
+    from learner.online import OnlineLearner
+
+    script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG}, {(PICK_MUG, HEAT_MUG): "Heat the mug."})
+    (episode,) = run_episodes(bootstrapper(script), 1)
+    online = OnlineLearner(pretrained, None, SkillLibrary.initial("unseen-0"),
+                           updates_per_episode=3)
+    assert online.weights_if_newer(0) is None
+    stats = online.ingest(episode)
+    assert stats["updates"] == 3 and stats["policy_version"] == 1
+    assert stats["online_transitions"] == sum(lab.end - lab.start for lab in episode.labels)
+    version, state = online.weights_if_newer(0)
+    assert version == 1 and "optimizer" not in state and online.weights_if_newer(1) is None
+    initial = {s.text: s.primitives[0] for s in SkillLibrary.initial("unseen-0").skills}
+    added, library = online.add_skill(LibrarySkill(
+        "Heat the mug.", (initial[PICK_MUG], initial[HEAT_MUG]), (PICK_MUG, HEAT_MUG)))
+    assert added and library.version == 1
+    online.save(tmp_path / "ckpt.pt")
+    again = OnlineLearner(pretrained, None, SkillLibrary.initial("unseen-0"),
+                          resume_from=tmp_path / "ckpt.pt")
+    assert again.library.texts == library.texts and again.library.version == 1
+    assert again.library.skills[-1].primitives == library.skills[-1].primitives
+    assert again.policy_version == 1 and again.learner.step == online.learner.step
+
