@@ -18,8 +18,6 @@ import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-import ray
-
 from boss.bootstrap import BootstrapConfig, SkillLibrary
 from boss.config import LLMConfig
 from learner.checkpoint import load_checkpoint
@@ -78,6 +76,8 @@ LEARNER_CPUS, WORKER_CPUS, LLM_CPUS = 1.0, 1.0, 1.0
 
 
 def _init_ray(address: str | None, cpus_needed: float) -> None:
+    import ray
+
     if ray.is_initialized():
         return
     address = address or os.environ.get("RAY_ADDRESS")
@@ -99,6 +99,7 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
     run.validate()
     loop.validate()
     llm.validate()
+    import ray  # here, so that the config above parses without the ray extra
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
@@ -147,7 +148,8 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
             elapsed = time.perf_counter() - started
             bar.n = min(stats["env_steps"], run.num_env_steps)
             bar.set_postfix(episodes=stats["episodes"], skills=stats["library_size"],
-                            upd_s=stats["updates_per_s"], lag=stats["policy_lag_mean"])
+                            upd_s=stats["updates_per_s"], lag=stats["policy_lag_mean"],
+                            llm_ms=stats["llm_ms_per_episode"])
             bar.refresh()
             for name, value in stats.items():
                 writer.add_scalar(name if "/" in name else f"bootstrap/{name}", value,

@@ -69,20 +69,10 @@ class RolloutWorker:
         table = LanguageTable(LanguageEmbedder(default_cache_dir()))
         policy_logits, values = learner_callables(self.policy)
         propose, summarize = llm_callables(llm)
-        self.llm_seconds = 0.0
-
-        def timed(fn):
-            def call(*args):
-                started = time.perf_counter()
-                try:
-                    return fn(*args)
-                finally:
-                    self.llm_seconds += time.perf_counter() - started
-            return call
-
+        self.llm_ms = 0.0
         self.loop = Bootstrapper(
             config, learner.library_snapshot(), policy_logits, values, table.lookup,
-            timed(propose), timed(summarize), num_envs=num_envs,
+            propose, summarize, num_envs=num_envs,
             history=self.checkpoint_config["network"]["history"],
             observation=self.checkpoint_config["observation"], frame_every=frame_every,
             add_skill=self._add_skill)
@@ -119,6 +109,7 @@ class RolloutWorker:
                 episode.images = []  # the log has them; the learner does not need them
                 self.learner.ingest(episode)
                 self.episodes += 1
+                self.llm_ms += episode.llm_ms
             if finished:
                 self._refresh_weights()
                 self.loop.library = self.learner.library_snapshot()
@@ -129,6 +120,6 @@ class RolloutWorker:
         return {"worker_id": self.worker_id, "env_steps": self.env_steps,
                 "episodes": self.episodes, "seconds": round(seconds, 1),
                 "env_steps_per_s": round(num_env_steps / seconds, 1),
-                "llm_ms_per_episode": round(1000 * self.llm_seconds / max(self.episodes, 1), 1),
+                "llm_ms_per_episode": round(self.llm_ms / max(self.episodes, 1), 1),
                 "llm_failures": getattr(self.llm, "failures", 0),
                 "log_files": [str(p) for p in self.log.files]}

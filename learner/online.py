@@ -44,6 +44,7 @@ class OnlineLearner:
         self.env_steps = 0
         self.updates = 0
         self.lags: list[int] = []
+        self.llm_ms: list[float] = []
         self.update_seconds = 0.0
         self.metrics: dict[str, float] = {}
         if resume_from is not None:
@@ -76,6 +77,7 @@ class OnlineLearner:
         self.episodes += 1
         self.env_steps += episode.length
         self.lags.append(self.policy_version - episode.policy_version)
+        self.llm_ms.append(episode.llm_ms)
         started = time.perf_counter()
         for _ in range(self.updates_per_episode):
             self.metrics = self.learner.update(self.replay.sample())
@@ -93,6 +95,8 @@ class OnlineLearner:
                 "updates_per_s": round(self.updates / self.update_seconds, 2)
                 if self.update_seconds else 0.0,
                 "policy_lag_mean": round(sum(recent) / len(recent), 2) if recent else 0.0,
+                "llm_ms_per_episode": round(sum(self.llm_ms[-100:]) / len(self.llm_ms[-100:]), 1)
+                if self.llm_ms else 0.0,
                 **{f"loss/{k}": round(v, 5) for k, v in self.metrics.items()}}
 
     # --- checkpoints ------------------------------------------------------------------------

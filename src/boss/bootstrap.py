@@ -23,6 +23,7 @@ labelled experience and a growing library.
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
@@ -169,6 +170,7 @@ class Episode:
     skill_starts: list[int] = field(default_factory=list)  # step at which each chain skill began
     policy_version: int = 0  # of the weights the episode was collected with
     library_version: int = 0
+    llm_ms: float = 0.0  # time spent waiting for the LLM
     images: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (step, RGB frame)
 
     @property
@@ -287,7 +289,9 @@ class Bootstrapper:
         if self.config.next_skill == "random":
             probs = np.full(len(texts), 1 / len(texts))
         else:
+            started = time.perf_counter()
             probs, transcript = self.propose(texts, episode.chain)
+            episode.llm_ms += (time.perf_counter() - started) * 1000
             probs = np.asarray(probs, dtype=np.float64)
             episode.llm_transcripts.append(transcript)
         choice = candidates[int(self.rng.choice(len(texts), p=probs / probs.sum()))]
@@ -361,7 +365,9 @@ class Bootstrapper:
         episode = self._episodes[env]
         succeeded = [s for s in episode.segments if s.success]
         if len(succeeded) >= 2:
+            started = time.perf_counter()
             name, transcript = self.summarize([s.annotation for s in succeeded])
+            episode.llm_ms += (time.perf_counter() - started) * 1000
             episode.summary = name
             episode.llm_transcripts.append(transcript)
         episode.labels = relabel(episode, episode.summary)
