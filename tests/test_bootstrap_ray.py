@@ -51,10 +51,11 @@ def test_two_workers_through_the_cli_then_resume_and_evaluate(pretrained, tmp_pa
     assert list((run / "tensorboard").iterdir())
     episodes = read_episodes(run)
     assert {e["worker_id"] for e in episodes} == {0, 1}
-    # weights flow learner -> workers: later episodes were collected with newer versions
+    # weights flow learner -> workers: later episodes were collected with newer versions (a
+    # worker that starts late begins with the weights the other one's episodes produced)
     for worker in (0, 1):
         versions = [e["policy_version"] for e in episodes if e["worker_id"] == worker]
-        assert versions[0] == 0 and max(versions) >= 1, versions
+        assert versions == sorted(versions) and versions[-1] > versions[0], versions
     listing = boss("episodes", "ls", str(run))
     assert listing.returncode == 0 and len(listing.stdout.splitlines()) == len(episodes) + 1
 
