@@ -45,9 +45,10 @@ def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
                  llm: LLMConfig | None = None, progress: bool = True) -> dict:
     from actors.launch import BootstrapRunConfig, bootstrap
     from boss.data.household_dataset import generate_dataset
+    from boss.evaluation import evaluate_checkpoint
     from boss.models.language import LanguageEmbedder, default_cache_dir
     from boss.zero_shot import TaskEvalConfig, evaluate_tasks
-    from learner.pretrain import load_learner, pretrain
+    from learner.pretrain import pretrain
 
     started = time.perf_counter()
     out = Path(job.out)
@@ -86,15 +87,11 @@ def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
         timings[f"{name.lower()}_s"] = round(time.perf_counter() - t, 1)
 
     t = time.perf_counter()
-    embedder = LanguageEmbedder(default_cache_dir())
-    evaluation = {}
-    for name, checkpoint in checkpoints.items():
-        learner, config = load_learner(checkpoint)
-        evaluation[name] = evaluate_tasks(
-            learner, embedder.embed, TaskEvalConfig(floorplan=job.floorplan,
-                                                    episodes_per_task=job.episodes_per_task,
-                                                    seed=job.seed),
-            history=config["network"]["history"], observation=config["observation"])
+    eval_config = TaskEvalConfig(floorplan=job.floorplan, episodes_per_task=job.episodes_per_task,
+                                 seed=job.seed)
+    embed = LanguageEmbedder(default_cache_dir()).embed  # one sentence model for all three
+    evaluation = {name: evaluate_checkpoint(checkpoint, evaluate_tasks, eval_config, embed)
+                  for name, checkpoint in checkpoints.items()}
     timings["evaluation_s"] = round(time.perf_counter() - t, 1)
     timings["total_s"] = round(time.perf_counter() - started, 1)
     results = {"config": json.loads(json.dumps(asdict(job), default=str)),

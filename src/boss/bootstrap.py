@@ -35,7 +35,7 @@ from boss.envs.household.render import render_world
 from boss.envs.household.skills import Skill
 from boss.envs.household.tasks import suite_floorplan
 from boss.envs.household.world import HouseholdWorld
-from boss.evaluation import OBS_KEYS, stack_frames
+from boss.evaluation import OBS_KEYS, choose_actions, stack_frames
 
 
 @dataclass(frozen=True)
@@ -332,9 +332,7 @@ class Bootstrapper:
                             for i in range(self.history)])
         logits = self.policy_logits(obs, self.embed(self._language))
         mask = self.world.action_mask.copy()
-        logits = logits.masked_fill(~torch.from_numpy(mask), float("-inf"))
-        actions = torch.multinomial(torch.softmax(logits, -1), 1,
-                                    generator=self.torch_rng)[:, 0].numpy()
+        actions = choose_actions(logits, mask, greedy=False, generator=self.torch_rng)
         explore = self.rng.random(len(actions)) < self.config.epsilon
         for env in np.flatnonzero(explore):
             actions[env] = self.rng.choice(np.flatnonzero(mask[env]))

@@ -154,20 +154,9 @@ class EvalSkillsCommand:
     """Print the report as JSON."""
 
     def run_command(self) -> int:
-        import torch
+        from boss.evaluation import evaluate_checkpoint, evaluate_skills
 
-        from boss.evaluation import evaluate_skills
-        from boss.models.language import LanguageEmbedder, default_cache_dir
-        from learner.pretrain import load_learner
-
-        torch.set_num_threads(2)
-        learner, config = load_learner(self.checkpoint)
-        embedder = LanguageEmbedder(default_cache_dir())
-        report = evaluate_skills(learner, embedder.embed, self.eval,
-                                 history=config["network"]["history"],
-                                 observation=config["observation"])
-        report["checkpoint"] = str(self.checkpoint)
-        report["updates"] = learner.step
+        report = evaluate_checkpoint(self.checkpoint, evaluate_skills, self.eval)
         print(json.dumps(report, indent=2) if self.json else skills_table(report))
         return 0
 
@@ -183,22 +172,13 @@ class EvalCommand:
     """Print the report as JSON."""
 
     def run_command(self) -> int:
-        import torch
-
-        from boss.models.language import LanguageEmbedder, default_cache_dir
+        from boss.evaluation import evaluate_checkpoint
         from boss.zero_shot import evaluate_tasks, tasks_table
-        from learner.pretrain import load_learner
 
-        torch.set_num_threads(2)
-        learner, config = load_learner(self.checkpoint)
-        embedder = LanguageEmbedder(default_cache_dir())
-        report = evaluate_tasks(learner, embedder.embed, self.eval,
-                                history=config["network"]["history"],
-                                observation=config["observation"])
-        report["checkpoint"] = str(self.checkpoint)
-        report["updates"] = learner.step
+        report = evaluate_checkpoint(self.checkpoint, evaluate_tasks, self.eval)
         print(json.dumps(report, indent=2) if self.json else tasks_table(report))
         return 0
+
 
 
 @dataclass(frozen=True)

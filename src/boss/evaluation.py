@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal, Protocol
 
 import numpy as np
@@ -122,13 +123,8 @@ def evaluate_skills(policy: LanguagePolicy, embed, config: SkillEvalConfig,
     while active.any():
         obs = stack_frames(frames)
         logits = policy.action_logits(obs["view"], obs["held"], obs["direction"], language)
-        mask = torch.from_numpy(world.action_mask)
-        logits = logits.masked_fill(~mask, float("-inf"))
-        if config.greedy:
-            actions = logits.argmax(-1)
-        else:
-            actions = torch.multinomial(torch.softmax(logits, -1), 1, generator=torch_rng)[:, 0]
-        outcome = world.step(actions.numpy(), active)
+        actions = choose_actions(logits, world.action_mask, config.greedy, torch_rng)
+        outcome = world.step(actions, active)
         frames = frames[1:] + [{k: world.obs[k].copy() for k in OBS_KEYS}]
         for env in np.flatnonzero(active):
             episodes[env].steps += 1
@@ -136,6 +132,32 @@ def evaluate_skills(policy: LanguagePolicy, embed, config: SkillEvalConfig,
                 episodes[env].success = bool(outcome.skill_completed[env])
                 active[env] = False
     return _report(episodes, kinds, config, time.perf_counter() - started)
+
+
+def evaluate_checkpoint(checkpoint: Path, evaluate, eval_config, embed=None) -> dict:
+    """``evaluate(policy, embed, eval_config, history, observation)`` on a checkpoint's policy,
+    with the view settings it was trained with; the report names the checkpoint. ``embed``
+    defaults to the packaged sentence model."""
+    from boss.models.language import LanguageEmbedder, default_cache_dir
+    from learner.pretrain import load_learner
+
+    torch.set_num_threads(2)
+    learner, config = load_learner(checkpoint)
+    embed = embed or LanguageEmbedder(default_cache_dir()).embed
+    report = evaluate(learner, embed, eval_config,
+                      history=config["network"]["history"], observation=config["observation"])
+    report["checkpoint"] = str(checkpoint)
+    report["updates"] = learner.step
+    return report
+
+
+def choose_actions(logits: torch.Tensor, mask: np.ndarray, greedy: bool,
+                   generator: torch.Generator) -> np.ndarray:
+    """One action per row among the unmasked ones: the most likely, or sampled."""
+    logits = logits.masked_fill(~torch.from_numpy(mask), float("-inf"))
+    if greedy:
+        return logits.argmax(-1).numpy()
+    return torch.multinomial(torch.softmax(logits, -1), 1, generator=generator)[:, 0].numpy()
 
 
 def _play_setup(world: HouseholdWorld, episodes: list[_Episode]) -> None:

@@ -20,7 +20,7 @@ import torch
 from boss.envs.household import floorplan as F
 from boss.envs.household.tasks import suite_floorplan
 from boss.envs.household.world import HouseholdWorld
-from boss.evaluation import OBS_KEYS, LanguagePolicy, stack_frames
+from boss.evaluation import OBS_KEYS, LanguagePolicy, choose_actions, stack_frames
 
 
 @dataclass(frozen=True)
@@ -74,12 +74,8 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
         obs = stack_frames(frames)
         with torch.no_grad():
             logits = policy.action_logits(obs["view"], obs["held"], obs["direction"], language)
-        logits = logits.masked_fill(~torch.from_numpy(world.action_mask), float("-inf"))
-        if config.greedy:
-            actions = logits.argmax(-1)
-        else:
-            actions = torch.multinomial(torch.softmax(logits, -1), 1, generator=torch_rng)[:, 0]
-        outcome = world.step(actions.numpy(), active)
+        actions = choose_actions(logits, world.action_mask, config.greedy, torch_rng)
+        outcome = world.step(actions, active)
         frames = frames[1:] + [{k: world.obs[k].copy() for k in OBS_KEYS}]
         steps += active
         active &= ~(outcome.chain_completed | (steps >= budget))
