@@ -46,6 +46,10 @@ class BootstrapRunConfig:
     """LLM actors (one llama context each)."""
     llm_timeout_s: float = 120.0
     """A proposal or summary slower than this falls back (uniform / concatenation)."""
+    no_llm: bool = False
+    """Start no LLM actor: chains are named by concatenating their annotations (BOSS-Rand as
+    the paper states it, single-skill practice with --max-chain-skills 1). The oracle never
+    starts one."""
     frame_every: int = 4
     """Render a picture into the episode logs every this many steps (0: none)."""
     episodes_per_file: int = 25
@@ -75,11 +79,19 @@ class BootstrapRunConfig:
 LEARNER_CPUS, WORKER_CPUS, LLM_CPUS = 1.0, 1.0, 1.0
 
 
+_started_local_ray = False
+
+
 def _init_ray(address: str | None, cpus_needed: float) -> None:
+    """Join ``address`` (or $RAY_ADDRESS), or start a local Ray; a local Ray started by an
+    earlier run of this process is restarted if it advertises too few CPUs for this run."""
     import ray
 
+    global _started_local_ray
     if ray.is_initialized():
-        return
+        if not _started_local_ray or ray.cluster_resources().get("CPU", 0) >= cpus_needed:
+            return
+        ray.shutdown()
     address = address or os.environ.get("RAY_ADDRESS")
     if address:
         ray.init(address=address, log_to_driver=False)
@@ -89,6 +101,7 @@ def _init_ray(address: str | None, cpus_needed: float) -> None:
         # address="local": a fresh instance even if another Ray runs on this machine
         ray.init(address="local", num_cpus=max(os.cpu_count() or 2, int(cpus_needed + 0.999)),
                  include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+        _started_local_ray = True
 
 
 def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
@@ -99,6 +112,10 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
     run.validate()
     loop.validate()
     llm.validate()
+    if run.no_llm and loop.next_skill == "llm":
+        raise ValueError("--no-llm needs --next-skill random or oracle (BOSS proposes next "
+                         "skills with the LLM)")
+    use_llm = not run.no_llm and loop.next_skill != "oracle"
     import ray  # here, so that the config above parses without the ray extra
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
@@ -120,15 +137,19 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
          "llm": asdict(llm),
          "pretrained": pretrained["config"]}, indent=2))
 
+    # the LLM's CPUs are counted even when this run starts none, so that one local Ray fits
+    # every kind of run a process makes (a report runs several in turn)
     _init_ray(run.ray_address, LEARNER_CPUS + WORKER_CPUS * run.num_workers
               + LLM_CPUS * run.llm_replicas)
     learner = ray.remote(OnlineLearner).options(num_cpus=LEARNER_CPUS).remote(
         run.checkpoint, dataset, SkillLibrary.initial(loop.floorplan),
         run.updates_per_episode, 1, resume_from)
-    pool = LLMPool(llm, run.llm_replicas, run.llm_timeout_s, num_cpus_per_replica=LLM_CPUS)
+    pool = (LLMPool(llm, run.llm_replicas, run.llm_timeout_s, num_cpus_per_replica=LLM_CPUS)
+            if use_llm else None)
     workers = [ray.remote(RolloutWorker).options(num_cpus=WORKER_CPUS).remote(
         i, replace(loop, seed=loop.seed + 1000 * i), run.checkpoint,
-        RayLearnerClient(learner), LLMPool.of_replicas(pool.replicas, run.llm_timeout_s),
+        RayLearnerClient(learner),
+        LLMPool.of_replicas(pool.replicas, run.llm_timeout_s) if pool else None,
         out, run.envs_per_worker, run.frame_every, run.episodes_per_file)
         for i in range(run.num_workers)]
     steps_per_worker = -(-run.num_env_steps // run.num_workers)
@@ -176,6 +197,8 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
     summary = {
         "run_dir": str(out), "checkpoint": str(checkpoint_path), "seconds": round(seconds, 1),
         "floorplan": loop.floorplan, "next_skill": loop.next_skill,
+        "llm": llm.model if use_llm else None,
+        "max_chain_skills": loop.max_chain_skills,
         "num_workers": run.num_workers,
         "env_steps": sum(r["env_steps"] for r in results),
         "env_steps_in_finished_episodes": stats["env_steps"],
@@ -183,7 +206,7 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
         "env_steps_per_s": round(sum(r["env_steps"] for r in results) / seconds, 1),
         "updates_per_s_learner": stats["updates_per_s"],
         "policy_lag_mean": stats["policy_lag_mean"],
-        # BOSS-Rand still asks the LLM to name its chains
+        # BOSS-Rand with an LLM still asks it to name its chains
         "llm_ms_per_episode": round(sum(r["llm_ms_per_episode"] * r["episodes"]
                                         for r in results) / max(stats["episodes"], 1), 1),
         "llm_failures": sum(r["llm_failures"] for r in results),
@@ -192,7 +215,8 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     for w in workers:
         ray.kill(w)
-    pool.shutdown()
+    if pool is not None:
+        pool.shutdown()
     ray.kill(learner)
     return summary
 

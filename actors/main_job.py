@@ -2,8 +2,9 @@
 
 1. generate a household dataset of primitive skills;
 2. pretrain the language-conditioned policy with IQL (the No Bootstrap agent);
-3. bootstrap it on an unseen floorplan twice: BOSS (LLM-guided chaining) and BOSS-Rand (next
-   skill at random), on a local Ray with the packaged LLM;
+3. bootstrap it on an unseen floorplan twice, with the recipes of ``boss.methods``: BOSS
+   (LLM-guided chaining, on a local Ray with the packaged LLM) and BOSS-Rand (next skill at
+   random, chains named by concatenation, no LLM);
 4. evaluate No Bootstrap, BOSS-Rand and BOSS zero-shot on the floorplan's 10 tasks with the
    same function, and print the comparison.
 """
@@ -16,8 +17,8 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from boss.bootstrap import BootstrapConfig
 from boss.config import DatasetConfig, IQLConfig, LLMConfig, NetworkConfig, PretrainConfig
+from boss.methods import METHODS
 
 
 @dataclass(frozen=True)
@@ -43,7 +44,7 @@ class MainJobConfig:
 
 def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
                  llm: LLMConfig | None = None, progress: bool = True) -> dict:
-    from actors.launch import BootstrapRunConfig, bootstrap
+    from actors.report import bootstrap_method
     from boss.data.household_dataset import generate_dataset
     from boss.evaluation import evaluate_checkpoint
     from boss.models.language import LanguageEmbedder, default_cache_dir
@@ -70,21 +71,19 @@ def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
 
     checkpoints = {"No Bootstrap": pretrained}
     runs = {}
-    for name, mode in (("BOSS-Rand", "random"), ("BOSS", "llm")):
+    for method in (METHODS["boss-rand"], METHODS["boss"]):
         t = time.perf_counter()
-        run_dir = out / name.lower()
-        if (run_dir / "summary.json").exists():
-            summary = json.loads((run_dir / "summary.json").read_text())
-        else:
+        run_dir = out / method.name
+        summary = _summary_of(run_dir, method)
+        if summary is None:
             shutil.rmtree(run_dir, ignore_errors=True)  # an interrupted earlier attempt
-            summary = bootstrap(
-                BootstrapRunConfig(checkpoint=pretrained, out=run_dir,
-                                   num_workers=job.num_workers, num_env_steps=job.num_env_steps),
-                BootstrapConfig(floorplan=job.floorplan, next_skill=mode, seed=job.seed),
-                llm or LLMConfig(), progress=progress)
-        runs[name] = summary
-        checkpoints[name] = run_dir / "checkpoints" / "latest.pt"
-        timings[f"{name.lower()}_s"] = round(time.perf_counter() - t, 1)
+            summary = bootstrap_method(method, pretrained, run_dir, job.floorplan, job.seed,
+                                       llm or LLMConfig(), progress,
+                                       num_workers=job.num_workers,
+                                       num_env_steps=job.num_env_steps)
+        runs[method.title] = summary
+        checkpoints[method.title] = run_dir / "checkpoints" / "latest.pt"
+        timings[f"{method.name}_s"] = round(time.perf_counter() - t, 1)
 
     t = time.perf_counter()
     eval_config = TaskEvalConfig(floorplan=job.floorplan, episodes_per_task=job.episodes_per_task,
@@ -98,6 +97,18 @@ def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
                "evaluation": evaluation, "bootstrap": runs, "timings": timings}
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results
+
+
+def _summary_of(run_dir: Path, method) -> dict | None:
+    """The finished run an earlier main job left in ``run_dir``, if it followed ``method``'s
+    recipe (runs from before BOSS-Rand stopped using the LLM do not)."""
+    path = run_dir / "summary.json"
+    if not path.exists():
+        return None
+    summary = json.loads(path.read_text())
+    if "llm" not in summary or (summary["llm"] is None) != method.no_llm:
+        return None
+    return summary
 
 
 def comparison_table(results: dict) -> str:

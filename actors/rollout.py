@@ -19,7 +19,13 @@ from pathlib import Path
 import ray
 import torch
 
-from boss.bootstrap import BootstrapConfig, Bootstrapper, learner_callables, llm_callables
+from boss.bootstrap import (
+    BootstrapConfig,
+    Bootstrapper,
+    learner_callables,
+    llm_callables,
+    no_llm_callables,
+)
 from boss.episode_log import EpisodeLogWriter
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.pretrain import load_learner
@@ -68,7 +74,8 @@ class RolloutWorker:
         self.policy, self.checkpoint_config = load_learner(checkpoint)
         table = LanguageTable(LanguageEmbedder(default_cache_dir()))
         policy_logits, values = learner_callables(self.policy)
-        propose, summarize = llm_callables(llm)
+        # no LLM: BOSS-Rand as the paper states it, single-skill practice, the oracle
+        propose, summarize = llm_callables(llm) if llm is not None else no_llm_callables()
         self.llm_ms = 0.0
         self.loop = Bootstrapper(
             config, learner.library_snapshot(), policy_logits, values, table.lookup,
@@ -105,7 +112,8 @@ class RolloutWorker:
                 episode_id = f"w{self.worker_id}-{self.episodes:05d}"
                 self.log.write(episode, episode_id, {
                     "seed": self.seed, "policy_version": episode.policy_version,
-                    "library_version": episode.library_version})
+                    "library_version": episode.library_version,
+                    "worker_env_steps": self.env_steps})
                 episode.images = []  # the log has them; the learner does not need them
                 self.learner.ingest(episode)
                 self.episodes += 1

@@ -68,8 +68,11 @@ def load_learner(checkpoint: Path) -> tuple[IQLLearner, dict]:
 
 
 def pretrain(dataset_dir: Path, out: Path, network: NetworkConfig, iql: IQLConfig,
-             config: PretrainConfig, resume: bool = False, progress: bool = True) -> dict:
-    """Train (or resume training) and return a summary of the run."""
+             config: PretrainConfig, resume: bool = False, progress: bool = True,
+             init_from: Path | None = None) -> dict:
+    """Train (or resume training) and return a summary of the run. ``init_from`` starts from
+    another run's checkpoint (weights, targets, optimiser, update count) with this run's seed:
+    how the matched No Bootstrap control keeps training a pretrained policy offline."""
     network.validate()
     iql.validate()
     config.validate()
@@ -80,6 +83,9 @@ def pretrain(dataset_dir: Path, out: Path, network: NetworkConfig, iql: IQLConfi
                               "or choose another --out")
     if resume and not checkpoint_path.exists():
         raise FileNotFoundError(f"nothing to resume: {checkpoint_path} does not exist")
+    if resume and init_from is not None:
+        raise ValueError("resume continues this run's own checkpoint; init_from starts a new "
+                         "run from another one: pass one of them")
     dataset = HouseholdDataset.load(dataset_dir)
     view_size = dataset.manifest["observation"]["view"]["shape"][0]
     if view_size != network.view_size:
@@ -97,6 +103,11 @@ def pretrain(dataset_dir: Path, out: Path, network: NetworkConfig, iql: IQLConfi
         learner.load_state_dict(payload["learner"])
         restore_rng_state(payload["rng"])
     else:
+        if init_from is not None:
+            payload = load_checkpoint(init_from)
+            saved = asdict(NetworkConfig(**payload["config"]["network"]))
+            check_compatible(saved, resolved["network"], RESUME_MUST_MATCH, Path(init_from))
+            learner.load_state_dict(payload["learner"])
         torch.manual_seed(config.seed)
         np.random.seed(config.seed)
     if learner.step >= config.num_updates:

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from boss.bootstrap import concatenate_annotations
 from boss.config import LLMConfig
 from boss.models.language import LanguageEmbedder, default_cache_dir
 from llm_service.backends import BackendError, LlamaCppBackend, OpenAIBackend, prompt_hash
@@ -67,7 +68,7 @@ def valid_summary(text: str, chain: list[str]) -> str | None:
 
 def concatenation(chain: list[str]) -> str:
     """The fallback name: the steps' annotations as consecutive sentences."""
-    return " ".join(s.strip().rstrip(".") + "." for s in chain)
+    return concatenate_annotations(chain)
 
 
 class LLMService:
@@ -98,26 +99,19 @@ class LLMService:
         if not chain:
             raise ValueError("propose needs the executed chain (at least one skill)")
         mode = mode or self.config.mode
-        key = ("propose", mode, library_version(library), tuple(chain))
-        cached = self._cached(key)
-        if cached is not None:
-            return cached
-        started = time.perf_counter()
-        prompt = proposal_prompt(library, chain)
-        if mode == "exact":
-            probs, details = self._exact(prompt, library)
-        elif mode == "sample":
-            probs, details = self._sampled(prompt, library)
-        else:
+        if mode not in ("sample", "exact"):
             raise ValueError(f"mode must be sample or exact, got {mode!r}")
-        transcript = {"operation": "propose", "mode": mode, "model": self.backend.name,
-                      "prompt_hash": prompt_hash(prompt), "library_version": key[2],
-                      "chain": list(chain), **details,
-                      "distribution": {s: round(float(p), 6) for s, p in zip(
-                          library, probs, strict=True) if p > 0},
-                      "latency_ms": round((time.perf_counter() - started) * 1000, 1),
-                      "cache_hit": False}
-        return self._remember(key, Answer(list(map(float, probs)), transcript))
+        prompt = proposal_prompt(library, chain)
+
+        def compute():
+            probs, details = (self._exact if mode == "exact" else self._sampled)(prompt, library)
+            details["distribution"] = {s: round(float(p), 6) for s, p in zip(
+                library, probs, strict=True) if p > 0}
+            return list(map(float, probs)), details
+
+        version = library_version(library)
+        return self._answer(("propose", mode, version, tuple(chain)), "propose", prompt, compute,
+                            mode=mode, library_version=version, chain=list(chain))
 
     def _sampled(self, prompt: str, library: list[str]):
         samples = []
@@ -216,21 +210,48 @@ class LLMService:
         """Log-likelihood of each candidate as the next step of ``instruction``."""
         if not candidates:
             raise ValueError("score needs at least one candidate")
-        key = ("score", instruction, tuple(executed), library_version(candidates))
+        prompt = saycan_prompt(instruction, executed)
+
+        def compute():
+            scores = self.backend.score(prompt, [f" {c}\n" for c in candidates])
+            return [ll for ll, _ in scores], {
+                "scores": [{"candidate": c, "loglik": round(ll, 4), "tokens": n}
+                           for c, (ll, n) in zip(candidates, scores, strict=True)]}
+
+        return self._answer(("score", instruction, tuple(executed), library_version(candidates)),
+                            "score", prompt, compute, instruction=instruction,
+                            executed=list(executed))
+
+    def propose_for_instruction(self, instruction: str, executed: list[str],
+                                library: list[str]) -> Answer:
+        """SayCan+P: a distribution over ``library`` for the next step of ``instruction``,
+        built like a proposal (N sampled continuations of the SayCan prompt, each mapped to
+        its nearest library skill); ``value`` aligns with ``library``."""
+        if not library:
+            raise ValueError("the skill library is empty")
+        prompt = saycan_prompt(instruction, executed)
+
+        def compute():
+            probs, details = self._sampled(prompt, library)
+            return list(map(float, probs)), details
+
+        return self._answer(("plan", instruction, tuple(executed), library_version(library)),
+                            "propose_for_instruction", prompt, compute,
+                            instruction=instruction, executed=list(executed))
+
+    def _answer(self, key: tuple, operation: str, prompt: str, compute, **header) -> Answer:
+        """The cached answer for ``key``, or ``compute() -> (value, details)``, timed, with
+        its transcript."""
         cached = self._cached(key)
         if cached is not None:
             return cached
         started = time.perf_counter()
-        prompt = saycan_prompt(instruction, executed)
-        scores = self.backend.score(prompt, [f" {c}\n" for c in candidates])
-        transcript = {"operation": "score", "model": self.backend.name,
-                      "prompt_hash": prompt_hash(prompt), "instruction": instruction,
-                      "executed": list(executed),
-                      "scores": [{"candidate": c, "loglik": round(ll, 4), "tokens": n}
-                                 for c, (ll, n) in zip(candidates, scores, strict=True)],
+        value, details = compute()
+        transcript = {"operation": operation, "model": self.backend.name,
+                      "prompt_hash": prompt_hash(prompt), **header, **details,
                       "latency_ms": round((time.perf_counter() - started) * 1000, 1),
                       "cache_hit": False}
-        return self._remember(key, Answer([ll for ll, _ in scores], transcript))
+        return self._remember(key, Answer(value, transcript))
 
     # --- answer cache -----------------------------------------------------------------------
 

@@ -191,7 +191,40 @@ def test_labelled_transitions_match_the_replay_layout():
 
 def test_config_is_validated():
     with pytest.raises(ValueError, match="next_skill"):
-        BootstrapConfig(next_skill="oracle").validate()
+        BootstrapConfig(next_skill="planner").validate()
+
+
+def test_oracle_practises_the_evaluation_tasks_in_their_true_order_without_an_llm():
+    from boss.envs.household.tasks import suite_floorplan
+
+    tasks = {t.instruction: t for t in suite_floorplan("unseen-0").tasks}
+    script = Scripted(PICK_MUG, {}, {})
+    boss = bootstrapper(script, next_skill="oracle", max_chain_skills=2)
+    episodes = run_episodes(boss, 4, max_steps=4000)
+    assert script.propose_calls == [] and script.summarize_calls == []
+    assert boss.library.version == 0
+    assert any(tasks[e.task].length > 2 for e in episodes)  # the chain cap does not apply
+    for episode in episodes:
+        task = tasks[episode.task]
+        assert episode.chain == list(task.primitives) and episode.outcome == "success"
+        assert episode.summary is None and episode.added_skill is None
+        assert episode.first_skill_probs[task.primitives[0]] == 1.0
+        instruction = episode.labels[-1]
+        completions = tuple(s.end - 1 for s in episode.segments)
+        assert instruction == Label(task.instruction, 0, episode.length, completions,
+                                    "instruction", True)
+        assert [lab.kind for lab in episode.labels].count("concatenation") == (task.length > 1)
+
+
+def test_a_failed_oracle_episode_is_labelled_with_its_instruction_but_not_terminal():
+    script = Scripted(PICK_MUG, {}, {}, act_expertly=False)
+    boss = bootstrapper(script, next_skill="oracle")
+    (episode,) = run_episodes(boss, 1)
+    assert episode.outcome == "failure" and episode.length == 40
+    assert episode.labels == [Label(episode.chain[0], 0, 40, (), "primitive", False),
+                              Label(episode.task, 0, 40, (), "instruction", False)]
+    rows = labelled_transitions(episode, episode.labels[-1], language_id=0)
+    assert rows["next"]["done"][-1] and not rows["next"]["terminated"].any()
 
 
 def test_the_real_llm_proposes_and_names_chains_in_the_loop():

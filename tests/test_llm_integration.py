@@ -126,3 +126,17 @@ def test_llama_cpp_server_echo_scores_match_the_local_model(server, local_smollm
     remote = OpenAIBackend(server).score(PROMPT, continuations)
     local = local_smollm.score(PROMPT, continuations)
     assert [s for s, _ in remote] == pytest.approx([s for s, _ in local], abs=0.05)
+
+
+@pytest.mark.parametrize("planner", ["saycan", "saycan-p"])
+def test_planner_distributions_favour_the_tasks_first_step(gemma, planner):
+    from boss.planners import llm_distribution
+
+    task = next(t for t in suite_floorplan("unseen-0").tasks
+                if t.instruction == "Put the keys on the sofa.")
+    p, fallback = llm_distribution(gemma, planner, LIBRARY)(task.instruction, [])
+    assert fallback is None and p.sum() == pytest.approx(1.0)
+    keys = [i for i, s in enumerate(LIBRARY) if "keys" in s.lower()]
+    # more mass per keys skill than a uniform distribution would give
+    assert p[keys].sum() / len(keys) > 1.5 / len(LIBRARY), sorted(
+        zip(p.round(3), LIBRARY, strict=True), reverse=True)[:5]

@@ -37,6 +37,8 @@ from boss.envs.household.tasks import suite_floorplan
 from boss.envs.household.world import HouseholdWorld
 from boss.evaluation import OBS_KEYS, choose_actions, stack_frames
 
+NEXT_SKILL_MODES = ("llm", "random", "oracle")
+
 
 @dataclass(frozen=True)
 class BootstrapConfig:
@@ -45,7 +47,9 @@ class BootstrapConfig:
     floorplan: str = "unseen-0"
     """Target floorplan; its primitive skills form the initial library."""
     next_skill: str = "llm"
-    """How the next skill is chosen: llm (BOSS) or random (BOSS-Rand)."""
+    """How the next skill is chosen: llm (BOSS), random (BOSS-Rand) or oracle (each episode
+    is one of the floorplan's evaluation tasks, its primitives in their true order, also
+    labelled with the task's instruction; no LLM, no library growth: the upper bound)."""
     max_chain_skills: int = 2
     """Most library skills chained in one episode (the paper's M)."""
     next_skill_primitives_only: bool = True
@@ -66,8 +70,9 @@ class BootstrapConfig:
     seed: int = 0
 
     def validate(self) -> None:
-        if self.next_skill not in ("llm", "random"):
-            raise ValueError(f"next_skill must be llm or random, got {self.next_skill!r}")
+        if self.next_skill not in NEXT_SKILL_MODES:
+            raise ValueError(f"next_skill must be one of {', '.join(NEXT_SKILL_MODES)}, got "
+                             f"{self.next_skill!r}")
         if self.max_chain_skills < 1 or self.max_steps_per_primitive < 1:
             raise ValueError("max_chain_skills and max_steps_per_primitive must be positive")
         if not 0 <= self.epsilon <= 1 or self.first_skill_temperature <= 0:
@@ -147,7 +152,7 @@ class Label:
     start: int
     end: int
     reward_steps: tuple[int, ...]
-    kind: str  # summary, concatenation or primitive
+    kind: str  # summary, concatenation, primitive or instruction (oracle)
     success: bool
 
 
@@ -172,6 +177,7 @@ class Episode:
     library_version: int = 0
     llm_ms: float = 0.0  # time spent waiting for the LLM
     images: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (step, RGB frame)
+    task: str | None = None  # the evaluation task's instruction (oracle episodes only)
 
     @property
     def language_spans(self) -> list[tuple[str, int, int]]:
@@ -192,20 +198,29 @@ class Episode:
         return "success" if self.segments and all(s.success for s in self.segments) else "failure"
 
 
+def concatenate_annotations(annotations: list[str]) -> str:
+    """A chain's plain name: its primitives' annotations as consecutive sentences."""
+    return " ".join(a.strip().rstrip(".") + "." for a in annotations)
+
+
 def relabel(episode: Episode, summary: str | None) -> list[Label]:
     """The three relabellings: every primitive segment with its own annotation; for chains of
     several primitives, the succeeded span with the concatenated annotations and with the
-    summary."""
+    summary. An oracle episode is also labelled, whole, with its task's instruction (reward
+    per completed primitive, terminal only if the task was completed)."""
     labels = [Label(s.annotation, s.start, s.end, (s.end - 1,) if s.success else (),
                     "primitive", s.success) for s in episode.segments]
     done = [s for s in episode.segments if s.success]
     if len(done) >= 2:
         span = (done[0].start, done[-1].end)
         completions = tuple(s.end - 1 for s in done)
-        concatenation = " ".join(s.annotation.rstrip(".") + "." for s in done)
+        concatenation = concatenate_annotations([s.annotation for s in done])
         labels.append(Label(concatenation, *span, completions, "concatenation", True))
         if summary and summary != concatenation:
             labels.append(Label(summary, *span, completions, "summary", True))
+    if episode.task is not None:
+        labels.append(Label(episode.task, 0, episode.length, tuple(s.end - 1 for s in done),
+                            "instruction", episode.outcome == "success"))
     return labels
 
 
@@ -244,6 +259,7 @@ class Bootstrapper:
         self._frames: list[list[dict]] = [[] for _ in range(num_envs)]
         self._language: list[str] = [""] * num_envs
         self._pending: list[LibrarySkill | None] = [None] * num_envs  # skill being executed
+        self._task: list = [None] * num_envs  # the evaluation task (oracle mode)
         self._prims_done = np.zeros(num_envs, np.int64)
 
     # Algorithm 1, per env: reset and sample the first skill by value
@@ -251,9 +267,15 @@ class Bootstrapper:
         task = self.entry.tasks[int(self.rng.integers(len(self.entry.tasks)))]
         self.world.load(env, self.plan, task.arrangement, task.start, skills=())
         obs = {k: self.world.obs[k][env].copy() for k in OBS_KEYS}
-        probs = self._first_skill_probs(obs)
+        if self.config.next_skill == "oracle":
+            self._task[env] = task
+            probs = np.array([float(t == task.primitives[0]) for t in self.library.texts])
+        else:
+            probs = self._first_skill_probs(obs)
         skill = self.library.skills[int(self.rng.choice(len(probs), p=probs))]
         episode = Episode(self.config.floorplan, [skill.text], [], [obs], [], [], [])
+        if self.config.next_skill == "oracle":
+            episode.task = task.instruction
         episode.policy_version = self.policy_version
         episode.library_version = self.library.version
         episode.first_skill_probs = {t: round(float(p), 5)
@@ -345,12 +367,24 @@ class Bootstrapper:
         episode.segments.append(Segment(skill.annotations[index], start, episode.length, True))
         self._prims_done[env] += 1
         if self._prims_done[env] == len(skill.primitives):
-            if len(episode.chain) < self.config.max_chain_skills:
+            if self.config.next_skill == "oracle":
+                self._next_oracle_skill(env)
+            elif len(episode.chain) < self.config.max_chain_skills:
                 nxt = self._next_skill(env)
                 episode.chain.append(nxt.text)
                 self._start_skill(env, nxt)
             else:
                 self._pending[env] = None
+
+    def _next_oracle_skill(self, env: int) -> None:
+        """The task's next primitive, or the end of the episode after its last one."""
+        episode, task = self._episodes[env], self._task[env]
+        if len(episode.chain) < task.length:
+            nxt = self._skill(task.primitives[len(episode.chain)])
+            episode.chain.append(nxt.text)
+            self._start_skill(env, nxt)
+        else:
+            self._pending[env] = None
 
     def _fail_primitive(self, env: int) -> None:
         episode, skill = self._episodes[env], self._pending[env]
@@ -362,7 +396,7 @@ class Bootstrapper:
     def _finish(self, env: int) -> Episode:
         episode = self._episodes[env]
         succeeded = [s for s in episode.segments if s.success]
-        if len(succeeded) >= 2:
+        if len(succeeded) >= 2 and episode.task is None:
             started = time.perf_counter()
             name, transcript = self.summarize([s.annotation for s in succeeded])
             episode.llm_ms += (time.perf_counter() - started) * 1000
@@ -438,6 +472,21 @@ def llm_callables(llm) -> tuple[Callable, Callable]:
     return propose, summarize
 
 
+def no_llm_callables() -> tuple[Callable, Callable]:
+    """(propose, summarize) of a run without an LLM (``--no-llm``, the oracle): chains are
+    named by concatenating their annotations; asking for a proposal is a bug."""
+
+    def propose(texts, chain):
+        raise RuntimeError("this run has no LLM: the next skill must be random or oracle")
+
+    def summarize(chain):
+        name = concatenate_annotations(chain)
+        return name, {"operation": "summarize", "source": "concatenation", "chain": list(chain),
+                      "summary": name}
+
+    return propose, summarize
+
+
 def practise(boss: Bootstrapper, learner, replay, language_table, num_env_steps: int,
              updates_per_episode: int = 15, on_episode: Callable | None = None) -> dict:
     """Algorithm 1's outer loop in one process: collect episodes, store every relabelled
@@ -469,7 +518,7 @@ def episode_metadata(episode: Episode) -> dict:
     return {"floorplan": episode.floorplan, "chain": episode.chain,
             "return": episode.episode_return, "length": episode.length,
             "outcome": episode.outcome, "summary": episode.summary,
-            "added_skill": episode.added_skill,
+            "added_skill": episode.added_skill, "task": episode.task,
             "segments": [asdict(s) for s in episode.segments],
             "labels": [asdict(label) for label in episode.labels]}
 

@@ -23,6 +23,7 @@ import tyro
 
 from actors.launch import BootstrapRunConfig
 from actors.main_job import MainJobConfig
+from actors.report import ReportConfig
 from boss.bootstrap import BootstrapConfig
 from boss.config import DatasetConfig, IQLConfig, LLMConfig, NetworkConfig, PretrainConfig
 from boss.envs.household import floorplan as F
@@ -168,6 +169,7 @@ class EvalCommand:
     checkpoint: Path
     """A checkpoint written by `boss pretrain` or `boss bootstrap`."""
     eval: Annotated[TaskEvalConfig, tyro.conf.OmitArgPrefixes] = TaskEvalConfig()
+    llm: LLMConfig = LLMConfig()
     json: bool = False
     """Print the report as JSON."""
 
@@ -175,7 +177,14 @@ class EvalCommand:
         from boss.evaluation import evaluate_checkpoint
         from boss.zero_shot import evaluate_tasks, tasks_table
 
-        report = evaluate_checkpoint(self.checkpoint, evaluate_tasks, self.eval)
+        self.eval.validate()
+        planner = None
+        if self.eval.planner != "none":
+            from llm_service.planner import make_planner
+
+            planner = make_planner(self.eval, self.llm)
+        report = evaluate_checkpoint(self.checkpoint, evaluate_tasks, self.eval,
+                                     planner=planner)
         print(json.dumps(report, indent=2) if self.json else tasks_table(report))
         return 0
 
@@ -277,6 +286,31 @@ class BootstrapCommand:
 
 
 @dataclass(frozen=True)
+class ReportCommand:
+    """Every method x floorplan x seed trained and evaluated zero-shot, then the paper's table
+    with IQMs and 95 % CIs, the orderings and plots. Resumable: finished cells are skipped."""
+
+    env: Env
+    report: Annotated[ReportConfig, tyro.conf.OmitArgPrefixes] = ReportConfig()
+    llm: LLMConfig = LLMConfig()
+
+    def run_command(self) -> int:
+        from actors.report import run_report
+        from boss.results import report_markdown
+
+        results = run_report(self.report, self.llm)
+        if self.report.json:
+            print(json.dumps(results, indent=2))
+        else:
+            print(report_markdown(results, results.get("plan")))
+            counts = results["cells_this_invocation"]
+            print(f"cells: {counts['run']} run, {counts['skipped']} already done "
+                  f"({counts['seconds']} s); {self.report.out / 'results.json'}, "
+                  f"{self.report.out / 'table.md'}, plots in {self.report.out / 'plots'}")
+        return 0
+
+
+@dataclass(frozen=True)
 class EpisodesLsCommand:
     """One line per logged episode: id, worker, chain, return, length, outcome."""
 
@@ -372,6 +406,7 @@ Command = (
     | Annotated[EvalSkillsCommand, tyro.conf.subcommand("eval-skills")]
     | Annotated[EvalCommand, tyro.conf.subcommand("eval")]
     | Annotated[BootstrapCommand, tyro.conf.subcommand("bootstrap")]
+    | Annotated[ReportCommand, tyro.conf.subcommand("report")]
     | Annotated[LLMCommand, tyro.conf.subcommand("llm")]
     | Annotated[EpisodesCommand, tyro.conf.subcommand("episodes")]
 )
@@ -533,7 +568,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return command.run_command()
     except (UserError, ValueError, FileExistsError, FileNotFoundError, NotADirectoryError,
-            PermissionError, FloatingPointError, ConnectionError) as err:
+            IsADirectoryError, PermissionError, FloatingPointError, ConnectionError) as err:
         if os.environ.get("BOSS_DEBUG"):
             raise
         print(f"boss: error: {err}", file=sys.stderr)

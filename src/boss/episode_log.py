@@ -37,7 +37,10 @@ SCHEMAS = {
         "worker_id": {"type": "integer"}, "chain": {"type": "array", "items": {"type": "string"}},
         "return": {"type": "number"}, "length": {"type": "integer"},
         "outcome": {"type": "string"}, "summary": {"type": ["string", "null"]},
-        "added_skill": {"type": ["string", "null"]}, "library_version": {"type": "integer"}}},
+        "added_skill": {"type": ["string", "null"]}, "library_version": {"type": "integer"},
+        "task": {"type": ["string", "null"], "description": "oracle episodes: the task"},
+        "worker_env_steps": {"type": "integer",
+                             "description": "the worker's environment steps so far"}}},
     "/step": {"type": "object", "title": "boss.Step", "properties": {
         "episode_id": {"type": "string"}, "t": {"type": "integer"},
         "view": {"type": "array", "description": "[k][k][channels] uint8 symbolic view"},
@@ -143,7 +146,8 @@ class EpisodeLogWriter:
             "floorplan": episode.floorplan, "chain": episode.chain,
             "return": episode.episode_return, "length": episode.length,
             "outcome": episode.outcome, "summary": episode.summary,
-            "added_skill": episode.added_skill, **meta}, base + episode.length)
+            "added_skill": episode.added_skill, "task": episode.task, **meta},
+                  base + episode.length)
         self._writer.flush()  # the episode's chunk reaches the disk: a crash loses no episode
         self._in_file += 1
         if self._in_file >= self.episodes_per_file:

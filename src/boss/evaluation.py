@@ -134,10 +134,10 @@ def evaluate_skills(policy: LanguagePolicy, embed, config: SkillEvalConfig,
     return _report(episodes, kinds, config, time.perf_counter() - started)
 
 
-def evaluate_checkpoint(checkpoint: Path, evaluate, eval_config, embed=None) -> dict:
-    """``evaluate(policy, embed, eval_config, history, observation)`` on a checkpoint's policy,
-    with the view settings it was trained with; the report names the checkpoint. ``embed``
-    defaults to the packaged sentence model."""
+def evaluate_checkpoint(checkpoint: Path, evaluate, eval_config, embed=None, **extra) -> dict:
+    """``evaluate(policy, embed, eval_config, history, observation, **extra)`` on a
+    checkpoint's policy, with the view settings it was trained with; the report names the
+    checkpoint. ``embed`` defaults to the packaged sentence model."""
     from boss.models.language import LanguageEmbedder, default_cache_dir
     from learner.pretrain import load_learner
 
@@ -145,7 +145,8 @@ def evaluate_checkpoint(checkpoint: Path, evaluate, eval_config, embed=None) -> 
     learner, config = load_learner(checkpoint)
     embed = embed or LanguageEmbedder(default_cache_dir()).embed
     report = evaluate(learner, embed, eval_config,
-                      history=config["network"]["history"], observation=config["observation"])
+                      history=config["network"]["history"], observation=config["observation"],
+                      **extra)
     report["checkpoint"] = str(checkpoint)
     report["updates"] = learner.step
     return report

@@ -13,6 +13,7 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -21,6 +22,7 @@ from boss.envs.household import floorplan as F
 from boss.envs.household.tasks import suite_floorplan
 from boss.envs.household.world import HouseholdWorld
 from boss.evaluation import OBS_KEYS, LanguagePolicy, choose_actions, stack_frames
+from boss.planners import PLANNERS, PlannerName, SkillPlanner
 
 
 @dataclass(frozen=True)
@@ -40,19 +42,44 @@ class TaskEvalConfig:
     oracle: Path | None = None
     """A `boss eval --json` report of the oracle; returns are then also reported divided by
     the oracle's return on the same task."""
+    planner: PlannerName = "none"
+    """none: the policy follows the instruction; saycan: the LLM scores every primitive of the
+    floorplan's library, the policy executes argmax p_LLM * clamp(V, 0, 1); saycan-p: the LLM
+    generates next steps (BOSS's proposal mechanism) instead of scoring them."""
+    saycan_score: Literal["mean", "sum"] = "mean"
+    """SayCan's p_LLM: softmax of the mean token log-probability, or of the sum (the
+    original SayCan)."""
+    plan_log: Path | None = None
+    """Append every planning decision to this JSON-lines file (planner runs only)."""
+    plan_cache: Path | None = None
+    """JSON-lines file of the LLM's answers, shared by evaluations (planner runs only)."""
 
     def validate(self) -> None:
         if self.episodes_per_task < 1 or self.max_steps_per_primitive < 1:
             raise ValueError("episodes_per_task and max_steps_per_primitive must be positive")
         suite_floorplan(self.floorplan)  # raises for a floorplan without evaluation tasks
+        if self.planner not in PLANNERS:
+            raise ValueError(f"planner must be one of {', '.join(PLANNERS)}, got "
+                             f"{self.planner!r}")
+        if self.saycan_score not in ("mean", "sum"):
+            raise ValueError(f"saycan_score must be mean or sum, got {self.saycan_score!r}")
 
 
 def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, history: int = 1,
-                   observation: dict | None = None) -> dict:
+                   observation: dict | None = None, planner: SkillPlanner | None = None) -> dict:
     """Return and success per evaluation task of ``config.floorplan``, batched over all
     episodes. ``embed(list[str]) -> [N, 384]``; ``observation`` holds the view settings the
-    policy was trained with."""
+    policy was trained with.
+
+    Without a planner the policy is conditioned on the task's instruction throughout. With
+    one (``policy`` must then also answer ``values``), the planner picks a library skill at
+    the start and after every completed primitive (the environment's progress signal), the
+    policy is conditioned on that skill and its frame history restarts."""
     config.validate()
+    wanted = config.planner if planner is None else planner.name
+    if (planner is None) != (config.planner == "none") or wanted != config.planner:
+        raise ValueError(f"the evaluation asks for planner {config.planner!r} but was given "
+                         f"{'none' if planner is None else planner.name!r}")
     oracle = _load_oracle(config.oracle) if config.oracle else None
     started = time.perf_counter()
     entry = suite_floorplan(config.floorplan)
@@ -65,11 +92,16 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
     world.refresh(np.arange(n))
 
     torch_rng = torch.Generator().manual_seed(config.seed)
-    language = embed([task.instruction for task in tasks])
+    planning = _Planning(planner, policy, embed, tasks, history, config.plan_log) \
+        if planner is not None else None
+    texts = [task.instruction for task in tasks]
+    if planning is not None:
+        texts = planning.choose(world, np.arange(n), texts)
+    language = embed(texts).clone()
     budget = np.array([config.max_steps_per_primitive * task.length for task in tasks])
     steps = np.zeros(n, np.int64)
     active = np.ones(n, bool)
-    frames = [{k: world.obs[k].copy() for k in OBS_KEYS}] * history
+    frames = [{k: world.obs[k].copy() for k in OBS_KEYS} for _ in range(history)]
     while active.any():
         obs = stack_frames(frames)
         with torch.no_grad():
@@ -79,8 +111,99 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
         frames = frames[1:] + [{k: world.obs[k].copy() for k in OBS_KEYS}]
         steps += active
         active &= ~(outcome.chain_completed | (steps >= budget))
+        replan = np.flatnonzero(active & outcome.skill_completed)
+        if planning is not None and len(replan):
+            texts = planning.choose(world, replan, texts)
+            language[replan] = embed([texts[e] for e in replan])
+            for frame in frames:  # the new skill starts with a fresh history
+                for k in OBS_KEYS:
+                    frame[k][replan] = world.obs[k][replan]
     completed = world.chain_pos.copy()
-    return _report(entry, config, completed, steps, oracle, time.perf_counter() - started)
+    report = _report(entry, config, completed, steps, oracle, time.perf_counter() - started)
+    report["planner"] = (planning.summary(completed) if planning is not None
+                         else {"name": "none"})
+    return report
+
+
+class _Planning:
+    """A planner's decisions in one batched evaluation: which skill each episode executes,
+    the JSON-lines plan log, and the planning- vs execution-failure split."""
+
+    def __init__(self, planner: SkillPlanner, policy, embed, tasks, history: int,
+                 log_path: Path | None):
+        from boss.bootstrap import SkillLibrary, learner_callables
+
+        self.planner, self.tasks, self.history = planner, tasks, history
+        self.embed = embed
+        _, self.values = learner_callables(policy)
+        library = SkillLibrary.initial(tasks[0].floorplan)
+        by_text = {s.text: s.primitives[0] for s in library.skills}
+        missing = [t for t in planner.library if t not in by_text]
+        if missing:
+            raise ValueError(f"planner skill {missing[0]!r} is not a primitive of "
+                             f"{tasks[0].floorplan}")
+        self.skill_of = [by_text[t] for t in planner.library]
+        self.executed: list[list[str]] = [[] for _ in tasks]
+        self.chosen: list[list[int]] = [[] for _ in tasks]
+        self.log = Path(log_path).open("a") if log_path else None
+        self.fallbacks = 0
+
+    def choose(self, world: HouseholdWorld, envs: np.ndarray, texts: list[str]) -> list[str]:
+        texts = list(texts)
+        k = len(self.planner.library)
+        obs = {key: torch.from_numpy(np.repeat(world.obs[key][envs], k, 0)).unsqueeze(1).expand(
+            len(envs) * k, self.history, *world.obs[key].shape[1:]) for key in OBS_KEYS}
+        language = self.embed(self.planner.library).repeat(len(envs), 1)
+        values = self.values(obs, language).double().numpy().reshape(len(envs), k)
+        for row, env in enumerate(envs):
+            task = self.tasks[env]
+            if self.chosen[env]:  # the previous choice completed a primitive
+                self.executed[env].append(self.planner.library[self.chosen[env][-1]])
+            decision = self.planner.plan(task.instruction, self.executed[env], values[row])
+            self.chosen[env].append(decision.index)
+            self.fallbacks += decision.fallback is not None
+            texts[env] = decision.skill
+            if self.log is not None:
+                position = len(self.chosen[env]) - 1
+                self.log.write(json.dumps({
+                    "episode": int(env), "instruction": task.instruction,
+                    "primitives": list(task.primitives), "position": position,
+                    "executed": self.executed[env][:position], "chosen": decision.skill,
+                    "correct": self._correct(task, position, decision.index),
+                    "cache_hit": decision.cache_hit, "fallback": decision.fallback,
+                    "top5": [{**t, "skill": self.planner.library[t["index"]]}
+                             for t in decision.top(5)]}) + "\n")
+        return texts
+
+    def _correct(self, task, position: int, index: int) -> bool:
+        """The chosen skill is the task's primitive at ``position`` (same text, or the same
+        skill under another annotation)."""
+        return (self.planner.library[index] == task.primitives[position]
+                or self.skill_of[index] == task.skills[position])
+
+    def summary(self, completed: np.ndarray) -> dict:
+        """Counts of the evaluation's plans; a failed episode is a planning failure when the
+        skill chosen for the primitive it stopped at is not that primitive, else an execution
+        failure (the paper's SayCan analysis)."""
+        if self.log is not None:
+            self.log.close()
+        planning = execution = 0
+        for env, task in enumerate(self.tasks):
+            position = int(completed[env])
+            if position >= task.length:
+                continue
+            last = self.chosen[env][position] if position < len(self.chosen[env]) else None
+            if last is not None and self._correct(task, position, last):
+                execution += 1
+            else:
+                planning += 1
+        failures = planning + execution
+        return {"name": self.planner.name, "plans": self.planner.plans,
+                "llm_calls": self.planner.llm_calls, "fallbacks": self.fallbacks,
+                "failures": failures, "planning_failures": planning,
+                "execution_failures": execution,
+                "planning_failure_rate": round(planning / failures, 4) if failures else None,
+                "execution_failure_rate": round(execution / failures, 4) if failures else None}
 
 
 def _load_oracle(path: Path) -> dict[str, float]:
@@ -142,4 +265,10 @@ def tasks_table(report: dict) -> str:
     if "oracle_normalised_return" in report:
         summary += f", oracle-normalised return {report['oracle_normalised_return']}"
     lines.append(summary + f"  ({report['seconds']} s)")
+    planner = report.get("planner", {})
+    if planner.get("name", "none") != "none":
+        lines.append(f"planner {planner['name']}: {planner['plans']} plans, "
+                     f"{planner['llm_calls']} uncached LLM calls, {planner['fallbacks']} "
+                     f"fallbacks; failed episodes: {planner['planning_failures']} planning, "
+                     f"{planner['execution_failures']} execution")
     return "\n".join(lines)

@@ -1,0 +1,357 @@
+"""``boss report``: every method × floorplan × seed, trained and evaluated, then aggregated.
+
+One cell is one method on one floorplan with one seed, in its own folder
+``OUT/cells/METHOD/FLOORPLAN/seed-S/``: ``train/`` (a `boss bootstrap` run or the matched
+offline run, when the method trains), ``eval.json`` (the zero-shot evaluation, written last and
+atomically) and ``plans.jsonl`` (a planner's decisions). A cell with ``eval.json`` is done and
+skipped, a training run with its ``summary.json`` is reused, anything else left by an
+interrupted report is removed and redone, so the same command resumes a report. ``plan.json``
+records what the report was asked for (budgets, pretrained checkpoint, LLM, git commit); a
+rerun with other budgets is refused. Cells run seed by seed, so an interrupted report has
+complete seeds to aggregate (``--aggregate-only``).
+
+Aggregation (``boss.results``) writes ``results.json``, ``table.md`` and ``plots/``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+from boss.config import IQLConfig, LLMConfig, NetworkConfig, PretrainConfig
+from boss.methods import DEFAULT_METHODS, Method, resolve_methods
+
+# what a resumed report must share with the one that started it
+PLAN_MUST_MATCH = ("checkpoint", "dataset", "num_env_steps", "episodes_per_task",
+                   "num_workers", "envs_per_worker", "llm")
+
+
+@dataclass(frozen=True)
+class ReportConfig:
+    """A report over methods, floorplans and seeds."""
+
+    out: Path = Path("runs/report")
+    """Report directory (plan.json, cells/, results.json, table.md, plots/)."""
+    checkpoint: Path | None = None
+    """The pretrained checkpoint every method starts from (`boss pretrain`); not needed with
+    --aggregate-only."""
+    dataset: Path | None = None
+    """Offline dataset (default: the one the checkpoint was trained on)."""
+    methods: str = ",".join(DEFAULT_METHODS)
+    """Comma-separated methods (see the README's table); methods they build on are added."""
+    floorplans: str = "unseen-0"
+    """Comma-separated unseen floorplans."""
+    seeds: str = "0,1,2,3,4"
+    """Comma-separated seeds (training and evaluation)."""
+    num_env_steps: int = 4000
+    """Environment steps per bootstrapping run."""
+    episodes_per_task: int = 10
+    """Zero-shot episodes per evaluation task."""
+    num_workers: int = 2
+    """Rollout workers per bootstrapping run."""
+    envs_per_worker: int = 4
+    """Households per rollout worker."""
+    frame_every: int = 0
+    """Render a picture into the episode logs every this many steps (0: none, faster)."""
+    aggregate_only: bool = False
+    """Train and evaluate nothing; aggregate the cells that are done."""
+    bootstrap_reps: int = 2000
+    """Bootstrap replicates per confidence interval."""
+    json: bool = False
+    """Print results.json instead of the tables."""
+
+    def method_list(self) -> list[Method]:
+        return resolve_methods(_split(self.methods, "methods"))
+
+    def floorplan_list(self) -> list[str]:
+        from boss.envs.household.tasks import suite_floorplan
+
+        floorplans = _split(self.floorplans, "floorplans")
+        for floorplan in floorplans:
+            suite_floorplan(floorplan)  # raises for a floorplan without evaluation tasks
+        return floorplans
+
+    def seed_list(self) -> list[int]:
+        try:
+            return [int(s) for s in _split(self.seeds, "seeds")]
+        except ValueError:
+            raise ValueError(f"seeds must be comma-separated integers, got {self.seeds!r}"
+                             ) from None
+
+    def validate(self) -> None:
+        self.method_list()
+        self.floorplan_list()
+        self.seed_list()
+        if min(self.num_env_steps, self.episodes_per_task, self.num_workers,
+               self.envs_per_worker, self.bootstrap_reps) < 1:
+            raise ValueError("num_env_steps, episodes_per_task, num_workers, envs_per_worker "
+                             "and bootstrap_reps must be positive")
+        if not self.aggregate_only:
+            if self.checkpoint is None:
+                raise ValueError("--checkpoint is required (the pretrained policy every "
+                                 "method starts from), unless --aggregate-only")
+            if not Path(self.checkpoint).is_file():
+                raise FileNotFoundError(f"checkpoint {self.checkpoint} does not exist")
+
+
+def _split(text: str, what: str) -> list[str]:
+    items = [s.strip() for s in text.split(",") if s.strip()]
+    if not items:
+        raise ValueError(f"{what} is empty")
+    return items
+
+
+def cell_dir(out: Path, method: str, floorplan: str, seed: int) -> Path:
+    return Path(out) / "cells" / method / floorplan / f"seed-{seed}"
+
+
+def run_report(config: ReportConfig, llm: LLMConfig | None = None, progress: bool = True
+               ) -> dict:
+    """Run every missing cell, then aggregate; returns the results."""
+    from boss.results import aggregate_report
+
+    llm = llm or LLMConfig()
+    config.validate()
+    llm.validate()
+    out = Path(config.out)
+    started = time.perf_counter()
+    if config.aggregate_only:
+        if not (out / "plan.json").exists():
+            raise FileNotFoundError(f"{out} holds no report (plan.json is missing)")
+        counts = {"run": 0, "skipped": 0}
+    else:
+        _write_plan(config, llm)
+        counts = _run_cells(config, llm, progress)
+    results = aggregate_report(out, reps=config.bootstrap_reps)
+    results["cells_this_invocation"] = {**counts,
+                                        "seconds": round(time.perf_counter() - started, 1)}
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    return results
+
+
+# --- the plan ----------------------------------------------------------------------------------
+
+
+def _git_commit() -> str | None:
+    root = Path(__file__).resolve().parents[1]
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
+                                text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=root, capture_output=True, text=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return commit + ("-dirty" if dirty else "")
+
+
+def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
+    from learner.checkpoint import load_checkpoint
+
+    out = Path(config.out)
+    pretrained = load_checkpoint(config.checkpoint)
+    from llm_service.planner import LLM_SETTINGS_NOT_SHAPING
+
+    dataset = Path(config.dataset or pretrained["config"]["dataset"]["path"]).resolve()
+    plan = {"checkpoint": str(Path(config.checkpoint).resolve()),
+            "checkpoint_updates": int(pretrained["learner"]["step"]),
+            "dataset": str(dataset),
+            "num_env_steps": config.num_env_steps,
+            "episodes_per_task": config.episodes_per_task, "num_workers": config.num_workers,
+            "envs_per_worker": config.envs_per_worker,
+            "llm": {k: v for k, v in asdict(llm).items() if k not in LLM_SETTINGS_NOT_SHAPING},
+            "methods": [m.name for m in config.method_list()],
+            "floorplans": config.floorplan_list(), "seeds": config.seed_list()}
+    path = out / "plan.json"
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+        except ValueError:
+            raise ValueError(f"{path} is not a report plan (invalid JSON)") from None
+        for key in PLAN_MUST_MATCH:
+            if old.get(key) != plan[key]:
+                raise ValueError(f"{out} was planned with {key}={old.get(key)}, this run asks "
+                                 f"for {key}={plan[key]}; use another --out")
+        for key in ("methods", "floorplans", "seeds"):  # a report may grow
+            plan[key] = list(dict.fromkeys([*old.get(key, []), *plan[key]]))
+        plan["commits"] = list(dict.fromkeys([*old.get("commits", []), _git_commit()]))
+        plan["created"] = old.get("created")
+    else:
+        plan["commits"] = [_git_commit()]
+        plan["created"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    out.mkdir(parents=True, exist_ok=True)
+    _write_json(path, plan)
+    return plan
+
+
+def _write_json(path: Path, payload: dict) -> None:
+    tmp = path.with_suffix(f".tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(payload, indent=2))
+    tmp.replace(path)
+
+
+# --- cells -------------------------------------------------------------------------------------
+
+
+class _Cells:
+    """What the cells of one invocation share: the sentence model, the planner's LLM."""
+
+    def __init__(self, config: ReportConfig, llm: LLMConfig, progress: bool):
+        from boss.models.language import LanguageEmbedder, default_cache_dir
+
+        self.config, self.llm, self.progress = config, llm, progress
+        self.out = Path(config.out)
+        self.embed = LanguageEmbedder(default_cache_dir()).embed
+        self._service = None
+
+    def service(self):
+        if self._service is None:
+            from llm_service.service import LLMService
+
+            self._service = LLMService(self.llm)
+        return self._service
+
+    def run(self, method: Method, floorplan: str, seed: int) -> bool:
+        """Train and evaluate one cell unless it is done; True if it ran."""
+        cell = cell_dir(self.out, method.name, floorplan, seed)
+        if (cell / "eval.json").exists():
+            return False
+        started = time.perf_counter()
+        cell.mkdir(parents=True, exist_ok=True)
+        checkpoint, training = self._train(method, floorplan, seed, cell)
+        report = self._evaluate(method, floorplan, seed, cell, checkpoint)
+        report.update({"method": method.name, "floorplan": floorplan, "seed": seed,
+                       "training": training,
+                       "cell_seconds": round(time.perf_counter() - started, 1)})
+        _write_json(cell / "eval.json", report)
+        return True
+
+    def _train(self, method: Method, floorplan: str, seed: int, cell: Path
+               ) -> tuple[Path, dict]:
+        pretrained = Path(self.config.checkpoint)
+        if method.training == "none":
+            return pretrained, {"kind": "none"}
+        if method.training == "reuse":
+            source = cell_dir(self.out, method.checkpoint_of, floorplan, seed) / "train"
+            source = source.resolve()
+            summary = _finished_training(source)
+            if summary is None:
+                raise FileNotFoundError(f"{method.name} evaluates {method.checkpoint_of}'s "
+                                        f"checkpoint, but {source} has no finished run")
+            return source / "checkpoints" / "latest.pt", {"kind": "reuse",
+                                                          "run_dir": str(source)}
+        run_dir = (cell / "train").resolve()
+        summary = _finished_training(run_dir)
+        if summary is None:
+            shutil.rmtree(run_dir, ignore_errors=True)  # an interrupted earlier attempt
+            summary = (self._bootstrap(method, floorplan, seed, run_dir)
+                       if method.training == "bootstrap"
+                       else self._offline_matched(method, floorplan, seed, run_dir))
+        return run_dir / "checkpoints" / "latest.pt", {
+            "kind": method.training, "run_dir": str(run_dir),
+            **{k: summary.get(k) for k in ("updates", "env_steps", "episodes", "seconds",
+                                           "library_size", "env_steps_per_s",
+                                           "updates_this_run")}}
+
+    def _bootstrap(self, method: Method, floorplan: str, seed: int, run_dir: Path) -> dict:
+        c = self.config
+        return bootstrap_method(method, Path(c.checkpoint), run_dir, floorplan, seed, self.llm,
+                                self.progress, dataset=c.dataset, num_workers=c.num_workers,
+                                envs_per_worker=c.envs_per_worker,
+                                num_env_steps=c.num_env_steps, frame_every=c.frame_every)
+
+    def _offline_matched(self, method: Method, floorplan: str, seed: int, run_dir: Path
+                         ) -> dict:
+        from learner.checkpoint import load_checkpoint
+        from learner.pretrain import pretrain
+
+        source = cell_dir(self.out, method.matched_to, floorplan, seed) / "train"
+        reference = _finished_training(source)
+        if reference is None:
+            raise FileNotFoundError(f"{method.name} matches {method.matched_to}'s updates, but "
+                                    f"{source} has no finished run")
+        payload = load_checkpoint(self.config.checkpoint)
+        saved = payload["config"]
+        dataset = Path(self.config.dataset or saved["dataset"]["path"])
+        start = int(payload["learner"]["step"])
+        if reference["updates"] == 0:  # the bootstrapping run trained nothing: neither do we
+            (run_dir / "checkpoints").mkdir(parents=True)
+            shutil.copyfile(self.config.checkpoint, run_dir / "checkpoints" / "latest.pt")
+            summary = {"updates": 0, "updates_this_run": 0, "matched_to": str(source)}
+            _write_json(run_dir / "summary.json", summary)
+            return summary
+        summary = pretrain(dataset, run_dir, NetworkConfig(**saved["network"]),
+                           IQLConfig(**saved["iql"]),
+                           PretrainConfig(num_updates=start + reference["updates"], seed=seed,
+                                          checkpoint_every=10**9),
+                           progress=self.progress, init_from=Path(self.config.checkpoint))
+        summary["updates"] = summary["updates_this_run"]  # beyond pretraining, as bootstrapping
+        summary["matched_to"] = str(source)
+        _write_json(run_dir / "summary.json", summary)
+        return summary
+
+    def _evaluate(self, method: Method, floorplan: str, seed: int, cell: Path,
+                  checkpoint: Path) -> dict:
+        from boss.evaluation import evaluate_checkpoint
+        from boss.zero_shot import TaskEvalConfig, evaluate_tasks
+        from llm_service.planner import make_planner
+
+        plan_log = cell / "plans.jsonl"
+        plan_log.unlink(missing_ok=True)  # an interrupted evaluation's decisions
+        eval_config = TaskEvalConfig(
+            floorplan=floorplan, episodes_per_task=self.config.episodes_per_task, seed=seed,
+            planner=method.planner,
+            plan_log=plan_log if method.planner != "none" else None,
+            plan_cache=self.out / "plan_cache.jsonl")
+        planner = (make_planner(eval_config, self.llm, self.service())
+                   if method.planner != "none" else None)
+        return evaluate_checkpoint(checkpoint, evaluate_tasks, eval_config, self.embed,
+                                   planner=planner)
+
+
+def bootstrap_method(method: Method, checkpoint: Path, run_dir: Path, floorplan: str, seed: int,
+                     llm: LLMConfig, progress: bool = True, **run) -> dict:
+    """`boss bootstrap` with ``method``'s recipe; ``run``: further `BootstrapRunConfig`
+    fields (budget, workers, ...)."""
+    from actors.launch import BootstrapRunConfig, bootstrap
+    from boss.bootstrap import BootstrapConfig
+
+    if method.training != "bootstrap":
+        raise ValueError(f"{method.name} is not trained by bootstrapping")
+    if method.llm_model and llm.server_url:
+        raise ValueError(f"{method.name} runs {method.llm_model} in-process; it cannot use "
+                         f"the LLM server at {llm.server_url}")
+    return bootstrap(
+        BootstrapRunConfig(checkpoint=checkpoint, out=run_dir, no_llm=method.no_llm, **run),
+        BootstrapConfig(floorplan=floorplan, next_skill=method.next_skill,
+                        max_chain_skills=method.max_chain_skills, seed=seed),
+        replace(llm, model=method.llm_model or llm.model), progress=progress)
+
+
+def _finished_training(run_dir: Path) -> dict | None:
+    summary = run_dir / "summary.json"
+    if not summary.exists() or not (run_dir / "checkpoints" / "latest.pt").exists():
+        return None
+    return json.loads(summary.read_text())
+
+
+def _run_cells(config: ReportConfig, llm: LLMConfig, progress: bool) -> dict:
+    cells = _Cells(config, llm, progress)
+    methods = config.method_list()
+    counts = {"run": 0, "skipped": 0}
+    total = len(methods) * len(config.floorplan_list()) * len(config.seed_list())
+    done = 0
+    for seed in config.seed_list():
+        for floorplan in config.floorplan_list():
+            for method in methods:
+                done += 1
+                ran = cells.run(method, floorplan, seed)
+                counts["run" if ran else "skipped"] += 1
+                if progress:
+                    print(f"report: cell {done}/{total} {method.name} {floorplan} seed {seed}: "
+                          f"{'done' if ran else 'already done'}", flush=True)
+    return counts

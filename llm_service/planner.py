@@ -1,0 +1,42 @@
+"""A SayCan-family planner (``boss.planners``) on this process's LLM service.
+
+Zero-shot evaluation runs in one process, so the planner talks to an in-process
+:class:`~llm_service.service.LLMService` (no Ray); its library is the floorplan's primitive
+skills, as in the paper.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+
+from boss.bootstrap import SkillLibrary
+from boss.config import LLMConfig
+from boss.planners import PlanCache, SkillPlanner, llm_distribution
+from boss.zero_shot import TaskEvalConfig
+from llm_service.backends import prompt_hash
+from llm_service.prompts import saycan_prompt
+
+LLM_SETTINGS_NOT_SHAPING = ("n_threads", "answer_cache")
+
+
+def make_planner(config: TaskEvalConfig, llm: LLMConfig, service=None) -> SkillPlanner | None:
+    """The planner ``config.planner`` names (None for ``none``). ``service`` defaults to an
+    ``LLMService`` built from ``llm``."""
+    if config.planner == "none":
+        return None
+    if service is None:
+        from llm_service.service import LLMService
+
+        service = LLMService(llm)
+    library = SkillLibrary.initial(config.floorplan).texts
+    # everything that shapes p_LLM (settings, the prompt's text), so that a cache file never
+    # answers for another setting or an edited prompt
+    shaping = {k: v for k, v in asdict(llm).items() if k not in LLM_SETTINGS_NOT_SHAPING}
+    if config.planner == "saycan":
+        shaping["saycan_score"] = config.saycan_score
+    shaping["prompt"] = prompt_hash(saycan_prompt("", []))
+    tag = json.dumps(shaping, sort_keys=True, default=str)
+    return SkillPlanner(config.planner, library,
+                        llm_distribution(service, config.planner, library, config.saycan_score),
+                        PlanCache(config.plan_cache), cache_tag=tag)

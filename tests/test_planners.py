@@ -1,0 +1,214 @@
+"""SayCan-family planners (boss.planners) and planner-driven zero-shot evaluation, with a
+scripted LLM, scripted values and the expert standing in for the policy."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import boss.zero_shot as zero_shot
+from boss.bootstrap import SkillLibrary
+from boss.envs.household.expert import Expert, SkillInfeasible
+from boss.envs.household.state import HouseState
+from boss.envs.household.tasks import suite_floorplan
+from boss.envs.household.world import NUM_ACTIONS, ROTATE_LEFT, HouseholdWorld
+from boss.planners import PlanCache, SkillPlanner, saycan_probabilities
+from boss.zero_shot import TaskEvalConfig, evaluate_tasks
+
+
+def planner_with(p_llm, calls=None, cache=None):
+    library = [f"skill {i}" for i in range(len(p_llm))]
+
+    def distribution(instruction, executed):
+        if calls is not None:
+            calls.append((instruction, list(executed)))
+        return np.asarray(p_llm, dtype=float), None
+
+    return SkillPlanner("saycan", library, distribution,
+                        cache if cache is not None else PlanCache())
+
+
+def test_choice_is_the_argmax_of_p_llm_times_clamped_value():
+    planner = planner_with([0.5, 0.3, 0.2])
+    assert planner.plan("task", [], np.array([0.1, 0.9, 0.9])).index == 1  # 0.05 .27 .18
+    # V is clamped to [0, 1]: an overestimated V of 5 counts as 1
+    assert planner_with([0.4, 0.6]).plan("t", [], np.array([5.0, 0.9])).index == 1
+    # a skill with V <= 0 is never chosen while another has p_llm * V > 0
+    for p in ([0.9, 0.1], [0.99, 0.01]):
+        assert planner_with(p).plan("t", [], np.array([-0.5, 0.3])).index == 1
+        assert planner_with(p).plan("t", [], np.array([0.0, 0.3])).index == 1
+    choice = planner_with([0.7, 0.3]).plan("t", [], np.array([-1.0, -2.0]))
+    assert choice.index == 0 and choice.fallback  # nothing valued: the LLM's choice, flagged
+    with pytest.raises(ValueError):
+        planner_with([0.5, 0.5]).plan("t", [], np.array([0.1, 0.2, 0.3]))
+
+
+def test_saycan_scores_mean_or_sum_of_token_log_probs():
+    # a long skill with a high total likelihood per token vs a short one
+    logliks, tokens = [-6.0, -2.0], [12, 2]
+    mean = saycan_probabilities(logliks, tokens, "mean")  # -0.5 vs -1.0 per token
+    total = saycan_probabilities(logliks, tokens, "sum")  # -6 vs -2
+    assert mean.argmax() == 0 and total.argmax() == 1
+    assert mean.sum() == pytest.approx(1) and total[1] == pytest.approx(1 / (1 + np.exp(-4)))
+
+
+def test_answers_are_cached_per_instruction_executed_and_library_and_persisted(tmp_path):
+    path = tmp_path / "cache.jsonl"
+    calls = []
+    planner = planner_with([0.2, 0.8], calls, PlanCache(path))
+    v = np.array([0.5, 0.5])
+    first = planner.plan("task", ["a"], v)
+    again = planner.plan("task", ["a"], v)
+    planner.plan("task", ["a", "b"], v)
+    assert len(calls) == 2 and not first.cache_hit and again.cache_hit
+    assert planner.llm_calls == 2 and planner.plans == 3
+    with path.open("a") as f:
+        f.write('{"key": "torn')  # an interrupted writer
+    reloaded_calls = []
+    reloaded = planner_with([0.9, 0.1], reloaded_calls, PlanCache(path))
+    assert reloaded.plan("task", ["a"], v).index == 1  # the cached 0.2 / 0.8, not 0.9 / 0.1
+    assert reloaded_calls == [] and len(PlanCache(path)) == 2
+
+
+class _Harness:
+    """An expert policy that executes whatever skill it is conditioned on, with one-hot
+    language so the policy and the values can read the text back."""
+
+    def __init__(self, floorplan: str, act: bool = True):
+        self.act = act
+        self.texts: list[str] = []
+        self.skill_of = {s.text: s.primitives[0] for s in SkillLibrary.initial(floorplan).skills}
+        self.world: HouseholdWorld | None = None
+        self.expert = None
+
+    def embed(self, texts):
+        rows = torch.zeros(len(texts), 256)
+        for i, t in enumerate(texts):
+            if t not in self.texts:
+                self.texts.append(t)
+            rows[i, self.texts.index(t)] = 1.0
+        return rows
+
+    def _text(self, row) -> str:
+        return self.texts[int(row.argmax())]
+
+    def action_logits(self, view, held, direction, language):
+        logits = torch.full((len(language), NUM_ACTIONS), -10.0)
+        self.expert = self.expert or Expert(self.world.plans[0])
+        for env, row in enumerate(language):
+            action = ROTATE_LEFT
+            skill = self.skill_of.get(self._text(row))
+            if skill is not None and self.act:
+                try:
+                    action = self.expert.act(HouseState.of(self.world, env), skill)
+                except SkillInfeasible:
+                    pass
+            logits[env, action] = 10.0
+        return logits
+
+    def values(self, batch):
+        """Depends on the text and on the household (its facing), so that a misaligned
+        batch of (household, skill) rows would show in the plan log."""
+        text = batch["language"].argmax(-1).double()
+        facing = batch["direction"][:, -1].double()
+        return 0.2 + 0.005 * text + 0.1 * facing
+
+
+@pytest.fixture
+def harness(monkeypatch):
+    h = _Harness("unseen-0")
+
+    class CapturedWorld(HouseholdWorld):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            h.world = self
+
+    monkeypatch.setattr(zero_shot, "HouseholdWorld", CapturedWorld)
+    return h
+
+
+def _ground_truth_llm(library):
+    tasks = {t.instruction: t for t in suite_floorplan("unseen-0").tasks}
+
+    def distribution(instruction, executed):
+        wanted = tasks[instruction].primitives[len(executed)]
+        return np.array([float(s == wanted) for s in library]), None
+
+    return distribution
+
+
+def test_planner_with_a_perfect_llm_solves_every_task_one_plan_per_primitive(harness, tmp_path):
+    library = SkillLibrary.initial("unseen-0").texts
+    planner = SkillPlanner("saycan-p", library, _ground_truth_llm(library))
+    config = TaskEvalConfig(floorplan="unseen-0", episodes_per_task=2, greedy=True,
+                            planner="saycan-p", plan_log=tmp_path / "plans.jsonl")
+    report = evaluate_tasks(harness, harness.embed, config, planner=planner)
+    tasks = suite_floorplan("unseen-0").tasks
+    assert report["success_rate"] == 1.0
+    assert all(row["mean_return"] == row["length"] for row in report["tasks"])
+    total = sum(t.length for t in tasks)
+    # called at the start and after each completed primitive but the last: once per position
+    assert planner.plans == 2 * total and planner.llm_calls == total  # episode 2: cached
+    assert report["planner"]["failures"] == 0 and report["planner"]["fallbacks"] == 0
+    plans = [json.loads(line) for line in (tmp_path / "plans.jsonl").read_text().splitlines()]
+    assert len(plans) == 2 * total and all(p["correct"] for p in plans)
+    for episode in range(len(tasks) * 2):
+        positions = [p["position"] for p in plans if p["episode"] == episode]
+        assert positions == list(range(tasks[episode // 2].length))
+    first = plans[0]
+    assert first["chosen"] == first["primitives"][0] and len(first["top5"]) == 5
+    for plan in (p for p in plans if p["position"] == 0):  # V at each task's start pose
+        facing = tasks[plan["episode"] // 2].start[2]
+        for entry in plan["top5"]:
+            assert entry["value"] == pytest.approx(
+                0.2 + 0.005 * harness.texts.index(entry["skill"]) + 0.1 * facing, abs=1e-4)
+        assert plan["top5"][0]["p_llm"] == 1.0 and plan["top5"][0]["skill"] == plan["chosen"]
+
+
+def test_a_right_plan_badly_executed_is_an_execution_failure(harness):
+    harness.act = False  # the policy ignores its instruction
+    library = SkillLibrary.initial("unseen-0").texts
+    planner = SkillPlanner("saycan-p", library, _ground_truth_llm(library))
+    config = TaskEvalConfig(floorplan="unseen-0", episodes_per_task=1, planner="saycan-p")
+    report = evaluate_tasks(harness, harness.embed, config, planner=planner)
+    n = len(suite_floorplan("unseen-0").tasks)
+    assert report["mean_return"] == 0 and planner.plans == n
+    assert report["planner"]["execution_failures"] == n
+    assert report["planner"]["planning_failures"] == 0
+
+
+def test_the_planner_must_match_the_configuration(harness):
+    library = SkillLibrary.initial("unseen-0").texts
+    planner = SkillPlanner("saycan", library, _ground_truth_llm(library))
+    with pytest.raises(ValueError, match="planner"):
+        evaluate_tasks(harness, harness.embed, TaskEvalConfig(planner="saycan-p"),
+                       planner=planner)
+    with pytest.raises(ValueError, match="planner"):
+        evaluate_tasks(harness, harness.embed, TaskEvalConfig(planner="saycan"))
+
+
+def test_a_wrong_plan_never_progresses_and_counts_as_a_planning_failure(harness):
+    library = SkillLibrary.initial("unseen-0").texts
+    tasks = suite_floorplan("unseen-0").tasks
+    skill_of = {s.text: s.primitives[0] for s in SkillLibrary.initial("unseen-0").skills}
+    firsts = {t.skills[0] for t in tasks}
+    objects = {t.skills[0].object for t in tasks}
+    wrong = next(s for s in library if skill_of[s] not in firsts
+                 and skill_of[s].object not in objects)
+    calls = []
+
+    def always_wrong(instruction, executed):
+        calls.append(list(executed))
+        return np.array([float(s == wrong) for s in library]), None
+
+    planner = SkillPlanner("saycan", library, always_wrong)
+    config = TaskEvalConfig(floorplan="unseen-0", episodes_per_task=1, greedy=True,
+                            planner="saycan")
+    report = evaluate_tasks(harness, harness.embed, config, planner=planner)
+    # a plan is only revised after progress; the wrong skill completes none of the tasks'
+    # first primitives, so each episode plans exactly once
+    assert report["mean_return"] == 0 and planner.plans == len(tasks)
+    assert report["planner"]["planning_failures"] == len(tasks)
+    assert report["planner"]["execution_failures"] == 0
+    assert report["planner"]["planning_failure_rate"] == 1.0

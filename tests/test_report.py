@@ -1,0 +1,167 @@
+"""`boss report` end to end with tiny budgets and the real packaged LLM: cells, resume,
+aggregation, artefacts; the --no-llm bootstrapping path; one-line errors."""
+
+import hashlib
+import json
+from pathlib import Path
+
+import pytest
+from test_bootstrap_ray import pretrained  # noqa: F401  (the tiny pretrained checkpoint)
+from test_cli import boss
+
+TINY = ["--seeds", "0,1", "--num-env-steps", "240", "--episodes-per-task", "1",
+        "--num-workers", "1", "--envs-per-worker", "2", "--llm.model", "smollm2-135m",
+        "--llm.num-samples", "2", "--bootstrap-reps", "200"]
+ARTEFACTS = ("plan.json", "results.json", "table.md", "plan_cache.jsonl",
+             "plots/returns_by_length.png", "plots/aggregate.png", "plots/library_growth.png",
+             "plots/primitives_per_episode.png", "plots/planner_failures.png")
+
+
+def _hashes(root: Path) -> dict[str, str]:
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file() and "cells" in p.parts}
+
+
+def _check_report(out: Path, methods: set[str], seeds=(0, 1)):
+    for name in ARTEFACTS:
+        assert (out / name).exists(), name
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["methods"]) == methods
+    assert results["cells"] == len(methods) * len(seeds)
+    for method in methods:
+        for seed in seeds:
+            cell = out / "cells" / method / "unseen-0" / f"seed-{seed}" / "eval.json"
+            report = json.loads(cell.read_text())
+            assert report["method"] == method and report["seed"] == seed
+            assert report["episodes_per_task"] == 1 and len(report["tasks"]) == 10
+        assert results["methods"][method]["raw"]["return"]["runs"] == len(seeds)
+    table = (out / "table.md").read_text()
+    assert "Oracle-normalised" in table and "IQM [95 % CI]" in table
+    assert "| Oracle |" in table and "The paper's orderings" in table
+    return results
+
+
+def test_tiny_report_writes_every_artefact_and_a_rerun_skips_every_cell(pretrained, tmp_path):  # noqa: F811
+    out = tmp_path / "report"
+    args = ["report", "household", "--out", str(out), "--checkpoint", str(pretrained),
+            "--methods", "no-bootstrap-matched,saycan,oracle", *TINY]
+    first = boss(*args, timeout=900)
+    assert first.returncode == 0, first.stderr[-3000:]
+    methods = {"boss", "no-bootstrap-matched", "saycan", "oracle"}
+    results = _check_report(out, methods)
+    assert "cells: 8 run, 0 already done" in first.stdout
+    cell = lambda m, s: json.loads(  # noqa: E731
+        (out / "cells" / m / "unseen-0" / f"seed-{s}" / "eval.json").read_text())
+    for seed in (0, 1):
+        # the matched control got exactly as many IQL updates as the same seed's BOSS run
+        boss_updates = cell("boss", seed)["training"]["updates"]
+        assert cell("no-bootstrap-matched", seed)["training"]["updates"] == boss_updates
+        assert cell("oracle", seed)["training"]["episodes"] >= 2
+        saycan = cell("saycan", seed)
+        assert saycan["planner"]["name"] == "saycan" and saycan["planner"]["plans"] >= 10
+        plans = (out / "cells" / "saycan" / "unseen-0" / f"seed-{seed}" / "plans.jsonl")
+        assert len(plans.read_text().splitlines()) == saycan["planner"]["plans"]
+    oracle_summary = json.loads((out / "cells" / "oracle" / "unseen-0" / "seed-0" / "train"
+                                 / "summary.json").read_text())
+    assert oracle_summary["llm"] is None and oracle_summary["library_size"] == 35
+    plan = json.loads((out / "plan.json").read_text())
+    assert plan["num_env_steps"] == 240 and plan["llm"]["model"] == "smollm2-135m"
+    assert plan["commits"] and plan["checkpoint_updates"] == 20
+    for seed in (0, 1):
+        saycan = cell("saycan", seed)
+        failed = sum(round((1 - t["success_rate"]) * saycan["episodes_per_task"])
+                     for t in saycan["tasks"])
+        p = saycan["planner"]
+        assert p["failures"] == p["planning_failures"] + p["execution_failures"] == failed
+    assert {r["claim"] for r in results["orderings"]} >= {"Oracle > BOSS"}
+
+    before = _hashes(out)
+    again = boss(*args, timeout=600)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "cells: 0 run, 8 already done" in again.stdout
+    assert _hashes(out) == before  # nothing retrained, re-evaluated or rewritten
+
+    # other budgets in the same directory are refused, with one line, and change nothing
+    changed = boss(*[a if a != "240" else "480" for a in args], timeout=300)
+    assert changed.returncode == 1
+    lines = changed.stderr.strip().splitlines()
+    assert len(lines) == 1 and "num_env_steps=240" in lines[0], changed.stderr
+    assert _hashes(out) == before
+
+    # a cell whose run was killed before it finished is redone, and only that cell
+    killed = out / "cells" / "oracle" / "unseen-0" / "seed-1"
+    (killed / "eval.json").unlink()
+    (killed / "train" / "summary.json").unlink()
+    (killed / "train" / "stale-file").write_text("left by the killed attempt")
+    redo = boss(*args, timeout=600)
+    assert redo.returncode == 0, redo.stderr[-3000:]
+    assert "cells: 1 run, 7 already done" in redo.stdout
+    assert (killed / "eval.json").exists() and not (killed / "train" / "stale-file").exists()
+    after = _hashes(out)
+    assert {k for k in after if after[k] != before.get(k)} <= {
+        k for k in after if k.startswith("cells/oracle/unseen-0/seed-1/")}
+
+    aggregated = boss("report", "household", "--out", str(out), "--aggregate-only", "--json")
+    assert aggregated.returncode == 0, aggregated.stderr[-2000:]
+    assert set(json.loads(aggregated.stdout)["methods"]) == methods
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--aggregate-only"], "holds no report"),
+    (["--checkpoint", "missing.pt"], "does not exist"),
+    (["--methods", "boss,alphago"], "unknown method 'alphago'"),
+    (["--seeds", "0,one"], "comma-separated integers"),
+    (["--floorplans", "unseen-9"], "unseen-9"),
+    ([], "--checkpoint is required"),
+])
+def test_bad_report_input_is_one_line(args, message, tmp_path):
+    result = boss("report", "household", "--out", str(tmp_path / "r"), *args, cwd=tmp_path)
+    assert result.returncode == 1
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], result.stderr
+    assert not (tmp_path / "r").exists()
+
+
+def test_no_llm_with_llm_proposals_is_refused(pretrained, tmp_path):  # noqa: F811
+    result = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out",
+                  str(tmp_path / "run"), "--no-llm")
+    assert result.returncode == 1 and "--no-llm needs --next-skill random or oracle" in \
+        result.stderr.strip().splitlines()[0]
+    assert not (tmp_path / "run").exists()
+
+
+def test_no_llm_starts_no_llm_actor(pretrained, tmp_path, monkeypatch):  # noqa: F811
+    import llm_service.actor
+    from actors.launch import BootstrapRunConfig, bootstrap
+    from boss.bootstrap import BootstrapConfig
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("an LLM actor was started")
+
+    monkeypatch.setattr(llm_service.actor.LLMPool, "__init__", refuse)
+    try:
+        summary = bootstrap(
+            BootstrapRunConfig(checkpoint=pretrained, out=tmp_path / "run", num_workers=1,
+                               envs_per_worker=2, num_env_steps=160, updates_per_episode=1,
+                               no_llm=True),
+            BootstrapConfig(next_skill="random", max_chain_skills=1), progress=False)
+    finally:
+        import ray
+
+        ray.shutdown()
+    assert summary["llm"] is None and summary["episodes"] >= 1
+    assert summary["max_chain_skills"] == 1 and summary["library_size"] == 35
+    from boss.episode_log import read_episodes
+
+    assert all(len(e["chain"]) == 1 for e in read_episodes(tmp_path / "run"))
+
+
+@pytest.mark.slow
+def test_every_method_in_a_tiny_report(pretrained, tmp_path):  # noqa: F811
+    from boss.methods import DEFAULT_METHODS
+
+    out = tmp_path / "report"
+    result = boss("report", "household", "--out", str(out), "--checkpoint", str(pretrained),
+                  *TINY, timeout=1800)
+    assert result.returncode == 0, result.stderr[-3000:]
+    _check_report(out, set(DEFAULT_METHODS))
