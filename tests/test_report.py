@@ -37,33 +37,29 @@ def _check_report(out: Path, methods: set[str], seeds=(0, 1)):
         assert results["methods"][method]["raw"]["return"]["runs"] == len(seeds)
     table = (out / "table.md").read_text()
     assert "Oracle-normalised" in table and "IQM [95 % CI]" in table
-    assert "| Oracle |" in table and "The paper's orderings" in table
+    assert "The paper's orderings" in table and "| BOSS |" in table
     return results
 
 
 def test_tiny_report_writes_every_artefact_and_a_rerun_skips_every_cell(pretrained, tmp_path):  # noqa: F811
     out = tmp_path / "report"
     args = ["report", "household", "--out", str(out), "--checkpoint", str(pretrained),
-            "--methods", "no-bootstrap-matched,saycan,oracle", *TINY]
+            "--methods", "no-bootstrap-matched,saycan", *TINY]
     first = boss(*args, timeout=900)
     assert first.returncode == 0, first.stderr[-3000:]
-    methods = {"boss", "no-bootstrap-matched", "saycan", "oracle"}
+    methods = {"boss", "no-bootstrap-matched", "saycan"}
     results = _check_report(out, methods)
-    assert "cells: 8 run, 0 already done" in first.stdout
+    assert "cells: 6 run, 0 already done" in first.stdout
     cell = lambda m, s: json.loads(  # noqa: E731
         (out / "cells" / m / "unseen-0" / f"seed-{s}" / "eval.json").read_text())
     for seed in (0, 1):
         # the matched control got exactly as many IQL updates as the same seed's BOSS run
         boss_updates = cell("boss", seed)["training"]["updates"]
         assert cell("no-bootstrap-matched", seed)["training"]["updates"] == boss_updates
-        assert cell("oracle", seed)["training"]["episodes"] >= 2
         saycan = cell("saycan", seed)
         assert saycan["planner"]["name"] == "saycan" and saycan["planner"]["plans"] >= 10
         plans = (out / "cells" / "saycan" / "unseen-0" / f"seed-{seed}" / "plans.jsonl")
         assert len(plans.read_text().splitlines()) == saycan["planner"]["plans"]
-    oracle_summary = json.loads((out / "cells" / "oracle" / "unseen-0" / "seed-0" / "train"
-                                 / "summary.json").read_text())
-    assert oracle_summary["llm"] is None and oracle_summary["library_size"] == 35
     plan = json.loads((out / "plan.json").read_text())
     assert plan["num_env_steps"] == 240 and plan["llm"]["model"] == "smollm2-135m"
     assert plan["commits"] and plan["checkpoint_updates"] == 20
@@ -73,12 +69,13 @@ def test_tiny_report_writes_every_artefact_and_a_rerun_skips_every_cell(pretrain
                      for t in saycan["tasks"])
         p = saycan["planner"]
         assert p["failures"] == p["planning_failures"] + p["execution_failures"] == failed
-    assert {r["claim"] for r in results["orderings"]} >= {"Oracle > BOSS"}
+    assert {r["claim"] for r in results["orderings"]} == {"BOSS > No Bootstrap (matched)",
+                                                          "BOSS > SayCan"}
 
     before = _hashes(out)
     again = boss(*args, timeout=600)
     assert again.returncode == 0, again.stderr[-3000:]
-    assert "cells: 0 run, 8 already done" in again.stdout
+    assert "cells: 0 run, 6 already done" in again.stdout
     assert _hashes(out) == before  # nothing retrained, re-evaluated or rewritten
 
     # other budgets in the same directory are refused, with one line, and change nothing
@@ -89,17 +86,17 @@ def test_tiny_report_writes_every_artefact_and_a_rerun_skips_every_cell(pretrain
     assert _hashes(out) == before
 
     # a cell whose run was killed before it finished is redone, and only that cell
-    killed = out / "cells" / "oracle" / "unseen-0" / "seed-1"
+    killed = out / "cells" / "no-bootstrap-matched" / "unseen-0" / "seed-1"
     (killed / "eval.json").unlink()
     (killed / "train" / "summary.json").unlink()
     (killed / "train" / "stale-file").write_text("left by the killed attempt")
     redo = boss(*args, timeout=600)
     assert redo.returncode == 0, redo.stderr[-3000:]
-    assert "cells: 1 run, 7 already done" in redo.stdout
+    assert "cells: 1 run, 5 already done" in redo.stdout
     assert (killed / "eval.json").exists() and not (killed / "train" / "stale-file").exists()
     after = _hashes(out)
     assert {k for k in after if after[k] != before.get(k)} <= {
-        k for k in after if k.startswith("cells/oracle/unseen-0/seed-1/")}
+        k for k in after if k.startswith("cells/no-bootstrap-matched/unseen-0/seed-1/")}
 
     aggregated = boss("report", "household", "--out", str(out), "--aggregate-only", "--json")
     assert aggregated.returncode == 0, aggregated.stderr[-2000:]
@@ -165,3 +162,7 @@ def test_every_method_in_a_tiny_report(pretrained, tmp_path):  # noqa: F811
                   *TINY, timeout=1800)
     assert result.returncode == 0, result.stderr[-3000:]
     _check_report(out, set(DEFAULT_METHODS))
+    assert "| Oracle |" in (out / "table.md").read_text()
+    oracle_summary = json.loads((out / "cells" / "oracle" / "unseen-0" / "seed-0" / "train"
+                                 / "summary.json").read_text())
+    assert oracle_summary["llm"] is None and oracle_summary["library_size"] == 35

@@ -46,6 +46,17 @@ def test_bootstrap_resamples_runs_within_each_task():
         stratified_bootstrap(np.zeros((0, 2)))
 
 
+def test_interval_matches_numbers_rliable_printed():
+    # rliable 1.2.0 (arch 7.2, pandas 2), np.random.seed(0), get_interval_estimates(
+    # {"m": scores}, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=50000) on this
+    # matrix printed IQM 0.45350965, CI [0.32217421, 0.58335378]
+    scores = np.random.default_rng(2).uniform(size=(5, 4))
+    ours = interval_estimate(scores, reps=20000, seed=0)
+    assert ours.estimate == pytest.approx(0.45350965, abs=1e-7)
+    assert ours.low == pytest.approx(0.32217421, abs=0.005)
+    assert ours.high == pytest.approx(0.58335378, abs=0.005)
+
+
 def test_interval_matches_rliable_where_it_is_installed():
     rly = pytest.importorskip("rliable.library")
     metrics = pytest.importorskip("rliable.metrics")
@@ -66,3 +77,5 @@ def test_verdicts_compare_intervals():
     assert verdict(hi, overlap) == "higher, CIs overlap"
     assert verdict(overlap, hi) == "lower, CIs overlap"
     assert verdict(hi, hi) == "equal"
+    single = Interval(0.9, 0.9, 0.9, 0.9, 0.0, 1)
+    assert verdict(single, lo).startswith("undecided")

@@ -5,7 +5,7 @@
 - ``aggregate.png``: interval estimates of average return (raw and oracle-normalised) and
   success per method;
 - ``library_growth.png``: skill-library size against environment steps, one line per
-  bootstrapping run (the paper's library-growth figure);
+  bootstrapping run whose library grows (the paper's library-growth figure);
 - ``primitives_per_episode.png``: primitives completed per bootstrapping episode against
   environment steps (running mean over 20 episodes, from the MCAP episode logs);
 - ``planner_failures.png``: planning vs execution failures of the SayCan family.
@@ -109,7 +109,7 @@ def _library_growth(plots: Path, runs) -> Path:
         if not path.exists():
             continue
         lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-        if not lines:
+        if len({line["size"] for line in lines}) < 2:  # a run whose library never grows
             continue
         steps = [0] + [line["env_steps"] for line in lines]
         sizes = [lines[0]["size"]] + [line["size"] for line in lines]

@@ -137,8 +137,8 @@ def _training(cells: list[dict], method: str) -> dict | None:
 
 def orderings(methods: dict) -> list[dict]:
     """Each of the paper's orderings on average return and success: ``holds`` (CIs
-    separated), ``higher, CIs overlap``, ``lower, CIs overlap`` or ``reversed`` (separated the
-    other way)."""
+    separated), ``higher, CIs overlap``, ``lower, CIs overlap``, ``reversed`` (separated the
+    other way), or undecided when a method has fewer than 2 seeds."""
     out = []
     for better, worse in CLAIMS:
         if better not in methods or worse not in methods:
@@ -160,6 +160,8 @@ def _interval(d: dict) -> Interval:
 
 
 def verdict(a: Interval, b: Interval) -> str:
+    if min(a.runs, b.runs) < 2:  # one run's bootstrap interval is a point: nothing to test
+        return "undecided (fewer than 2 seeds)"
     if separated(a, b):
         return "holds"
     if separated(b, a):
