@@ -267,15 +267,15 @@ class Bootstrapper:
         task = self.entry.tasks[int(self.rng.integers(len(self.entry.tasks)))]
         self.world.load(env, self.plan, task.arrangement, task.start, skills=())
         obs = {k: self.world.obs[k][env].copy() for k in OBS_KEYS}
-        if self.config.next_skill == "oracle":
-            self._task[env] = task
+        oracle = self.config.next_skill == "oracle"
+        self._task[env] = task if oracle else None
+        if oracle:
             probs = np.array([float(t == task.primitives[0]) for t in self.library.texts])
         else:
             probs = self._first_skill_probs(obs)
         skill = self.library.skills[int(self.rng.choice(len(probs), p=probs))]
-        episode = Episode(self.config.floorplan, [skill.text], [], [obs], [], [], [])
-        if self.config.next_skill == "oracle":
-            episode.task = task.instruction
+        episode = Episode(self.config.floorplan, [skill.text], [], [obs], [], [], [],
+                          task=task.instruction if oracle else None)
         episode.policy_version = self.policy_version
         episode.library_version = self.library.version
         episode.first_skill_probs = {t: round(float(p), 5)

@@ -128,11 +128,11 @@ def _training(cells: list[dict], method: str) -> dict | None:
     runs = [r for r in runs if r.get("kind") in ("bootstrap", "offline-matched")]
     if not runs:
         return None
-    mean = lambda k: (round(float(np.mean([r[k] for r in runs if r.get(k) is not None])), 1)  # noqa: E731
-                      if any(r.get(k) is not None for r in runs) else None)
-    return {"runs": len(runs), "updates_mean": mean("updates"), "env_steps_mean": mean("env_steps"),
-            "episodes_mean": mean("episodes"), "seconds_mean": mean("seconds"),
-            "library_size_mean": mean("library_size")}
+    out = {"runs": len(runs)}
+    for key in ("updates", "env_steps", "episodes", "seconds", "library_size"):
+        values = [r[key] for r in runs if r.get(key) is not None]
+        out[f"{key}_mean"] = round(float(np.mean(values)), 1) if values else None
+    return out
 
 
 def orderings(methods: dict) -> list[dict]:

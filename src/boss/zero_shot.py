@@ -76,10 +76,10 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
     the start and after every completed primitive (the environment's progress signal), the
     policy is conditioned on that skill and its frame history restarts."""
     config.validate()
-    wanted = config.planner if planner is None else planner.name
-    if (planner is None) != (config.planner == "none") or wanted != config.planner:
+    given = "none" if planner is None else planner.name
+    if given != config.planner:
         raise ValueError(f"the evaluation asks for planner {config.planner!r} but was given "
-                         f"{'none' if planner is None else planner.name!r}")
+                         f"{given!r}")
     oracle = _load_oracle(config.oracle) if config.oracle else None
     started = time.perf_counter()
     entry = suite_floorplan(config.floorplan)
@@ -134,7 +134,7 @@ class _Planning:
         from boss.bootstrap import SkillLibrary, learner_callables
 
         self.planner, self.tasks, self.history = planner, tasks, history
-        self.embed = embed
+        self.library_language = embed(planner.library)  # [k, 384], the same at every decision
         _, self.values = learner_callables(policy)
         library = SkillLibrary.initial(tasks[0].floorplan)
         by_text = {s.text: s.primitives[0] for s in library.skills}
@@ -153,7 +153,7 @@ class _Planning:
         k = len(self.planner.library)
         obs = {key: torch.from_numpy(np.repeat(world.obs[key][envs], k, 0)).unsqueeze(1).expand(
             len(envs) * k, self.history, *world.obs[key].shape[1:]) for key in OBS_KEYS}
-        language = self.embed(self.planner.library).repeat(len(envs), 1)
+        language = self.library_language.repeat(len(envs), 1)
         values = self.values(obs, language).double().numpy().reshape(len(envs), k)
         for row, env in enumerate(envs):
             task = self.tasks[env]
