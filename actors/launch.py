@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from boss.bootstrap import BootstrapConfig, SkillLibrary
@@ -42,6 +42,8 @@ class BootstrapRunConfig:
     """Environment steps to collect in all, over all workers."""
     updates_per_episode: int = 15
     """IQL updates per collected episode (the paper's 15)."""
+    warmup_episodes: int = 50
+    """Episodes stored before the first update (the paper's 50 initial rollouts)."""
     llm_replicas: int = 1
     """LLM actors (one llama context each)."""
     llm_timeout_s: float = 120.0
@@ -64,6 +66,8 @@ class BootstrapRunConfig:
     def validate(self) -> None:
         if self.num_workers < 1 or self.envs_per_worker < 1 or self.num_env_steps < 1:
             raise ValueError("num_workers, envs_per_worker and num_env_steps must be positive")
+        if self.warmup_episodes < 0 or self.updates_per_episode < 0:
+            raise ValueError("warmup_episodes and updates_per_episode must be >= 0")
         if not Path(self.checkpoint).is_file():
             raise FileNotFoundError(f"checkpoint {self.checkpoint} does not exist")
         if self.dataset is not None and not (Path(self.dataset) / "manifest.json").is_file():
@@ -104,64 +108,119 @@ def _init_ray(address: str | None, cpus_needed: float) -> None:
         _started_local_ray = True
 
 
+@dataclass
+class _Actors:
+    """The run's Ray actors; :meth:`shutdown` kills whatever was started."""
+
+    learner: object = None
+    pool: object = None
+    workers: list = field(default_factory=list)
+
+    def shutdown(self) -> None:
+        import ray
+
+        for worker in self.workers:
+            ray.kill(worker)
+        if self.pool is not None:
+            self.pool.shutdown()
+        if self.learner is not None:
+            ray.kill(self.learner)
+
+
 def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
               llm: LLMConfig | None = None, progress: bool = True) -> dict:
     """Run BOSS (or BOSS-Rand, ``loop.next_skill="random"``) on ``loop.floorplan`` and return
     the run's summary."""
     loop, llm = loop or BootstrapConfig(), llm or LLMConfig()
+    dataset = _validated(run, loop, llm)
+    use_llm = not run.no_llm and loop.next_skill != "oracle"
+    out = Path(run.out)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_config(out, run, loop, llm)
+    # the LLM's CPUs are counted even when this run starts none, so that one local Ray fits
+    # every kind of run a process makes (a report runs several in turn)
+    _init_ray(run.ray_address, LEARNER_CPUS + WORKER_CPUS * run.num_workers
+              + LLM_CPUS * run.llm_replicas)
+    actors = _Actors()
+    try:
+        _start_actors(actors, run, loop, llm, dataset, use_llm)
+        started = time.perf_counter()
+        results = _watch(actors, run, out, progress)
+        seconds = time.perf_counter() - started
+        summary = _summarise(actors, run, loop, llm if use_llm else None, results, seconds)
+    finally:
+        actors.shutdown()
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _validated(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig) -> Path:
+    """Check the configs; returns the dataset the offline half of the batches comes from."""
     run.validate()
     loop.validate()
     llm.validate()
     if run.no_llm and loop.next_skill == "llm":
         raise ValueError("--no-llm needs --next-skill random or oracle (BOSS proposes next "
                          "skills with the LLM)")
-    use_llm = not run.no_llm and loop.next_skill != "oracle"
-    import ray  # here, so that the config above parses without the ray extra
-    from torch.utils.tensorboard import SummaryWriter
-    from tqdm import tqdm
+    pretrained = load_checkpoint(run.checkpoint)  # fails early, with one line, if unusable
+    dataset = Path(run.dataset or pretrained["config"]["dataset"]["path"])
+    if not (dataset / "manifest.json").is_file():
+        raise FileNotFoundError(f"the checkpoint's dataset {dataset} is gone; pass --dataset")
+    return dataset
+
+
+def _write_config(out: Path, run: BootstrapRunConfig, loop: BootstrapConfig,
+                  llm: LLMConfig) -> None:
+    pretrained = load_checkpoint(run.checkpoint)["config"]
+    (out / "config.json").write_text(json.dumps(
+        {"bootstrap": json.loads(json.dumps(asdict(run), default=str)), "loop": asdict(loop),
+         "llm": asdict(llm), "pretrained": pretrained}, indent=2))
+
+
+def _start_actors(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfig,
+                  llm: LLMConfig, dataset: Path, use_llm: bool) -> None:
+    import ray
 
     from actors.rollout import RayLearnerClient, RolloutWorker
     from learner.online import OnlineLearner
     from llm_service.actor import LLMPool
 
-    out = Path(run.out)
-    checkpoint_path = out / "checkpoints" / "latest.pt"
-    resume_from = checkpoint_path if run.resume else None
-    pretrained = load_checkpoint(run.checkpoint)  # fails early, with one line, if unusable
-    dataset = Path(run.dataset or pretrained["config"]["dataset"]["path"])
-    if not (dataset / "manifest.json").is_file():
-        raise FileNotFoundError(f"the checkpoint's dataset {dataset} is gone; pass --dataset")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(
-        {"bootstrap": json.loads(json.dumps(asdict(run), default=str)), "loop": asdict(loop),
-         "llm": asdict(llm),
-         "pretrained": pretrained["config"]}, indent=2))
-
-    # the LLM's CPUs are counted even when this run starts none, so that one local Ray fits
-    # every kind of run a process makes (a report runs several in turn)
-    _init_ray(run.ray_address, LEARNER_CPUS + WORKER_CPUS * run.num_workers
-              + LLM_CPUS * run.llm_replicas)
-    learner = ray.remote(OnlineLearner).options(num_cpus=LEARNER_CPUS).remote(
+    resume_from = Path(run.out) / "checkpoints" / "latest.pt" if run.resume else None
+    actors.learner = ray.remote(OnlineLearner).options(num_cpus=LEARNER_CPUS).remote(
         run.checkpoint, dataset, SkillLibrary.initial(loop.floorplan),
-        run.updates_per_episode, 1, resume_from)
-    pool = (LLMPool(llm, run.llm_replicas, run.llm_timeout_s, num_cpus_per_replica=LLM_CPUS)
-            if use_llm else None)
-    workers = [ray.remote(RolloutWorker).options(num_cpus=WORKER_CPUS).remote(
-        i, replace(loop, seed=loop.seed + 1000 * i), run.checkpoint,
-        RayLearnerClient(learner),
-        LLMPool.of_replicas(pool.replicas, run.llm_timeout_s) if pool else None,
-        out, run.envs_per_worker, run.frame_every, run.episodes_per_file)
-        for i in range(run.num_workers)]
+        updates_per_episode=run.updates_per_episode, num_threads=1, resume_from=resume_from,
+        warmup_episodes=run.warmup_episodes)
+    if use_llm:
+        actors.pool = LLMPool(llm, run.llm_replicas, run.llm_timeout_s,
+                              num_cpus_per_replica=LLM_CPUS)
+    for i in range(run.num_workers):
+        worker_llm = (LLMPool.of_replicas(actors.pool.replicas, run.llm_timeout_s)
+                      if actors.pool else None)
+        actors.workers.append(ray.remote(RolloutWorker).options(num_cpus=WORKER_CPUS).remote(
+            worker_id=i, config=replace(loop, seed=loop.seed + 1000 * i),
+            checkpoint=run.checkpoint, learner=RayLearnerClient(actors.learner), llm=worker_llm,
+            run_dir=run.out, num_envs=run.envs_per_worker, frame_every=run.frame_every,
+            episodes_per_file=run.episodes_per_file))
+
+
+def _watch(actors: _Actors, run: BootstrapRunConfig, out: Path, progress: bool) -> list[dict]:
+    """Run the workers to the step budget while writing TensorBoard scalars, the library's
+    history and periodic checkpoints; returns the workers' counters."""
+    import ray
+    from torch.utils.tensorboard import SummaryWriter
+    from tqdm import tqdm
+
+    learner = actors.learner
+    checkpoint_path = out / "checkpoints" / "latest.pt"
     steps_per_worker = -(-run.num_env_steps // run.num_workers)
     started = time.perf_counter()
-    pending = [w.run.remote(steps_per_worker) for w in workers]
-    writer = SummaryWriter(str(out / "tensorboard"))
-    bar = tqdm(total=run.num_env_steps, unit="step", disable=not progress, desc="bootstrap",
-               dynamic_ncols=True)
-    history_file = (out / "library_history.jsonl").open("a")
+    pending = [w.run.remote(steps_per_worker) for w in actors.workers]
     seen_version, last_checkpoint = -1, time.perf_counter()
     results: list[dict] = []
-    try:
+    with (SummaryWriter(str(out / "tensorboard")) as writer,
+          (out / "library_history.jsonl").open("a") as history_file,
+          tqdm(total=run.num_env_steps, unit="step", disable=not progress, desc="bootstrap",
+               dynamic_ncols=True) as bar):
         while pending:
             done, pending = ray.wait(pending, timeout=2.0)
             results += ray.get(done)
@@ -186,39 +245,40 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
                 ray.get(learner.save.remote(checkpoint_path))
                 last_checkpoint = time.perf_counter()
         ray.get(learner.save.remote(checkpoint_path))
-        library = ray.get(learner.library_snapshot.remote())
-        stats = ray.get(learner.stats.remote())
-    finally:
-        bar.close()
-        writer.close()
-        history_file.close()
-    seconds = time.perf_counter() - started
+    return results
+
+
+def _summarise(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfig,
+               llm: LLMConfig | None, results: list[dict], seconds: float) -> dict:
+    import ray
+
+    out = Path(run.out)
+    library = ray.get(actors.learner.library_snapshot.remote())
+    stats = ray.get(actors.learner.stats.remote())
     (out / "library.json").write_text(json.dumps(library.to_json(), indent=2))
-    summary = {
-        "run_dir": str(out), "checkpoint": str(checkpoint_path), "seconds": round(seconds, 1),
-        "floorplan": loop.floorplan, "next_skill": loop.next_skill,
-        "llm": llm.model if use_llm else None,
-        "max_chain_skills": loop.max_chain_skills,
-        "num_workers": run.num_workers,
-        "env_steps": sum(r["env_steps"] for r in results),
-        "env_steps_in_finished_episodes": stats["env_steps"],
+    env_steps = sum(r["env_steps"] for r in results)
+    return {
+        "run_dir": str(out), "checkpoint": str(out / "checkpoints" / "latest.pt"),
+        "seconds": round(seconds, 1), "floorplan": loop.floorplan,
+        "next_skill": loop.next_skill, "llm": llm.model if llm else None,
+        "max_chain_skills": loop.max_chain_skills, "num_workers": run.num_workers,
+        "env_steps": env_steps, "env_steps_in_finished_episodes": stats["env_steps"],
         "episodes": stats["episodes"], "updates": stats["updates"],
-        "env_steps_per_s": round(sum(r["env_steps"] for r in results) / seconds, 1),
+        "warmup_episodes": run.warmup_episodes,
+        "env_steps_per_s": round(env_steps / seconds, 1),
         "updates_per_s_learner": stats["updates_per_s"],
         "policy_lag_mean": stats["policy_lag_mean"],
-        # BOSS-Rand with an LLM still asks it to name its chains
         "llm_ms_per_episode": round(sum(r["llm_ms_per_episode"] * r["episodes"]
                                         for r in results) / max(stats["episodes"], 1), 1),
         "llm_failures": sum(r["llm_failures"] for r in results),
+        "first_skill": {"rule": loop.first_skill_rule,
+                        "temperature": loop.first_skill_temperature,
+                        **{k.split("/", 1)[1]: v for k, v in stats.items()
+                           if k.startswith("first_skill/")}},
+        "proposals": {k.split("/", 1)[1]: v for k, v in stats.items()
+                      if k.startswith("proposals/")},
         "library_size": len(library.skills), "library_version": library.version,
         "episode_logs": str(out / "episodes"), "workers": results}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    for w in workers:
-        ray.kill(w)
-    if pool is not None:
-        pool.shutdown()
-    ray.kill(learner)
-    return summary
 
 
 def _library_line(library: SkillLibrary, stats: dict, elapsed_s: float) -> dict:

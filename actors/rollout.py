@@ -1,11 +1,12 @@
 """Rollout workers: several households and a policy copy each, streaming episodes to the learner.
 
-A :class:`RolloutWorker` runs the BOSS loop (:class:`boss.bootstrap.Bootstrapper`) over
-``num_envs`` households with one batched forward pass per step, logs every finished episode to
-its own MCAP files, and hands the episode to the learner. Weights come back from the learner
-stamped with a ``policy_version`` (Ray's object store carries them); every episode records the
-version it was collected with, so the learner can measure policy lag. The skill library lives
-in the learner: new composites are sent there, and the worker acts on the snapshot it returns.
+A :class:`RolloutWorker` runs the BOSS loop (:class:`boss.bootstrap.Practice`, the same code a
+one-process run uses) over ``num_envs`` environments with one batched forward pass per step,
+logs every finished episode to its own MCAP files, and hands the episode to the learner.
+Weights come back from the learner stamped with a ``policy_version`` (Ray's object store
+carries them); every episode records the version it was collected with, so the learner can
+measure policy lag. The skill library lives in the learner: new composites are sent there, and
+the worker acts on the snapshot it returns.
 
 The worker talks to the learner and the LLM through small clients (:class:`RayLearnerClient`,
 ``LLMPool``), so the same class runs in-process in tests.
@@ -22,10 +23,12 @@ import torch
 from boss.bootstrap import (
     BootstrapConfig,
     Bootstrapper,
+    Practice,
     learner_callables,
     llm_callables,
     no_llm_callables,
 )
+from boss.envs.skill_env import make_skill_env
 from boss.episode_log import EpisodeLogWriter
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.pretrain import load_learner
@@ -64,6 +67,9 @@ class RayLearnerClient:
 
 
 class RolloutWorker:
+    """A Ray-free :class:`~boss.bootstrap.Practice` over ``num_envs`` environments, with its
+    own policy copy (from ``checkpoint``) and MCAP episode log."""
+
     def __init__(self, worker_id: int, config: BootstrapConfig, checkpoint: Path, learner,
                  llm, run_dir: Path, num_envs: int = 4, frame_every: int = 4,
                  episodes_per_file: int = 25, num_threads: int = 1):
@@ -71,63 +77,43 @@ class RolloutWorker:
         self.worker_id = worker_id
         self.learner = learner
         self.llm = llm
-        self.policy, self.checkpoint_config = load_learner(checkpoint)
+        self.policy, checkpoint_config = load_learner(checkpoint)
         table = LanguageTable(LanguageEmbedder(default_cache_dir()))
         policy_logits, values = learner_callables(self.policy)
         # no LLM: BOSS-Rand as the paper states it, single-skill practice, the oracle
         propose, summarize = llm_callables(llm) if llm is not None else no_llm_callables()
-        self.llm_ms = 0.0
-        self.loop = Bootstrapper(
-            config, learner.library_snapshot(), policy_logits, values, table.lookup,
-            propose, summarize, num_envs=num_envs,
-            history=self.checkpoint_config["network"]["history"],
-            observation=self.checkpoint_config["observation"], frame_every=frame_every,
-            add_skill=self._add_skill)
+        env = make_skill_env(config.floorplan, num_envs, config.max_steps_per_primitive,
+                             checkpoint_config["observation"])
+        loop = Bootstrapper(config, env, learner.library_snapshot(), policy_logits, values,
+                            table.lookup, propose, summarize,
+                            history=checkpoint_config["network"]["history"],
+                            frame_every=frame_every)
+        self.practice = Practice(loop, learner, load_weights=self.policy.load_acting_state,
+                                 on_episode=self._log)
         self.log = EpisodeLogWriter(Path(run_dir) / "episodes", worker_id, episodes_per_file)
-        self.episodes = 0
-        self.env_steps = 0
         self.seed = config.seed
+        self.llm_ms = 0.0
 
-    def _add_skill(self, skill) -> bool:
-        added, library = self.learner.add_skill(skill)
-        self.loop.library = library
-        return added
-
-    def _refresh_weights(self) -> None:
-        newer = self.learner.weights_if_newer(self.loop.policy_version)
-        if newer is not None:
-            version, state = newer
-            self.policy.load_acting_state(state)
-            self.loop.policy_version = version
+    def _log(self, episode, index: int, env_steps: int) -> None:
+        self.log.write(episode, f"w{self.worker_id}-{index:05d}", {
+            "seed": self.seed, "policy_version": episode.policy_version,
+            "library_version": episode.library_version, "worker_env_steps": env_steps})
+        episode.images = []  # the log has them; the learner does not need them
+        self.llm_ms += episode.llm_ms
 
     def run(self, num_env_steps: int) -> dict:
         """Collect until this worker has taken ``num_env_steps`` steps; returns its counters."""
         started = time.perf_counter()
-        self._refresh_weights()
-        target = self.env_steps + num_env_steps
-        while self.env_steps < target:
-            finished = self.loop.step()
-            self.env_steps += self.loop.world.num_envs
-            for episode in finished:
-                episode_id = f"w{self.worker_id}-{self.episodes:05d}"
-                self.log.write(episode, episode_id, {
-                    "seed": self.seed, "policy_version": episode.policy_version,
-                    "library_version": episode.library_version,
-                    "worker_env_steps": self.env_steps})
-                episode.images = []  # the log has them; the learner does not need them
-                self.learner.ingest(episode)
-                self.episodes += 1
-                self.llm_ms += episode.llm_ms
-            if finished:
-                self._refresh_weights()
-                self.loop.library = self.learner.library_snapshot()
-        if hasattr(self.learner, "drain"):
-            self.learner.drain()
-        self.log.close()
+        try:
+            counters = self.practice.run(num_env_steps)
+            if hasattr(self.learner, "drain"):
+                self.learner.drain()
+        finally:
+            self.log.close()
         seconds = time.perf_counter() - started
-        return {"worker_id": self.worker_id, "env_steps": self.env_steps,
-                "episodes": self.episodes, "seconds": round(seconds, 1),
+        return {"worker_id": self.worker_id, "env_steps": counters["env_steps"],
+                "episodes": counters["episodes"], "seconds": round(seconds, 1),
                 "env_steps_per_s": round(num_env_steps / seconds, 1),
-                "llm_ms_per_episode": round(self.llm_ms / max(self.episodes, 1), 1),
+                "llm_ms_per_episode": round(self.llm_ms / max(counters["episodes"], 1), 1),
                 "llm_failures": getattr(self.llm, "failures", 0),
                 "log_files": [str(p) for p in self.log.files]}

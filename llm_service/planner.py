@@ -11,13 +11,13 @@ import json
 from dataclasses import asdict
 
 from boss.bootstrap import SkillLibrary
-from boss.config import LLMConfig
+from boss.config import SERVER_SCORES_UNTRUSTED, LLMConfig
 from boss.planners import PlanCache, SkillPlanner, llm_distribution
 from boss.zero_shot import TaskEvalConfig
 from llm_service.backends import prompt_hash
 from llm_service.prompts import saycan_prompt
 
-LLM_SETTINGS_NOT_SHAPING = ("n_threads", "answer_cache")
+LLM_SETTINGS_NOT_SHAPING = ("n_threads", "answer_cache", "proposal_pool")
 
 
 def make_planner(config: TaskEvalConfig, llm: LLMConfig, service=None) -> SkillPlanner | None:
@@ -25,6 +25,8 @@ def make_planner(config: TaskEvalConfig, llm: LLMConfig, service=None) -> SkillP
     ``LLMService`` built from ``llm``."""
     if config.planner == "none":
         return None
+    if config.planner == "saycan" and llm.server_url:
+        raise ValueError(SERVER_SCORES_UNTRUSTED.format(what="SayCan"))
     if service is None:
         from llm_service.service import LLMService
 

@@ -19,6 +19,7 @@ from boss.envs.household import floorplan as F
 from boss.envs.household.state import HouseState
 from boss.envs.household.tasks import (
     FAMILIES,
+    PREFIX_SUMMARIES,
     evaluation_suite,
     family_instruction,
     family_skills,
@@ -36,16 +37,6 @@ EXAMPLE_FAMILIES = ("pick_place", "pick_heat_place", "look_in_light", "pick_clea
 class Example:
     steps: tuple[str, ...]
     task: str
-
-
-# Bootstrapping mostly names 2-step chains (pick something up, then change it), which no
-# family's goal describes; these name the first two steps of the families that have such a pair.
-PREFIX_SUMMARIES = {
-    "pick_heat_place": "Pick up the {obj} and heat it.",
-    "pick_cool_place": "Chill the {obj} in the fridge.",
-    "pick_clean_place": "Get the {obj} and rinse it clean.",
-    "slice_place": "Take the knife and slice the {obj}.",
-}
 
 
 def _prefix_example(example: Example, family: str, args: tuple[str, ...]) -> Example | None:

@@ -84,6 +84,9 @@ class LLMService:
         self.embedder = embedder or LanguageEmbedder(default_cache_dir())
         self.matcher = SkillMatcher(self.embedder, verb_prefix=config.verb_prefix)
         self._answers: dict[tuple, Answer] = {}
+        self._pools: dict[tuple, list[np.ndarray]] = {}  # proposal draws per request
+        self._pool_answer: dict[tuple, tuple[list[float], dict]] = {}
+        self._draws: dict[tuple, int] = {}  # uncached proposals: draws made per request
         self._priors: dict[str, np.ndarray] = {}
         self._prior_hit = False
 
@@ -103,35 +106,64 @@ class LLMService:
             raise ValueError(f"mode must be sample or exact, got {mode!r}")
         prompt = proposal_prompt(library, chain)
 
-        def compute():
-            probs, details = (self._exact if mode == "exact" else self._sampled)(prompt, library)
+        def compute(draw: int = 0):
+            probs, details = (self._exact(prompt, library) if mode == "exact"
+                              else self._sampled(prompt, library, draw))
             details["distribution"] = {s: round(float(p), 6) for s, p in zip(
                 library, probs, strict=True) if p > 0}
             return list(map(float, probs)), details
 
         version = library_version(library)
-        return self._answer(("propose", mode, version, tuple(chain)), "propose", prompt, compute,
-                            mode=mode, library_version=version, chain=list(chain))
+        key = ("propose", mode, version, tuple(chain))
+        header = {"mode": mode, "library_version": version, "chain": list(chain)}
+        if mode == "exact":
+            return self._answer(key, "propose", prompt, compute, **header)
+        if not self.config.answer_cache:  # the paper's procedure: a fresh draw every call
+            draw = self._draws.get(key, 0)
+            self._draws[key] = draw + 1
+            return self._answer(key, "propose", prompt, lambda: compute(draw), **header)
+        return self._pooled(key, prompt, compute, header, library)
 
-    def _sampled(self, prompt: str, library: list[str]):
-        samples = []
-        # seeds depend on the sample's index only, so an answer does not depend on the
-        # requests that came before it
-        for i in range(self.config.num_samples):
-            samples.append(self.backend.sample(prompt, self.config.max_tokens,
-                                               self.config.temperature,
-                                               seed=self.config.seed + i))
+    def _pooled(self, key: tuple, prompt: str, compute, header: dict,
+                library: list[str]) -> Answer:
+        """The mean distribution of up to ``proposal_pool`` fresh draws for ``key``: each call
+        adds a draw until the pool is full, then the mean is reused."""
+        pool = self._pools.setdefault(key, [])
+        if len(pool) >= self.config.proposal_pool:
+            mean, last = self._pool_answer[key]
+            return Answer(mean, {**last, "cache_hit": True, "latency_ms": 0.0})
+        started = time.perf_counter()
+        probs, details = compute(draw=len(pool))
+        pool.append(np.asarray(probs))
+        mean = list(map(float, np.mean(pool, axis=0)))
+        transcript = {"operation": "propose", "model": self.backend.name,
+                      "prompt_hash": prompt_hash(prompt), **header, **details,
+                      "pool_draws": len(pool),
+                      "pooled_distribution": {s: round(p, 6) for s, p in zip(
+                          library, mean, strict=True) if p > 0},
+                      "latency_ms": round((time.perf_counter() - started) * 1000, 1),
+                      "cache_hit": False}
+        self._pool_answer[key] = (mean, transcript)
+        return Answer(mean, transcript)
+
+    def _sampled(self, prompt: str, library: list[str], draw: int = 0):
+        # seeds depend on the draw and the sample's index only, so an answer does not depend
+        # on the requests that came before it
+        samples = [self.backend.sample(prompt, self.config.max_tokens, self.config.temperature,
+                                       seed=self.config.seed + draw * self.config.num_samples + i)
+                   for i in range(self.config.num_samples)]
         matches = self.matcher.match([s.text for s in samples], library)
         probs = np.zeros(len(library))
         kept = []
         for sample, (index, similarity) in zip(samples, matches, strict=True):
-            keep = similarity >= self.config.match_threshold and sample.text != ""
-            if keep:
+            dropped = ("empty" if sample.text == "" else "below_threshold"
+                       if similarity < self.config.match_threshold else None)
+            if dropped is None:
                 probs[index] += sample.mean_token_prob
             kept.append({"sample": sample.text, "mean_token_prob": round(sample.mean_token_prob, 5),
                          "token_logprobs": [round(x, 4) for x in sample.token_logprobs],
                          "skill": library[index], "similarity": round(similarity, 4),
-                         "kept": keep})
+                         "dropped": dropped})
         fallback = probs.sum() <= 0
         probs = np.full(len(library), 1 / len(library)) if fallback else probs / probs.sum()
         return probs, {"samples": kept, "fallback": "uniform" if fallback else None}
@@ -268,6 +300,9 @@ class LLMService:
 
     def clear_cache(self) -> None:
         self._answers.clear()
+        self._pools.clear()
+        self._pool_answer.clear()
+        self._draws.clear()
 
 
 __all__ = ["Answer", "BackendError", "LLMService", "concatenation", "library_version",

@@ -19,6 +19,7 @@ from boss.bootstrap import (
 from boss.envs.household.expert import Expert, SkillInfeasible
 from boss.envs.household.state import HouseState
 from boss.envs.household.world import NUM_ACTIONS, ROTATE_LEFT
+from boss.envs.skill_env import make_skill_env
 
 PICK_MUG = "Pick up the mug on the counter next to the sink."
 HEAT_MUG = "Microwave the mug and take it back out."
@@ -45,6 +46,7 @@ class Scripted:
     def __init__(self, first: str, proposals: dict, names: dict, act_expertly=True):
         self.embed = OneHotEmbedder()
         self.first, self.proposals, self.names = first, proposals, names
+        # True, False, or the annotations the expert is allowed to carry out
         self.act_expertly = act_expertly
         self.boss: Bootstrapper | None = None
         self.propose_calls, self.summarize_calls = [], []
@@ -54,13 +56,16 @@ class Scripted:
         return (language @ target).float() + 0.0
 
     def policy_logits(self, obs, language):
-        world = self.boss.world
+        world = self.boss.env.world
         logits = torch.full((world.num_envs, NUM_ACTIONS), -10.0)
         for env in range(world.num_envs):
             action = ROTATE_LEFT
             skill = self.boss._pending[env]
-            if self.act_expertly and skill is not None:
-                primitive = skill.primitives[int(self.boss._prims_done[env])]
+            index = int(self.boss._prims_done[env])
+            allowed = (self.act_expertly if isinstance(self.act_expertly, bool)
+                       else skill is not None and skill.annotations[index] in self.act_expertly)
+            if allowed and skill is not None:
+                primitive = skill.primitives[index]
                 try:
                     action = Expert(world.plans[env]).act(HouseState.of(world, env), primitive)
                 except SkillInfeasible:
@@ -78,11 +83,12 @@ class Scripted:
         return self.names[tuple(chain)], {"operation": "summarize", "chain": list(chain)}
 
 
-def bootstrapper(script: Scripted, library=None, **config):
-    config = BootstrapConfig(floorplan="unseen-0", epsilon=0.0, **config)
-    boss = Bootstrapper(config, library or SkillLibrary.initial("unseen-0"),
+def bootstrapper(script: Scripted, library=None, num_envs=1, **config):
+    config = BootstrapConfig(**{"floorplan": "unseen-0", "epsilon": 0.0, **config})
+    env = make_skill_env(config.floorplan, num_envs, config.max_steps_per_primitive)
+    boss = Bootstrapper(config, env, library or SkillLibrary.initial(config.floorplan),
                         script.policy_logits, script.values, script.embed, script.propose,
-                        script.summarize, num_envs=1)
+                        script.summarize)
     script.boss = boss
     return boss
 
@@ -117,15 +123,82 @@ def test_relabelling_gives_primitive_concatenation_and_summary_records():
         Label(f"{PICK_MUG} {HEAT_MUG}", 0, 19, (6, 18), "concatenation", True),
         Label("Heat the mug.", 0, 19, (6, 18), "summary", True),
     ]
+    # the attempted chain is data too: reward for the completed primitive, not terminal
     failed = Episode("unseen-0", [PICK_MUG, HEAT_MUG],
                      [Segment(PICK_MUG, 0, 7, True), Segment(HEAT_MUG, 7, 47, False)],
                      [], [], [], [])
-    assert relabel(failed, None) == [Label(PICK_MUG, 0, 7, (6,), "primitive", True),
-                                     Label(HEAT_MUG, 7, 47, (), "primitive", False)]
+    assert relabel(failed, "Heat the mug.") == [
+        Label(PICK_MUG, 0, 7, (6,), "primitive", True),
+        Label(HEAT_MUG, 7, 47, (), "primitive", False),
+        Label(f"{PICK_MUG} {HEAT_MUG}", 0, 47, (6,), "concatenation", False),
+        Label("Heat the mug.", 0, 47, (6,), "summary", False)]
+    # a composite first skill that failed half-way: no second skill was tried, no chain label
+    composite = Episode("unseen-0", ["Heat the mug."],
+                        [Segment(PICK_MUG, 0, 7, True), Segment(HEAT_MUG, 7, 47, False)],
+                        [], [], [], [])
+    assert relabel(composite, None) == [Label(PICK_MUG, 0, 7, (6,), "primitive", True),
+                                        Label(HEAT_MUG, 7, 47, (), "primitive", False)]
+
+
+def _rows(episode, kind):
+    label = next(lab for lab in episode.labels if lab.kind == kind)
+    rows = labelled_transitions(episode, label, language_id=0)
+    return (rows["next"]["reward"][:, 0].nonzero()[:, 0].tolist(),
+            rows["next"]["terminated"][:, 0].nonzero()[:, 0].tolist(),
+            rows["next"]["done"][:, 0].nonzero()[:, 0].tolist(), label.end - label.start)
+
+
+def test_exact_records_of_a_good_chain_a_failed_second_skill_and_a_failed_composite():
+    names = {(PICK_MUG, HEAT_MUG): "Heat the mug."}
+    script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG}, names)
+    (good,) = run_episodes(bootstrapper(script), 1)
+    pick, heat = good.segments
+    n = heat.end
+    assert [(lab.kind, lab.language, lab.start, lab.end, lab.reward_steps, lab.success)
+            for lab in good.labels] == [
+        ("primitive", PICK_MUG, 0, pick.end, (pick.end - 1,), True),
+        ("primitive", HEAT_MUG, pick.end, n, (n - 1,), True),
+        ("concatenation", f"{PICK_MUG} {HEAT_MUG}", 0, n, (pick.end - 1, n - 1), True),
+        ("summary", "Heat the mug.", 0, n, (pick.end - 1, n - 1), True)]
+    assert _rows(good, "summary") == ([pick.end - 1, n - 1], [n - 1], [n - 1], n)
+
+    script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG}, names, act_expertly={PICK_MUG})
+    boss = bootstrapper(script)
+    (bad,) = run_episodes(boss, 1)
+    pick, heat = bad.segments
+    assert not heat.success and heat.end - heat.start == 40 and bad.length == heat.end
+    assert [(lab.kind, lab.reward_steps, lab.success) for lab in bad.labels] == [
+        ("primitive", (pick.end - 1,), True), ("primitive", (), False),
+        ("concatenation", (pick.end - 1,), False), ("summary", (pick.end - 1,), False)]
+    # reward for the completed pick-up, an episode end but no terminal state
+    assert _rows(bad, "summary") == ([pick.end - 1], [], [bad.length - 1], bad.length)
+    assert script.summarize_calls == [[PICK_MUG, HEAT_MUG]]
+    assert bad.added_skill is None and boss.library.version == 0  # growth stays success-only
+
+    library = SkillLibrary.initial("unseen-0")
+    mug = {s.text: s for s in library.skills}
+    library.add(LibrarySkill("Heat the mug.", mug[PICK_MUG].primitives + mug[HEAT_MUG].primitives,
+                             (PICK_MUG, HEAT_MUG)))
+    script = Scripted("Heat the mug.", {}, {}, act_expertly={PICK_MUG})
+    (composite,) = run_episodes(bootstrapper(script, library=library), 1)
+    assert composite.chain == ["Heat the mug."] and composite.outcome == "failure"
+    assert [(lab.kind, lab.language, lab.success) for lab in composite.labels] == [
+        ("primitive", PICK_MUG, True), ("primitive", HEAT_MUG, False)]
+    assert script.propose_calls == [] and script.summarize_calls == []
+
+
+def test_paper_growth_adds_attempted_chains_to_the_library():
+    script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG}, {(PICK_MUG, HEAT_MUG): "Heat the mug."},
+                      act_expertly={PICK_MUG})
+    boss = bootstrapper(script, add_only_successful_chains=False)
+    (episode,) = run_episodes(boss, 1)
+    assert episode.outcome == "failure" and episode.added_skill == "Heat the mug."
+    added = boss.library.skills[-1]
+    assert added.annotations == (PICK_MUG, HEAT_MUG) and len(added.primitives) == 2
 
 
 def test_scripted_run_chains_relabels_and_grows_the_library():
-    script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG, "Heat the mug.": PLACE_MUG},
+    script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG, HEAT_MUG: PLACE_MUG},
                       {(PICK_MUG, HEAT_MUG): "Heat the mug.",
                        (PICK_MUG, HEAT_MUG, PLACE_MUG): "Put a hot mug on the dining table."})
     boss = bootstrapper(script)
@@ -136,24 +209,37 @@ def test_scripted_run_chains_relabels_and_grows_the_library():
     assert pick.start == 0 and pick.end == heat.start and heat.end == first.length
     assert first.rewards.count(1.0) == 2 and first.episode_return == 2.0
     assert first.rewards[pick.end - 1] == 1.0 and first.rewards[heat.end - 1] == 1.0
-    assert [(lab.kind, lab.language, lab.start, lab.end) for lab in first.labels] == [
-        ("primitive", PICK_MUG, 0, pick.end), ("primitive", HEAT_MUG, pick.end, heat.end),
-        ("concatenation", f"{PICK_MUG} {HEAT_MUG}", 0, heat.end),
-        ("summary", "Heat the mug.", 0, heat.end)]
     assert script.propose_calls == [[PICK_MUG]] and script.summarize_calls == [[PICK_MUG,
                                                                                HEAT_MUG]]
     assert first.added_skill == "Heat the mug." and boss.library.version == 1
     composite = boss.library.skills[-1]
     assert composite.annotations == (PICK_MUG, HEAT_MUG) and len(composite.primitives) == 2
-    # next episode: the value function now prefers the composite; the LLM extends it
+    # next episode: the value function now prefers the composite; the LLM is shown the
+    # primitives that were executed (the paper's prompt), not the composite's name
     script.first = "Heat the mug."
     (second,) = run_episodes(boss, 1)
+    assert script.propose_calls[-1] == [PICK_MUG, HEAT_MUG]
     assert second.chain == ["Heat the mug.", PLACE_MUG] and second.outcome == "success"
     assert [s.annotation for s in second.segments] == [PICK_MUG, HEAT_MUG, PLACE_MUG]
     assert second.episode_return == 3.0 and boss.library.version == 2
     assert boss.library.skills[-1].text == "Put a hot mug on the dining table."
     assert len(boss.library.skills[-1].primitives) == 3
     assert second.first_skill_probs["Heat the mug."] > 0.99
+
+
+def test_first_skill_diagnostics_measure_mass_on_skills_the_expert_can_complete():
+    script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG}, {(PICK_MUG, HEAT_MUG): "Heat the mug."})
+    (episode,) = run_episodes(bootstrapper(script), 1)
+    first = episode.first_skill
+    assert first.completable[PICK_MUG] and not first.completable[
+        "Set the apple slice down on the counter."]  # there is no slice at the start
+    feasible = [t for t, ok in first.completable.items() if ok]
+    assert first.feasible_mass == pytest.approx(
+        sum(episode.first_skill_probs[t] for t in feasible), abs=1e-4)
+    assert first.feasible_mass > 0.99  # the values single out the mug, which can be picked up
+    uniform = len(feasible) / len(first.completable)
+    assert first.feasible_mass_by_rule["uniform"] == pytest.approx(uniform, abs=1e-4)
+    assert first.values[PICK_MUG] == 1.0
 
 
 def test_failed_chains_are_stored_but_not_added_to_the_library():
@@ -240,34 +326,48 @@ def test_the_real_llm_proposes_and_names_chains_in_the_loop():
     assert episode.chain[0] == PICK_MUG and len(episode.chain) == 2
     proposal = episode.llm_transcripts[0]
     assert proposal["operation"] == "propose" and len(proposal["samples"]) == 3
-    if episode.outcome == "success":  # the expert may not manage whatever the LLM picked
-        assert episode.summary and episode.llm_transcripts[1]["operation"] == "summarize"
+    # the second skill was attempted, so the chain is named whether it succeeded or not
+    assert episode.summary and episode.llm_transcripts[1]["operation"] == "summarize"
+    assert episode.summary in [lab.language for lab in episode.labels]
 
 
-def test_practise_stores_relabelled_data_and_updates_the_learner(tmp_path):
-    from boss.bootstrap import learner_callables, practise
-    from boss.config import DatasetConfig, IQLConfig, NetworkConfig
-    from boss.data.household_dataset import HouseholdDataset, generate_dataset
-    from boss.models.language import LanguageEmbedder, LanguageTable
-    from learner.iql import IQLLearner
-    from learner.replay import MixedReplay
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    from boss.config import DatasetConfig, IQLConfig, NetworkConfig, PretrainConfig
+    from boss.data.household_dataset import generate_dataset
+    from learner.pretrain import pretrain
 
-    generate_dataset(tmp_path / "ds", DatasetConfig(num_trajectories=40, num_parallel_envs=8))
-    dataset = HouseholdDataset.load(tmp_path / "ds")
-    learner = IQLLearner.household(NetworkConfig(hidden=32, channels=8, language_hidden=8),
-                                   IQLConfig(batch_size=16))
-    table = LanguageTable(LanguageEmbedder(tmp_path / "cache"))
-    replay = MixedReplay(dataset, table, batch_size=16)
-    policy_logits, values = learner_callables(learner)
-    script = Scripted(PICK_MUG, {}, {})
+    root = tmp_path_factory.mktemp("practise")
+    generate_dataset(root / "ds", DatasetConfig(num_trajectories=40, num_parallel_envs=8))
+    pretrain(root / "ds", root / "pre", NetworkConfig(hidden=32, channels=8, language_hidden=8),
+             IQLConfig(batch_size=16), PretrainConfig(num_updates=2, num_threads=1),
+             progress=False)
+    return root / "pre" / "checkpoints" / "latest.pt"
+
+
+def test_practise_in_one_process_stores_relabelled_data_and_trains_after_the_warmup(
+        tiny_checkpoint):
+    from boss.bootstrap import learner_callables, no_llm_callables, practise
+    from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
+    from learner.online import OnlineLearner
+
+    online = OnlineLearner(tiny_checkpoint, None, SkillLibrary.initial("unseen-0"),
+                           updates_per_episode=3, warmup_episodes=2)
+    table = LanguageTable(LanguageEmbedder(default_cache_dir()))
+    policy_logits, values = learner_callables(online.learner)
+    propose, summarize = no_llm_callables()
     boss = Bootstrapper(BootstrapConfig(floorplan="unseen-0", next_skill="random"),
-                        SkillLibrary.initial("unseen-0"), policy_logits, values,
-                        table.lookup, script.propose,
-                        lambda chain: ("A practised chain.", {}), num_envs=2)
+                        make_skill_env("unseen-0", 2, 40), online.library_snapshot(),
+                        policy_logits, values, table.lookup, propose, summarize)
     seen = []
-    stats = practise(boss, learner, replay, table, num_env_steps=200, updates_per_episode=3,
-                     on_episode=seen.append)
-    assert stats["episodes"] == len(seen) >= 2 and stats["updates"] == 3 * len(seen)
-    assert learner.step == stats["updates"]
-    assert len(replay.online) == sum(lab.end - lab.start for e in seen for lab in e.labels)
-    assert stats["env_steps"] >= 200
+    counters = practise(boss, online, num_env_steps=200,
+                        on_episode=lambda episode, index, steps: seen.append(episode))
+    stats = online.stats()
+    assert counters["episodes"] == stats["episodes"] == len(seen) >= 3
+    assert stats["updates"] == 3 * (len(seen) - 2) == online.learner.step - 2  # 2 pretraining
+    assert stats["policy_version"] == len(seen) - 2  # no new weights during the warm-up
+    assert len(online.replay.online) == sum(lab.end - lab.start for e in seen
+                                            for lab in e.labels)
+    assert counters["env_steps"] >= 200
+    assert 0 < stats["first_skill/feasible_mass"] <= 1
+    assert stats["first_skill/feasible_mass_uniform"] == pytest.approx(28 / 35, abs=0.02)

@@ -20,6 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
 TINY_NET = ["--hidden", "32", "--channels", "8", "--language-hidden", "8"]
 TINY_RUN = ["--num-workers", "2", "--envs-per-worker", "2", "--updates-per-episode", "2",
+            "--warmup-episodes", "0",
             "--frame-every", "10", "--llm.model", "smollm2-135m", "--llm.num-samples", "2",
             "--checkpoint-every-s", "5"]
 

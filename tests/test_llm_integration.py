@@ -26,19 +26,28 @@ def gemma():
     return LLMService(LLMConfig(num_samples=10))
 
 
-def mass(answer, words):
-    return sum(p for p, s in zip(answer.value, LIBRARY, strict=True)
-               if any(w in s.lower() for w in words))
+def per_skill_vs_uniform(answer, words):
+    """Mean probability of the library skills that mention one of ``words``, as a multiple
+    of what a uniform distribution gives each skill."""
+    matching = [p for p, s in zip(answer.value, LIBRARY, strict=True)
+                if any(w in s.lower() for w in words)]
+    assert matching, words
+    return sum(matching) / len(matching) * len(LIBRARY)
 
 
 @pytest.mark.parametrize("mode", ["sample", "exact"])
 def test_proposals_are_sensible(gemma, mode):
     assert KNIFE in LIBRARY
     after_knife = gemma.propose(LIBRARY, [KNIFE], mode=mode)
-    assert mass(after_knife, ["cut", "slice", "chop"]) > mass(after_knife, ["lamp"])
     after_mug = gemma.propose(LIBRARY, ["Pick up the mug on the counter next to the sink.",
                                         MUG_IN_MICROWAVE], mode=mode)
-    assert mass(after_mug, ["microwave", "heat", "warm"]) > mass(after_mug, ["keys"])
+    for answer in (after_knife, after_mug):
+        assert answer.transcript["fallback"] is None
+    # the three cutting skills, not the seven that fetch or place a slice
+    cut = per_skill_vs_uniform(after_knife, ["cut "])
+    assert cut > 1.5 and cut > per_skill_vs_uniform(after_knife, ["lamp"]), after_knife.value
+    heat = per_skill_vs_uniform(after_mug, ["microwave", "heat", "warm"])
+    assert heat > 1.5 and heat > per_skill_vs_uniform(after_mug, ["keys"]), after_mug.value
 
 
 def test_summaries_mention_the_object(gemma):
@@ -54,7 +63,9 @@ def test_summaries_mention_the_object(gemma):
 
 def test_prefix_cache_makes_repeat_calls_cheaper():
     backend = LlamaCppBackend("smollm2-135m")
-    service = LLMService(LLMConfig(model="smollm2-135m", num_samples=2, answer_cache=False),
+    # greedy, so both calls generate the same tokens and only the prompt prefix can differ
+    service = LLMService(LLMConfig(model="smollm2-135m", num_samples=2, answer_cache=False,
+                                   temperature=0.0),
                          backend=backend)
     first = service.propose(LIBRARY, [KNIFE]).transcript["latency_ms"]
     second = service.propose(LIBRARY, [KNIFE]).transcript["latency_ms"]
@@ -119,6 +130,21 @@ def test_openai_compatible_backend_scores_continuations(server):
     assert all(np.isfinite(s) and s < 0 for s, _ in scores)
 
 
+
+def test_scoring_over_a_server_is_refused_because_its_scores_are_wrong(server):
+    from boss.zero_shot import TaskEvalConfig
+    from llm_service.planner import make_planner
+
+    # what the refusal rests on: the server ranks nonsense above a sensible step
+    sensible, nonsense = OpenAIBackend(server).score(
+        PROMPT, [" Pick up the apple.", " Zebra quantum fridge."])
+    assert nonsense[0] > sensible[0]
+    with pytest.raises(ValueError, match="echoed prompt"):
+        LLMConfig(server_url=server, mode="exact").validate()
+    with pytest.raises(ValueError, match="echoed prompt"):
+        make_planner(TaskEvalConfig(planner="saycan"), LLMConfig(server_url=server))
+
+
 @pytest.mark.xfail(strict=True, reason="llama-cpp-python 0.3.36 returns wrong logprobs for "
                    "echoed prompt tokens (abetlen/llama-cpp-python#1276); vLLM's are right")
 def test_llama_cpp_server_echo_scores_match_the_local_model(server, local_smollm):
@@ -133,7 +159,7 @@ def test_planner_distributions_favour_the_tasks_first_step(gemma, planner):
     from boss.planners import llm_distribution
 
     task = next(t for t in suite_floorplan("unseen-0").tasks
-                if t.instruction == "Put the keys on the sofa.")
+                if t.instruction == "Drop the keys onto the sofa.")
     p, fallback = llm_distribution(gemma, planner, LIBRARY)(task.instruction, [])
     assert fallback is None and p.sum() == pytest.approx(1.0)
     keys = [i for i, s in enumerate(LIBRARY) if "keys" in s.lower()]

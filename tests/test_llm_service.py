@@ -70,7 +70,7 @@ def test_sampled_proposals_aggregate_token_probabilities_over_matches():
     assert probs["Turn on the lamp."] == pytest.approx(0.2 / 1.4)
     assert sum(answer.value) == pytest.approx(1.0)
     samples = answer.transcript["samples"]
-    assert [s["kept"] for s in samples] == [True, True, True, False]  # no skill is like singing
+    assert [s["dropped"] for s in samples] == [None, None, None, "below_threshold"]
     assert answer.transcript["prompt_hash"] and not answer.transcript["cache_hit"]
 
 
@@ -111,20 +111,89 @@ def test_pmi_scoring_subtracts_the_no_steps_prior_computed_once_per_library():
     assert weights["Slice the tomato."] == pytest.approx(2.0)
 
 
-def test_repeated_requests_hit_the_answer_cache():
+def test_repeated_requests_pool_fresh_draws_then_reuse_their_mean():
     llm = ScriptedLLM([("Slice the tomato.", 0.8)])
-    svc = service(llm, num_samples=5, verb_prefix=False)
-    first = svc.propose(LIBRARY, ["Pick up the knife."])
-    again = svc.propose(LIBRARY, ["Pick up the knife."])
-    assert llm.sample_calls == 5 and again.value == first.value
-    assert again.transcript["cache_hit"] and again.transcript["latency_ms"] == 0.0
+    svc = service(llm, num_samples=5, verb_prefix=False, proposal_pool=3)
+    answers = [svc.propose(LIBRARY, ["Pick up the knife."]) for _ in range(4)]
+    assert llm.sample_calls == 15  # three draws of five samples, then the pooled mean
+    assert [a.transcript["cache_hit"] for a in answers] == [False, False, False, True]
+    assert [a.transcript.get("pool_draws") for a in answers[:3]] == [1, 2, 3]
+    assert answers[3].value == answers[2].value and answers[3].transcript["latency_ms"] == 0.0
     svc.propose(LIBRARY + ["Open the fridge."], ["Pick up the knife."])  # new library version
-    assert llm.sample_calls == 10
+    assert llm.sample_calls == 20
     no_cache = service(ScriptedLLM([("Slice the tomato.", 0.8)]), num_samples=2,
                        answer_cache=False, verb_prefix=False)
     no_cache.propose(LIBRARY, ["x"])
     no_cache.propose(LIBRARY, ["x"])
     assert no_cache.backend.sample_calls == 4
+
+
+class RandomLLM:
+    """Samples one of ``choices`` (text, mean token probability) with fixed weights, from the
+    seed it is given: a scripted model whose proposal distribution can be computed."""
+
+    name = "random"
+
+    def __init__(self, choices, weights):
+        self.choices, self.weights = choices, weights
+        self.sample_calls = 0
+
+    def sample(self, prompt, max_tokens, temperature, seed=0):
+        import math
+
+        import numpy as np
+
+        self.sample_calls += 1
+        text, p = self.choices[np.random.default_rng(seed).choice(len(self.choices),
+                                                                  p=self.weights)]
+        return Sample(text, [math.log(p)] * 3)
+
+
+def test_pooled_proposals_converge_to_the_papers_distribution_and_one_frozen_draw_does_not():
+    """The paper draws N samples on every call and samples the next skill from their
+    normalised token probabilities: its next-skill distribution is the mean of the per-call
+    distributions. The pooled estimate approaches it; a single cached draw (the old
+    behaviour) stays wherever its one draw landed."""
+    import numpy as np
+
+    choices = [("Slice the tomato.", 0.9), ("Turn on the lamp.", 0.3),
+               ("Put the knife in the drawer.", 0.6), ("", 0.5)]
+    weights = [0.4, 0.3, 0.2, 0.1]
+
+    def llm_service(**config):
+        return service(RandomLLM(choices, weights), num_samples=4, verb_prefix=False,
+                       **config)
+
+    paper = llm_service(answer_cache=False)
+    per_call = np.array([paper.propose(LIBRARY, ["Pick up the knife."]).value
+                         for _ in range(4000)])
+    target = per_call.mean(axis=0)
+    pooled = llm_service(proposal_pool=200)
+    for _ in range(200):
+        estimate = np.array(pooled.propose(LIBRARY, ["Pick up the knife."]).value)
+    frozen = np.array(llm_service(proposal_pool=1).propose(LIBRARY, ["Pick up the knife."]).value)
+    assert np.abs(estimate - target).max() < 0.03
+    assert np.abs(frozen - target).max() > 3 * np.abs(estimate - target).max()
+    # slice 0.4 * 0.9 > put away 0.2 * 0.6 > lamp 0.3 * 0.3; nothing says "pick up"
+    assert target[1] > target[3] > target[2] > target[0] == 0
+
+
+def test_every_sample_maps_to_its_nearest_skill_by_default_and_drops_are_counted():
+    from learner.online import ProposalCounts
+
+    llm = ScriptedLLM([("Sing a song.", 0.9), ("", 0.5), ("Slice the tomato.", 0.4)])
+    answer = service(llm, num_samples=3, verb_prefix=False).propose(LIBRARY, ["Pick up it."])
+    samples = answer.transcript["samples"]
+    assert [s["dropped"] for s in samples] == [None, "empty", None]
+    assert answer.transcript["fallback"] is None and sum(answer.value) == pytest.approx(1.0)
+    strict = service(ScriptedLLM([("Sing a song.", 0.9), ("", 0.5)]), num_samples=2,
+                     verb_prefix=False, match_threshold=0.9).propose(LIBRARY, ["Pick up it."])
+    assert strict.transcript["fallback"] == "uniform"
+    counts = ProposalCounts()
+    counts.add([answer.transcript, strict.transcript, {**answer.transcript, "cache_hit": True},
+                {"operation": "summarize"}])
+    assert (counts.answers, counts.fresh_calls, counts.samples, counts.samples_dropped_empty,
+            counts.samples_dropped_below_threshold, counts.uniform_fallbacks) == (3, 2, 5, 2, 1, 1)
 
 
 @pytest.mark.parametrize("text, chain, problem", [
@@ -165,6 +234,21 @@ def test_bad_requests_are_rejected():
         svc.propose(LIBRARY, [])
     with pytest.raises(ValueError, match="mode must be"):
         LLMConfig(mode="guess").validate()
+
+
+def test_no_generator_of_training_or_prompt_text_can_write_an_evaluation_instruction():
+    from boss.envs.household.tasks import evaluation_suite
+    from boss.envs.household.text_generators import generating_templates
+
+    instructions = [t.instruction for entry in evaluation_suite() for t in entry.tasks]
+    assert len(instructions) == 40
+    assert {i: generating_templates(i) for i in instructions if generating_templates(i)} == {}
+    # the check recognises what the generators really write
+    examples = training_examples()
+    assert all(generating_templates(e.task) for e in examples)
+    assert all(generating_templates(step) for e in examples for step in e.steps)
+    assert generating_templates("Put two books on the coffee table.") == [
+        "Put two {objs} {prep} the {rec}."]
 
 
 def test_verb_prefix_comes_from_the_parse():

@@ -22,6 +22,56 @@ def embed(texts):
     return torch.zeros(len(texts), 384)
 
 
+class Expert:
+    """The scripted expert on the world the evaluation builds (captured by patching
+    ``HouseholdWorld``), for the first ``primitives`` primitives of every task; it spins
+    after that."""
+
+    def __init__(self, monkeypatch, config: TaskEvalConfig, primitives: int = 99):
+        from boss import zero_shot
+        from boss.envs.household.tasks import suite_floorplan
+
+        self.tasks = [t for t in suite_floorplan(config.floorplan).tasks
+                      for _ in range(config.episodes_per_task)]
+        self.primitives = primitives
+        self.world = None
+        expert = self
+
+        class CapturedWorld(zero_shot.HouseholdWorld):
+            def __init__(self, *args, **kwargs):
+                super().__init__(*args, **kwargs)
+                expert.world = self
+
+        monkeypatch.setattr(zero_shot, "HouseholdWorld", CapturedWorld)
+
+    def action_logits(self, view, held, direction, language):
+        from boss.envs.household.expert import Expert as Scripted
+        from boss.envs.household.expert import SkillInfeasible
+        from boss.envs.household.state import HouseState
+
+        logits = torch.full((len(view), NUM_ACTIONS), -10.0)
+        for b, task in enumerate(self.tasks):
+            position = int(self.world.chain_pos[b])
+            action = ROTATE_LEFT
+            if position < min(self.primitives, task.length):
+                try:
+                    action = Scripted(self.world.plans[b]).act(HouseState.of(self.world, b),
+                                                               task.skills[position])
+                except SkillInfeasible:
+                    pass
+            logits[b, action] = 10.0
+        return logits
+
+
+def test_the_expert_solves_every_task_and_stops_early(monkeypatch):
+    config = TaskEvalConfig(floorplan="unseen-0", episodes_per_task=1, greedy=True)
+    report = evaluate_tasks(Expert(monkeypatch, config), embed, config)
+    assert report["success_rate"] == 1.0
+    for row in report["tasks"]:
+        assert row["mean_return"] == row["length"] and row["success_rate"] == 1.0
+        assert row["mean_steps"] < 40 * row["length"]  # stopped when the task was done
+
+
 def test_a_policy_that_does_nothing_scores_zero_within_the_budget(tmp_path):
     report = evaluate_tasks(Spinner(), embed, TaskEvalConfig(floorplan="unseen-1",
                                                              episodes_per_task=2, greedy=True))
@@ -33,15 +83,19 @@ def test_a_policy_that_does_nothing_scores_zero_within_the_budget(tmp_path):
     assert "mean return 0.000" in tasks_table(report)
 
 
-def test_oracle_normalisation_divides_by_the_oracle_return_per_task(tmp_path):
-    base = evaluate_tasks(Spinner(), embed, TaskEvalConfig(episodes_per_task=1))
-    oracle = {"tasks": [{"instruction": r["instruction"], "mean_return": r["length"]}
-                        for r in base["tasks"]]}
+def test_oracle_normalisation_divides_by_the_oracle_return_per_task(tmp_path, monkeypatch):
+    config = TaskEvalConfig(episodes_per_task=1, greedy=True)
+    oracle = {"tasks": [{"instruction": t.instruction, "mean_return": 2.0 * t.length}
+                        for t in Expert(monkeypatch, config).tasks]}
     (tmp_path / "oracle.json").write_text(json.dumps(oracle))
-    report = evaluate_tasks(Spinner(), embed, TaskEvalConfig(episodes_per_task=1,
-                                                             oracle=tmp_path / "oracle.json"))
-    assert report["oracle_normalised_return"] == 0.0
-    assert all(r["oracle_normalised_return"] == 0.0 for r in report["tasks"])
+    config = TaskEvalConfig(episodes_per_task=1, greedy=True, oracle=tmp_path / "oracle.json")
+    report = evaluate_tasks(Expert(monkeypatch, config, primitives=1), embed, config)
+    for row in report["tasks"]:  # one primitive done of each task; the oracle did 2 x length
+        assert row["mean_return"] == 1.0
+        assert row["oracle_normalised_return"] == pytest.approx(1 / (2 * row["length"]),
+                                                                abs=1e-4)  # reports round
+    assert report["oracle_normalised_return"] == pytest.approx(
+        sum(1 / (2 * r["length"]) for r in report["tasks"]) / 10, abs=1e-3)
     (tmp_path / "bad.json").write_text("{}")
     with pytest.raises(ValueError, match="cannot read an oracle report"):
         evaluate_tasks(Spinner(), embed, TaskEvalConfig(oracle=tmp_path / "bad.json"))

@@ -1,43 +1,44 @@
 """Skill bootstrapping: the BOSS loop (the paper's Algorithm 1), free of Ray.
 
-One :class:`Bootstrapper` practises in one floorplan with a batch of households. Per episode:
+One :class:`Bootstrapper` practises in one target scene with a batch of environments (any
+:class:`~boss.envs.skill_env.SkillEnv`). Per episode:
 
-1. reset; sample the first skill z from the library with probabilities from V(s1, z);
+1. reset to one of the scene's start states; sample the first skill z from the library with
+   probabilities from V(s1, z) (``first_skill_distribution``);
 2. execute it with pi(a | s, z), epsilon-greedy, at most ``max_steps_per_primitive`` steps per
    primitive it contains;
-3. on success ask the LLM for the next skill given the executed chain (primitives only by
-   default, chains of at most ``max_chain_skills``) and execute it; stop at failure, timeout
-   or the cap;
-4. reward 1 per completed primitive (the environment's detectors; the agent only sees
-   language);
-5. relabel: the whole chain with the LLM's summary, the whole chain with the concatenated
-   primitive annotations, every primitive segment with its own annotation; add the summary to
-   the library as a composite skill (only for chains whose skills all succeeded, unless
-   configured otherwise).
+3. once the whole first skill succeeded, ask the LLM for the next skill given the primitives
+   executed so far and execute it; stop at a failure, a timeout or ``max_chain_skills``;
+4. reward 1 per completed primitive (the scene's detectors; the agent only sees language);
+5. relabel (``relabel``): every primitive segment with its own annotation and, when a second
+   skill was attempted, the whole attempted chain with the LLM's summary and with the
+   concatenated annotations; add the summary to the library as a composite skill (only for
+   chains whose skills all succeeded, unless ``add_only_successful_chains`` is off).
 
-The learner side (IQL updates on 50/50 offline/online batches) and the distribution over Ray
-workers live elsewhere (``learner/``, ``actors/``); this module turns policies and an LLM into
-labelled experience and a growing library.
+:func:`practise` is Algorithm 1's outer loop: it feeds finished episodes to a learner (IQL
+updates on 50/50 offline/online batches, ``learner/online.py``) and takes its newer weights and
+library back. The same function runs in one process and inside every Ray rollout worker.
 """
 
 from __future__ import annotations
 
-import json
 import time
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Hashable
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
 
 import numpy as np
 import torch
 
-from boss.envs.household import floorplan as F
-from boss.envs.household.render import render_world
-from boss.envs.household.skills import Skill
-from boss.envs.household.tasks import suite_floorplan
-from boss.envs.household.world import HouseholdWorld
-from boss.evaluation import OBS_KEYS, choose_actions, stack_frames
+from boss.envs.skill_env import SkillEnv
+from boss.evaluation import choose_actions, stack_frames
 
 NEXT_SKILL_MODES = ("llm", "random", "oracle")
+FIRST_SKILL_RULES = ("proportional", "softmax")
+# the rules whose mass on feasible first skills every episode records, for comparison
+DIAGNOSTIC_RULES = {"uniform": ("proportional", float("inf")),
+                    "proportional": ("proportional", 1.0),
+                    "softmax_t1": ("softmax", 1.0), "softmax_t0.1": ("softmax", 0.1)}
 
 
 @dataclass(frozen=True)
@@ -45,10 +46,10 @@ class BootstrapConfig:
     """The BOSS loop (defaults: the paper's appendix)."""
 
     floorplan: str = "unseen-0"
-    """Target floorplan; its primitive skills form the initial library."""
+    """Target scene; its primitive skills form the initial library."""
     next_skill: str = "llm"
     """How the next skill is chosen: llm (BOSS), random (BOSS-Rand) or oracle (each episode
-    is one of the floorplan's evaluation tasks, its primitives in their true order, also
+    is one of the scene's evaluation tasks, its primitives in their true order, also
     labelled with the task's instruction; no LLM, no library growth: the upper bound)."""
     max_chain_skills: int = 2
     """Most library skills chained in one episode (the paper's M)."""
@@ -58,12 +59,15 @@ class BootstrapConfig:
     """Step budget per primitive (the paper's T)."""
     epsilon: float = 0.05
     """Probability of a uniformly random feasible action (epsilon-greedy)."""
+    first_skill_rule: Literal["proportional", "softmax"] = "proportional"
+    """How V(s1, z) becomes the first-skill distribution: proportional (p ~ max(V, 0)^(1/T),
+    the paper's "probabilities generated from the value function" read literally) or softmax
+    (p ~ exp(V / T))."""
     first_skill_temperature: float = 1.0
-    """First skill drawn with probability proportional to max(V, 0)^(1/temperature);
-    1 is the paper's normalised values."""
+    """T of ``first_skill_rule``."""
     add_only_successful_chains: bool = True
-    """Add a chain to the library only if all its skills succeeded (the paper's intent; the
-    reference code also added attempted chains)."""
+    """Add a chain to the library only if all its skills succeeded (a documented deviation:
+    the paper adds every attempted chain; its data is stored either way)."""
     repeat_next_skill: bool = False
     """Allow the next skill to be the one just executed (the paper does not exclude it; a
     repeated primitive, e.g. picking up the knife twice, teaches no new chain)."""
@@ -73,10 +77,24 @@ class BootstrapConfig:
         if self.next_skill not in NEXT_SKILL_MODES:
             raise ValueError(f"next_skill must be one of {', '.join(NEXT_SKILL_MODES)}, got "
                              f"{self.next_skill!r}")
+        if self.first_skill_rule not in FIRST_SKILL_RULES:
+            raise ValueError(f"first_skill_rule must be one of {', '.join(FIRST_SKILL_RULES)}, "
+                             f"got {self.first_skill_rule!r}")
         if self.max_chain_skills < 1 or self.max_steps_per_primitive < 1:
             raise ValueError("max_chain_skills and max_steps_per_primitive must be positive")
         if not 0 <= self.epsilon <= 1 or self.first_skill_temperature <= 0:
             raise ValueError("epsilon must be in [0, 1] and first_skill_temperature > 0")
+
+
+def first_skill_distribution(values: np.ndarray, rule: str, temperature: float) -> np.ndarray:
+    """The first-skill distribution from V(s1, z) over the library. ``proportional`` with an
+    infinite temperature is uniform."""
+    values = np.asarray(values, dtype=np.float64)
+    if rule == "softmax":
+        weights = np.exp((values - values.max()) / temperature)
+    else:
+        weights = np.clip(values, 1e-6, None) ** (1.0 / temperature)
+    return weights / weights.sum()
 
 
 # --- the skill library -----------------------------------------------------------------------
@@ -85,7 +103,7 @@ class BootstrapConfig:
 @dataclass(frozen=True)
 class LibrarySkill:
     text: str
-    primitives: tuple[Skill, ...]  # hidden from the agent; the environment rewards these
+    primitives: tuple[Hashable, ...]  # hidden from the agent; the scene rewards these
     annotations: tuple[str, ...]  # the primitives' own language
 
     @property
@@ -95,19 +113,21 @@ class LibrarySkill:
 
 @dataclass
 class SkillLibrary:
-    """The floorplan's skills, versioned: every addition bumps ``version``."""
+    """The scene's skills, versioned: every addition bumps ``version``."""
 
     skills: list[LibrarySkill] = field(default_factory=list)
     version: int = 0
 
     @classmethod
-    def initial(cls, floorplan: str) -> SkillLibrary:
-        """The primitive skills the floorplan's evaluation tasks use, as in the paper."""
-        entry = suite_floorplan(floorplan)
-        by_text: dict[str, Skill] = {}
-        for task in entry.tasks:
-            by_text.update(zip(task.primitives, task.skills, strict=True))
-        return cls([LibrarySkill(t, (by_text[t],), (t,)) for t in entry.skill_library])
+    def of(cls, env: SkillEnv) -> SkillLibrary:
+        """The scene's primitive skills (those its evaluation tasks use, as in the paper)."""
+        return cls([LibrarySkill(text, (p,), (text,)) for text, p in env.initial_library()])
+
+    @classmethod
+    def initial(cls, scene: str) -> SkillLibrary:
+        from boss.envs.skill_env import make_skill_env
+
+        return cls.of(make_skill_env(scene, 1, 1))
 
     @property
     def texts(self) -> list[str]:
@@ -115,6 +135,9 @@ class SkillLibrary:
 
     def primitive_indices(self) -> list[int]:
         return [i for i, s in enumerate(self.skills) if not s.is_composite]
+
+    def get(self, text: str) -> LibrarySkill:
+        return next(s for s in self.skills if s.text == text)
 
     def add(self, skill: LibrarySkill) -> bool:
         """Add a composite unless its name or its primitive chain is already known."""
@@ -146,7 +169,8 @@ class Segment:
 @dataclass
 class Label:
     """A relabelled trajectory: steps [start, end) of the episode under ``language``, with
-    reward 1 at each step in ``reward_steps`` (completions of the primitives it covers)."""
+    reward 1 at each step in ``reward_steps`` (completions of the primitives it covers) and a
+    terminal last step only if ``success``."""
 
     language: str
     start: int
@@ -154,6 +178,17 @@ class Label:
     reward_steps: tuple[int, ...]
     kind: str  # summary, concatenation, primitive or instruction (oracle)
     success: bool
+
+
+@dataclass
+class FirstSkillDiagnostics:
+    """How well the first-skill distribution targets skills that can be done from the start
+    state (privileged: the scene's scripted expert decides; the agent never sees it)."""
+
+    values: dict[str, float]  # V(s1, z) per library skill
+    completable: dict[str, bool]
+    feasible_mass: float  # mass of the distribution the episode sampled from
+    feasible_mass_by_rule: dict[str, float]  # the same for each of DIAGNOSTIC_RULES
 
 
 @dataclass
@@ -172,6 +207,7 @@ class Episode:
     added_skill: str | None = None
     llm_transcripts: list[dict] = field(default_factory=list)
     first_skill_probs: dict[str, float] = field(default_factory=dict)
+    first_skill: FirstSkillDiagnostics | None = None
     skill_starts: list[int] = field(default_factory=list)  # step at which each chain skill began
     policy_version: int = 0  # of the weights the episode was collected with
     library_version: int = 0
@@ -197,6 +233,17 @@ class Episode:
     def outcome(self) -> str:
         return "success" if self.segments and all(s.success for s in self.segments) else "failure"
 
+    @property
+    def executed(self) -> list[str]:
+        """Annotations of the primitives attempted so far, in order."""
+        return [s.annotation for s in self.segments]
+
+    @property
+    def attempted_chain(self) -> bool:
+        """A second skill was attempted, so the first one succeeded whole (the paper stores
+        the attempted chain only then)."""
+        return len(self.chain) >= 2
+
 
 def concatenate_annotations(annotations: list[str]) -> str:
     """A chain's plain name: its primitives' annotations as consecutive sentences."""
@@ -204,23 +251,24 @@ def concatenate_annotations(annotations: list[str]) -> str:
 
 
 def relabel(episode: Episode, summary: str | None) -> list[Label]:
-    """The three relabellings: every primitive segment with its own annotation; for chains of
-    several primitives, the succeeded span with the concatenated annotations and with the
-    summary. An oracle episode is also labelled, whole, with its task's instruction (reward
-    per completed primitive, terminal only if the task was completed)."""
+    """The paper's three relabellings: every primitive segment with its own annotation; when a
+    second skill was attempted, the attempted chain (up to where it ended, failed or not) with
+    the concatenated annotations and with the LLM's summary. Rewards mark completed
+    primitives; a chain label is terminal only if every primitive of it succeeded. An oracle
+    episode is also labelled, whole, with its task's instruction."""
     labels = [Label(s.annotation, s.start, s.end, (s.end - 1,) if s.success else (),
                     "primitive", s.success) for s in episode.segments]
-    done = [s for s in episode.segments if s.success]
-    if len(done) >= 2:
-        span = (done[0].start, done[-1].end)
-        completions = tuple(s.end - 1 for s in done)
-        concatenation = concatenate_annotations([s.annotation for s in done])
-        labels.append(Label(concatenation, *span, completions, "concatenation", True))
+    completions = tuple(s.end - 1 for s in episode.segments if s.success)
+    success = episode.outcome == "success"
+    if episode.attempted_chain:
+        span = (0, episode.segments[-1].end)
+        concatenation = concatenate_annotations(episode.executed)
+        labels.append(Label(concatenation, *span, completions, "concatenation", success))
         if summary and summary != concatenation:
-            labels.append(Label(summary, *span, completions, "summary", True))
+            labels.append(Label(summary, *span, completions, "summary", success))
     if episode.task is not None:
-        labels.append(Label(episode.task, 0, episode.length, tuple(s.end - 1 for s in done),
-                            "instruction", episode.outcome == "success"))
+        labels.append(Label(episode.task, 0, episode.length, completions, "instruction",
+                            success))
     return labels
 
 
@@ -228,19 +276,20 @@ def relabel(episode: Episode, summary: str | None) -> list[Label]:
 
 
 class Bootstrapper:
-    """Runs BOSS episodes in ``num_envs`` households of one floorplan, in lockstep.
+    """Runs BOSS episodes in every environment of ``env``, in lockstep.
 
     ``policy_logits(obs, language) -> [B, A]`` and ``values(obs, language) -> [B]`` take
     observations with a history axis; ``embed(list[str]) -> [N, 384]``; ``propose(texts,
-    chain) -> (probs, transcript)`` and ``summarize(chain) -> (name, transcript)`` are the LLM.
+    executed) -> (probs, transcript)`` and ``summarize(executed) -> (name, transcript)`` are
+    the LLM, given the annotations of the primitives executed so far.
     """
 
-    def __init__(self, config: BootstrapConfig, library: SkillLibrary, policy_logits: Callable,
-                 values: Callable, embed: Callable, propose: Callable, summarize: Callable,
-                 num_envs: int = 4, history: int = 1, observation: dict | None = None,
-                 frame_every: int = 0, add_skill: Callable | None = None):
+    def __init__(self, config: BootstrapConfig, env: SkillEnv, library: SkillLibrary,
+                 policy_logits: Callable, values: Callable, embed: Callable, propose: Callable,
+                 summarize: Callable, history: int = 1, frame_every: int = 0,
+                 add_skill: Callable | None = None):
         config.validate()
-        self.config, self.library = config, library
+        self.config, self.env, self.library = config, env, library
         self.policy_logits, self.values, self.embed = policy_logits, values, embed
         self.propose, self.summarize = propose, summarize
         self.history = history
@@ -248,31 +297,31 @@ class Bootstrapper:
         # where new composites go: this library, or (distributed) the learner's, which then
         # sends the new version back
         self.add_skill = add_skill or library.add
-        self.policy_version = 0  # stamped on episodes; the rollout worker keeps it current
-        self.plan = F.get_floorplan(config.floorplan)
-        self.entry = suite_floorplan(config.floorplan)
+        self.policy_version = 0  # stamped on episodes; practise() keeps it current
+        self.tasks = env.tasks()
         self.rng = np.random.default_rng(config.seed)
         self.torch_rng = torch.Generator().manual_seed(config.seed)
-        self.world = HouseholdWorld(num_envs, max_steps_per_skill=config.max_steps_per_primitive,
-                                    **(observation or {}))
-        self._episodes: list[Episode | None] = [None] * num_envs
-        self._frames: list[list[dict]] = [[] for _ in range(num_envs)]
-        self._language: list[str] = [""] * num_envs
-        self._pending: list[LibrarySkill | None] = [None] * num_envs  # skill being executed
-        self._task: list = [None] * num_envs  # the evaluation task (oracle mode)
-        self._prims_done = np.zeros(num_envs, np.int64)
+        n = env.num_envs
+        self._episodes: list[Episode | None] = [None] * n
+        self._frames: list[list[dict]] = [[] for _ in range(n)]
+        self._language: list[str] = [""] * n
+        self._pending: list[LibrarySkill | None] = [None] * n  # skill being executed
+        self._task: list = [None] * n  # the evaluation task (oracle mode)
+        self._prims_done = np.zeros(n, np.int64)
 
     # Algorithm 1, per env: reset and sample the first skill by value
     def _reset(self, env: int) -> None:
-        task = self.entry.tasks[int(self.rng.integers(len(self.entry.tasks)))]
-        self.world.load(env, self.plan, task.arrangement, task.start, skills=())
-        obs = {k: self.world.obs[k][env].copy() for k in OBS_KEYS}
+        task = self.tasks[int(self.rng.integers(len(self.tasks)))]
+        self.env.reset(env, task.start)
+        obs = self.env.observation(env)
         oracle = self.config.next_skill == "oracle"
         self._task[env] = task if oracle else None
+        values = self._first_skill_values(obs)
         if oracle:
-            probs = np.array([float(t == task.primitives[0]) for t in self.library.texts])
+            probs = np.array([float(t == task.annotations[0]) for t in self.library.texts])
         else:
-            probs = self._first_skill_probs(obs)
+            probs = first_skill_distribution(values, self.config.first_skill_rule,
+                                             self.config.first_skill_temperature)
         skill = self.library.skills[int(self.rng.choice(len(probs), p=probs))]
         episode = Episode(self.config.floorplan, [skill.text], [], [obs], [], [], [],
                           task=task.instruction if oracle else None)
@@ -280,20 +329,31 @@ class Bootstrapper:
         episode.library_version = self.library.version
         episode.first_skill_probs = {t: round(float(p), 5)
                                      for t, p in zip(self.library.texts, probs, strict=True)}
+        episode.first_skill = self._diagnostics(task.start, values, probs)
         self._episodes[env] = episode
         self._start_skill(env, skill)
 
-    def _first_skill_probs(self, obs: dict) -> np.ndarray:
+    def _first_skill_values(self, obs: dict) -> np.ndarray:
         n = len(self.library.skills)
         batch = {k: torch.from_numpy(np.repeat(obs[k][None, None], n, 0)).expand(
-            n, self.history, *obs[k].shape) for k in OBS_KEYS}
-        v = self.values(batch, self.embed(self.library.texts)).double().numpy()
-        weights = np.clip(v, 1e-6, None) ** (1.0 / self.config.first_skill_temperature)
-        return weights / weights.sum()
+            n, self.history, *obs[k].shape) for k in self.env.obs_keys}
+        return self.values(batch, self.embed(self.library.texts)).double().numpy()
+
+    def _diagnostics(self, start: int, values: np.ndarray,
+                     probs: np.ndarray) -> FirstSkillDiagnostics:
+        feasible = np.array([self.env.completable(start, s.primitives)
+                             for s in self.library.skills])
+        by_rule = {name: round(float(first_skill_distribution(values, *rule)[feasible].sum()), 5)
+                   for name, rule in DIAGNOSTIC_RULES.items()}
+        texts = self.library.texts
+        return FirstSkillDiagnostics(
+            {t: round(float(v), 5) for t, v in zip(texts, values, strict=True)},
+            dict(zip(texts, map(bool, feasible), strict=True)),
+            round(float(probs[feasible].sum()), 5), by_rule)
 
     def _start_skill(self, env: int, skill: LibrarySkill) -> None:
         for primitive in skill.primitives:
-            self.world.append_skill(env, primitive)
+            self.env.append_skill(env, primitive)
         self._pending[env] = skill
         self._language[env] = skill.text
         self._episodes[env].skill_starts.append(self._episodes[env].length)
@@ -312,7 +372,8 @@ class Bootstrapper:
             probs = np.full(len(texts), 1 / len(texts))
         else:
             started = time.perf_counter()
-            probs, transcript = self.propose(texts, episode.chain)
+            # the prompt lists what was executed: the primitives, also those of a composite
+            probs, transcript = self.propose(texts, episode.executed)
             episode.llm_ms += (time.perf_counter() - started) * 1000
             probs = np.asarray(probs, dtype=np.float64)
             episode.llm_transcripts.append(transcript)
@@ -320,22 +381,22 @@ class Bootstrapper:
         return self.library.skills[choice]
 
     def step(self) -> list[Episode]:
-        """One action in every household; returns the episodes that finished."""
-        for env in range(self.world.num_envs):
+        """One action in every environment; returns the episodes that finished."""
+        for env in range(self.env.num_envs):
             if self._episodes[env] is None:
                 self._reset(env)
-        for env in range(self.world.num_envs):
+        for env in range(self.env.num_envs):
             if not self._frames[env]:
                 self._frames[env] = [self._episodes[env].frames[-1]] * self.history
             episode = self._episodes[env]
             if self.frame_every and episode.length % self.frame_every == 0:
-                episode.images.append((episode.length, render_world(self.world, env)))
+                episode.images.append((episode.length, self.env.render(env)))
         actions, mask = self._act()
-        outcome = self.world.step(actions)
+        outcome = self.env.step(actions)
         finished = []
-        for env in range(self.world.num_envs):
+        for env in range(self.env.num_envs):
             episode = self._episodes[env]
-            obs = {k: self.world.obs[k][env].copy() for k in OBS_KEYS}
+            obs = self.env.observation(env)
             episode.actions.append(int(actions[env]))
             episode.masks.append(mask[env].copy())
             episode.rewards.append(float(outcome.reward[env]))
@@ -350,73 +411,67 @@ class Bootstrapper:
         return finished
 
     def _act(self) -> tuple[np.ndarray, np.ndarray]:
-        obs = stack_frames([{k: np.stack([f[i][k] for f in self._frames]) for k in OBS_KEYS}
+        keys = self.env.obs_keys
+        obs = stack_frames([{k: np.stack([f[i][k] for f in self._frames]) for k in keys}
                             for i in range(self.history)])
         logits = self.policy_logits(obs, self.embed(self._language))
-        mask = self.world.action_mask.copy()
+        mask = self.env.action_mask()
         actions = choose_actions(logits, mask, greedy=False, generator=self.torch_rng)
         explore = self.rng.random(len(actions)) < self.config.epsilon
         for env in np.flatnonzero(explore):
             actions[env] = self.rng.choice(np.flatnonzero(mask[env]))
         return actions, mask
 
-    def _complete_primitive(self, env: int) -> None:
+    def _end_segment(self, env: int, success: bool) -> None:
         episode, skill = self._episodes[env], self._pending[env]
-        index = int(self._prims_done[env])
         start = episode.segments[-1].end if episode.segments else 0
-        episode.segments.append(Segment(skill.annotations[index], start, episode.length, True))
-        self._prims_done[env] += 1
-        if self._prims_done[env] == len(skill.primitives):
-            if self.config.next_skill == "oracle":
-                self._next_oracle_skill(env)
-            elif len(episode.chain) < self.config.max_chain_skills:
-                nxt = self._next_skill(env)
-                episode.chain.append(nxt.text)
-                self._start_skill(env, nxt)
-            else:
-                self._pending[env] = None
+        episode.segments.append(Segment(skill.annotations[int(self._prims_done[env])], start,
+                                        episode.length, success))
 
-    def _next_oracle_skill(self, env: int) -> None:
-        """The task's next primitive, or the end of the episode after its last one."""
-        episode, task = self._episodes[env], self._task[env]
-        if len(episode.chain) < task.length:
-            nxt = self._skill(task.primitives[len(episode.chain)])
+    def _complete_primitive(self, env: int) -> None:
+        self._end_segment(env, True)
+        self._prims_done[env] += 1
+        episode, skill = self._episodes[env], self._pending[env]
+        if self._prims_done[env] < len(skill.primitives):
+            return
+        if self.config.next_skill == "oracle":
+            task = self._task[env]
+            more = len(episode.chain) < len(task.annotations)
+            nxt = self.library.get(task.annotations[len(episode.chain)]) if more else None
+        elif len(episode.chain) < self.config.max_chain_skills:
+            nxt = self._next_skill(env)
+        else:
+            nxt = None
+        if nxt is None:
+            self._pending[env] = None
+        else:
             episode.chain.append(nxt.text)
             self._start_skill(env, nxt)
-        else:
-            self._pending[env] = None
 
     def _fail_primitive(self, env: int) -> None:
-        episode, skill = self._episodes[env], self._pending[env]
-        index = int(self._prims_done[env])
-        start = episode.segments[-1].end if episode.segments else 0
-        episode.segments.append(Segment(skill.annotations[index], start, episode.length, False))
+        self._end_segment(env, False)
         self._pending[env] = None
 
     def _finish(self, env: int) -> Episode:
         episode = self._episodes[env]
-        succeeded = [s for s in episode.segments if s.success]
-        if len(succeeded) >= 2 and episode.task is None:
+        if episode.attempted_chain and episode.task is None:
             started = time.perf_counter()
-            name, transcript = self.summarize([s.annotation for s in succeeded])
+            name, transcript = self.summarize(episode.executed)
             episode.llm_ms += (time.perf_counter() - started) * 1000
             episode.summary = name
             episode.llm_transcripts.append(transcript)
         episode.labels = relabel(episode, episode.summary)
         eligible = episode.outcome == "success" or not self.config.add_only_successful_chains
         if episode.summary and eligible:
-            primitives = tuple(p for text in episode.chain
-                               for p in self._skill(text).primitives)[:len(succeeded)]
-            added = self.add_skill(LibrarySkill(
-                episode.summary, primitives, tuple(s.annotation for s in succeeded)))
+            primitives = tuple(p for text in episode.chain for p in self.library.get(text)
+                               .primitives)[:len(episode.segments)]
+            added = self.add_skill(LibrarySkill(episode.summary, primitives,
+                                                tuple(episode.executed)))
             episode.added_skill = episode.summary if added else None
         self._episodes[env] = None
         self._frames[env] = []
-        self.world.set_skills(env, [])
+        self.env.clear_skills(env)
         return episode
-
-    def _skill(self, text: str) -> LibrarySkill:
-        return next(s for s in self.library.skills if s.text == text)
 
 
 def labelled_transitions(episode: Episode, label: Label, language_id: int,
@@ -436,7 +491,7 @@ def labelled_transitions(episode: Episode, label: Label, language_id: int,
     nxt = {"reward": torch.from_numpy(reward)[:, None],
            "done": torch.from_numpy(last)[:, None],
            "terminated": torch.from_numpy(terminated)[:, None]}
-    for key in OBS_KEYS:
+    for key in episode.frames[0]:
         frames = np.stack([episode.frames[t][key] for t in range(len(episode.frames))])
         out[key] = torch.from_numpy(frames[rows])
         nxt[key] = torch.from_numpy(frames[next_rows])
@@ -487,41 +542,66 @@ def no_llm_callables() -> tuple[Callable, Callable]:
     return propose, summarize
 
 
-def practise(boss: Bootstrapper, learner, replay, language_table, num_env_steps: int,
-             updates_per_episode: int = 15, on_episode: Callable | None = None) -> dict:
-    """Algorithm 1's outer loop in one process: collect episodes, store every relabelled
-    trajectory as online data, and run ``updates_per_episode`` IQL updates (batches half
-    offline, half online) per finished episode."""
-    from tensordict import TensorDict
+class Learner(Protocol):
+    """What :func:`practise` needs from the learner: ``learner.online.OnlineLearner`` in one
+    process, ``actors.rollout.RayLearnerClient`` in front of the learner actor on Ray."""
 
-    env_steps = updates = episodes = 0
-    while env_steps < num_env_steps:
-        finished = boss.step()
-        env_steps += boss.world.num_envs
-        for episode in finished:
-            for label in episode.labels:
-                rows = labelled_transitions(episode, label, language_table.add([label.language])[0],
-                                            boss.history)
-                replay.extend_online(TensorDict(rows, batch_size=[label.end - label.start]))
-            for _ in range(updates_per_episode):
-                learner.update(replay.sample())
-                updates += 1
-            episodes += 1
-            if on_episode is not None:
-                on_episode(episode)
-    return {"env_steps": env_steps, "updates": updates, "episodes": episodes,
-            "library_size": len(boss.library.skills), "library_version": boss.library.version}
+    def ingest(self, episode: Episode) -> dict: ...
+
+    def weights_if_newer(self, version: int) -> tuple[int, dict] | None: ...
+
+    def add_skill(self, skill: LibrarySkill) -> tuple[bool, SkillLibrary]: ...
+
+    def library_snapshot(self) -> SkillLibrary: ...
 
 
-def episode_metadata(episode: Episode) -> dict:
-    """What an episode log and ``boss episodes ls`` show about an episode."""
-    return {"floorplan": episode.floorplan, "chain": episode.chain,
-            "return": episode.episode_return, "length": episode.length,
-            "outcome": episode.outcome, "summary": episode.summary,
-            "added_skill": episode.added_skill, "task": episode.task,
-            "segments": [asdict(s) for s in episode.segments],
-            "labels": [asdict(label) for label in episode.labels]}
+class Practice:
+    """Algorithm 1's outer loop around one :class:`Bootstrapper`: every finished episode goes
+    to ``on_episode`` (the episode log) and to the learner, which stores its relabelled
+    trajectories and trains; newer weights (``load_weights(state)``) and the learner's library
+    come back after every step that finished an episode. New composites go to the learner's
+    library, the one authoritative copy."""
+
+    def __init__(self, loop: Bootstrapper, learner: Learner, load_weights: Callable | None = None,
+                 on_episode: Callable | None = None):
+        self.loop, self.learner = loop, learner
+        self.load_weights, self.on_episode = load_weights, on_episode
+        loop.add_skill = self._add_skill
+        self.env_steps = 0
+        self.episodes = 0
+
+    def _add_skill(self, skill: LibrarySkill) -> bool:
+        added, self.loop.library = self.learner.add_skill(skill)
+        return added
+
+    def _sync(self) -> None:
+        newer = self.learner.weights_if_newer(self.loop.policy_version)
+        if newer is not None:
+            version, state = newer
+            if self.load_weights is not None:
+                self.load_weights(state)
+            self.loop.policy_version = version
+        self.loop.library = self.learner.library_snapshot()
+
+    def run(self, num_env_steps: int) -> dict:
+        """Collect until ``num_env_steps`` more steps were taken; returns the counters."""
+        self._sync()
+        target = self.env_steps + num_env_steps
+        while self.env_steps < target:
+            finished = self.loop.step()
+            self.env_steps += self.loop.env.num_envs
+            for episode in finished:
+                if self.on_episode is not None:
+                    self.on_episode(episode, self.episodes, self.env_steps)
+                self.learner.ingest(episode)
+                self.episodes += 1
+            if finished:
+                self._sync()
+        return {"env_steps": self.env_steps, "episodes": self.episodes,
+                "library_size": len(self.loop.library.skills),
+                "library_version": self.loop.library.version}
 
 
-def library_json(library: SkillLibrary) -> str:
-    return json.dumps(library.to_json(), indent=2)
+def practise(loop: Bootstrapper, learner: Learner, num_env_steps: int, **hooks) -> dict:
+    """Run :class:`Practice` for ``num_env_steps`` environment steps."""
+    return Practice(loop, learner, **hooks).run(num_env_steps)

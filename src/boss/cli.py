@@ -226,7 +226,7 @@ class LLMProposeCommand:
                 if p > 0:
                     print(f"  {p:6.3f}  {s}")
             for sample in t.get("samples", []):
-                mark = "" if sample["kept"] else "  (dropped)"
+                mark = f"  (dropped: {sample['dropped']})" if sample.get("dropped") else ""
                 print(f"  sample: {sample['sample']!r} p={sample['mean_token_prob']:.3f} -> "
                       f"{sample['skill']!r} sim={sample['similarity']:.2f}{mark}")
         return 0

@@ -127,6 +127,14 @@ class PretrainConfig:
             raise ValueError("num_updates, checkpoint_every and log_every must be positive")
 
 
+# measured (tests/test_llm_integration.py): llama-cpp-python's server ranks nonsense above a
+# sensible step, so scoring is refused over a server rather than silently wrong
+SERVER_SCORES_UNTRUSTED = (
+    "{what} scores continuations from echoed prompt log-probabilities, which OpenAI-compatible "
+    "servers do not reliably return (llama-cpp-python's are wrong, abetlen/llama-cpp-python"
+    "#1276): use a local model (no --llm.server-url) or --llm.mode sample / --planner saycan-p")
+
+
 @dataclass(frozen=True)
 class LLMConfig:
     """The LLM proposal service."""
@@ -146,14 +154,20 @@ class LLMConfig:
     """Longest continuation, in tokens."""
     exact_scoring: Literal["pmi", "sum", "mean"] = "pmi"
     """Exact-mode weight of a skill: pmi (log-likelihood minus its no-steps prior), sum, mean."""
-    match_threshold: float = 0.3
-    """Samples whose nearest library skill is less similar than this are discarded."""
+    match_threshold: float = 0.0
+    """Samples whose nearest library skill is less similar than this are discarded (0: every
+    non-empty sample counts for its nearest skill, the paper's mapping)."""
     verb_prefix: bool = True
     """Prefix sentences with their main verb before embedding (the paper's fix)."""
     summary_retries: int = 2
     """Extra attempts when a summary fails validation, before falling back."""
     answer_cache: bool = True
-    """Reuse answers for a repeated (library, chain) request."""
+    """Reuse answers for a repeated request (off: every proposal is a fresh draw of N
+    samples, the paper's procedure, at an LLM call per proposal)."""
+    proposal_pool: int = 10
+    """With the cache on, a repeated proposal request draws N fresh samples and answers with
+    the mean of its draws' distributions until it has this many draws, then reuses that mean:
+    an estimate of the distribution the paper's procedure samples from (1: one frozen draw)."""
     n_ctx: int = 2048
     """Context window of a local model."""
     n_threads: int = 2
@@ -168,5 +182,9 @@ class LLMConfig:
             raise ValueError(f"exact_scoring must be pmi, sum or mean, got {self.exact_scoring!r}")
         if self.num_samples < 1 or self.max_tokens < 1 or self.summary_retries < 0:
             raise ValueError("num_samples and max_tokens must be >= 1, summary_retries >= 0")
+        if self.server_url and self.mode == "exact":
+            raise ValueError(SERVER_SCORES_UNTRUSTED.format(what="exact mode"))
+        if self.proposal_pool < 1:
+            raise ValueError(f"proposal_pool must be >= 1, got {self.proposal_pool}")
         if self.temperature < 0:
             raise ValueError(f"temperature must be >= 0, got {self.temperature}")

@@ -21,6 +21,7 @@ import io
 import json
 import time
 from collections.abc import Iterator
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +41,12 @@ SCHEMAS = {
         "added_skill": {"type": ["string", "null"]}, "library_version": {"type": "integer"},
         "task": {"type": ["string", "null"], "description": "oracle episodes: the task"},
         "worker_env_steps": {"type": "integer",
-                             "description": "the worker's environment steps so far"}}},
+                             "description": "the worker's environment steps so far"},
+        "labels": {"type": "array", "description": "the relabelled trajectories stored: "
+                   "language, [start, end), reward steps, kind, success"},
+        "first_skill": {"type": ["object", "null"], "description": "V(s1, z) per library "
+                        "skill, which skills the scripted expert completes from the start "
+                        "state, and the first-skill distribution's mass on those"}}},
     "/step": {"type": "object", "title": "boss.Step", "properties": {
         "episode_id": {"type": "string"}, "t": {"type": "integer"},
         "view": {"type": "array", "description": "[k][k][channels] uint8 symbolic view"},
@@ -146,7 +152,10 @@ class EpisodeLogWriter:
             "floorplan": episode.floorplan, "chain": episode.chain,
             "return": episode.episode_return, "length": episode.length,
             "outcome": episode.outcome, "summary": episode.summary,
-            "added_skill": episode.added_skill, "task": episode.task, **meta},
+            "added_skill": episode.added_skill, "task": episode.task,
+            "labels": [asdict(label) for label in episode.labels],
+            "first_skill": asdict(episode.first_skill) if episode.first_skill else None,
+            **meta},
                   base + episode.length)
         self._writer.flush()  # the episode's chunk reaches the disk: a crash loses no episode
         self._in_file += 1

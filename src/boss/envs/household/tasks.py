@@ -92,6 +92,16 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
 )}
 
 
+# Bootstrapping mostly names 2-step chains (pick something up, then change it), which no
+# family's goal describes; these name the first two steps of the families that have such a pair.
+PREFIX_SUMMARIES = {
+    "pick_heat_place": "Pick up the {obj} and heat it.",
+    "pick_cool_place": "Chill the {obj} in the fridge.",
+    "pick_clean_place": "Get the {obj} and rinse it clean.",
+    "slice_place": "Take the knife and slice the {obj}.",
+}
+
+
 def family_skills(family: str, args: tuple[str, ...]) -> list[Skill]:
     if family not in FAMILIES:
         raise ValueError(f"unknown task family {family!r}; expected one of "
@@ -139,14 +149,19 @@ class SuiteFloorplan:
     skill_library: tuple[str, ...]
 
 
-def run_expert(plan: F.Floorplan, arrangement, start, skills, max_steps_per_skill: int = 40):
-    """Roll the expert through a chain from a start state.
+def run_expert(plan: F.Floorplan, arrangement, start, skills, max_steps_per_skill: int = 40,
+               world=None):
+    """Roll the expert through a chain from a start state (in env 0 of ``world``, a
+    one-household world reused between calls, if given).
 
     Returns (annotations per skill from the state where each starts, steps per skill, success).
     """
     from boss.envs.household.world import HouseholdWorld
 
-    world = HouseholdWorld(1, max_steps_per_skill=max_steps_per_skill)
+    if world is None:
+        world = HouseholdWorld(1, max_steps_per_skill=max_steps_per_skill)
+    elif world.max_steps_per_skill != max_steps_per_skill:
+        raise ValueError("the reused world has another step budget per skill")
     world.load(0, plan, arrangement, start, skills)
     expert = Expert(plan)
     annotations, steps = [], []

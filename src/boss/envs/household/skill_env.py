@@ -1,0 +1,77 @@
+"""The household simulator behind the BOSS loop's :class:`~boss.envs.skill_env.SkillEnv`."""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+
+import numpy as np
+
+from boss.envs.household import floorplan as F
+from boss.envs.household.render import render_world
+from boss.envs.household.skills import Skill
+from boss.envs.household.tasks import run_expert, suite_floorplan
+from boss.envs.household.world import HouseholdWorld
+from boss.envs.skill_env import PractiseTask, StepResult
+
+OBS_KEYS = ("view", "held", "direction")
+
+
+class HouseholdSkillEnv:
+    """``num_envs`` households of one unseen floorplan; episodes start where its evaluation
+    tasks start (their arrangement and the agent's pose)."""
+
+    obs_keys = OBS_KEYS
+
+    def __init__(self, floorplan: str, num_envs: int, max_steps_per_primitive: int = 40,
+                 **observation):
+        self.entry = suite_floorplan(floorplan)
+        self.plan = F.get_floorplan(floorplan)
+        self.max_steps_per_primitive = max_steps_per_primitive
+        self.world = HouseholdWorld(num_envs, max_steps_per_skill=max_steps_per_primitive,
+                                    **observation)
+        self.num_envs = num_envs
+        self.num_starts = len(self.entry.tasks)
+        self._expert_world = HouseholdWorld(1, max_steps_per_skill=max_steps_per_primitive)
+        self._completable = functools.lru_cache(maxsize=None)(self._expert_completes)
+
+    def initial_library(self) -> list[tuple[str, Skill]]:
+        by_text: dict[str, Skill] = {}
+        for task in self.entry.tasks:
+            by_text.update(zip(task.primitives, task.skills, strict=True))
+        return [(text, by_text[text]) for text in self.entry.skill_library]
+
+    def tasks(self) -> list[PractiseTask]:
+        return [PractiseTask(t.instruction, t.skills, t.primitives, i)
+                for i, t in enumerate(self.entry.tasks)]
+
+    def reset(self, env: int, start: int) -> None:
+        task = self.entry.tasks[start]
+        self.world.load(env, self.plan, task.arrangement, task.start, skills=())
+
+    def observation(self, env: int) -> dict[str, np.ndarray]:
+        return {k: self.world.obs[k][env].copy() for k in OBS_KEYS}
+
+    def action_mask(self) -> np.ndarray:
+        return self.world.action_mask.copy()
+
+    def append_skill(self, env: int, primitive: Skill) -> None:
+        self.world.append_skill(env, primitive)
+
+    def clear_skills(self, env: int) -> None:
+        self.world.set_skills(env, [])
+
+    def step(self, actions: np.ndarray) -> StepResult:
+        outcome = self.world.step(actions)
+        return StepResult(outcome.reward, outcome.skill_completed, outcome.timed_out)
+
+    def render(self, env: int) -> np.ndarray:
+        return render_world(self.world, env)
+
+    def completable(self, start: int, primitives: Sequence[Skill]) -> bool:
+        return self._completable(start, tuple(primitives))
+
+    def _expert_completes(self, start: int, primitives: tuple[Skill, ...]) -> bool:
+        task = self.entry.tasks[start]
+        return run_expert(self.plan, task.arrangement, task.start, list(primitives),
+                          self.max_steps_per_primitive, self._expert_world)[2]

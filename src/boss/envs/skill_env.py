@@ -1,0 +1,82 @@
+"""What the BOSS loop needs from a simulator: :class:`SkillEnv`.
+
+The loop (``boss.bootstrap``) practises in one target scene (a household floorplan, a kitchen
+table) with a batch of environments stepped together. It sees observations, action masks and
+one reward per completed primitive skill; it never sees which primitive a sentence stands for,
+only the opaque ``primitive`` objects the scene's library hands out, which it appends to an
+environment's running chain so the scene's detectors can reward them.
+
+``completable`` is privileged information (a scripted expert's verdict) used only to measure
+the first-skill distribution; nothing the agent decides depends on it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PractiseTask:
+    """One of the scene's evaluation tasks, as the oracle practises it."""
+
+    instruction: str
+    primitives: tuple[Hashable, ...]
+    annotations: tuple[str, ...]
+    start: int  # index of the start state the task is posed from
+
+
+@dataclass(frozen=True)
+class StepResult:
+    reward: np.ndarray  # [B] float32: 1 on the step that completes the current primitive
+    skill_completed: np.ndarray  # [B] bool
+    timed_out: np.ndarray  # [B] bool: the current primitive ran out of steps
+
+
+class SkillEnv(Protocol):
+    num_envs: int
+    obs_keys: tuple[str, ...]
+    num_starts: int
+    """Start states episodes begin from (the evaluation tasks' initial states)."""
+
+    def initial_library(self) -> list[tuple[str, Hashable]]:
+        """(annotation, primitive) of every primitive skill of the scene's library."""
+
+    def tasks(self) -> Sequence[PractiseTask]:
+        """The scene's evaluation tasks."""
+
+    def reset(self, env: int, start: int) -> None:
+        """Put ``env`` in start state ``start`` with an empty chain of skills."""
+
+    def observation(self, env: int) -> dict[str, np.ndarray]:
+        """A copy of ``env``'s current observation, one array per ``obs_keys``."""
+
+    def action_mask(self) -> np.ndarray:
+        """[B, A] bool: the actions that are possible now."""
+
+    def append_skill(self, env: int, primitive: Hashable) -> None:
+        """Reward ``primitive`` after the ones already in ``env``'s chain."""
+
+    def clear_skills(self, env: int) -> None:
+        """Forget ``env``'s chain."""
+
+    def step(self, actions: np.ndarray) -> StepResult:
+        """One action per environment."""
+
+    def render(self, env: int) -> np.ndarray:
+        """An RGB picture of ``env`` for the episode logs."""
+
+    def completable(self, start: int, primitives: Sequence[Hashable]) -> bool:
+        """Whether the scripted expert completes ``primitives`` in order from start state
+        ``start`` (privileged; for diagnostics only)."""
+
+
+def make_skill_env(scene: str, num_envs: int, max_steps_per_primitive: int,
+                   observation: dict | None = None) -> SkillEnv:
+    """The :class:`SkillEnv` of ``scene`` (a household floorplan id such as ``unseen-0``)."""
+    from boss.envs.household.skill_env import HouseholdSkillEnv
+
+    return HouseholdSkillEnv(scene, num_envs, max_steps_per_primitive, **(observation or {}))
