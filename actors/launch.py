@@ -17,10 +17,12 @@ import os
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from boss.bootstrap import BootstrapConfig, SkillLibrary
-from boss.config import LLMConfig
-from learner.checkpoint import load_checkpoint
+from boss.config import BootstrapConfig, LLMConfig
+
+if TYPE_CHECKING:  # torch and Ray load when a run starts, not when the CLI parses
+    from boss.bootstrap import SkillLibrary
 
 
 @dataclass(frozen=True)
@@ -162,8 +164,12 @@ def _validated(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig) -
     if run.no_llm and loop.next_skill == "llm":
         raise ValueError("--no-llm needs --next-skill random or oracle (BOSS proposes next "
                          "skills with the LLM)")
-    pretrained = load_checkpoint(run.checkpoint)  # fails early, with one line, if unusable
-    dataset = Path(run.dataset or pretrained["config"]["dataset"]["path"])
+    from learner.checkpoint import load_checkpoint
+    from learner.pretrain import trained_config
+
+    # fails early, with one line, if unusable
+    pretrained = trained_config(load_checkpoint(run.checkpoint), run.checkpoint)
+    dataset = Path(run.dataset or pretrained.dataset.path)
     if not (dataset / "manifest.json").is_file():
         raise FileNotFoundError(f"the checkpoint's dataset {dataset} is gone; pass --dataset")
     return dataset
@@ -171,6 +177,8 @@ def _validated(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig) -
 
 def _write_config(out: Path, run: BootstrapRunConfig, loop: BootstrapConfig,
                   llm: LLMConfig) -> None:
+    from learner.checkpoint import load_checkpoint
+
     pretrained = load_checkpoint(run.checkpoint)["config"]
     (out / "config.json").write_text(json.dumps(
         {"bootstrap": json.loads(json.dumps(asdict(run), default=str)), "loop": asdict(loop),
@@ -182,6 +190,7 @@ def _start_actors(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfi
     import ray
 
     from actors.rollout import RayLearnerClient, RolloutWorker
+    from boss.bootstrap import SkillLibrary
     from learner.online import OnlineLearner
     from llm_service.actor import LLMPool
 

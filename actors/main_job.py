@@ -45,11 +45,11 @@ class MainJobConfig:
 def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
                  llm: LLMConfig | None = None, progress: bool = True) -> dict:
     from actors.report import bootstrap_method
+    from boss.config import TaskEvalConfig
     from boss.data.household_dataset import generate_dataset
-    from boss.evaluation import evaluate_checkpoint
     from boss.models.language import LanguageEmbedder, default_cache_dir
-    from boss.zero_shot import TaskEvalConfig, evaluate_tasks
-    from learner.pretrain import pretrain
+    from boss.zero_shot import evaluate_tasks
+    from learner.pretrain import evaluate_checkpoint, pretrain
 
     started = time.perf_counter()
     out = Path(job.out)

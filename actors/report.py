@@ -23,7 +23,7 @@ import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from boss.config import IQLConfig, LLMConfig, NetworkConfig, PretrainConfig
+from boss.config import LLMConfig, PretrainConfig
 from boss.methods import DEFAULT_METHODS, Method, resolve_methods
 
 # what a resumed report must share with the one that started it
@@ -151,12 +151,13 @@ def _git_commit() -> str | None:
 
 def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
     from learner.checkpoint import load_checkpoint
+    from learner.pretrain import trained_config
+    from llm_service.planner import LLM_SETTINGS_NOT_SHAPING
 
     out = Path(config.out)
     pretrained = load_checkpoint(config.checkpoint)
-    from llm_service.planner import LLM_SETTINGS_NOT_SHAPING
-
-    dataset = Path(config.dataset or pretrained["config"]["dataset"]["path"]).resolve()
+    saved = trained_config(pretrained, config.checkpoint)
+    dataset = Path(config.dataset or saved.dataset.path).resolve()
     plan = {"checkpoint": str(Path(config.checkpoint).resolve()),
             "checkpoint_updates": int(pretrained["learner"]["step"]),
             "dataset": str(dataset),
@@ -267,7 +268,7 @@ class _Cells:
     def _offline_matched(self, method: Method, floorplan: str, seed: int, run_dir: Path
                          ) -> dict:
         from learner.checkpoint import load_checkpoint
-        from learner.pretrain import pretrain
+        from learner.pretrain import pretrain, trained_config
 
         source = cell_dir(self.out, method.matched_to, floorplan, seed) / "train"
         reference = _finished_training(source)
@@ -275,8 +276,8 @@ class _Cells:
             raise FileNotFoundError(f"{method.name} matches {method.matched_to}'s updates, but "
                                     f"{source} has no finished run")
         payload = load_checkpoint(self.config.checkpoint)
-        saved = payload["config"]
-        dataset = Path(self.config.dataset or saved["dataset"]["path"])
+        saved = trained_config(payload, self.config.checkpoint)
+        dataset = Path(self.config.dataset or saved.dataset.path)
         start = int(payload["learner"]["step"])
         if reference["updates"] == 0:  # the bootstrapping run trained nothing: neither do we
             (run_dir / "checkpoints").mkdir(parents=True)
@@ -284,8 +285,7 @@ class _Cells:
             summary = {"updates": 0, "updates_this_run": 0, "matched_to": str(source)}
             _write_json(run_dir / "summary.json", summary)
             return summary
-        summary = pretrain(dataset, run_dir, NetworkConfig(**saved["network"]),
-                           IQLConfig(**saved["iql"]),
+        summary = pretrain(dataset, run_dir, saved.network, saved.iql,
                            PretrainConfig(num_updates=start + reference["updates"], seed=seed,
                                           checkpoint_every=10**9),
                            progress=self.progress, init_from=Path(self.config.checkpoint))
@@ -296,8 +296,9 @@ class _Cells:
 
     def _evaluate(self, method: Method, floorplan: str, seed: int, cell: Path,
                   checkpoint: Path) -> dict:
-        from boss.evaluation import evaluate_checkpoint
-        from boss.zero_shot import TaskEvalConfig, evaluate_tasks
+        from boss.config import TaskEvalConfig
+        from boss.zero_shot import evaluate_tasks
+        from learner.pretrain import evaluate_checkpoint
         from llm_service.planner import make_planner
 
         plan_log = cell / "plans.jsonl"
@@ -318,7 +319,7 @@ def bootstrap_method(method: Method, checkpoint: Path, run_dir: Path, floorplan:
     """`boss bootstrap` with ``method``'s recipe; ``run``: further `BootstrapRunConfig`
     fields (budget, workers, ...)."""
     from actors.launch import BootstrapRunConfig, bootstrap
-    from boss.bootstrap import BootstrapConfig
+    from boss.config import BootstrapConfig
 
     if method.training != "bootstrap":
         raise ValueError(f"{method.name} is not trained by bootstrapping")

@@ -15,6 +15,7 @@ The worker talks to the learner and the LLM through small clients (:class:`RayLe
 from __future__ import annotations
 
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import ray
@@ -83,10 +84,10 @@ class RolloutWorker:
         # no LLM: BOSS-Rand as the paper states it, single-skill practice, the oracle
         propose, summarize = llm_callables(llm) if llm is not None else no_llm_callables()
         env = make_skill_env(config.floorplan, num_envs, config.max_steps_per_primitive,
-                             checkpoint_config["observation"])
+                             asdict(checkpoint_config.observation))
         loop = Bootstrapper(config, env, learner.library_snapshot(), policy_logits, values,
                             table.lookup, propose, summarize,
-                            history=checkpoint_config["network"]["history"],
+                            history=checkpoint_config.network.history,
                             frame_every=frame_every)
         self.practice = Practice(loop, learner, load_weights=self.policy.load_acting_state,
                                  on_episode=self._log)

@@ -70,11 +70,11 @@ class OnlineLearner:
         torch.set_num_threads(num_threads)
         self.learner, self.config = load_learner(checkpoint)
         self.library = library
-        self.history = self.config["network"]["history"]
+        self.history = self.config.network.history
         self.table = LanguageTable(LanguageEmbedder(default_cache_dir()))
-        dataset = dataset or self.config["dataset"]["path"]  # default: the pretraining data
+        dataset = dataset or self.config.dataset.path  # default: the pretraining data
         self.replay = MixedReplay(HouseholdDataset.load(dataset), self.table,
-                                  self.config["iql"]["batch_size"], self.history)
+                                  self.config.iql.batch_size, self.history)
         self.updates_per_episode = updates_per_episode
         self.warmup_episodes = warmup_episodes
         self.feasible_mass: list[float] = []
@@ -164,7 +164,7 @@ class OnlineLearner:
                                "primitives": [{**asdict(p), "kind": int(p.kind)}
                                               for p in s.primitives]}
                               for s in self.library.skills]}
-        save_checkpoint(path, self.learner.state_dict(), self.config, extra={
+        save_checkpoint(path, self.learner.state_dict(), self.config.to_dict(), extra={
             "bootstrap": {"library": library, "episodes": self.episodes,
                           "env_steps": self.env_steps, "policy_version": self.policy_version}})
 

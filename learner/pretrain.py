@@ -17,7 +17,15 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from boss.config import IQLConfig, NetworkConfig, PretrainConfig
+from boss.config import (
+    ConfigError,
+    DatasetRef,
+    IQLConfig,
+    NetworkConfig,
+    ObservationConfig,
+    PretrainConfig,
+    TrainedConfig,
+)
 from boss.data.household_dataset import HouseholdDataset
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.checkpoint import (
@@ -36,35 +44,50 @@ RESUME_MUST_MATCH = ("view_size", "history", "hidden", "channels", "language_hid
 
 
 def run_config(dataset: HouseholdDataset, network: NetworkConfig, iql: IQLConfig,
-               pretrain: PretrainConfig) -> dict:
+               pretrain: PretrainConfig) -> TrainedConfig:
     data = dataset.manifest["config"]
-    return {"network": asdict(network), "iql": asdict(iql), "pretrain": asdict(pretrain),
-            "dataset": {"path": str(dataset.path),
-                        "num_trajectories": dataset.manifest["num_trajectories"],
-                        "seed": data["seed"]},
-            # how the policy sees the world; evaluation and actors must match it
-            "observation": {"view_size": data["view_size"],
-                            "view_centered": data.get("view_centered", False),
-                            "see_through_walls": data.get("see_through_walls", False)}}
+    return TrainedConfig(
+        network, iql, pretrain,
+        DatasetRef(str(dataset.path), dataset.manifest["num_trajectories"], data["seed"]),
+        # how the policy sees the world; evaluation and actors must match it
+        ObservationConfig(data["view_size"], data.get("view_centered", False),
+                          data.get("see_through_walls", False)))
 
 
-def load_learner(checkpoint: Path) -> tuple[IQLLearner, dict]:
+def trained_config(payload: dict, checkpoint: Path) -> TrainedConfig:
+    """The typed configuration of a loaded checkpoint payload."""
+    try:
+        return TrainedConfig.from_dict(payload["config"], where=f"checkpoint {checkpoint}")
+    except ConfigError as err:
+        raise CheckpointError(str(err)) from None
+
+
+def load_learner(checkpoint: Path) -> tuple[IQLLearner, TrainedConfig]:
     """The learner saved in ``checkpoint`` (with its configuration), ready to act."""
     payload = load_checkpoint(checkpoint)
+    config = trained_config(payload, checkpoint)
     try:
-        network = NetworkConfig(**payload["config"]["network"])
-        iql = IQLConfig(**payload["config"]["iql"])
-        learner = IQLLearner.household(network, iql)
+        learner = IQLLearner.household(config.network, config.iql)
         learner.load_state_dict(payload["learner"])
     except (KeyError, TypeError, RuntimeError) as err:
         first = str(err).strip().splitlines()[0]
         raise CheckpointError(f"checkpoint {checkpoint} does not fit this boss ({first})"
                               ) from None
-    config = payload["config"]
-    # checkpoints from before the view settings were recorded used the default view
-    config.setdefault("observation", {"view_size": network.view_size, "view_centered": False,
-                                      "see_through_walls": False})
     return learner, config
+
+
+def evaluate_checkpoint(checkpoint: Path, evaluate, eval_config, embed=None, **extra) -> dict:
+    """``evaluate(policy, embed, eval_config, history, observation, **extra)`` on a
+    checkpoint's policy, with the view settings it was trained with; the report names the
+    checkpoint. ``embed`` defaults to the packaged sentence model."""
+    torch.set_num_threads(2)
+    learner, config = load_learner(checkpoint)
+    embed = embed or LanguageEmbedder(default_cache_dir()).embed
+    report = evaluate(learner, embed, eval_config, history=config.network.history,
+                      observation=asdict(config.observation), **extra)
+    report["checkpoint"] = str(checkpoint)
+    report["updates"] = learner.step
+    return report
 
 
 def pretrain(dataset_dir: Path, out: Path, network: NetworkConfig, iql: IQLConfig,
@@ -98,15 +121,15 @@ def pretrain(dataset_dir: Path, out: Path, network: NetworkConfig, iql: IQLConfi
     if resume:
         payload = load_checkpoint(checkpoint_path)
         # through the dataclass, so settings added since the checkpoint take their defaults
-        saved = asdict(NetworkConfig(**payload["config"]["network"]))
-        check_compatible(saved, resolved["network"], RESUME_MUST_MATCH, checkpoint_path)
+        saved = asdict(trained_config(payload, checkpoint_path).network)
+        check_compatible(saved, asdict(network), RESUME_MUST_MATCH, checkpoint_path)
         learner.load_state_dict(payload["learner"])
         restore_rng_state(payload["rng"])
     else:
         if init_from is not None:
             payload = load_checkpoint(init_from)
-            saved = asdict(NetworkConfig(**payload["config"]["network"]))
-            check_compatible(saved, resolved["network"], RESUME_MUST_MATCH, Path(init_from))
+            saved = asdict(trained_config(payload, Path(init_from)).network)
+            check_compatible(saved, asdict(network), RESUME_MUST_MATCH, Path(init_from))
             learner.load_state_dict(payload["learner"])
         torch.manual_seed(config.seed)
         np.random.seed(config.seed)
@@ -117,7 +140,7 @@ def pretrain(dataset_dir: Path, out: Path, network: NetworkConfig, iql: IQLConfi
     table = LanguageTable(LanguageEmbedder(default_cache_dir()))
     replay = MixedReplay(dataset, table, iql.batch_size, network.history)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(resolved, indent=2))
+    (out / "config.json").write_text(json.dumps(resolved.to_dict(), indent=2))
 
     from torch.utils.tensorboard import SummaryWriter
 
@@ -147,7 +170,7 @@ def pretrain(dataset_dir: Path, out: Path, network: NetworkConfig, iql: IQLConfi
                                 pi=f"{metrics['loss_actor']:.3f}", upd_s=f"{rate:.0f}")
             if (learner.step % config.checkpoint_every == 0
                     or learner.step == config.num_updates):
-                save_checkpoint(checkpoint_path, learner.state_dict(), resolved)
+                save_checkpoint(checkpoint_path, learner.state_dict(), resolved.to_dict())
     finally:
         bar.close()
         writer.close()

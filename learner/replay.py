@@ -16,17 +16,7 @@ from torchrl.data.replay_buffers import RandomSampler
 
 from boss.data.household_dataset import HouseholdDataset
 from boss.models.language import LanguageTable
-
-OBS_KEYS = ("view", "held", "direction")
-TRANSITION_KEYS = (*OBS_KEYS, "action", "action_mask", "language_id")
-NEXT_KEYS = (*OBS_KEYS, "reward", "done", "terminated")
-
-
-def _history_index(index: torch.Tensor, step: torch.Tensor, history: int) -> torch.Tensor:
-    """Rows of the last ``history`` observations up to ``index`` (repeating the trajectory's
-    first row when it is shorter): [B] -> [B, history], oldest first."""
-    back = torch.arange(history - 1, -1, -1)
-    return index[:, None] - torch.minimum(back[None, :], step[:, None])
+from boss.trajectory import NEXT_KEYS, OBS_KEYS, TRANSITION_KEYS, history_index, next_history
 
 
 class MixedReplay:
@@ -73,13 +63,12 @@ class MixedReplay:
                 out[key] = rows[key].unsqueeze(1)
                 out["next", key] = rows["next", key].unsqueeze(1)
             return out
-        frames = _history_index(index, rows["step"].long(), self.history)  # [n, K]
+        frames = history_index(index, rows["step"].long(), self.history)  # [n, K]
         stacked = self.offline.storage[frames.reshape(-1)]
         for key in OBS_KEYS:
             past = stacked[key].reshape(n, self.history, *stacked[key].shape[1:])
             out[key] = past
-            # the next observation's history: drop the oldest frame, append s'
-            out["next", key] = torch.cat([past[:, 1:], rows["next", key].unsqueeze(1)], dim=1)
+            out["next", key] = next_history(past, rows["next", key])
         return out
 
     def _with_language(self, batch: TensorDict) -> TensorDict:

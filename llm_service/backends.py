@@ -18,7 +18,6 @@ import hashlib
 import importlib.util
 import json
 import os
-import time
 import urllib.error
 import urllib.request
 from dataclasses import dataclass, field
@@ -247,8 +246,4 @@ def prompt_hash(prompt: str) -> str:
     return hashlib.sha256(prompt.encode()).hexdigest()[:12]
 
 
-def timed(fn, *args, **kwargs):
-    started = time.perf_counter()
-    value = fn(*args, **kwargs)
-    return value, (time.perf_counter() - started) * 1000.0
 

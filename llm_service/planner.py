@@ -11,9 +11,8 @@ import json
 from dataclasses import asdict
 
 from boss.bootstrap import SkillLibrary
-from boss.config import SERVER_SCORES_UNTRUSTED, LLMConfig
+from boss.config import SERVER_SCORES_UNTRUSTED, LLMConfig, TaskEvalConfig
 from boss.planners import PlanCache, SkillPlanner, llm_distribution
-from boss.zero_shot import TaskEvalConfig
 from llm_service.backends import prompt_hash
 from llm_service.prompts import saycan_prompt
 

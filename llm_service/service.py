@@ -298,12 +298,6 @@ class LLMService:
             self._answers[key] = answer
         return answer
 
-    def clear_cache(self) -> None:
-        self._answers.clear()
-        self._pools.clear()
-        self._pool_answer.clear()
-        self._draws.clear()
-
 
 __all__ = ["Answer", "BackendError", "LLMService", "concatenation", "library_version",
            "valid_summary"]

@@ -6,7 +6,6 @@ import pytest
 import torch
 
 from boss.bootstrap import (
-    BootstrapConfig,
     Bootstrapper,
     Episode,
     Label,
@@ -16,6 +15,7 @@ from boss.bootstrap import (
     labelled_transitions,
     relabel,
 )
+from boss.config import BootstrapConfig
 from boss.envs.household.expert import Expert, SkillInfeasible
 from boss.envs.household.state import HouseState
 from boss.envs.household.world import NUM_ACTIONS, ROTATE_LEFT
@@ -371,3 +371,131 @@ def test_practise_in_one_process_stores_relabelled_data_and_trains_after_the_war
     assert counters["env_steps"] >= 200
     assert 0 < stats["first_skill/feasible_mass"] <= 1
     assert stats["first_skill/feasible_mass_uniform"] == pytest.approx(28 / 35, abs=0.02)
+
+
+def _propose_texts(script):
+    """Record the candidate texts each proposal was offered."""
+    offered = []
+    original = script.propose
+
+    def propose(texts, chain):
+        offered.append(list(texts))
+        return original(texts, chain)
+
+    script.propose = propose
+    return offered
+
+
+def _with_composite():
+    library = SkillLibrary.initial("unseen-0")
+    skills = {s.text: s for s in library.skills}
+    library.add(LibrarySkill("Heat the mug.", skills[PICK_MUG].primitives +
+                             skills[HEAT_MUG].primitives, (PICK_MUG, HEAT_MUG)))
+    return library
+
+
+def _observe(field: str, value):
+    """Something a scripted run shows that the field should change, under ``value``
+    (None: the default)."""
+    config = {} if value is None else {field: value}
+    proposals = {PICK_MUG: HEAT_MUG, HEAT_MUG: PICK_MUG}
+    names = type("AnyName", (dict,), {"__missing__": lambda self, k: "A named chain."})()
+    if field == "floorplan":
+        (episode,) = run_episodes(bootstrapper(Scripted("-", {}, names, False), **config), 1)
+        return episode.floorplan, episode.first_skill_probs.keys()
+    if field in ("next_skill", "max_chain_skills"):
+        script = Scripted(PICK_MUG, proposals, names)
+        (episode,) = run_episodes(bootstrapper(script, **config), 1)
+        return len(script.propose_calls), len(episode.chain)
+    if field in ("next_skill_primitives_only", "repeat_next_skill"):
+        script = Scripted(PICK_MUG, proposals, names)
+        offered = _propose_texts(script)
+        run_episodes(bootstrapper(script, library=_with_composite(), **config), 1)
+        return "Heat the mug." in offered[0], PICK_MUG in offered[0]
+    if field == "max_steps_per_primitive":
+        (episode,) = run_episodes(bootstrapper(Scripted(PICK_MUG, {}, {}, False), **config), 1)
+        return episode.length
+    if field == "epsilon":
+        (episode,) = run_episodes(bootstrapper(Scripted(PICK_MUG, proposals, names), **config),
+                                  1)
+        return episode.actions
+    if field in ("first_skill_rule", "first_skill_temperature"):
+        (episode,) = run_episodes(bootstrapper(Scripted(PICK_MUG, {}, {}, False), **config), 1)
+        return round(episode.first_skill_probs[PICK_MUG], 4)
+    if field == "add_only_successful_chains":
+        script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG}, names, act_expertly={PICK_MUG})
+        boss = bootstrapper(script, **config)
+        run_episodes(boss, 1)
+        return boss.library.version
+    if field == "seed":  # flat values: the first skills are a uniform draw
+        episodes = run_episodes(bootstrapper(Scripted("-", {}, {}, False), **config), 3,
+                                max_steps=4000)
+        return [e.chain[0] for e in episodes]
+    raise AssertionError(f"no wiring check for BootstrapConfig.{field}")
+
+
+NON_DEFAULT = {"floorplan": "unseen-1", "next_skill": "random", "max_chain_skills": 1,
+               "next_skill_primitives_only": False, "max_steps_per_primitive": 10,
+               "epsilon": 1.0, "first_skill_rule": "softmax", "first_skill_temperature": 3.0,
+               "add_only_successful_chains": False, "repeat_next_skill": True, "seed": 1}
+
+
+def test_every_config_field_has_a_wiring_check():
+    from dataclasses import fields
+
+    assert set(NON_DEFAULT) == {f.name for f in fields(BootstrapConfig)}
+
+
+@pytest.mark.parametrize("field", sorted(NON_DEFAULT))
+def test_each_non_default_config_field_changes_the_run(field):
+    default = _observe(field, None)
+    changed = _observe(field, NON_DEFAULT[field])
+    assert changed != default, (field, default)
+
+
+def test_view_settings_flow_from_the_dataset_to_the_checkpoint_bootstrapping_and_evaluation(
+        tmp_path, monkeypatch):
+    from actors.rollout import RolloutWorker
+    from boss import zero_shot
+    from boss.config import (
+        DatasetConfig,
+        IQLConfig,
+        NetworkConfig,
+        PretrainConfig,
+        TaskEvalConfig,
+    )
+    from boss.data.household_dataset import generate_dataset
+    from learner.online import OnlineLearner
+    from learner.pretrain import evaluate_checkpoint, load_learner, pretrain
+
+    generate_dataset(tmp_path / "ds", DatasetConfig(num_trajectories=24, num_parallel_envs=8,
+                                                    view_size=5, view_centered=True))
+    pretrain(tmp_path / "ds", tmp_path / "pre", NetworkConfig(hidden=16, channels=4,
+                                                              language_hidden=4, view_size=5),
+             IQLConfig(batch_size=8), PretrainConfig(num_updates=1, num_threads=1),
+             progress=False)
+    checkpoint = tmp_path / "pre" / "checkpoints" / "latest.pt"
+    assert load_learner(checkpoint)[1].observation.view_size == 5
+    online = OnlineLearner(checkpoint, None, SkillLibrary.initial("unseen-0"),
+                           updates_per_episode=1)
+    threads = torch.get_num_threads()
+    try:
+        worker = RolloutWorker(0, BootstrapConfig(next_skill="random"), checkpoint, online,
+                               None, tmp_path / "run", num_envs=1, frame_every=0)
+    finally:
+        torch.set_num_threads(threads)
+    world = worker.practice.loop.env.world
+    assert (world.view_size, world.view_centered) == (5, True)
+    assert worker.practice.loop.env.observation(0)["view"].shape[:2] == (5, 5)
+    seen = []
+
+    class CapturedWorld(zero_shot.HouseholdWorld):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            seen.append((self.view_size, self.view_centered))
+
+    monkeypatch.setattr(zero_shot, "HouseholdWorld", CapturedWorld)
+    evaluate_checkpoint(checkpoint, zero_shot.evaluate_tasks,
+                        TaskEvalConfig(episodes_per_task=1), embed=lambda t: torch.zeros(
+                            len(t), 384))
+    assert seen == [(5, True)]

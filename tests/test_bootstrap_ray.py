@@ -130,8 +130,10 @@ def test_ray_job_submit_against_a_local_cluster(pretrained, tmp_path):
     try:
         assert started.returncode == 0, started.stderr[-2000:]
         run = tmp_path / "job-run"
+        # the entry script `ray submit` runs on the head node, for real: it adds the env and
+        # --ray-address auto and joins the cluster
         command = [ray, "job", "submit", "--address", f"http://127.0.0.1:{dashboard}",
-                   "--working-dir", str(ROOT), "--", "boss", "bootstrap", "household",
+                   "--working-dir", str(ROOT), "--", "python", "deploy/submit.py",
                    "--checkpoint", str(pretrained), "--out", str(run), "--num-env-steps",
                    "160", *TINY_RUN]
         for _ in range(30):  # the job agent comes up a little after the head node
@@ -145,7 +147,7 @@ def test_ray_job_submit_against_a_local_cluster(pretrained, tmp_path):
         summary = json.loads((run / "summary.json").read_text())
         assert summary["episodes"] >= 2 and {e["worker_id"] for e in read_episodes(run)} == {0, 1}
         joined = json.loads((run / "config.json").read_text())
-        assert joined["bootstrap"]["ray_address"] is None  # it joined through $RAY_ADDRESS
+        assert joined["bootstrap"]["ray_address"] == "auto"  # added by deploy/submit.py
     finally:
         _stop_cluster(temp_dir)
 
@@ -177,3 +179,51 @@ def test_online_learner_ingests_versions_weights_and_resumes_the_library(pretrai
     assert again.library.skills[-1].primitives == library.skills[-1].primitives
     assert again.policy_version == 1 and again.learner.step == online.learner.step
 
+
+
+def test_the_same_run_gives_identical_records_in_one_process_and_on_ray(pretrained, tmp_path):
+    """One loop: a rollout worker and the learner in this process, and the same two as Ray
+    actors, write the same episodes (weights stay fixed: the warm-up outlasts the run)."""
+    import ray
+    import torch
+
+    from actors.launch import _init_ray
+    from actors.rollout import RayLearnerClient, RolloutWorker
+    from boss.bootstrap import SkillLibrary
+    from boss.config import BootstrapConfig
+    from boss.episode_log import read_episode
+    from learner.online import OnlineLearner
+
+    config = BootstrapConfig(floorplan="unseen-0", next_skill="random", seed=5)
+    learner_args = (pretrained, None, SkillLibrary.initial("unseen-0"))
+    learner_kwargs = {"updates_per_episode": 2, "warmup_episodes": 10**6}
+
+    def records(run_dir):
+        out = []
+        for meta in read_episodes(run_dir):
+            episode = read_episode(run_dir, meta["episode_id"])
+            out.append(({k: v for k, v in meta.items() if k != "file"},
+                        [(s["action"], s["reward"], s["language"]) for s in episode["steps"]]))
+        return out
+
+    threads = torch.get_num_threads()
+    try:
+        local = RolloutWorker(0, config, pretrained, OnlineLearner(*learner_args,
+                                                                   **learner_kwargs),
+                              None, tmp_path / "local", num_envs=2, frame_every=0)
+        local.run(240)
+    finally:
+        torch.set_num_threads(threads)
+    _init_ray(None, 2)
+    try:
+        learner = ray.remote(OnlineLearner).remote(*learner_args, **learner_kwargs)
+        worker = ray.remote(RolloutWorker).remote(0, config, pretrained,
+                                                  RayLearnerClient(learner), None,
+                                                  tmp_path / "ray", num_envs=2, frame_every=0)
+        ray.get(worker.run.remote(240))
+    finally:
+        ray.shutdown()
+    in_process, on_ray = records(tmp_path / "local"), records(tmp_path / "ray")
+    assert len(in_process) >= 3
+    assert any(meta["labels"] and meta["first_skill"] for meta, _ in in_process)
+    assert on_ray == in_process

@@ -216,7 +216,7 @@ def test_history_frames_come_from_the_same_trajectory(small_dataset):
     transitions = small_dataset.transitions
     start = small_dataset.trajectories["start"][0].item()
     index = torch.tensor([start, start + 1, start + 2])
-    from learner.replay import _history_index
-    rows = _history_index(index, transitions["step"][index].long(), 3)
+    from boss.trajectory import history_index
+    rows = history_index(index, transitions["step"][index].long(), 3)
     assert rows.tolist() == [[start] * 3, [start, start, start + 1],
                              [start, start + 1, start + 2]]

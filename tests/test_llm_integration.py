@@ -132,7 +132,7 @@ def test_openai_compatible_backend_scores_continuations(server):
 
 
 def test_scoring_over_a_server_is_refused_because_its_scores_are_wrong(server):
-    from boss.zero_shot import TaskEvalConfig
+    from boss.config import TaskEvalConfig
     from llm_service.planner import make_planner
 
     # what the refusal rests on: the server ranks nonsense above a sensible step
@@ -166,3 +166,75 @@ def test_planner_distributions_favour_the_tasks_first_step(gemma, planner):
     # more mass per keys skill than a uniform distribution would give
     assert p[keys].sum() / len(keys) > 1.5 / len(LIBRARY), sorted(
         zip(p.round(3), LIBRARY, strict=True), reverse=True)[:5]
+
+
+# verb-swapped paraphrases of unseen-0's skills -> the skill each one means
+PARAPHRASES = {
+ "Put the mug on the dining table.": "Place the mug on the dining table in the kitchen.",
+ "Pick up the mug from the counter.": "Pick up the mug on the counter next to the sink.",
+ "Heat the mug in the microwave.": "Microwave the mug and take it back out.",
+ "Put the keys on the sofa.": "Set the keys down on the sofa.",
+ "Pick up the keys from the coffee table.": "Grab the keys on the coffee table next to the shelf.",
+ "Slice the bread.": "Cut the loaf of bread on the counter next to the fridge with the knife.",
+ "Put the knife on the counter.": "Leave the knife on the counter.",
+ "Pick up the knife from the counter.":
+     "Go over to the counter next to the fridge and take the knife.",
+ "Put the fork in the drawer.":
+     "Carry the fork to the drawer next to the cabinet and put it there.",
+ "Pick up the fork from the sink.": "Take the fork in the sink next to the counter.",
+ "Wash the fork.": "Clean the fork in the sink basin.",
+ "Chill the tomato in the fridge.": "Cool the tomato in the refrigerator.",
+ "Put the tomato on the counter.": "Leave the tomato on the counter.",
+ "Pick up the tomato.": "Take the tomato on the counter next to the sink.",
+ "Switch on the lamp.": "Turn the lamp on.",
+ "Put the cup on the coffee table.": "Bring the cup over to the coffee table and drop it off.",
+ "Pick up the cup from the dish rack.":
+     "Go over to the dish rack next to the stove burner and take the cup.",
+ "Put the phone on the bed.": "Place the cell phone on the bed next to the side table.",
+ "Pick up the phone from the sofa.": "Take the cell phone on the sofa next to the coffee table.",
+ "Put the book on the coffee table.": "Leave the book on the coffee table.",
+}
+
+
+def test_verb_prefixes_fix_noun_dominated_matches_with_the_real_minilm():
+    """Measured with all-MiniLM-L6-v2: plain embeddings send "Pick up the tomato." to "Leave
+    the tomato on the counter." (same noun, opposite verb); the verb prefix fixes it and
+    breaks nothing on this set (17/20 -> 18/20 correct)."""
+    from boss.models.language import LanguageEmbedder, default_cache_dir
+    from llm_service.matching import SkillMatcher
+
+    embedder = LanguageEmbedder(default_cache_dir())
+    assert set(PARAPHRASES.values()) <= set(LIBRARY)
+
+    def correct(verb_prefix):
+        matches = SkillMatcher(embedder, verb_prefix=verb_prefix).match(list(PARAPHRASES),
+                                                                        LIBRARY)
+        return {p for p, (i, _) in zip(PARAPHRASES, matches, strict=True)
+                if LIBRARY[i] == PARAPHRASES[p]}
+
+    plain, prefixed = correct(False), correct(True)
+    assert plain < prefixed  # strictly better, and nothing it got right is lost
+    assert "Pick up the tomato." in prefixed - plain
+
+
+def test_the_kv_prefix_scorer_matches_naive_scoring(local_smollm):
+    """Every continuation scored from scratch (prompt and continuation evaluated together,
+    log-softmax of the logits before each continuation token) against the scorer that
+    reuses the prompt's KV cache and the prefixes continuations share."""
+    from llama_cpp import Llama
+
+    continuations = [" Pick up the apple.", " Pick up the apple from the fridge.",
+                     " Put the apple in the sink.", " Zebra quantum fridge."]
+    fast = local_smollm.score(PROMPT, continuations)
+    naive_model = Llama(model_path=str(local_smollm.model_path), n_ctx=512, n_threads=2,
+                        logits_all=True, verbose=False)
+    prompt = local_smollm.tokenize(PROMPT)
+    for text, (loglik, n) in zip(continuations, fast, strict=True):
+        tokens = local_smollm.tokenize(text, add_bos=False)
+        naive_model.reset()
+        naive_model.eval(prompt + tokens)
+        logits = np.asarray(naive_model.scores[:len(prompt) + len(tokens)], dtype=np.float64)
+        log_softmax = logits - np.log(np.exp(logits - logits.max(1, keepdims=True)).sum(
+            1, keepdims=True)) - logits.max(1, keepdims=True)
+        naive = sum(log_softmax[len(prompt) + i - 1, t] for i, t in enumerate(tokens))
+        assert n == len(tokens) and loglik == pytest.approx(naive, abs=0.02), text

@@ -9,12 +9,13 @@ import torch
 
 import boss.zero_shot as zero_shot
 from boss.bootstrap import SkillLibrary
+from boss.config import TaskEvalConfig
 from boss.envs.household.expert import Expert, SkillInfeasible
 from boss.envs.household.state import HouseState
 from boss.envs.household.tasks import suite_floorplan
 from boss.envs.household.world import NUM_ACTIONS, ROTATE_LEFT, HouseholdWorld
 from boss.planners import PlanCache, SkillPlanner, saycan_probabilities
-from boss.zero_shot import TaskEvalConfig, evaluate_tasks
+from boss.zero_shot import evaluate_tasks
 
 
 def planner_with(p_llm, calls=None, cache=None):

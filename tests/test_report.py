@@ -130,7 +130,7 @@ def test_no_llm_with_llm_proposals_is_refused(pretrained, tmp_path):  # noqa: F8
 def test_no_llm_starts_no_llm_actor(pretrained, tmp_path, monkeypatch):  # noqa: F811
     import llm_service.actor
     from actors.launch import BootstrapRunConfig, bootstrap
-    from boss.bootstrap import BootstrapConfig
+    from boss.config import BootstrapConfig
 
     def refuse(*args, **kwargs):
         raise AssertionError("an LLM actor was started")

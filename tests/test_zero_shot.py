@@ -5,8 +5,9 @@ import json
 import pytest
 import torch
 
+from boss.config import TaskEvalConfig
 from boss.envs.household.world import NUM_ACTIONS, ROTATE_LEFT
-from boss.zero_shot import TaskEvalConfig, evaluate_tasks, tasks_table
+from boss.zero_shot import evaluate_tasks, tasks_table
 
 
 class Spinner:

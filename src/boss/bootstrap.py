@@ -25,65 +25,20 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
-from typing import Literal, Protocol
+from typing import Protocol
 
 import numpy as np
 import torch
 
+from boss.config import BootstrapConfig
 from boss.envs.skill_env import SkillEnv
-from boss.evaluation import choose_actions, stack_frames
+from boss.evaluation import choose_actions
+from boss.trajectory import FrameHistory, history_index, next_history, repeated
 
-NEXT_SKILL_MODES = ("llm", "random", "oracle")
-FIRST_SKILL_RULES = ("proportional", "softmax")
 # the rules whose mass on feasible first skills every episode records, for comparison
 DIAGNOSTIC_RULES = {"uniform": ("proportional", float("inf")),
                     "proportional": ("proportional", 1.0),
                     "softmax_t1": ("softmax", 1.0), "softmax_t0.1": ("softmax", 0.1)}
-
-
-@dataclass(frozen=True)
-class BootstrapConfig:
-    """The BOSS loop (defaults: the paper's appendix)."""
-
-    floorplan: str = "unseen-0"
-    """Target scene; its primitive skills form the initial library."""
-    next_skill: str = "llm"
-    """How the next skill is chosen: llm (BOSS), random (BOSS-Rand) or oracle (each episode
-    is one of the scene's evaluation tasks, its primitives in their true order, also
-    labelled with the task's instruction; no LLM, no library growth: the upper bound)."""
-    max_chain_skills: int = 2
-    """Most library skills chained in one episode (the paper's M)."""
-    next_skill_primitives_only: bool = True
-    """Only primitive skills may follow the first one (the paper's appendix)."""
-    max_steps_per_primitive: int = 40
-    """Step budget per primitive (the paper's T)."""
-    epsilon: float = 0.05
-    """Probability of a uniformly random feasible action (epsilon-greedy)."""
-    first_skill_rule: Literal["proportional", "softmax"] = "proportional"
-    """How V(s1, z) becomes the first-skill distribution: proportional (p ~ max(V, 0)^(1/T),
-    the paper's "probabilities generated from the value function" read literally) or softmax
-    (p ~ exp(V / T))."""
-    first_skill_temperature: float = 1.0
-    """T of ``first_skill_rule``."""
-    add_only_successful_chains: bool = True
-    """Add a chain to the library only if all its skills succeeded (a documented deviation:
-    the paper adds every attempted chain; its data is stored either way)."""
-    repeat_next_skill: bool = False
-    """Allow the next skill to be the one just executed (the paper does not exclude it; a
-    repeated primitive, e.g. picking up the knife twice, teaches no new chain)."""
-    seed: int = 0
-
-    def validate(self) -> None:
-        if self.next_skill not in NEXT_SKILL_MODES:
-            raise ValueError(f"next_skill must be one of {', '.join(NEXT_SKILL_MODES)}, got "
-                             f"{self.next_skill!r}")
-        if self.first_skill_rule not in FIRST_SKILL_RULES:
-            raise ValueError(f"first_skill_rule must be one of {', '.join(FIRST_SKILL_RULES)}, "
-                             f"got {self.first_skill_rule!r}")
-        if self.max_chain_skills < 1 or self.max_steps_per_primitive < 1:
-            raise ValueError("max_chain_skills and max_steps_per_primitive must be positive")
-        if not 0 <= self.epsilon <= 1 or self.first_skill_temperature <= 0:
-            raise ValueError("epsilon must be in [0, 1] and first_skill_temperature > 0")
 
 
 def first_skill_distribution(values: np.ndarray, rule: str, temperature: float) -> np.ndarray:
@@ -303,7 +258,7 @@ class Bootstrapper:
         self.torch_rng = torch.Generator().manual_seed(config.seed)
         n = env.num_envs
         self._episodes: list[Episode | None] = [None] * n
-        self._frames: list[list[dict]] = [[] for _ in range(n)]
+        self._frames: FrameHistory | None = None  # what the policy sees, per env
         self._language: list[str] = [""] * n
         self._pending: list[LibrarySkill | None] = [None] * n  # skill being executed
         self._task: list = [None] * n  # the evaluation task (oracle mode)
@@ -334,9 +289,8 @@ class Bootstrapper:
         self._start_skill(env, skill)
 
     def _first_skill_values(self, obs: dict) -> np.ndarray:
-        n = len(self.library.skills)
-        batch = {k: torch.from_numpy(np.repeat(obs[k][None, None], n, 0)).expand(
-            n, self.history, *obs[k].shape) for k in self.env.obs_keys}
+        batch = repeated({k: v[None] for k, v in obs.items()}, len(self.library.skills),
+                         self.history)
         return self.values(batch, self.embed(self.library.texts)).double().numpy()
 
     def _diagnostics(self, start: int, values: np.ndarray,
@@ -382,17 +336,19 @@ class Bootstrapper:
 
     def step(self) -> list[Episode]:
         """One action in every environment; returns the episodes that finished."""
+        starting = [env for env in range(self.env.num_envs) if self._episodes[env] is None]
+        for env in starting:
+            self._reset(env)
+        if self._frames is None:
+            self._frames = FrameHistory(self.env.observations(), self.history)
+        self._frames.restart(np.array(starting, np.int64), self.env.observations())
         for env in range(self.env.num_envs):
-            if self._episodes[env] is None:
-                self._reset(env)
-        for env in range(self.env.num_envs):
-            if not self._frames[env]:
-                self._frames[env] = [self._episodes[env].frames[-1]] * self.history
             episode = self._episodes[env]
             if self.frame_every and episode.length % self.frame_every == 0:
                 episode.images.append((episode.length, self.env.render(env)))
         actions, mask = self._act()
         outcome = self.env.step(actions)
+        self._frames.push(self.env.observations())
         finished = []
         for env in range(self.env.num_envs):
             episode = self._episodes[env]
@@ -401,7 +357,6 @@ class Bootstrapper:
             episode.masks.append(mask[env].copy())
             episode.rewards.append(float(outcome.reward[env]))
             episode.frames.append(obs)
-            self._frames[env] = self._frames[env][1:] + [obs]
             if outcome.skill_completed[env]:
                 self._complete_primitive(env)
             if outcome.timed_out[env]:
@@ -411,10 +366,7 @@ class Bootstrapper:
         return finished
 
     def _act(self) -> tuple[np.ndarray, np.ndarray]:
-        keys = self.env.obs_keys
-        obs = stack_frames([{k: np.stack([f[i][k] for f in self._frames]) for k in keys}
-                            for i in range(self.history)])
-        logits = self.policy_logits(obs, self.embed(self._language))
+        logits = self.policy_logits(self._frames.stacked(), self.embed(self._language))
         mask = self.env.action_mask()
         actions = choose_actions(logits, mask, greedy=False, generator=self.torch_rng)
         explore = self.rng.random(len(actions)) < self.config.epsilon
@@ -469,32 +421,27 @@ class Bootstrapper:
                                                 tuple(episode.executed)))
             episode.added_skill = episode.summary if added else None
         self._episodes[env] = None
-        self._frames[env] = []
         self.env.clear_skills(env)
         return episode
 
 
 def labelled_transitions(episode: Episode, label: Label, language_id: int,
                          history: int = 1) -> dict[str, torch.Tensor]:
-    """The steps of ``label`` as replay rows (the layout of ``learner.replay``): observations
+    """The steps of ``label`` as replay rows (``boss.trajectory``'s layout): observations
     with a history axis that starts at the label's first step, as the offline data does."""
-    steps = np.arange(label.start, label.end)
-    back = np.arange(history - 1, -1, -1)
-    rows = np.maximum(steps[:, None] - back[None, :], label.start)  # [T, K]
-    next_rows = np.concatenate([rows[:, 1:], steps[:, None] + 1], axis=1)  # drop oldest, add s'
-    reward = np.isin(steps, label.reward_steps).astype(np.float32)
+    steps = torch.arange(label.start, label.end)
+    rows = history_index(steps, steps - label.start, history)  # [T, K]
+    reward = torch.from_numpy(np.isin(steps.numpy(), label.reward_steps).astype(np.float32))
     last = steps == label.end - 1
-    terminated = last & label.success
     out = {"action": torch.tensor([episode.actions[t] for t in steps]),
            "action_mask": torch.from_numpy(np.stack([episode.masks[t] for t in steps])),
            "language_id": torch.full((len(steps),), language_id, dtype=torch.int64)}
-    nxt = {"reward": torch.from_numpy(reward)[:, None],
-           "done": torch.from_numpy(last)[:, None],
-           "terminated": torch.from_numpy(terminated)[:, None]}
+    nxt = {"reward": reward[:, None], "done": last[:, None],
+           "terminated": (last & label.success)[:, None]}
     for key in episode.frames[0]:
-        frames = np.stack([episode.frames[t][key] for t in range(len(episode.frames))])
-        out[key] = torch.from_numpy(frames[rows])
-        nxt[key] = torch.from_numpy(frames[next_rows])
+        frames = torch.from_numpy(np.stack([frame[key] for frame in episode.frames]))
+        out[key] = frames[rows]
+        nxt[key] = next_history(out[key], frames[steps + 1])
     out["next"] = nxt
     return out
 

@@ -24,13 +24,19 @@ import tyro
 from actors.launch import BootstrapRunConfig
 from actors.main_job import MainJobConfig
 from actors.report import ReportConfig
-from boss.bootstrap import BootstrapConfig
-from boss.config import DatasetConfig, IQLConfig, LLMConfig, NetworkConfig, PretrainConfig
+from boss.config import (
+    BootstrapConfig,
+    DatasetConfig,
+    IQLConfig,
+    LLMConfig,
+    NetworkConfig,
+    PretrainConfig,
+    SkillEvalConfig,
+    TaskEvalConfig,
+)
 from boss.envs.household import floorplan as F
 from boss.envs.household.catalog import TYPES
 from boss.envs.household.tasks import evaluation_suite, suite_floorplan
-from boss.evaluation import SkillEvalConfig
-from boss.zero_shot import TaskEvalConfig
 
 Env = Annotated[Literal["household"], tyro.conf.Positional]
 
@@ -155,7 +161,8 @@ class EvalSkillsCommand:
     """Print the report as JSON."""
 
     def run_command(self) -> int:
-        from boss.evaluation import evaluate_checkpoint, evaluate_skills
+        from boss.evaluation import evaluate_skills
+        from learner.pretrain import evaluate_checkpoint
 
         report = evaluate_checkpoint(self.checkpoint, evaluate_skills, self.eval)
         print(json.dumps(report, indent=2) if self.json else skills_table(report))
@@ -174,8 +181,8 @@ class EvalCommand:
     """Print the report as JSON."""
 
     def run_command(self) -> int:
-        from boss.evaluation import evaluate_checkpoint
         from boss.zero_shot import evaluate_tasks, tasks_table
+        from learner.pretrain import evaluate_checkpoint
 
         self.eval.validate()
         planner = None

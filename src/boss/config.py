@@ -6,8 +6,15 @@ arguments and printing ``--help`` stay fast; components import their config from
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
+
+NEXT_SKILL_MODES = ("llm", "random", "oracle")
+FIRST_SKILL_RULES = ("proportional", "softmax")
+PlannerName = Literal["none", "saycan", "saycan-p"]
+PLANNERS: tuple[str, ...] = ("none", "saycan", "saycan-p")
 
 
 @dataclass(frozen=True)
@@ -188,3 +195,191 @@ class LLMConfig:
             raise ValueError(f"proposal_pool must be >= 1, got {self.proposal_pool}")
         if self.temperature < 0:
             raise ValueError(f"temperature must be >= 0, got {self.temperature}")
+
+
+@dataclass(frozen=True)
+class BootstrapConfig:
+    """The BOSS loop (defaults: the paper's appendix)."""
+
+    floorplan: str = "unseen-0"
+    """Target scene; its primitive skills form the initial library."""
+    next_skill: str = "llm"
+    """How the next skill is chosen: llm (BOSS), random (BOSS-Rand) or oracle (each episode
+    is one of the scene's evaluation tasks, its primitives in their true order, also
+    labelled with the task's instruction; no LLM, no library growth: the upper bound)."""
+    max_chain_skills: int = 2
+    """Most library skills chained in one episode (the paper's M)."""
+    next_skill_primitives_only: bool = True
+    """Only primitive skills may follow the first one (the paper's appendix)."""
+    max_steps_per_primitive: int = 40
+    """Step budget per primitive (the paper's T)."""
+    epsilon: float = 0.05
+    """Probability of a uniformly random feasible action (epsilon-greedy)."""
+    first_skill_rule: Literal["proportional", "softmax"] = "proportional"
+    """How V(s1, z) becomes the first-skill distribution: proportional (p ~ max(V, 0)^(1/T),
+    the paper's "probabilities generated from the value function" read literally) or softmax
+    (p ~ exp(V / T))."""
+    first_skill_temperature: float = 1.0
+    """T of ``first_skill_rule``."""
+    add_only_successful_chains: bool = True
+    """Add a chain to the library only if all its skills succeeded (a documented deviation:
+    the paper adds every attempted chain; its data is stored either way)."""
+    repeat_next_skill: bool = False
+    """Allow the next skill to be the one just executed (the paper does not exclude it; a
+    repeated primitive, e.g. picking up the knife twice, teaches no new chain)."""
+    seed: int = 0
+
+    def validate(self) -> None:
+        if self.next_skill not in NEXT_SKILL_MODES:
+            raise ValueError(f"next_skill must be one of {', '.join(NEXT_SKILL_MODES)}, got "
+                             f"{self.next_skill!r}")
+        if self.first_skill_rule not in FIRST_SKILL_RULES:
+            raise ValueError(f"first_skill_rule must be one of {', '.join(FIRST_SKILL_RULES)}, "
+                             f"got {self.first_skill_rule!r}")
+        if self.max_chain_skills < 1 or self.max_steps_per_primitive < 1:
+            raise ValueError("max_chain_skills and max_steps_per_primitive must be positive")
+        if not 0 <= self.epsilon <= 1 or self.first_skill_temperature <= 0:
+            raise ValueError("epsilon must be in [0, 1] and first_skill_temperature > 0")
+
+
+@dataclass(frozen=True)
+class TaskEvalConfig:
+    """How to evaluate zero-shot execution of a floorplan's evaluation tasks."""
+
+    floorplan: str = "unseen-0"
+    """Held-out floorplan whose 10 evaluation tasks are run (unseen-0 ... unseen-3)."""
+    episodes_per_task: int = 5
+    """Episodes per task (sampled actions differ between them)."""
+    seed: int = 0
+    """Seed of action sampling."""
+    max_steps_per_primitive: int = 40
+    """Step budget per primitive the task needs (the paper's 40)."""
+    greedy: bool = False
+    """Take the most likely action instead of sampling from the policy."""
+    oracle: Path | None = None
+    """A `boss eval --json` report of the oracle; returns are then also reported divided by
+    the oracle's return on the same task."""
+    planner: PlannerName = "none"
+    """none: the policy follows the instruction; saycan: the LLM scores every primitive of the
+    floorplan's library, the policy executes argmax p_LLM * clamp(V, 0, 1); saycan-p: the LLM
+    generates next steps (BOSS's proposal mechanism) instead of scoring them."""
+    saycan_score: Literal["mean", "sum"] = "mean"
+    """SayCan's p_LLM: softmax of the mean token log-probability, or of the sum (the
+    original SayCan)."""
+    plan_log: Path | None = None
+    """Append every planning decision to this JSON-lines file (planner runs only)."""
+    plan_cache: Path | None = None
+    """JSON-lines file of the LLM's answers, shared by evaluations (planner runs only)."""
+
+    def validate(self) -> None:
+        if self.episodes_per_task < 1 or self.max_steps_per_primitive < 1:
+            raise ValueError("episodes_per_task and max_steps_per_primitive must be positive")
+        from boss.envs.household.tasks import suite_floorplan
+
+        suite_floorplan(self.floorplan)  # raises for a floorplan without evaluation tasks
+        if self.planner not in PLANNERS:
+            raise ValueError(f"planner must be one of {', '.join(PLANNERS)}, got "
+                             f"{self.planner!r}")
+        if self.saycan_score not in ("mean", "sum"):
+            raise ValueError(f"saycan_score must be mean or sum, got {self.saycan_score!r}")
+
+
+@dataclass(frozen=True)
+class SkillEvalConfig:
+    """How to evaluate primitive-skill execution."""
+
+    floorplans: Literal["train", "unseen"] = "train"
+    """Training floorplans (random arrangements) or the held-out ones (fixed arrangements)."""
+    episodes: int = 20
+    """Episodes per skill type."""
+    seed: int = 0
+    """Seed for floorplans, tasks, start poses, annotations and action sampling."""
+    max_steps_per_skill: int = 40
+    """Steps the policy gets per primitive (the paper's T)."""
+    greedy: bool = False
+    """Take the most likely action instead of sampling from the policy."""
+
+    def validate(self) -> None:
+        if self.episodes < 1 or self.max_steps_per_skill < 1:
+            raise ValueError("episodes and max_steps_per_skill must be positive")
+        if self.floorplans not in ("train", "unseen"):
+            raise ValueError(f"floorplans must be train or unseen, got {self.floorplans!r}")
+
+
+# --- what a checkpoint was trained with ------------------------------------------------------
+
+
+class ConfigError(ValueError):
+    """A stored configuration that does not load into this boss's dataclasses."""
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """How the policy sees the world (from the dataset); actors and evaluation must match."""
+
+    view_size: int = 7
+    view_centered: bool = False
+    see_through_walls: bool = False
+
+
+@dataclass(frozen=True)
+class DatasetRef:
+    """The dataset a checkpoint was pretrained on."""
+
+    path: str = ""
+    num_trajectories: int = 0
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class TrainedConfig:
+    """The configuration stored in every checkpoint."""
+
+    network: NetworkConfig
+    iql: IQLConfig
+    pretrain: PretrainConfig
+    dataset: DatasetRef
+    observation: ObservationConfig
+
+    @classmethod
+    def from_dict(cls, data: dict, where: str = "checkpoint") -> TrainedConfig:
+        """The stored dictionary as dataclasses. Settings added since it was written take
+        their defaults; a setting this boss does not know (renamed, removed) is an error."""
+        data = dict(data)
+        if "observation" not in data:  # written before the view settings were stored
+            view = data.get("network", {}).get("view_size", NetworkConfig.view_size)
+            data["observation"] = {"view_size": view}
+        return load_dataclass(cls, data, where)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def load_dataclass(cls, data: dict, where: str, prefix: str = ""):
+    """``cls(**data)``, recursively for fields that are dataclasses, with tuples restored
+    from JSON lists; ConfigError (one line) on an unknown or missing setting."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: {prefix or cls.__name__} should be a table of settings")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where}: unknown setting {prefix}{unknown[0]!s} (renamed or removed "
+                          "in this version of boss?)")
+    values = {}
+    for name, value in data.items():
+        kind = _field_type(cls, name)
+        if dataclasses.is_dataclass(kind):
+            value = load_dataclass(kind, value, where, f"{prefix}{name}.")
+        elif isinstance(value, list):
+            value = tuple(value)
+        values[name] = value
+    try:
+        return cls(**values)
+    except TypeError as err:
+        raise ConfigError(f"{where}: {prefix or cls.__name__ + ' '}{err}") from None
+
+
+def _field_type(cls, name: str):
+    import typing
+
+    return typing.get_type_hints(cls).get(name)

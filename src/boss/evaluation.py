@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Literal, Protocol
+from typing import Protocol
 
 import numpy as np
 import torch
 
+from boss.config import SkillEvalConfig
 from boss.envs.household import floorplan as F
 from boss.envs.household.expert import Expert, SkillInfeasible
 from boss.envs.household.language import annotate
@@ -24,8 +24,7 @@ from boss.envs.household.skills import ALFRED_NAMES, Skill, SkillKind
 from boss.envs.household.state import HouseState
 from boss.envs.household.tasks import family_skills, random_start, sample_family_task
 from boss.envs.household.world import HouseholdWorld
-
-OBS_KEYS = ("view", "held", "direction")
+from boss.trajectory import FrameHistory
 
 
 class LanguagePolicy(Protocol):
@@ -33,28 +32,6 @@ class LanguagePolicy(Protocol):
 
     def action_logits(self, view: torch.Tensor, held: torch.Tensor, direction: torch.Tensor,
                       language: torch.Tensor) -> torch.Tensor: ...
-
-
-@dataclass(frozen=True)
-class SkillEvalConfig:
-    """How to evaluate primitive-skill execution."""
-
-    floorplans: Literal["train", "unseen"] = "train"
-    """Training floorplans (random arrangements) or the held-out ones (fixed arrangements)."""
-    episodes: int = 20
-    """Episodes per skill type."""
-    seed: int = 0
-    """Seed for floorplans, tasks, start poses, annotations and action sampling."""
-    max_steps_per_skill: int = 40
-    """Steps the policy gets per primitive (the paper's T)."""
-    greedy: bool = False
-    """Take the most likely action instead of sampling from the policy."""
-
-    def validate(self) -> None:
-        if self.episodes < 1 or self.max_steps_per_skill < 1:
-            raise ValueError("episodes and max_steps_per_skill must be positive")
-        if self.floorplans not in ("train", "unseen"):
-            raise ValueError(f"floorplans must be train or unseen, got {self.floorplans!r}")
 
 
 @dataclass
@@ -89,8 +66,6 @@ def _pose_episode(kind: SkillKind, split: str, rng: np.random.Generator, world: 
     raise RuntimeError(f"could not pose a {ALFRED_NAMES[kind]} episode")  # pragma: no cover
 
 
-def stack_frames(history: list[dict[str, np.ndarray]]) -> dict[str, torch.Tensor]:
-    return {k: torch.from_numpy(np.stack([h[k] for h in history], axis=1)) for k in OBS_KEYS}
 
 
 def evaluate_skills(policy: LanguagePolicy, embed, config: SkillEvalConfig,
@@ -119,37 +94,19 @@ def evaluate_skills(policy: LanguagePolicy, embed, config: SkillEvalConfig,
     world.max_steps_per_skill = config.max_steps_per_skill
     language = embed([ep.language or "-" for ep in episodes])
     active = np.array([ep.valid for ep in episodes])
-    frames = [{k: world.obs[k].copy() for k in OBS_KEYS}] * history
+    frames = FrameHistory(world.obs, history)
     while active.any():
-        obs = stack_frames(frames)
+        obs = frames.stacked()
         logits = policy.action_logits(obs["view"], obs["held"], obs["direction"], language)
         actions = choose_actions(logits, world.action_mask, config.greedy, torch_rng)
         outcome = world.step(actions, active)
-        frames = frames[1:] + [{k: world.obs[k].copy() for k in OBS_KEYS}]
+        frames.push(world.obs)
         for env in np.flatnonzero(active):
             episodes[env].steps += 1
             if outcome.skill_completed[env] or outcome.timed_out[env]:
                 episodes[env].success = bool(outcome.skill_completed[env])
                 active[env] = False
     return _report(episodes, kinds, config, time.perf_counter() - started)
-
-
-def evaluate_checkpoint(checkpoint: Path, evaluate, eval_config, embed=None, **extra) -> dict:
-    """``evaluate(policy, embed, eval_config, history, observation, **extra)`` on a
-    checkpoint's policy, with the view settings it was trained with; the report names the
-    checkpoint. ``embed`` defaults to the packaged sentence model."""
-    from boss.models.language import LanguageEmbedder, default_cache_dir
-    from learner.pretrain import load_learner
-
-    torch.set_num_threads(2)
-    learner, config = load_learner(checkpoint)
-    embed = embed or LanguageEmbedder(default_cache_dir()).embed
-    report = evaluate(learner, embed, eval_config,
-                      history=config["network"]["history"], observation=config["observation"],
-                      **extra)
-    report["checkpoint"] = str(checkpoint)
-    report["updates"] = learner.step
-    return report
 
 
 def choose_actions(logits: torch.Tensor, mask: np.ndarray, greedy: bool,

@@ -35,10 +35,6 @@ class Method:
     checkpoint_of: str | None = None
 
     @property
-    def trains(self) -> bool:
-        return self.training in ("bootstrap", "offline-matched")
-
-    @property
     def depends_on(self) -> str | None:
         return self.matched_to or self.checkpoint_of
 

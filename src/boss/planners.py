@@ -25,8 +25,7 @@ from typing import Literal
 
 import numpy as np
 
-PlannerName = Literal["none", "saycan", "saycan-p"]
-PLANNERS: tuple[str, ...] = ("none", "saycan", "saycan-p")
+from boss.config import PlannerName
 
 
 @dataclass(frozen=True)

@@ -11,58 +11,18 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 import torch
 
+from boss.config import TaskEvalConfig
 from boss.envs.household import floorplan as F
 from boss.envs.household.tasks import suite_floorplan
 from boss.envs.household.world import HouseholdWorld
-from boss.evaluation import OBS_KEYS, LanguagePolicy, choose_actions, stack_frames
-from boss.planners import PLANNERS, PlannerName, SkillPlanner
-
-
-@dataclass(frozen=True)
-class TaskEvalConfig:
-    """How to evaluate zero-shot execution of a floorplan's evaluation tasks."""
-
-    floorplan: str = "unseen-0"
-    """Held-out floorplan whose 10 evaluation tasks are run (unseen-0 ... unseen-3)."""
-    episodes_per_task: int = 5
-    """Episodes per task (sampled actions differ between them)."""
-    seed: int = 0
-    """Seed of action sampling."""
-    max_steps_per_primitive: int = 40
-    """Step budget per primitive the task needs (the paper's 40)."""
-    greedy: bool = False
-    """Take the most likely action instead of sampling from the policy."""
-    oracle: Path | None = None
-    """A `boss eval --json` report of the oracle; returns are then also reported divided by
-    the oracle's return on the same task."""
-    planner: PlannerName = "none"
-    """none: the policy follows the instruction; saycan: the LLM scores every primitive of the
-    floorplan's library, the policy executes argmax p_LLM * clamp(V, 0, 1); saycan-p: the LLM
-    generates next steps (BOSS's proposal mechanism) instead of scoring them."""
-    saycan_score: Literal["mean", "sum"] = "mean"
-    """SayCan's p_LLM: softmax of the mean token log-probability, or of the sum (the
-    original SayCan)."""
-    plan_log: Path | None = None
-    """Append every planning decision to this JSON-lines file (planner runs only)."""
-    plan_cache: Path | None = None
-    """JSON-lines file of the LLM's answers, shared by evaluations (planner runs only)."""
-
-    def validate(self) -> None:
-        if self.episodes_per_task < 1 or self.max_steps_per_primitive < 1:
-            raise ValueError("episodes_per_task and max_steps_per_primitive must be positive")
-        suite_floorplan(self.floorplan)  # raises for a floorplan without evaluation tasks
-        if self.planner not in PLANNERS:
-            raise ValueError(f"planner must be one of {', '.join(PLANNERS)}, got "
-                             f"{self.planner!r}")
-        if self.saycan_score not in ("mean", "sum"):
-            raise ValueError(f"saycan_score must be mean or sum, got {self.saycan_score!r}")
+from boss.evaluation import LanguagePolicy, choose_actions
+from boss.planners import SkillPlanner
+from boss.trajectory import OBS_KEYS, FrameHistory, repeated
 
 
 def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, history: int = 1,
@@ -101,23 +61,21 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
     budget = np.array([config.max_steps_per_primitive * task.length for task in tasks])
     steps = np.zeros(n, np.int64)
     active = np.ones(n, bool)
-    frames = [{k: world.obs[k].copy() for k in OBS_KEYS} for _ in range(history)]
+    frames = FrameHistory(world.obs, history)
     while active.any():
-        obs = stack_frames(frames)
+        obs = frames.stacked()
         with torch.no_grad():
             logits = policy.action_logits(obs["view"], obs["held"], obs["direction"], language)
         actions = choose_actions(logits, world.action_mask, config.greedy, torch_rng)
         outcome = world.step(actions, active)
-        frames = frames[1:] + [{k: world.obs[k].copy() for k in OBS_KEYS}]
+        frames.push(world.obs)
         steps += active
         active &= ~(outcome.chain_completed | (steps >= budget))
         replan = np.flatnonzero(active & outcome.skill_completed)
         if planning is not None and len(replan):
             texts = planning.choose(world, replan, texts)
             language[replan] = embed([texts[e] for e in replan])
-            for frame in frames:  # the new skill starts with a fresh history
-                for k in OBS_KEYS:
-                    frame[k][replan] = world.obs[k][replan]
+            frames.restart(replan, world.obs)  # the new skill starts with a fresh history
     completed = world.chain_pos.copy()
     report = _report(entry, config, completed, steps, oracle, time.perf_counter() - started)
     report["planner"] = (planning.summary(completed) if planning is not None
@@ -151,8 +109,7 @@ class _Planning:
     def choose(self, world: HouseholdWorld, envs: np.ndarray, texts: list[str]) -> list[str]:
         texts = list(texts)
         k = len(self.planner.library)
-        obs = {key: torch.from_numpy(np.repeat(world.obs[key][envs], k, 0)).unsqueeze(1).expand(
-            len(envs) * k, self.history, *world.obs[key].shape[1:]) for key in OBS_KEYS}
+        obs = repeated({key: world.obs[key][envs] for key in OBS_KEYS}, k, self.history)
         language = self.library_language.repeat(len(envs), 1)
         values = self.values(obs, language).double().numpy().reshape(len(envs), k)
         for row, env in enumerate(envs):

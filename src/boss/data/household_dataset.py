@@ -46,9 +46,9 @@ from boss.envs.household.tasks import (
     sample_family_task,
 )
 from boss.envs.household.world import NUM_ACTIONS, HouseholdWorld
+from boss.trajectory import OBS_KEYS
 
 FORMAT_VERSION = 1
-OBS_KEYS = ("view", "held", "direction")
 
 
 @dataclass

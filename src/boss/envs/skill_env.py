@@ -39,8 +39,6 @@ class StepResult:
 class SkillEnv(Protocol):
     num_envs: int
     obs_keys: tuple[str, ...]
-    num_starts: int
-    """Start states episodes begin from (the evaluation tasks' initial states)."""
 
     def initial_library(self) -> list[tuple[str, Hashable]]:
         """(annotation, primitive) of every primitive skill of the scene's library."""
@@ -53,6 +51,9 @@ class SkillEnv(Protocol):
 
     def observation(self, env: int) -> dict[str, np.ndarray]:
         """A copy of ``env``'s current observation, one array per ``obs_keys``."""
+
+    def observations(self) -> dict[str, np.ndarray]:
+        """The whole batch's current observations, [B, ...] per key (not copied)."""
 
     def action_mask(self) -> np.ndarray:
         """[B, A] bool: the actions that are possible now."""

@@ -8,7 +8,6 @@ the dataset thousands) and can be kept on disk between runs.
 
 from __future__ import annotations
 
-import hashlib
 import os
 from collections.abc import Iterable
 from pathlib import Path
@@ -100,5 +99,3 @@ class LanguageTable:
     def __len__(self) -> int:
         return len(self.texts)
 
-    def fingerprint(self) -> str:
-        return hashlib.sha256("\n".join(self.texts).encode()).hexdigest()[:16]

@@ -98,9 +98,6 @@ class Floorplan:
     def walkable(self) -> np.ndarray:
         return (self.cells == FLOOR) | (self.cells == DOOR)
 
-    def receptacles_of_type(self, type_id: int) -> list[int]:
-        return [i for i, r in enumerate(self.receptacles) if r.type_id == type_id]
-
     def to_text(self) -> str:
         """The map as the characters of the floorplan text format."""
         rows = []

@@ -13,8 +13,7 @@ from boss.envs.household.skills import Skill
 from boss.envs.household.tasks import run_expert, suite_floorplan
 from boss.envs.household.world import HouseholdWorld
 from boss.envs.skill_env import PractiseTask, StepResult
-
-OBS_KEYS = ("view", "held", "direction")
+from boss.trajectory import OBS_KEYS
 
 
 class HouseholdSkillEnv:
@@ -31,7 +30,6 @@ class HouseholdSkillEnv:
         self.world = HouseholdWorld(num_envs, max_steps_per_skill=max_steps_per_primitive,
                                     **observation)
         self.num_envs = num_envs
-        self.num_starts = len(self.entry.tasks)
         self._expert_world = HouseholdWorld(1, max_steps_per_skill=max_steps_per_primitive)
         self._completable = functools.lru_cache(maxsize=None)(self._expert_completes)
 
@@ -51,6 +49,9 @@ class HouseholdSkillEnv:
 
     def observation(self, env: int) -> dict[str, np.ndarray]:
         return {k: self.world.obs[k][env].copy() for k in OBS_KEYS}
+
+    def observations(self) -> dict[str, np.ndarray]:
+        return self.world.obs
 
     def action_mask(self) -> np.ndarray:
         return self.world.action_mask.copy()

@@ -1,0 +1,61 @@
+"""The one trajectory layout: observation keys, history stacking, replay rows.
+
+A policy input holds the last ``history`` observations, oldest first (``view: [B, K, k, k,
+C]``); at the start of a trajectory the first observation is repeated. Replay rows
+(offline and online alike) carry ``TRANSITION_KEYS`` and ``("next", NEXT_KEYS)``, the next
+observation's history being the current one with its oldest frame dropped and s' appended.
+Acting (:class:`FrameHistory`), offline sampling (``learner.replay``) and online rows
+(``boss.bootstrap.labelled_transitions``) all stack through this module.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+OBS_KEYS = ("view", "held", "direction")
+TRANSITION_KEYS = (*OBS_KEYS, "action", "action_mask", "language_id")
+NEXT_KEYS = (*OBS_KEYS, "reward", "done", "terminated")
+
+
+def history_index(index: torch.Tensor, step: torch.Tensor, history: int) -> torch.Tensor:
+    """Rows of the last ``history`` observations up to row ``index``, which is step ``step``
+    of its trajectory (the trajectory's first row repeats when it is shorter): [B] -> [B, K],
+    oldest first."""
+    back = torch.arange(history - 1, -1, -1)
+    return index[:, None] - torch.minimum(back[None, :], step[:, None])
+
+
+def next_history(past: torch.Tensor, following: torch.Tensor) -> torch.Tensor:
+    """The next observation's history: ``past`` [B, K, ...] without its oldest frame, then
+    ``following`` [B, ...]."""
+    return torch.cat([past[:, 1:], following.unsqueeze(1)], dim=1)
+
+
+def repeated(obs: dict[str, np.ndarray], copies: int, history: int) -> dict[str, torch.Tensor]:
+    """Each observation of the batch ``obs`` [B, ...] as ``copies`` rows with a constant
+    history (the start of a trajectory): [B * copies, K, ...]."""
+    return {k: torch.from_numpy(np.repeat(v, copies, 0)).unsqueeze(1).expand(
+        len(v) * copies, history, *v.shape[1:]) for k, v in obs.items()}
+
+
+class FrameHistory:
+    """The last ``history`` observations of a batch of environments, for acting."""
+
+    def __init__(self, obs: dict[str, np.ndarray], history: int):
+        self.frames = [{k: v.copy() for k, v in obs.items()} for _ in range(history)]
+
+    def push(self, obs: dict[str, np.ndarray]) -> None:
+        """Append the batch's new observation, dropping the oldest."""
+        self.frames = [*self.frames[1:], {k: v.copy() for k, v in obs.items()}]
+
+    def restart(self, envs: np.ndarray, obs: dict[str, np.ndarray]) -> None:
+        """Start the history of ``envs`` afresh from the batch observation ``obs``."""
+        for frame in self.frames:
+            for k, v in obs.items():
+                frame[k][envs] = v[envs]
+
+    def stacked(self) -> dict[str, torch.Tensor]:
+        """[B, K, ...] per key, oldest first."""
+        return {k: torch.from_numpy(np.stack([f[k] for f in self.frames], axis=1))
+                for k in self.frames[0]}
