@@ -37,6 +37,8 @@ class MainJobConfig:
     """Bootstrapping budget per method, environment steps over all workers."""
     num_workers: int = 2
     """Rollout workers per bootstrapping run."""
+    warmup_episodes: int = 50
+    """Episodes a bootstrapping run stores before its first update (the paper's 50)."""
     episodes_per_task: int = 5
     """Zero-shot evaluation episodes per task."""
     seed: int = 0
@@ -80,7 +82,8 @@ def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
             summary = bootstrap_method(method, pretrained, run_dir, job.floorplan, job.seed,
                                        llm or LLMConfig(), progress,
                                        num_workers=job.num_workers,
-                                       num_env_steps=job.num_env_steps)
+                                       num_env_steps=job.num_env_steps,
+                                       warmup_episodes=job.warmup_episodes)
         runs[method.title] = summary
         checkpoints[method.title] = run_dir / "checkpoints" / "latest.pt"
         timings[f"{method.name}_s"] = round(time.perf_counter() - t, 1)

@@ -27,8 +27,8 @@ from boss.config import LLMConfig, PretrainConfig
 from boss.methods import DEFAULT_METHODS, Method, resolve_methods
 
 # what a resumed report must share with the one that started it
-PLAN_MUST_MATCH = ("checkpoint", "dataset", "num_env_steps", "episodes_per_task",
-                   "num_workers", "envs_per_worker", "llm")
+PLAN_MUST_MATCH = ("checkpoint", "dataset", "num_env_steps", "warmup_episodes",
+                   "episodes_per_task", "num_workers", "envs_per_worker", "llm")
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,8 @@ class ReportConfig:
     """Comma-separated seeds (training and evaluation)."""
     num_env_steps: int = 4000
     """Environment steps per bootstrapping run."""
+    warmup_episodes: int = 50
+    """Episodes a bootstrapping run stores before its first update (the paper's 50)."""
     episodes_per_task: int = 10
     """Zero-shot episodes per evaluation task."""
     num_workers: int = 2
@@ -91,6 +93,8 @@ class ReportConfig:
                self.envs_per_worker, self.bootstrap_reps) < 1:
             raise ValueError("num_env_steps, episodes_per_task, num_workers, envs_per_worker "
                              "and bootstrap_reps must be positive")
+        if self.warmup_episodes < 0:
+            raise ValueError(f"warmup_episodes must be >= 0, got {self.warmup_episodes}")
         if not self.aggregate_only:
             if self.checkpoint is None:
                 raise ValueError("--checkpoint is required (the pretrained policy every "
@@ -162,6 +166,7 @@ def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
             "checkpoint_updates": int(pretrained["learner"]["step"]),
             "dataset": str(dataset),
             "num_env_steps": config.num_env_steps,
+            "warmup_episodes": config.warmup_episodes,
             "episodes_per_task": config.episodes_per_task, "num_workers": config.num_workers,
             "envs_per_worker": config.envs_per_worker,
             "llm": {k: v for k, v in asdict(llm).items() if k not in LLM_SETTINGS_NOT_SHAPING},
@@ -263,7 +268,8 @@ class _Cells:
         return bootstrap_method(method, Path(c.checkpoint), run_dir, floorplan, seed, self.llm,
                                 self.progress, dataset=c.dataset, num_workers=c.num_workers,
                                 envs_per_worker=c.envs_per_worker,
-                                num_env_steps=c.num_env_steps, frame_every=c.frame_every)
+                                num_env_steps=c.num_env_steps, frame_every=c.frame_every,
+                                warmup_episodes=c.warmup_episodes)
 
     def _offline_matched(self, method: Method, floorplan: str, seed: int, run_dir: Path
                          ) -> dict:

@@ -499,3 +499,42 @@ def test_view_settings_flow_from_the_dataset_to_the_checkpoint_bootstrapping_and
                         TaskEvalConfig(episodes_per_task=1), embed=lambda t: torch.zeros(
                             len(t), 384))
     assert seen == [(5, True)]
+
+
+def test_offline_and_online_rows_share_one_layout(tiny_checkpoint):
+    from tensordict import TensorDict
+
+    from boss.data.household_dataset import HouseholdDataset
+    from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
+    from learner.replay import MixedReplay
+
+    dataset = HouseholdDataset.load(tiny_checkpoint.parents[2] / "ds")
+    table = LanguageTable(LanguageEmbedder(default_cache_dir()))
+    replay = MixedReplay(dataset, table, batch_size=8, history=2)
+    script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG}, {(PICK_MUG, HEAT_MUG): "Heat the mug."})
+    (episode,) = run_episodes(bootstrapper(script), 1)
+    label = episode.labels[-1]
+    replay.extend_online(TensorDict(labelled_transitions(episode, label, 0, history=2),
+                                    batch_size=[label.end - label.start]))
+    batch = replay.sample()
+    offline, online = batch[:4], batch[4:]
+    for key in offline.keys(include_nested=True, leaves_only=True):
+        assert offline[key].shape[1:] == online[key].shape[1:], key
+        assert offline[key].dtype == online[key].dtype, key
+    assert offline["view"].shape[1] == 2 and offline["next", "view"].shape[1] == 2
+
+
+def test_a_checkpoint_with_a_renamed_setting_fails_with_one_line(tiny_checkpoint, tmp_path):
+    from learner.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+    from learner.pretrain import load_learner
+
+    payload = load_checkpoint(tiny_checkpoint)
+    config = payload["config"]
+    config["network"]["width"] = config["network"].pop("hidden")
+    save_checkpoint(tmp_path / "renamed.pt", payload["learner"], config)
+    with pytest.raises(CheckpointError, match="unknown setting network.width") as err:
+        load_learner(tmp_path / "renamed.pt")
+    assert "\n" not in str(err.value)
+    _, trained = load_learner(tiny_checkpoint)  # and a good one round-trips into dataclasses
+    assert type(trained.network).__name__ == "NetworkConfig"
+    assert trained.to_dict() == load_checkpoint(tiny_checkpoint)["config"]

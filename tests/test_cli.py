@@ -87,6 +87,7 @@ def test_quickstart_end_to_end(tmp_path):
     run = tmp_path / "run"
     result = boss("quickstart", "--out", str(run), "--num-trajectories", "80",
                   "--num-updates", "20", "--num-env-steps", "200", "--num-workers", "1",
+                  "--warmup-episodes", "1",
                   "--episodes-per-task", "1", "--hidden", "32", "--channels", "8",
                   "--language-hidden", "8", "--llm.model", "smollm2-135m",
                   "--llm.num-samples", "2")
@@ -96,5 +97,8 @@ def test_quickstart_end_to_end(tmp_path):
     results = json.loads((run / "results.json").read_text())
     assert set(results["evaluation"]) == {"No Bootstrap", "BOSS-Rand", "BOSS"}
     assert all(len(r["tasks"]) == 10 for r in results["evaluation"].values())
+    # past the one-episode warm-up both runs trained on what they collected
+    assert all(r["updates"] > 0 and r["warmup_episodes"] == 1
+               for r in results["bootstrap"].values())
     for name in ("boss", "boss-rand"):
         assert list((run / name / "episodes").glob("*.mcap"))

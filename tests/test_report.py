@@ -9,7 +9,8 @@ import pytest
 from test_bootstrap_ray import pretrained  # noqa: F401  (the tiny pretrained checkpoint)
 from test_cli import boss
 
-TINY = ["--seeds", "0,1", "--num-env-steps", "240", "--episodes-per-task", "1",
+TINY = ["--seeds", "0,1", "--num-env-steps", "240", "--warmup-episodes", "2",
+        "--episodes-per-task", "1",
         "--num-workers", "1", "--envs-per-worker", "2", "--llm.model", "smollm2-135m",
         "--llm.num-samples", "2", "--bootstrap-reps", "200"]
 ARTEFACTS = ("plan.json", "results.json", "table.md", "plan_cache.jsonl",
@@ -55,6 +56,7 @@ def test_tiny_report_writes_every_artefact_and_a_rerun_skips_every_cell(pretrain
     for seed in (0, 1):
         # the matched control got exactly as many IQL updates as the same seed's BOSS run
         boss_updates = cell("boss", seed)["training"]["updates"]
+        assert boss_updates > 0
         assert cell("no-bootstrap-matched", seed)["training"]["updates"] == boss_updates
         saycan = cell("saycan", seed)
         assert saycan["planner"]["name"] == "saycan" and saycan["planner"]["plans"] >= 10
