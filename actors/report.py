@@ -156,7 +156,6 @@ def _git_commit() -> str | None:
 def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
     from learner.checkpoint import load_checkpoint
     from learner.pretrain import trained_config
-    from llm_service.planner import LLM_SETTINGS_NOT_SHAPING
 
     out = Path(config.out)
     pretrained = load_checkpoint(config.checkpoint)
@@ -169,7 +168,9 @@ def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
             "warmup_episodes": config.warmup_episodes,
             "episodes_per_task": config.episodes_per_task, "num_workers": config.num_workers,
             "envs_per_worker": config.envs_per_worker,
-            "llm": {k: v for k, v in asdict(llm).items() if k not in LLM_SETTINGS_NOT_SHAPING},
+            # every setting but the thread count shapes BOSS's proposals (the cache and pool
+            # too: pooled draws vs a fresh draw per call)
+            "llm": {k: v for k, v in asdict(llm).items() if k != "n_threads"},
             "methods": [m.name for m in config.method_list()],
             "floorplans": config.floorplan_list(), "seeds": config.seed_list()}
     path = out / "plan.json"

@@ -33,7 +33,7 @@ from learner.replay import MixedReplay
 class ProposalCounts:
     """How the LLM's next-skill proposals of a run were built (from the episodes'
     transcripts): answers used, fresh LLM calls behind them, samples drawn, samples that
-    mapped to no skill (empty, or below a match threshold), answers that fell back to
+    mapped to no skill (empty, or below a match threshold), fresh draws that fell back to
     uniform because no sample mapped."""
 
     answers: int = 0
@@ -48,10 +48,10 @@ class ProposalCounts:
             if t.get("operation") != "propose":
                 continue
             self.answers += 1
-            self.uniform_fallbacks += t.get("fallback") == "uniform"
             if t.get("cache_hit"):
                 continue
             self.fresh_calls += 1
+            self.uniform_fallbacks += (t.get("draw_fallback") or t.get("fallback")) == "uniform"
             samples = t.get("samples", [])
             self.samples += len(samples)
             self.samples_dropped_empty += sum(s.get("dropped") == "empty" for s in samples)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from dataclasses import replace
 
 import ray
 
@@ -50,8 +51,11 @@ class LLMPool:
         if num_replicas < 1:
             raise ValueError(f"num_replicas must be at least 1, got {num_replicas}")
         self.timeout_s = timeout_s
+        # a seed per replica: replicas answering the same request must not repeat each
+        # other's draws (replica 0 keeps the configured seed)
         self.replicas = [LLMReplica.options(num_cpus=num_cpus_per_replica).remote(
-            config, backend_factory, embedder_factory) for _ in range(num_replicas)]
+            replace(config, seed=config.seed + 7919 * i), backend_factory, embedder_factory)
+            for i in range(num_replicas)]
         self._next = 0
         self.failures = 0
 

@@ -86,6 +86,7 @@ class LLMService:
         self._answers: dict[tuple, Answer] = {}
         self._pools: dict[tuple, list[np.ndarray]] = {}  # proposal draws per request
         self._pool_answer: dict[tuple, tuple[list[float], dict]] = {}
+        self._pool_fallbacks: dict[tuple, list[str | None]] = {}
         self._draws: dict[tuple, int] = {}  # uncached proposals: draws made per request
         self._priors: dict[str, np.ndarray] = {}
         self._prior_hit = False
@@ -136,11 +137,19 @@ class LLMService:
         probs, details = compute(draw=len(pool))
         pool.append(np.asarray(probs))
         mean = list(map(float, np.mean(pool, axis=0)))
+        # the transcript describes the answer (the pooled mean); this draw's own
+        # distribution and fallback are kept beside it
+        details["draw_distribution"] = details.pop("distribution")
+        details["draw_fallback"] = details.pop("fallback")
+        fallbacks = self._pool_fallbacks.setdefault(key, [])
+        fallbacks.append(details["draw_fallback"])
         transcript = {"operation": "propose", "model": self.backend.name,
                       "prompt_hash": prompt_hash(prompt), **header, **details,
                       "pool_draws": len(pool),
-                      "pooled_distribution": {s: round(p, 6) for s, p in zip(
+                      "distribution": {s: round(p, 6) for s, p in zip(
                           library, mean, strict=True) if p > 0},
+                      # the answer is the uniform fallback only if every draw was
+                      "fallback": "uniform" if all(fallbacks) else None,
                       "latency_ms": round((time.perf_counter() - started) * 1000, 1),
                       "cache_hit": False}
         self._pool_answer[key] = (mean, transcript)
@@ -156,8 +165,8 @@ class LLMService:
         probs = np.zeros(len(library))
         kept = []
         for sample, (index, similarity) in zip(samples, matches, strict=True):
-            dropped = ("empty" if sample.text == "" else "below_threshold"
-                       if similarity < self.config.match_threshold else None)
+            below = self.config.match_threshold > 0 and similarity < self.config.match_threshold
+            dropped = "empty" if sample.text == "" else "below_threshold" if below else None
             if dropped is None:
                 probs[index] += sample.mean_token_prob
             kept.append({"sample": sample.text, "mean_token_prob": round(sample.mean_token_prob, 5),

@@ -217,8 +217,11 @@ def test_scripted_run_chains_relabels_and_grows_the_library():
     # next episode: the value function now prefers the composite; the LLM is shown the
     # primitives that were executed (the paper's prompt), not the composite's name
     script.first = "Heat the mug."
+    offered = _propose_texts(script)
+    boss.propose = script.propose
     (second,) = run_episodes(boss, 1)
     assert script.propose_calls[-1] == [PICK_MUG, HEAT_MUG]
+    assert HEAT_MUG not in offered[0]  # the primitive just executed is not offered again
     assert second.chain == ["Heat the mug.", PLACE_MUG] and second.outcome == "success"
     assert [s.annotation for s in second.segments] == [PICK_MUG, HEAT_MUG, PLACE_MUG]
     assert second.episode_return == 3.0 and boss.library.version == 2

@@ -195,7 +195,6 @@ def test_the_same_run_gives_identical_records_in_one_process_and_on_ray(pretrain
     from learner.online import OnlineLearner
 
     config = BootstrapConfig(floorplan="unseen-0", next_skill="random", seed=5)
-    learner_args = (pretrained, None, SkillLibrary.initial("unseen-0"))
     learner_kwargs = {"updates_per_episode": 2, "warmup_episodes": 10**6}
 
     def records(run_dir):
@@ -208,15 +207,18 @@ def test_the_same_run_gives_identical_records_in_one_process_and_on_ray(pretrain
 
     threads = torch.get_num_threads()
     try:
-        local = RolloutWorker(0, config, pretrained, OnlineLearner(*learner_args,
-                                                                   **learner_kwargs),
+        local = RolloutWorker(0, config, pretrained,
+                              OnlineLearner(pretrained, None, SkillLibrary.initial("unseen-0"),
+                                            **learner_kwargs),
                               None, tmp_path / "local", num_envs=2, frame_every=0)
         local.run(240)
     finally:
         torch.set_num_threads(threads)
     _init_ray(None, 2)
     try:
-        learner = ray.remote(OnlineLearner).remote(*learner_args, **learner_kwargs)
+        learner = ray.remote(OnlineLearner).remote(pretrained, None,
+                                                   SkillLibrary.initial("unseen-0"),
+                                                   **learner_kwargs)
         worker = ray.remote(RolloutWorker).remote(0, config, pretrained,
                                                   RayLearnerClient(learner), None,
                                                   tmp_path / "ray", num_envs=2, frame_every=0)

@@ -317,8 +317,8 @@ class Bootstrapper:
         episode = self._episodes[env]
         candidates = (self.library.primitive_indices() if self.config.next_skill_primitives_only
                       else list(range(len(self.library.skills))))
-        if not self.config.repeat_next_skill:
-            last = episode.chain[-1]
+        if not self.config.repeat_next_skill:  # the last primitive, also after a composite
+            last = episode.executed[-1]
             others = [i for i in candidates if self.library.skills[i].text != last]
             candidates = others or candidates
         texts = [self.library.skills[i].text for i in candidates]
