@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from boss.config import BootstrapConfig, LLMConfig
+from boss.config import BootstrapConfig, LLMConfig, TrainedConfig
 
 if TYPE_CHECKING:  # torch and Ray load when a run starts, not when the CLI parses
     from boss.bootstrap import SkillLibrary
@@ -134,11 +134,11 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
     """Run BOSS (or BOSS-Rand, ``loop.next_skill="random"``) on ``loop.floorplan`` and return
     the run's summary."""
     loop, llm = loop or BootstrapConfig(), llm or LLMConfig()
-    dataset = _validated(run, loop, llm)
+    dataset, pretrained = _validated(run, loop, llm)
     use_llm = not run.no_llm and loop.next_skill != "oracle"
     out = Path(run.out)
     out.mkdir(parents=True, exist_ok=True)
-    _write_config(out, run, loop, llm)
+    _write_config(out, run, loop, llm, pretrained)
     # the LLM's CPUs are counted even when this run starts none, so that one local Ray fits
     # every kind of run a process makes (a report runs several in turn)
     _init_ray(run.ray_address, LEARNER_CPUS + WORKER_CPUS * run.num_workers
@@ -156,8 +156,10 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
     return summary
 
 
-def _validated(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig) -> Path:
-    """Check the configs; returns the dataset the offline half of the batches comes from."""
+def _validated(run: BootstrapRunConfig, loop: BootstrapConfig,
+               llm: LLMConfig) -> tuple[Path, TrainedConfig]:
+    """Check the configs; returns the dataset the offline half of the batches comes from and
+    the pretrained checkpoint's configuration."""
     run.validate()
     loop.validate()
     llm.validate()
@@ -172,17 +174,14 @@ def _validated(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig) -
     dataset = Path(run.dataset or pretrained.dataset.path)
     if not (dataset / "manifest.json").is_file():
         raise FileNotFoundError(f"the checkpoint's dataset {dataset} is gone; pass --dataset")
-    return dataset
+    return dataset, pretrained
 
 
-def _write_config(out: Path, run: BootstrapRunConfig, loop: BootstrapConfig,
-                  llm: LLMConfig) -> None:
-    from learner.checkpoint import load_checkpoint
-
-    pretrained = load_checkpoint(run.checkpoint)["config"]
+def _write_config(out: Path, run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig,
+                  pretrained: TrainedConfig) -> None:
     (out / "config.json").write_text(json.dumps(
         {"bootstrap": json.loads(json.dumps(asdict(run), default=str)), "loop": asdict(loop),
-         "llm": asdict(llm), "pretrained": pretrained}, indent=2))
+         "llm": asdict(llm), "pretrained": pretrained.to_dict()}, indent=2))
 
 
 def _start_actors(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfig,

@@ -37,6 +37,10 @@ class Answer:
     transcript: dict = field(default_factory=dict)
 
 
+def _nonzero(library: list[str], probs) -> dict[str, float]:
+    return {s: round(float(p), 6) for s, p in zip(library, probs, strict=True) if p > 0}
+
+
 def library_version(library: list[str]) -> str:
     return hashlib.sha256("\n".join(library).encode()).hexdigest()[:12]
 
@@ -84,10 +88,8 @@ class LLMService:
         self.embedder = embedder or LanguageEmbedder(default_cache_dir())
         self.matcher = SkillMatcher(self.embedder, verb_prefix=config.verb_prefix)
         self._answers: dict[tuple, Answer] = {}
-        self._pools: dict[tuple, list[np.ndarray]] = {}  # proposal draws per request
-        self._pool_answer: dict[tuple, tuple[list[float], dict]] = {}
-        self._pool_fallbacks: dict[tuple, list[str | None]] = {}
-        self._draws: dict[tuple, int] = {}  # uncached proposals: draws made per request
+        self._draws: dict[tuple, int] = {}  # sampled proposals: draws made per request
+        self._pools: dict[tuple, list[tuple[np.ndarray, str | None]]] = {}  # (probs, fallback)
         self._priors: dict[str, np.ndarray] = {}
         self._prior_hit = False
 
@@ -110,8 +112,7 @@ class LLMService:
         def compute(draw: int = 0):
             probs, details = (self._exact(prompt, library) if mode == "exact"
                               else self._sampled(prompt, library, draw))
-            details["distribution"] = {s: round(float(p), 6) for s, p in zip(
-                library, probs, strict=True) if p > 0}
+            details["distribution"] = _nonzero(library, probs)
             return list(map(float, probs)), details
 
         version = library_version(library)
@@ -119,41 +120,29 @@ class LLMService:
         header = {"mode": mode, "library_version": version, "chain": list(chain)}
         if mode == "exact":
             return self._answer(key, "propose", prompt, compute, **header)
-        if not self.config.answer_cache:  # the paper's procedure: a fresh draw every call
-            draw = self._draws.get(key, 0)
-            self._draws[key] = draw + 1
+        # sample mode: every LLM call is a fresh draw (new seeds); with the cache off that is
+        # the paper's procedure, with it on the draws are pooled and their mean is reused once
+        # the pool is full
+        draw = self._draws.get(key, 0)
+        self._draws[key] = draw + 1
+        if not self.config.answer_cache:
             return self._answer(key, "propose", prompt, lambda: compute(draw), **header)
-        return self._pooled(key, prompt, compute, header, library)
+        return self._answer(key, "propose", prompt,
+                            lambda: self._pooled(key, library, *compute(draw)),
+                            remember=draw + 1 >= self.config.proposal_pool, **header)
 
-    def _pooled(self, key: tuple, prompt: str, compute, header: dict,
-                library: list[str]) -> Answer:
-        """The mean distribution of up to ``proposal_pool`` fresh draws for ``key``: each call
-        adds a draw until the pool is full, then the mean is reused."""
+    def _pooled(self, key: tuple, library: list[str], probs: list[float],
+                details: dict) -> tuple[list[float], dict]:
+        """Add a draw to ``key``'s pool; the answer is the mean of the pool's distributions
+        (its fallback only if every draw fell back), this draw's own kept beside it."""
         pool = self._pools.setdefault(key, [])
-        if len(pool) >= self.config.proposal_pool:
-            mean, last = self._pool_answer[key]
-            return Answer(mean, {**last, "cache_hit": True, "latency_ms": 0.0})
-        started = time.perf_counter()
-        probs, details = compute(draw=len(pool))
-        pool.append(np.asarray(probs))
-        mean = list(map(float, np.mean(pool, axis=0)))
-        # the transcript describes the answer (the pooled mean); this draw's own
-        # distribution and fallback are kept beside it
-        details["draw_distribution"] = details.pop("distribution")
-        details["draw_fallback"] = details.pop("fallback")
-        fallbacks = self._pool_fallbacks.setdefault(key, [])
-        fallbacks.append(details["draw_fallback"])
-        transcript = {"operation": "propose", "model": self.backend.name,
-                      "prompt_hash": prompt_hash(prompt), **header, **details,
-                      "pool_draws": len(pool),
-                      "distribution": {s: round(p, 6) for s, p in zip(
-                          library, mean, strict=True) if p > 0},
-                      # the answer is the uniform fallback only if every draw was
-                      "fallback": "uniform" if all(fallbacks) else None,
-                      "latency_ms": round((time.perf_counter() - started) * 1000, 1),
-                      "cache_hit": False}
-        self._pool_answer[key] = (mean, transcript)
-        return Answer(mean, transcript)
+        pool.append((np.asarray(probs), details["fallback"]))
+        mean = np.mean([p for p, _ in pool], axis=0)
+        return list(map(float, mean)), {
+            **details, "draw_distribution": details["distribution"],
+            "draw_fallback": details["fallback"], "pool_draws": len(pool),
+            "distribution": _nonzero(library, mean),
+            "fallback": "uniform" if all(f for _, f in pool) else None}
 
     def _sampled(self, prompt: str, library: list[str], draw: int = 0):
         # seeds depend on the draw and the sample's index only, so an answer does not depend
@@ -280,9 +269,10 @@ class LLMService:
                             "propose_for_instruction", prompt, compute,
                             instruction=instruction, executed=list(executed))
 
-    def _answer(self, key: tuple, operation: str, prompt: str, compute, **header) -> Answer:
+    def _answer(self, key: tuple, operation: str, prompt: str, compute, remember: bool = True,
+                **header) -> Answer:
         """The cached answer for ``key``, or ``compute() -> (value, details)``, timed, with
-        its transcript."""
+        its transcript (cached for later requests if ``remember``)."""
         cached = self._cached(key)
         if cached is not None:
             return cached
@@ -292,7 +282,8 @@ class LLMService:
                       "prompt_hash": prompt_hash(prompt), **header, **details,
                       "latency_ms": round((time.perf_counter() - started) * 1000, 1),
                       "cache_hit": False}
-        return self._remember(key, Answer(value, transcript))
+        answer = Answer(value, transcript)
+        return self._remember(key, answer) if remember else answer
 
     # --- answer cache -----------------------------------------------------------------------
 

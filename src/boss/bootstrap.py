@@ -241,17 +241,16 @@ class Bootstrapper:
 
     def __init__(self, config: BootstrapConfig, env: SkillEnv, library: SkillLibrary,
                  policy_logits: Callable, values: Callable, embed: Callable, propose: Callable,
-                 summarize: Callable, history: int = 1, frame_every: int = 0,
-                 add_skill: Callable | None = None):
+                 summarize: Callable, history: int = 1, frame_every: int = 0):
         config.validate()
         self.config, self.env, self.library = config, env, library
         self.policy_logits, self.values, self.embed = policy_logits, values, embed
         self.propose, self.summarize = propose, summarize
         self.history = history
         self.frame_every = frame_every  # render a picture every this many steps (0: never)
-        # where new composites go: this library, or (distributed) the learner's, which then
-        # sends the new version back
-        self.add_skill = add_skill or library.add
+        # where new composites go: this library, or (Practice) the learner's, which sends
+        # the new version back
+        self.add_skill = library.add
         self.policy_version = 0  # stamped on episodes; practise() keeps it current
         self.tasks = env.tasks()
         self.rng = np.random.default_rng(config.seed)

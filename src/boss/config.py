@@ -7,6 +7,7 @@ arguments and printing ``--help`` stay fast; components import their config from
 from __future__ import annotations
 
 import dataclasses
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -365,9 +366,10 @@ def load_dataclass(cls, data: dict, where: str, prefix: str = ""):
     if unknown:
         raise ConfigError(f"{where}: unknown setting {prefix}{unknown[0]!s} (renamed or removed "
                           "in this version of boss?)")
+    hints = typing.get_type_hints(cls)
     values = {}
     for name, value in data.items():
-        kind = _field_type(cls, name)
+        kind = hints.get(name)
         if dataclasses.is_dataclass(kind):
             value = load_dataclass(kind, value, where, f"{prefix}{name}.")
         elif isinstance(value, list):
@@ -378,8 +380,3 @@ def load_dataclass(cls, data: dict, where: str, prefix: str = ""):
     except TypeError as err:
         raise ConfigError(f"{where}: {prefix or cls.__name__ + ' '}{err}") from None
 
-
-def _field_type(cls, name: str):
-    import typing
-
-    return typing.get_type_hints(cls).get(name)

@@ -38,7 +38,6 @@ class StepResult:
 
 class SkillEnv(Protocol):
     num_envs: int
-    obs_keys: tuple[str, ...]
 
     def initial_library(self) -> list[tuple[str, Hashable]]:
         """(annotation, primitive) of every primitive skill of the scene's library."""
@@ -50,7 +49,7 @@ class SkillEnv(Protocol):
         """Put ``env`` in start state ``start`` with an empty chain of skills."""
 
     def observation(self, env: int) -> dict[str, np.ndarray]:
-        """A copy of ``env``'s current observation, one array per ``obs_keys``."""
+        """A copy of ``env``'s current observation, one array per observation key."""
 
     def observations(self) -> dict[str, np.ndarray]:
         """The whole batch's current observations, [B, ...] per key (not copied)."""

@@ -20,8 +20,6 @@ class HouseholdSkillEnv:
     """``num_envs`` households of one unseen floorplan; episodes start where its evaluation
     tasks start (their arrangement and the agent's pose)."""
 
-    obs_keys = OBS_KEYS
-
     def __init__(self, floorplan: str, num_envs: int, max_steps_per_primitive: int = 40,
                  **observation):
         self.entry = suite_floorplan(floorplan)
