@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 from boss.config import BootstrapConfig, LLMConfig, TrainedConfig
 
@@ -46,6 +47,15 @@ class BootstrapRunConfig:
     """IQL updates per collected episode (the paper's 15)."""
     warmup_episodes: int = 50
     """Episodes stored before the first update (the paper's 50 initial rollouts)."""
+    learner_mode: Literal["async", "sync"] = "async"
+    """async: the learner trains continuously, paced by a samples-per-insert rate limiter;
+    sync: the updates run inside every episode's ingest and its worker waits for them."""
+    samples_per_insert: float | None = None
+    """Async: online rows sampled per online row stored (default: derived from the warm-up
+    episodes so that training averages --updates-per-episode per episode)."""
+    rate_tolerance_updates: float = 30.0
+    """Async: how many updates the learner may run ahead of or behind that ratio before
+    sampling or storing waits (Reverb's error_buffer, counted in updates)."""
     llm_replicas: int = 1
     """LLM actors (one llama context each)."""
     llm_timeout_s: float = 120.0
@@ -70,6 +80,13 @@ class BootstrapRunConfig:
             raise ValueError("num_workers, envs_per_worker and num_env_steps must be positive")
         if self.warmup_episodes < 0 or self.updates_per_episode < 0:
             raise ValueError("warmup_episodes and updates_per_episode must be >= 0")
+        if self.learner_mode == "async" and self.updates_per_episode < 1:
+            raise ValueError("the async learner needs updates_per_episode >= 1 (it publishes a "
+                             "version every that many updates); use --learner-mode sync")
+        if self.samples_per_insert is not None and not self.samples_per_insert > 0:
+            raise ValueError("samples_per_insert must be positive")
+        if self.rate_tolerance_updates < 1:
+            raise ValueError("rate_tolerance_updates must be at least 1")
         if not Path(self.checkpoint).is_file():
             raise FileNotFoundError(f"checkpoint {self.checkpoint} does not exist")
         if self.dataset is not None and not (Path(self.dataset) / "manifest.json").is_file():
@@ -82,32 +99,69 @@ class BootstrapRunConfig:
             raise FileNotFoundError(f"nothing to resume: {existing} does not exist")
 
 
-LEARNER_CPUS, WORKER_CPUS, LLM_CPUS = 1.0, 1.0, 1.0
+@dataclass(frozen=True)
+class CpuPlan:
+    """Ray CPU reservations per actor and the threads each one runs (torch or llama.cpp)."""
+
+    learner: float
+    worker: float
+    llm: float
+
+    @staticmethod
+    def threads(cpus: float) -> int:
+        return max(1, int(cpus + 1e-9))
+
+    @classmethod
+    def for_run(cls, run: BootstrapRunConfig, llm: LLMConfig, use_llm: bool,
+                local_cpus: int | None) -> CpuPlan:
+        """On a local Ray (``local_cpus`` cores) the machine is shared equally between the
+        learner, the workers and the LLM replicas, so the reservations add up to the cores and
+        nothing is oversubscribed (below one core each, each actor runs one thread). On a
+        cluster every actor reserves one CPU, an LLM replica one per llama.cpp thread."""
+        if local_cpus is None:
+            return cls(1.0, 1.0, float(llm.n_threads))
+        actors = 1 + run.num_workers + (run.llm_replicas if use_llm else 0)
+        share = int(local_cpus / actors * 10_000) / 10_000  # rounded down: they must fit
+        return cls(share, share, share)
+
+    def total(self, run: BootstrapRunConfig, use_llm: bool) -> float:
+        return (self.learner + self.worker * run.num_workers
+                + (self.llm * run.llm_replicas if use_llm else 0.0))
+
+    def check_fits(self, run: BootstrapRunConfig, use_llm: bool) -> None:
+        """Refuse a run whose actors could never all be scheduled (Ray would wait forever)."""
+        import ray
+
+        available = ray.cluster_resources().get("CPU", 0.0)
+        needed = self.total(run, use_llm)
+        if needed > available + 1e-6:
+            raise ValueError(
+                f"the run reserves {needed:g} CPUs (learner {self.learner:g}, "
+                f"{run.num_workers} workers x {self.worker:g}"
+                + (f", {run.llm_replicas} LLM replicas x {self.llm:g}" if use_llm else "")
+                + f") but the cluster has {available:g}; add nodes or use fewer workers")
 
 
 _started_local_ray = False
 
 
-def _init_ray(address: str | None, cpus_needed: float) -> None:
-    """Join ``address`` (or $RAY_ADDRESS), or start a local Ray; a local Ray started by an
-    earlier run of this process is restarted if it advertises too few CPUs for this run."""
+def _init_ray(address: str | None) -> int | None:
+    """Join ``address`` (or $RAY_ADDRESS), or start a local Ray bound to 127.0.0.1 that
+    advertises this machine's cores; returns the local Ray's CPUs (None on a cluster)."""
     import ray
 
     global _started_local_ray
     if ray.is_initialized():
-        if not _started_local_ray or ray.cluster_resources().get("CPU", 0) >= cpus_needed:
-            return
-        ray.shutdown()
+        return int(ray.cluster_resources().get("CPU", 0)) if _started_local_ray else None
     address = address or os.environ.get("RAY_ADDRESS")
     if address:
         ray.init(address=address, log_to_driver=False)
-    else:
-        # a local run shares the machine's cores between all actors (each uses one torch
-        # thread); advertise enough CPUs that every actor is scheduled
-        # address="local": a fresh instance even if another Ray runs on this machine
-        ray.init(address="local", num_cpus=max(os.cpu_count() or 2, int(cpus_needed + 0.999)),
-                 include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
-        _started_local_ray = True
+        return None
+    # address="local": a fresh instance even if another Ray runs on this machine
+    ray.init(address="local", num_cpus=os.cpu_count() or 2, include_dashboard=False,
+             _node_ip_address="127.0.0.1", log_to_driver=False)
+    _started_local_ray = True
+    return int(ray.cluster_resources().get("CPU", 0))
 
 
 @dataclass
@@ -139,13 +193,11 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
     out = Path(run.out)
     out.mkdir(parents=True, exist_ok=True)
     _write_config(out, run, loop, llm, pretrained)
-    # the LLM's CPUs are counted even when this run starts none, so that one local Ray fits
-    # every kind of run a process makes (a report runs several in turn)
-    _init_ray(run.ray_address, LEARNER_CPUS + WORKER_CPUS * run.num_workers
-              + LLM_CPUS * run.llm_replicas)
+    cpus = CpuPlan.for_run(run, llm, use_llm, _init_ray(run.ray_address))
+    cpus.check_fits(run, use_llm)
     actors = _Actors()
     try:
-        _start_actors(actors, run, loop, llm, dataset, use_llm)
+        _start_actors(actors, run, loop, llm, dataset, use_llm, cpus)
         started = time.perf_counter()
         results = _watch(actors, run, out, progress)
         seconds = time.perf_counter() - started
@@ -185,7 +237,7 @@ def _write_config(out: Path, run: BootstrapRunConfig, loop: BootstrapConfig, llm
 
 
 def _start_actors(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfig,
-                  llm: LLMConfig, dataset: Path, use_llm: bool) -> None:
+                  llm: LLMConfig, dataset: Path, use_llm: bool, cpus: CpuPlan) -> None:
     import ray
 
     from actors.rollout import RayLearnerClient, RolloutWorker
@@ -194,21 +246,27 @@ def _start_actors(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfi
     from llm_service.actor import LLMPool
 
     resume_from = Path(run.out) / "checkpoints" / "latest.pt" if run.resume else None
-    actors.learner = ray.remote(OnlineLearner).options(num_cpus=LEARNER_CPUS).remote(
+    # async: threaded, so that an ingest waiting for the rate limiter does not hold up
+    # weights or stats; sync: one call at a time, as before (a worker's ingest and its
+    # updates finish before the next call starts)
+    actors.learner = ray.remote(OnlineLearner).options(
+        num_cpus=cpus.learner, max_concurrency=4 if run.learner_mode == "async" else 1).remote(
         run.checkpoint, dataset, SkillLibrary.initial(loop.floorplan),
-        updates_per_episode=run.updates_per_episode, num_threads=1, resume_from=resume_from,
-        warmup_episodes=run.warmup_episodes)
+        updates_per_episode=run.updates_per_episode, num_threads=cpus.threads(cpus.learner),
+        resume_from=resume_from, warmup_episodes=run.warmup_episodes, mode=run.learner_mode,
+        samples_per_insert=run.samples_per_insert,
+        rate_tolerance_updates=run.rate_tolerance_updates, publish=ray.put)
     if use_llm:
-        actors.pool = LLMPool(llm, run.llm_replicas, run.llm_timeout_s,
-                              num_cpus_per_replica=LLM_CPUS)
+        actors.pool = LLMPool(replace(llm, n_threads=cpus.threads(cpus.llm)), run.llm_replicas,
+                              run.llm_timeout_s, num_cpus_per_replica=cpus.llm)
     for i in range(run.num_workers):
         worker_llm = (LLMPool.of_replicas(actors.pool.replicas, run.llm_timeout_s)
                       if actors.pool else None)
-        actors.workers.append(ray.remote(RolloutWorker).options(num_cpus=WORKER_CPUS).remote(
+        actors.workers.append(ray.remote(RolloutWorker).options(num_cpus=cpus.worker).remote(
             worker_id=i, config=replace(loop, seed=loop.seed + 1000 * i),
             checkpoint=run.checkpoint, learner=RayLearnerClient(actors.learner), llm=worker_llm,
             run_dir=run.out, num_envs=run.envs_per_worker, frame_every=run.frame_every,
-            episodes_per_file=run.episodes_per_file))
+            episodes_per_file=run.episodes_per_file, num_threads=cpus.threads(cpus.worker)))
 
 
 def _watch(actors: _Actors, run: BootstrapRunConfig, out: Path, progress: bool) -> list[dict]:
@@ -223,7 +281,7 @@ def _watch(actors: _Actors, run: BootstrapRunConfig, out: Path, progress: bool) 
     steps_per_worker = -(-run.num_env_steps // run.num_workers)
     started = time.perf_counter()
     pending = [w.run.remote(steps_per_worker) for w in actors.workers]
-    seen_version, last_checkpoint = -1, time.perf_counter()
+    seen_version, last_checkpoint, announced = -1, time.perf_counter(), False
     results: list[dict] = []
     with (SummaryWriter(str(out / "tensorboard")) as writer,
           (out / "library_history.jsonl").open("a") as history_file,
@@ -235,11 +293,19 @@ def _watch(actors: _Actors, run: BootstrapRunConfig, out: Path, progress: bool) 
             stats = ray.get(learner.stats.remote())
             elapsed = time.perf_counter() - started
             bar.n = min(stats["env_steps"], run.num_env_steps)
+            if stats["samples_per_insert"] is not None and not announced:
+                announced = True
+                bar.write(f"learner: async from episode {stats['episodes']}, "
+                          f"{stats['samples_per_insert']} samples per insert (online rows; "
+                          f"~{run.updates_per_episode} updates per episode), tolerance "
+                          f"{run.rate_tolerance_updates:g} updates", file=sys.stderr)
             bar.set_postfix(episodes=stats["episodes"], skills=stats["library_size"],
                             upd_s=stats["updates_per_s"], lag=stats["policy_lag_mean"],
                             llm_ms=stats["llm_ms_per_episode"])
             bar.refresh()
             for name, value in stats.items():
+                if not isinstance(value, (int, float)):  # the mode; no ratio before training
+                    continue
                 writer.add_scalar(name if "/" in name else f"bootstrap/{name}", value,
                                   stats["episodes"])
             writer.add_scalar("perf/env_steps_per_s", stats["env_steps"] / elapsed,
@@ -252,6 +318,7 @@ def _watch(actors: _Actors, run: BootstrapRunConfig, out: Path, progress: bool) 
             if time.perf_counter() - last_checkpoint > run.checkpoint_every_s:
                 ray.get(learner.save.remote(checkpoint_path))
                 last_checkpoint = time.perf_counter()
+        ray.get(learner.finish.remote())  # async: the updates the ratio still owes
         ray.get(learner.save.remote(checkpoint_path))
     return results
 
@@ -275,7 +342,14 @@ def _summarise(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfig,
         "warmup_episodes": run.warmup_episodes,
         "env_steps_per_s": round(env_steps / seconds, 1),
         "updates_per_s_learner": stats["updates_per_s"],
+        "learner_mode": run.learner_mode,
+        "updates_per_trained_episode": stats["updates_per_trained_episode"],
+        "samples_per_insert": stats["samples_per_insert"],
+        "samples_per_insert_achieved": stats["samples_per_insert_achieved"],
+        "limiter_wait_s": {"insert": stats["limiter_insert_wait_s"],
+                           "sample": stats["limiter_sample_wait_s"]},
         "policy_lag_mean": stats["policy_lag_mean"],
+        "policy_lag_updates_mean": stats["policy_lag_updates_mean"],
         "llm_ms_per_episode": round(sum(r["llm_ms_per_episode"] * r["episodes"]
                                         for r in results) / max(stats["episodes"], 1), 1),
         "llm_failures": sum(r["llm_failures"] for r in results),

@@ -2,31 +2,33 @@
 
 1. generate a household dataset of primitive skills;
 2. pretrain the language-conditioned policy with IQL (the No Bootstrap agent);
-3. bootstrap it on an unseen floorplan twice, with the recipes of ``boss.methods``: BOSS
-   (LLM-guided chaining, on a local Ray with the packaged LLM) and BOSS-Rand (next skill at
-   random, chains named by concatenation, no LLM);
-4. evaluate No Bootstrap, BOSS-Rand and BOSS zero-shot on the floorplan's 10 tasks with the
-   same function, and print the comparison.
+3. with the results instrument (``boss report``), for each of ``seeds``: bootstrap it on an
+   unseen floorplan with BOSS (LLM-guided chaining, the packaged LLM) and BOSS-Rand (next
+   skill at random, chains named by concatenation, no LLM) on a local Ray, train the matched
+   No Bootstrap control offline for as many updates as BOSS made, and evaluate all four
+   zero-shot on the floorplan's 10 tasks;
+4. print the report's table: IQM with 95 % bootstrap CIs over seeds, mean ± sd, and whether
+   each of the paper's orderings holds (CIs separated) or not.
 """
 
 from __future__ import annotations
 
 import json
-import shutil
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from boss.config import DatasetConfig, IQLConfig, LLMConfig, NetworkConfig, PretrainConfig
-from boss.methods import METHODS
+
+METHODS = "no-bootstrap,no-bootstrap-matched,boss-rand,boss"
 
 
 @dataclass(frozen=True)
 class MainJobConfig:
-    """Budgets of the main job (defaults: about 20 minutes on 2 cores)."""
+    """Budgets of the main job (defaults: about 25 minutes on 2 cores)."""
 
     out: Path = Path("runs/quickstart")
-    """Run directory (dataset/, pretrain/, boss/, boss-rand/, results.json)."""
+    """Run directory (dataset/, pretrain/, report/, results.json)."""
     num_trajectories: int = 10_000
     """Size of the primitive-skill dataset."""
     num_updates: int = 15_000
@@ -34,28 +36,35 @@ class MainJobConfig:
     floorplan: str = "unseen-0"
     """Unseen floorplan to bootstrap in and evaluate on."""
     num_env_steps: int = 3000
-    """Bootstrapping budget per method, environment steps over all workers."""
+    """Bootstrapping budget per method and seed, environment steps over all workers."""
     num_workers: int = 2
     """Rollout workers per bootstrapping run."""
     warmup_episodes: int = 50
     """Episodes a bootstrapping run stores before its first update (the paper's 50)."""
-    episodes_per_task: int = 5
+    episodes_per_task: int = 10
     """Zero-shot evaluation episodes per task."""
+    seeds: str = "0,1,2"
+    """Comma-separated seeds of the bootstrapping runs and evaluations (the CIs are over
+    these)."""
     seed: int = 0
+    """Seed of the dataset and the pretraining."""
 
 
 def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
                  llm: LLMConfig | None = None, progress: bool = True) -> dict:
-    from actors.report import bootstrap_method
-    from boss.config import TaskEvalConfig
+    from actors.report import ReportConfig, run_report
     from boss.data.household_dataset import generate_dataset
-    from boss.models.language import LanguageEmbedder, default_cache_dir
-    from boss.zero_shot import evaluate_tasks
-    from learner.pretrain import evaluate_checkpoint, pretrain
+    from learner.pretrain import pretrain
 
     started = time.perf_counter()
     out = Path(job.out)
     timings = {}
+    report_config = ReportConfig(
+        out=out / "report", checkpoint=out / "pretrain" / "checkpoints" / "latest.pt",
+        methods=METHODS, floorplans=job.floorplan, seeds=job.seeds,
+        num_env_steps=job.num_env_steps, warmup_episodes=job.warmup_episodes,
+        episodes_per_task=job.episodes_per_task, num_workers=job.num_workers)
+    report_config.seed_list()  # bad seeds fail before anything runs
 
     # each stage is skipped when its output from an earlier run of the same job is there
     t = time.perf_counter()
@@ -65,69 +74,41 @@ def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
     timings["dataset_s"] = round(time.perf_counter() - t, 1)
 
     t = time.perf_counter()
-    pretrained = out / "pretrain" / "checkpoints" / "latest.pt"
-    if not pretrained.exists():
+    if not report_config.checkpoint.exists():
         pretrain(out / "dataset", out / "pretrain", network or NetworkConfig(), IQLConfig(),
                  PretrainConfig(num_updates=job.num_updates, seed=job.seed), progress=progress)
     timings["pretrain_s"] = round(time.perf_counter() - t, 1)
 
-    checkpoints = {"No Bootstrap": pretrained}
-    runs = {}
-    for method in (METHODS["boss-rand"], METHODS["boss"]):
-        t = time.perf_counter()
-        run_dir = out / method.name
-        summary = _summary_of(run_dir, method)
-        if summary is None:
-            shutil.rmtree(run_dir, ignore_errors=True)  # an interrupted earlier attempt
-            summary = bootstrap_method(method, pretrained, run_dir, job.floorplan, job.seed,
-                                       llm or LLMConfig(), progress,
-                                       num_workers=job.num_workers,
-                                       num_env_steps=job.num_env_steps,
-                                       warmup_episodes=job.warmup_episodes)
-        runs[method.title] = summary
-        checkpoints[method.title] = run_dir / "checkpoints" / "latest.pt"
-        timings[f"{method.name}_s"] = round(time.perf_counter() - t, 1)
-
     t = time.perf_counter()
-    eval_config = TaskEvalConfig(floorplan=job.floorplan, episodes_per_task=job.episodes_per_task,
-                                 seed=job.seed)
-    embed = LanguageEmbedder(default_cache_dir()).embed  # one sentence model for all three
-    evaluation = {name: evaluate_checkpoint(checkpoint, evaluate_tasks, eval_config, embed)
-                  for name, checkpoint in checkpoints.items()}
-    timings["evaluation_s"] = round(time.perf_counter() - t, 1)
+    report = run_report(report_config, llm or LLMConfig(), progress)
+    timings["report_s"] = round(time.perf_counter() - t, 1)
     timings["total_s"] = round(time.perf_counter() - started, 1)
-    results = {"config": json.loads(json.dumps(asdict(job), default=str)),
-               "evaluation": evaluation, "bootstrap": runs, "timings": timings}
+    results = {"config": json.loads(json.dumps(asdict(job), default=str)), "report": report,
+               "timings": timings}
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results
 
 
-def _summary_of(run_dir: Path, method) -> dict | None:
-    """The finished run an earlier main job left in ``run_dir``, if it followed ``method``'s
-    recipe (runs from before BOSS-Rand stopped using the LLM do not)."""
-    path = run_dir / "summary.json"
-    if not path.exists():
-        return None
-    summary = json.loads(path.read_text())
-    if "llm" not in summary or (summary["llm"] is None) != method.no_llm:
-        return None
-    return summary
-
-
 def comparison_table(results: dict) -> str:
-    evaluation = results["evaluation"]
-    lengths = sorted({k for r in evaluation.values() for k in r["by_length"]}, key=int)
-    first = next(iter(evaluation.values()))
-    lines = [f"zero-shot on {first['floorplan']} ({first['episodes_per_task']} episodes per "
-             "task; return = primitives completed in order)",
-             f"{'method':<14}{'return':>8}{'success':>9}  " + "  ".join(
-                 f"len{n:>2}" for n in lengths)]
-    for name, r in evaluation.items():
-        lines.append(f"{name:<14}{r['mean_return']:>8.3f}{r['success_rate']:>9.1%}  " + "  ".join(
-            f"{r['by_length'][n]['mean_return']:>5.2f}" for n in lengths))
-    for name, s in results["bootstrap"].items():
-        lines.append(f"{name}: {s['episodes']} episodes, {s['env_steps']} steps, library "
-                     f"{s['library_size']} skills, {s['env_steps_per_s']} steps/s; logs in "
-                     f"{s['episode_logs']}")
+    from boss.results import orderings_text, table
+
+    report = results["report"]
+    plan = report.get("plan", {})
+    seeds = sorted({s for e in report["methods"].values() for s in e.get("seeds", [])})
+    lines = [f"zero-shot on {', '.join(plan.get('floorplans', []))}: "
+             f"{plan.get('episodes_per_task')} episodes per task, seeds "
+             f"{', '.join(map(str, seeds))}, {plan.get('num_env_steps')} steps of practice per "
+             f"run; return = primitives completed in order",
+             "IQM over seeds and tasks [95 % stratified-bootstrap CI]:",
+             table(report, "raw"), "mean ± sd over seeds:", table(report, "raw", "mean"),
+             "the paper's orderings (holds = CIs separated):",
+             orderings_text(report) or "(none)"]
+    for entry in report["methods"].values():
+        training = entry.get("training") or {}
+        if training.get("env_steps_mean"):
+            lines.append(f"{entry['title']}: per run {training['episodes_mean']:.0f} episodes, "
+                         f"{training['updates_mean']:.0f} updates, library "
+                         f"{training['library_size_mean']:.1f} skills, "
+                         f"{training['env_steps_mean'] / training['seconds_mean']:.1f} steps/s")
     lines.append(f"timings: {results['timings']}")
     return "\n".join(lines)

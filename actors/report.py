@@ -22,13 +22,16 @@ import subprocess
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Literal
 
 from boss.config import LLMConfig, PretrainConfig
 from boss.methods import DEFAULT_METHODS, Method, resolve_methods
 
 # what a resumed report must share with the one that started it
-PLAN_MUST_MATCH = ("checkpoint", "dataset", "num_env_steps", "warmup_episodes",
+PLAN_MUST_MATCH = ("checkpoint", "dataset", "num_env_steps", "warmup_episodes", "learner_mode",
                    "episodes_per_task", "num_workers", "envs_per_worker", "llm")
+# what plans written before a setting existed did
+PLANNED_BEFORE_SETTING = {"learner_mode": "sync"}
 
 
 @dataclass(frozen=True)
@@ -52,6 +55,9 @@ class ReportConfig:
     """Environment steps per bootstrapping run."""
     warmup_episodes: int = 50
     """Episodes a bootstrapping run stores before its first update (the paper's 50)."""
+    learner_mode: Literal["async", "sync"] = "async"
+    """How bootstrapping runs train (see `boss bootstrap --help`): async, paced by a
+    samples-per-insert rate limiter, or sync, the updates inside every episode's ingest."""
     episodes_per_task: int = 10
     """Zero-shot episodes per evaluation task."""
     num_workers: int = 2
@@ -165,12 +171,13 @@ def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
             "checkpoint_updates": int(pretrained["learner"]["step"]),
             "dataset": str(dataset),
             "num_env_steps": config.num_env_steps,
-            "warmup_episodes": config.warmup_episodes,
+            "warmup_episodes": config.warmup_episodes, "learner_mode": config.learner_mode,
             "episodes_per_task": config.episodes_per_task, "num_workers": config.num_workers,
             "envs_per_worker": config.envs_per_worker,
-            # every setting but the thread count shapes BOSS's proposals (the cache and pool
+            # every setting but threads and batching shapes BOSS's proposals (the cache and pool
             # too: pooled draws vs a fresh draw per call)
-            "llm": {k: v for k, v in asdict(llm).items() if k != "n_threads"},
+            "llm": {k: v for k, v in asdict(llm).items()
+                    if k not in ("n_threads", "parallel_samples")},  # same draws either way
             "methods": [m.name for m in config.method_list()],
             "floorplans": config.floorplan_list(), "seeds": config.seed_list()}
     path = out / "plan.json"
@@ -180,8 +187,9 @@ def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
         except ValueError:
             raise ValueError(f"{path} is not a report plan (invalid JSON)") from None
         for key in PLAN_MUST_MATCH:
-            if old.get(key) != plan[key]:
-                raise ValueError(f"{out} was planned with {key}={old.get(key)}, this run asks "
+            if old.get(key, PLANNED_BEFORE_SETTING.get(key)) != plan[key]:
+                raise ValueError(f"{out} was planned with {key}="
+                                 f"{old.get(key, PLANNED_BEFORE_SETTING.get(key))}, this run asks "
                                  f"for {key}={plan[key]}; use another --out")
         for key in ("methods", "floorplans", "seeds"):  # a report may grow
             plan[key] = list(dict.fromkeys([*old.get(key, []), *plan[key]]))
@@ -270,7 +278,8 @@ class _Cells:
                                 self.progress, dataset=c.dataset, num_workers=c.num_workers,
                                 envs_per_worker=c.envs_per_worker,
                                 num_env_steps=c.num_env_steps, frame_every=c.frame_every,
-                                warmup_episodes=c.warmup_episodes)
+                                warmup_episodes=c.warmup_episodes,
+                                learner_mode=c.learner_mode)
 
     def _offline_matched(self, method: Method, floorplan: str, seed: int, run_dir: Path
                          ) -> dict:

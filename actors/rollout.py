@@ -58,13 +58,20 @@ class RayLearnerClient:
         return self.last_stats
 
     def weights_if_newer(self, version: int):
-        return ray.get(self.handle.weights_if_newer.remote(version))
+        newer = ray.get(self.handle.weights_if_newer.remote(version))
+        if newer is None:
+            return None
+        version, state = newer  # the learner published the state once, with ray.put
+        return version, ray.get(state) if isinstance(state, ray.ObjectRef) else state
 
     def add_skill(self, skill):
         return ray.get(self.handle.add_skill.remote(skill))
 
     def library_snapshot(self):
         return ray.get(self.handle.library_snapshot.remote())
+
+    def library_if_newer(self, version: int):
+        return ray.get(self.handle.library_if_newer.remote(version))
 
 
 class RolloutWorker:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import platform
 import tempfile
 import time
 from pathlib import Path
@@ -119,19 +120,32 @@ def main() -> None:
         sampling = rate(lambda _: replay.sample(), batches, 1.0)
 
     boss = IQLLearner.household(network, iql)
+    boss_bf16 = IQLLearner.household(network, iql)
     reference = torchrl_reference(network, iql)
+
+    def bf16_update(batch):  # measured, not used: see the README
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            return boss_bf16.update(batch)
+
     for _ in range(3):  # warm-up
         boss.update(batches[0])
+        bf16_update(batches[0])
         reference(batches[0].clone())
-    rounds = {"boss_updates_per_s": [], "torchrl_reference_updates_per_s": []}
+    rounds = {"boss_updates_per_s": [], "boss_bf16_autocast_updates_per_s": [],
+              "torchrl_reference_updates_per_s": []}
     for _ in range(args.rounds):
         rounds["boss_updates_per_s"].append(rate(boss.update, batches, args.seconds_per_round))
+        rounds["boss_bf16_autocast_updates_per_s"].append(
+            rate(bf16_update, batches, args.seconds_per_round))
         rounds["torchrl_reference_updates_per_s"].append(
             rate(lambda b: reference(b.clone()), batches, args.seconds_per_round))
     result = {k: round(float(np.median(v)), 1) for k, v in rounds.items()}
     result["ratio"] = round(result["boss_updates_per_s"]
                             / result["torchrl_reference_updates_per_s"], 2)
+    result["bf16_over_fp32"] = round(result["boss_bf16_autocast_updates_per_s"]
+                                     / result["boss_updates_per_s"], 2)
     result["batch_size"] = iql.batch_size
+    result["cpu"] = platform.processor() or platform.machine()
     result["replay_samples_per_s"] = round(sampling, 1)
     result["parameters"] = {"boss": boss.num_parameters()}
     result["rounds"] = {k: [round(x, 1) for x in v] for k, v in rounds.items()}

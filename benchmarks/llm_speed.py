@@ -2,8 +2,10 @@
 
 * ``paper_procedure_ms_per_call``: N fresh samples per proposal with no caches at all (the KV
   cache is cleared before every sample, and every text is embedded anew);
-* ``boss_ms_per_call``: boss's default mode with the prompt prefix warm in the KV cache and the
-  embedding cache on, but no answer cache;
+* ``boss_ms_per_call``: boss with the prompt prefix warm in the KV cache and the embedding
+  cache on, no answer cache, the N samples generated one after another;
+* ``parallel_ms_per_call``: the same requests with the N samples decoded together (the
+  default), and how often both drew the same N texts;
 * ``boss_ms_per_call_amortized``: boss with its answer cache over a realistic stream of
   requests (first skills recur during bootstrapping: chains drawn Zipf-like from a few);
 * ``exact_ms_per_call``: exact mode (every library skill scored), warm prefix;
@@ -19,6 +21,7 @@ import argparse
 import json
 import resource
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -57,17 +60,23 @@ def paper_procedure(backend: LlamaCppBackend, model, library, chain, n, temperat
     return probs / max(probs.sum(), 1e-12)
 
 
+def _tv(p, q) -> float:
+    return 0.5 * float(np.abs(np.asarray(p) - np.asarray(q)).sum())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--num-samples", type=int, default=LLMConfig().num_samples)
     parser.add_argument("--paper-calls", type=int, default=2)
     parser.add_argument("--agreement-chains", type=int, default=8)
+    parser.add_argument("--threads", type=int, default=LLMConfig().n_threads)
     args = parser.parse_args()
     started = time.perf_counter()
     library = library_of_40()
     rng = np.random.default_rng(0)
-    config = LLMConfig(num_samples=args.num_samples, answer_cache=False)
-    backend = LlamaCppBackend(config.model)
+    config = LLMConfig(num_samples=args.num_samples, answer_cache=False,
+                       parallel_samples=False, n_threads=args.threads)
+    backend = LlamaCppBackend(config.model, n_threads=args.threads)
     embedder = LanguageEmbedder(None)
     service = LLMService(config, backend=backend, embedder=embedder)
     service.propose(library, [library[0]])  # load the sentence model, warm the prefix
@@ -80,11 +89,22 @@ def main() -> None:
                         config.temperature)
         paper_ms.append((time.perf_counter() - t) * 1000)
 
-    boss_ms, exact_ms, top1, tv = [], [], [], []
+    # the same requests with the N samples decoded together (one llama.cpp batch per token)
+    parallel = LLMService(replace(config, parallel_samples=True), backend=backend,
+                          embedder=embedder)
+    boss_ms, parallel_ms, exact_ms, top1, tv, same = [], [], [], [], [], []
+    tv_parallel, tv_seeds = [], []  # the batched path's effect vs plain sampling noise
     for chain in chains:
         sampled = service.propose(library, chain, mode="sample")
+        batched = parallel.propose(library, chain, mode="sample")  # the same seeds
+        other_seeds = service.propose(library, chain, mode="sample")  # the next draw's seeds
+        tv_parallel.append(_tv(sampled.value, batched.value))
+        tv_seeds.append(_tv(sampled.value, other_seeds.value))
         exact = service.propose(library, chain, mode="exact")
         boss_ms.append(sampled.transcript["latency_ms"])
+        parallel_ms.append(batched.transcript["latency_ms"])
+        same.append(np.mean([a["sample"] == b["sample"] for a, b in zip(
+            sampled.transcript["samples"], batched.transcript["samples"], strict=True)]))
         exact_ms.append(exact.transcript["latency_ms"])
         top1.append(int(np.argmax(sampled.value) == np.argmax(exact.value)))
         tv.append(0.5 * float(np.abs(np.array(sampled.value) - np.array(exact.value)).sum()))
@@ -103,6 +123,11 @@ def main() -> None:
     result = {
         "paper_procedure_ms_per_call": round(float(np.mean(paper_ms)), 1),
         "boss_ms_per_call": round(float(np.mean(boss_ms)), 1),
+        "parallel_ms_per_call": round(float(np.mean(parallel_ms)), 1),
+        "speedup_parallel_vs_boss": round(float(np.mean(boss_ms) / np.mean(parallel_ms)), 2),
+        "parallel_same_samples_as_sequential": round(float(np.mean(same)), 3),
+        "tv_parallel_vs_sequential_same_seeds": round(float(np.mean(tv_parallel)), 3),
+        "tv_sequential_other_seeds": round(float(np.mean(tv_seeds)), 3),
         "boss_ms_per_call_amortized": round(amortized_ms, 1),
         "exact_ms_per_call": round(float(np.mean(exact_ms)), 1),
         "speedup_amortized_vs_paper": round(float(np.mean(paper_ms)) / amortized_ms, 1),
@@ -110,6 +135,7 @@ def main() -> None:
         "top1_agreement_sample_vs_exact": round(float(np.mean(top1)), 3),
         "mean_total_variation_sample_vs_exact": round(float(np.mean(tv)), 3),
         "library_size": len(library), "num_samples": args.num_samples,
+        "threads": args.threads,
         "stream": {"requests": len(stream), "distinct_chains": int(len(set(stream.tolist())))},
         "model": config.model, "seconds": round(time.perf_counter() - started, 1),
         # one replica's footprint: the llama context plus the sentence-embedding model

@@ -6,17 +6,32 @@ versioned copy. Rollout workers send finished episodes to :meth:`ingest` and ask
 newer than the ones they hold; ``actors/launch.py`` runs this class as a Ray actor, so the
 logic stays plain Python (and is tested without Ray).
 
-Updates run at ``updates_per_episode`` per ingested episode (the paper's 15 per rollout),
-after the first ``warmup_episodes`` episodes (the paper's 50 initial rollouts) have been stored.
+Two ways to train, after the first ``warmup_episodes`` episodes (the paper's 50 initial
+rollouts) have been stored:
+
+* ``mode="sync"``: ``updates_per_episode`` updates (the paper's 15) inside every
+  :meth:`ingest`; the worker that sent the episode waits for them.
+* ``mode="async"`` (default): a training thread updates continuously, paced by a
+  :class:`~learner.rate_limiter.SampleToInsertRatio` counted in online rows. Its ratio defaults
+  to ``updates_per_episode * online rows per batch / mean rows per episode`` over the warm-up
+  episodes, i.e. the same updates per episode on average; ingestion never waits behind an
+  update, only behind the limiter when the learner lags by more than its tolerance.
+
+Either way a new policy version is published every ``updates_per_episode`` updates: the acting
+weights go through ``publish`` once (``ray.put`` on Ray) and workers fetch them only when the
+version changed. Policy lag is measured in versions and in updates.
 The learner also keeps the run's diagnostics: the first-skill distribution's mass on skills
 that can be done from the start state, and how the LLM's proposals were mapped.
 """
 
 from __future__ import annotations
 
+import copy
+import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Literal
 
 import torch
 from tensordict import TensorDict
@@ -26,7 +41,10 @@ from boss.data.household_dataset import HouseholdDataset
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.checkpoint import load_checkpoint, save_checkpoint
 from learner.pretrain import load_learner
+from learner.rate_limiter import SampleToInsertRatio
 from learner.replay import MixedReplay
+
+LearnerMode = Literal["async", "sync"]
 
 
 @dataclass
@@ -66,7 +84,11 @@ def _mean(values: list[float]) -> float:
 class OnlineLearner:
     def __init__(self, checkpoint: Path, dataset: Path | None, library: SkillLibrary,
                  updates_per_episode: int = 15, num_threads: int = 1,
-                 resume_from: Path | None = None, warmup_episodes: int = 0):
+                 resume_from: Path | None = None, warmup_episodes: int = 0,
+                 mode: LearnerMode = "sync", samples_per_insert: float | None = None,
+                 rate_tolerance_updates: float = 30.0, publish=None):
+        if mode not in ("async", "sync"):
+            raise ValueError(f"learner mode must be async or sync, not {mode!r}")
         torch.set_num_threads(num_threads)
         self.learner, self.config = load_learner(checkpoint)
         self.library = library
@@ -75,60 +97,165 @@ class OnlineLearner:
         dataset = dataset or self.config.dataset.path  # default: the pretraining data
         self.replay = MixedReplay(HouseholdDataset.load(dataset), self.table,
                                   self.config.iql.batch_size, self.history)
+        self.mode = mode
         self.updates_per_episode = updates_per_episode
         self.warmup_episodes = warmup_episodes
+        self.requested_samples_per_insert = samples_per_insert
+        self.rate_tolerance_updates = rate_tolerance_updates
+        self.limiter: SampleToInsertRatio | None = None
+        # in one process: a copy, so that later updates do not change a published version
+        self._publish = publish or copy.deepcopy
         self.feasible_mass: list[float] = []
         self.feasible_mass_by_rule: dict[str, list[float]] = {}
         self.proposals = ProposalCounts()
         self.policy_version = 0
         self.episodes = 0
         self.env_steps = 0
+        self.online_rows = 0
+        self.trained_rows = 0  # rows of the episodes after the warm-up
         self.updates = 0
         self.lags: list[int] = []
+        self.lags_updates: list[int] = []
         self.llm_ms: list[float] = []
         self.update_seconds = 0.0
         self.metrics: dict[str, float] = {}
+        self._lock = threading.RLock()  # replay, counters, library
+        self._networks = threading.Lock()  # the learner's weights: one update or save at a time
+        self._trainer: threading.Thread | None = None
+        self._finishing = False
+        self._trainer_error: BaseException | None = None
         if resume_from is not None:
             self._resume(resume_from)
+        self._updates_at_version = {self.policy_version: self.learner.step}
+        self._published = (self.policy_version, self._publish(self.learner.acting_state()))
 
     # --- the library: one authoritative copy ------------------------------------------------
 
     def add_skill(self, skill: LibrarySkill) -> tuple[bool, SkillLibrary]:
-        added = self.library.add(skill)
-        return added, self.library
+        with self._lock:
+            added = self.library.add(skill)
+            return added, self.library
 
     def library_snapshot(self) -> SkillLibrary:
-        return self.library
+        with self._lock:
+            return self.library
+
+    def library_if_newer(self, version: int) -> SkillLibrary | None:
+        with self._lock:
+            return self.library if self.library.version != version else None
 
     # --- weights ----------------------------------------------------------------------------
 
-    def weights_if_newer(self, version: int) -> tuple[int, dict] | None:
-        if version >= self.policy_version:
-            return None
-        return self.policy_version, self.learner.acting_state()
+    def weights_if_newer(self, version: int) -> tuple[int, object] | None:
+        """``(version, acting state)`` if a version newer than ``version`` was published (the
+        state is whatever ``publish`` made of it: an object reference on Ray)."""
+        published_version, state = self._published
+        return None if version >= published_version else (published_version, state)
+
+    def _publish_version(self) -> None:
+        self.policy_version += 1
+        self._updates_at_version[self.policy_version] = self.learner.step
+        self._published = (self.policy_version, self._publish(self.learner.acting_state()))
 
     # --- training ---------------------------------------------------------------------------
 
     def ingest(self, episode: Episode) -> dict:
-        """Store every relabelled trajectory of ``episode`` and train on it."""
-        for label in episode.labels:
-            rows = labelled_transitions(episode, label, self.table.add([label.language])[0],
-                                        self.history)
-            self.replay.extend_online(TensorDict(rows, batch_size=[label.end - label.start]))
-        self.episodes += 1
-        self.env_steps += episode.length
-        self.lags.append(self.policy_version - episode.policy_version)
-        self.llm_ms.append(episode.llm_ms)
-        self._record_diagnostics(episode)
-        if self.episodes <= self.warmup_episodes:
-            return self.stats()
-        started = time.perf_counter()
-        for _ in range(self.updates_per_episode):
-            self.metrics = self.learner.update(self.replay.sample())
-            self.updates += 1
-        self.update_seconds += time.perf_counter() - started
-        self.policy_version += 1
+        """Store every relabelled trajectory of ``episode``; in sync mode also train on it."""
+        self._raise_trainer_error()
+        with self._lock:  # the language table grows here and is read by every batch
+            ids = [self.table.add([label.language])[0] for label in episode.labels]
+        parts = [TensorDict(labelled_transitions(episode, label, language_id, self.history),
+                            batch_size=[label.end - label.start])
+                 for label, language_id in zip(episode.labels, ids, strict=True)]
+        rows = sum(len(p) for p in parts)
+        if self.limiter is not None and not self.limiter.insert(rows):
+            raise RuntimeError("the learner stopped while an episode waited to be stored")
+        with self._lock:
+            for part in parts:
+                self.replay.extend_online(part)
+            self.episodes += 1
+            self.env_steps += episode.length
+            self.online_rows += rows
+            self.lags.append(self.policy_version - episode.policy_version)
+            self.lags_updates.append(self.learner.step - self._updates_at_version.get(
+                episode.policy_version, self.learner.step))
+            self.llm_ms.append(episode.llm_ms)
+            self._record_diagnostics(episode)
+            training = self.episodes > self.warmup_episodes
+            self.trained_rows += rows if training else 0
+            if training and self.mode == "async" and self._trainer is None:
+                self._start_training(rows)
+        if training and self.mode == "sync":
+            with self._networks:
+                started = time.perf_counter()
+                for _ in range(self.updates_per_episode):
+                    with self._lock:
+                        batch = self.replay.sample()
+                    self.metrics = self.learner.update(batch)
+                    self.updates += 1
+                self.update_seconds += time.perf_counter() - started
+                self._publish_version()
         return self.stats()
+
+    def _online_rows_per_batch(self) -> int:
+        return self.config.iql.batch_size // 2
+
+    def _start_training(self, first_rows: int) -> None:
+        """Create the limiter (ratio derived from the episodes so far unless given; this
+        episode's rows are its first inserts) and start the training thread."""
+        per_batch = self._online_rows_per_batch()
+        ratio = self.requested_samples_per_insert or (
+            self.updates_per_episode * per_batch / (self.online_rows / self.episodes))
+        if self.limiter is None:  # a resumed run keeps its own
+            self.limiter = SampleToInsertRatio(ratio, self.rate_tolerance_updates * per_batch)
+            self.limiter.inserts = first_rows
+        print(f"learner: async, {self.limiter} (about {self.updates_per_episode} updates "
+              f"per episode of {self.online_rows / self.episodes:.0f} rows)", flush=True)
+        self._trainer = threading.Thread(target=self._train, name="learner", daemon=True)
+        self._trainer.start()
+
+    def _train(self) -> None:
+        per_batch = self._online_rows_per_batch()
+        try:
+            while not (self._finishing and self.limiter.error < per_batch):
+                if not self.limiter.sample(per_batch, timeout_s=0.5):
+                    if self.limiter.closed:
+                        return
+                    continue
+                with self._lock:
+                    batch = self.replay.sample()
+                with self._networks:
+                    started = time.perf_counter()
+                    metrics = self.learner.update(batch)
+                    self.update_seconds += time.perf_counter() - started
+                    with self._lock:
+                        self.metrics = metrics
+                        self.updates += 1
+                    if self.updates % self.updates_per_episode == 0:
+                        self._publish_version()
+        except BaseException as err:  # surfaced on the next ingest/stats/finish
+            self._trainer_error = err
+            self.limiter.close()
+
+    def finish(self) -> dict:
+        """Async: train until the ratio's owed updates are done, then stop the thread and
+        publish the final weights. Sync: nothing to do."""
+        if self._trainer is not None:
+            self._finishing = True
+            self._trainer.join()
+            self._trainer = None
+            self.limiter.close()
+            with self._networks:
+                if self.learner.step != self._updates_at_version[self.policy_version]:
+                    self._publish_version()
+        self._raise_trainer_error()
+        return self.stats()
+
+    def _raise_trainer_error(self) -> None:
+        if self._trainer_error is not None:
+            raise RuntimeError(f"the learner's training thread failed: "
+                               f"{type(self._trainer_error).__name__}: {self._trainer_error}"
+                               ) from self._trainer_error
 
     def _record_diagnostics(self, episode: Episode) -> None:
         if episode.first_skill is not None:
@@ -138,16 +265,33 @@ class OnlineLearner:
         self.proposals.add(episode.llm_transcripts)
 
     def stats(self) -> dict:
-        recent = self.lags[-100:]
-        return {"episodes": self.episodes, "env_steps": self.env_steps, "updates": self.updates,
-                "policy_version": self.policy_version, "library_version": self.library.version,
+        self._raise_trainer_error()
+        with self._lock:
+            recent, recent_updates = self.lags[-100:], self.lags_updates[-100:]
+            trained_episodes = max(self.episodes - self.warmup_episodes, 0)
+            limiter = self.limiter
+            return {
+                "episodes": self.episodes, "env_steps": self.env_steps,
+                "updates": self.updates, "policy_version": self.policy_version,
+                "library_version": self.library.version,
                 "library_size": len(self.library.skills),
                 "online_transitions": len(self.replay.online),
+                "learner_mode": self.mode,
                 "updates_per_s": round(self.updates / self.update_seconds, 2)
                 if self.update_seconds else 0.0,
-                "policy_lag_mean": round(sum(recent) / len(recent), 2) if recent else 0.0,
-                "llm_ms_per_episode": round(sum(self.llm_ms[-100:]) / len(self.llm_ms[-100:]), 1)
-                if self.llm_ms else 0.0,
+                "updates_per_trained_episode": round(self.updates / trained_episodes, 2)
+                if trained_episodes else 0.0,
+                "samples_per_insert": round(limiter.samples_per_insert, 3) if limiter else None,
+                # what either mode achieved: online rows trained on per online row stored
+                "samples_per_insert_achieved": round(
+                    self.updates * self._online_rows_per_batch() / self.trained_rows, 3)
+                if self.trained_rows else 0.0,
+                "limiter_insert_wait_s": round(limiter.insert_wait_s, 1) if limiter else 0.0,
+                "limiter_sample_wait_s": round(limiter.sample_wait_s, 1) if limiter else 0.0,
+                "policy_lag_mean": _mean(recent),
+                "policy_lag_updates_mean": _mean(recent_updates),
+                "llm_ms_per_episode": round(sum(self.llm_ms[-100:]) / len(self.llm_ms[-100:]),
+                                            1) if self.llm_ms else 0.0,
                 "first_skill/feasible_mass": _mean(self.feasible_mass),
                 **{f"first_skill/feasible_mass_{rule}": _mean(masses)
                    for rule, masses in self.feasible_mass_by_rule.items()},
@@ -157,16 +301,21 @@ class OnlineLearner:
     # --- checkpoints ------------------------------------------------------------------------
 
     def save(self, path: Path) -> None:
-        """Networks, optimiser, counters and the library, atomically (``torch.load``-able with
-        ``weights_only=True``: the library is stored as plain lists)."""
-        library = {"version": self.library.version,
-                   "skills": [{"text": s.text, "annotations": list(s.annotations),
-                               "primitives": [{**asdict(p), "kind": int(p.kind)}
-                                              for p in s.primitives]}
-                              for s in self.library.skills]}
-        save_checkpoint(path, self.learner.state_dict(), self.config.to_dict(), extra={
-            "bootstrap": {"library": library, "episodes": self.episodes,
-                          "env_steps": self.env_steps, "policy_version": self.policy_version}})
+        """Networks, optimiser, counters, the rate limiter and the library, atomically
+        (``torch.load``-able with ``weights_only=True``: the library is stored as plain
+        lists). Waits for the update in progress, if any."""
+        with self._networks, self._lock:
+            library = {"version": self.library.version,
+                       "skills": [{"text": s.text, "annotations": list(s.annotations),
+                                   "primitives": [{**asdict(p), "kind": int(p.kind)}
+                                                  for p in s.primitives]}
+                                  for s in self.library.skills]}
+            save_checkpoint(path, self.learner.state_dict(), self.config.to_dict(), extra={
+                "bootstrap": {"library": library, "episodes": self.episodes,
+                              "env_steps": self.env_steps, "policy_version": self.policy_version,
+                              "updates": self.updates, "online_rows": self.online_rows,
+                              "trained_rows": self.trained_rows,
+                              "limiter": self.limiter.state_dict() if self.limiter else None}})
 
     def _resume(self, path: Path) -> None:
         from boss.envs.household.skills import Skill, SkillKind
@@ -181,3 +330,9 @@ class OnlineLearner:
             state["library"]["version"])
         self.episodes, self.env_steps = state["episodes"], state["env_steps"]
         self.policy_version = state["policy_version"]
+        self.updates = state.get("updates", 0)
+        self.online_rows = state.get("online_rows", 0)
+        self.trained_rows = state.get("trained_rows", 0)
+        if state.get("limiter") and self.mode == "async":
+            self.limiter = SampleToInsertRatio(1.0, 0.0)
+            self.limiter.load_state_dict(state["limiter"])

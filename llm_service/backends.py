@@ -79,41 +79,96 @@ class LlamaCppBackend:
     """llama-cpp-python on this machine's CPU."""
 
     def __init__(self, model: str = "gemma3-270m", n_ctx: int = 2048, n_threads: int = 2,
-                 seed: int = 0):
+                 seed: int = 0, parallel_sequences: int = 16):
         from llama_cpp import Llama
 
         self.model_path = packaged_model_path(model)
         self.name = model
         self.llm = Llama(model_path=str(self.model_path), n_ctx=n_ctx, n_threads=n_threads,
                          n_threads_batch=n_threads, seed=seed, verbose=False)
+        self._n_threads = n_threads
+        self._parallel_n_seq = parallel_sequences
+        self._parallel: _MultiSequenceContext | None = None  # made on first use
 
     def tokenize(self, text: str, add_bos: bool = True) -> list[int]:
         return self.llm.tokenize(text.encode(), add_bos=add_bos, special=False)
 
     def sample(self, prompt: str, max_tokens: int = 32, temperature: float = 0.8,
                seed: int = 0) -> Sample:
+        """One continuation, generated token by token. Tokens are drawn by
+        :func:`draw_token` from the raw logits (llama.cpp only executes the choice), so this
+        and :meth:`sample_many` give the same text for the same seed."""
         from llama_cpp import LogitsProcessorList
 
-        seen: list[np.ndarray] = []
+        rng = np.random.default_rng(seed)
+        chosen: list[tuple[int, float]] = []
 
-        def record(input_ids, scores):
-            seen.append(scores)  # the raw logits the next token is drawn from
-            return scores
+        def choose(input_ids, scores):
+            token, logprob = draw_token(scores, temperature, rng)
+            chosen.append((token, logprob))
+            forced = np.full_like(scores, -np.inf)
+            forced[token] = 0.0
+            return forced
 
-        self.llm.set_seed(seed)
         out, logprobs = [], []
-        prompt_tokens = self.tokenize(prompt)
-        for token in self.llm.generate(prompt_tokens, temp=temperature, top_k=0, top_p=1.0,
-                                       min_p=0.0, logits_processor=LogitsProcessorList([record])):
-            logits = seen[-1].astype(np.float64)
-            logprobs.append(float(logits[token] - _logsumexp(logits)))
-            if token == self.llm.token_eos() or b"\n" in self.llm.detokenize([token]):
+        for token in self.llm.generate(self.tokenize(prompt), temp=1.0, top_k=0, top_p=1.0,
+                                       min_p=0.0,
+                                       logits_processor=LogitsProcessorList([choose])):
+            logprobs.append(chosen[-1][1])
+            if self._ends_line(token):
                 break
             out.append(token)
             if len(out) >= max_tokens:
                 break
-        text = self.llm.detokenize(out).decode(errors="replace")
-        return Sample(text.strip(), logprobs[:len(out)] or logprobs)
+        return self._sample_of(out, logprobs)
+
+    def _ends_line(self, token: int) -> bool:
+        return token == self.llm.token_eos() or b"\n" in self.llm.detokenize([token])
+
+    def _sample_of(self, tokens: list[int], logprobs: list[float]) -> Sample:
+        text = self.llm.detokenize(tokens).decode(errors="replace")
+        return Sample(text.strip(), logprobs[:len(tokens)] or logprobs)
+
+    def sample_many(self, prompt: str, seeds: list[int], max_tokens: int = 32,
+                    temperature: float = 0.8) -> list[Sample]:
+        """``len(seeds)`` continuations decoded together: the prompt is evaluated once into
+        sequence 0 of a multi-sequence context, shared with the others (a unified KV cache
+        holds it once), and every decode step advances all unfinished sequences in one
+        llama.cpp batch. Same tokens as :meth:`sample` for the same seeds (up to the float
+        noise of batched matrix products)."""
+        if self._parallel is None:
+            self._parallel = _MultiSequenceContext(self.llm, self._parallel_n_seq,
+                                                   self.llm.n_ctx(), self._n_threads)
+        if len(seeds) > self._parallel.n_seq:
+            return [s for start in range(0, len(seeds), self._parallel.n_seq)
+                    for s in self.sample_many(prompt, seeds[start:start + self._parallel.n_seq],
+                                              max_tokens, temperature)]
+        rngs = [np.random.default_rng(seed) for seed in seeds]
+        tokens = self.tokenize(prompt)
+        if len(tokens) + len(seeds) * (max_tokens + 1) > self.llm.n_ctx():
+            raise BackendError("prompt and samples exceed the context window")
+        first_logits = self._parallel.prompt(tokens, len(seeds))
+        outs: list[list[int]] = [[] for _ in seeds]
+        logprobs: list[list[float]] = [[] for _ in seeds]
+        active, step_logits = list(range(len(seeds))), [first_logits] * len(seeds)
+        position = len(tokens)
+        while active:
+            feed = []
+            for i, logits in zip(active, step_logits, strict=True):
+                token, logprob = draw_token(logits, temperature, rngs[i])
+                logprobs[i].append(logprob)
+                if self._ends_line(token):
+                    continue
+                outs[i].append(token)
+                if len(outs[i]) < max_tokens:
+                    feed.append((i, token))
+            if not feed:
+                break
+            step_logits = self._parallel.step(feed, position)
+            active = [i for i, _ in feed]
+            position += 1
+        self._parallel.forget_continuations(len(tokens))
+        return [self._sample_of(o, lp) for o, lp in zip(outs, logprobs, strict=True)]
 
     def score(self, prompt: str, continuations: list[str]) -> list[tuple[float, int]]:
         """(sum of token log-probabilities, number of tokens) of each continuation.
@@ -178,6 +233,106 @@ class LlamaCppBackend:
             # tell the Python wrapper what the cache holds now, so later prefix reuse is right
             self.llm.n_tokens = n_prefix
         return results
+
+
+def draw_token(logits: np.ndarray, temperature: float, rng: np.random.Generator
+               ) -> tuple[int, float]:
+    """A token from softmax(logits / temperature) (argmax at temperature 0) and its
+    log-probability under the raw logits, the one the paper's average token probability
+    uses. Exact inverse-CDF sampling with one uniform per token; the cumulative sum runs over
+    the tokens within 30 nats of the best one (float32 exp over the 262k-token vocabulary,
+    then a few hundred candidates), and over the whole vocabulary in the ~1e-8 of cases where
+    the uniform lands beyond them."""
+    logits = np.asarray(logits, dtype=np.float32)
+    best = float(logits.max())
+    shifted = logits - best
+    log_z = float(np.log(np.exp(shifted).sum(dtype=np.float64)))
+    if temperature <= 0:
+        token = int(np.argmax(logits))
+        return token, float(shifted[token]) - log_z
+    weights = np.exp(shifted / temperature)
+    total = float(weights.sum(dtype=np.float64))
+    target = rng.random() * total
+    near = np.flatnonzero(shifted > -30.0 * temperature)
+    cdf = np.cumsum(weights[near], dtype=np.float64)
+    if target < cdf[-1]:
+        token = int(near[min(np.searchsorted(cdf, target, side="right"), len(near) - 1)])
+    else:
+        cdf = np.cumsum(weights, dtype=np.float64)
+        token = int(min(np.searchsorted(cdf, target, side="right"), len(cdf) - 1))
+    return token, float(shifted[token]) - log_z
+
+
+class _MultiSequenceContext:
+    """A second llama.cpp context over the same model with ``n_seq`` sequences and a unified
+    KV cache (split caches crashed llama_decode here). Sequence 0 keeps the last prompt; the
+    other sequences share its cells after ``llama_memory_seq_cp``."""
+
+    def __init__(self, llm, n_seq: int, n_ctx: int, n_threads: int):
+        import llama_cpp as lc
+
+        self.lc, self.n_seq, self.n_ctx = lc, n_seq, n_ctx
+        params = lc.llama_context_default_params()
+        params.n_ctx, params.n_batch = n_ctx, n_ctx
+        params.n_ubatch = min(512, n_ctx)
+        params.n_seq_max, params.kv_unified = n_seq, True
+        params.n_threads = params.n_threads_batch = n_threads
+        self.ctx = lc.llama_init_from_model(llm._model.model, params)
+        if not self.ctx:
+            raise BackendError("llama.cpp could not create a multi-sequence context")
+        self.memory = lc.llama_get_memory(self.ctx)
+        self.batch = lc.llama_batch_init(n_ctx, 0, n_seq)
+        self.vocab = llm.n_vocab()
+        self.cached: list[int] = []  # the prompt tokens sequence 0 holds
+
+    def __del__(self):
+        try:
+            self.lc.llama_batch_free(self.batch)
+            self.lc.llama_free(self.ctx)
+        except Exception:  # interpreter shutdown: nothing left to free into
+            pass
+
+    def _decode(self, entries: list[tuple[int, int, int, bool]]) -> None:
+        """entries: (token, position, sequence, wants logits)."""
+        batch = self.batch
+        batch.n_tokens = len(entries)
+        for i, (token, pos, seq, logits) in enumerate(entries):
+            batch.token[i], batch.pos[i] = token, pos
+            batch.n_seq_id[i], batch.seq_id[i][0] = 1, seq
+            batch.logits[i] = logits
+        if self.lc.llama_decode(self.ctx, batch) != 0:
+            raise BackendError("llama_decode failed while sampling")
+
+    def _logits(self, i: int) -> np.ndarray:
+        row = self.lc.llama_get_logits_ith(self.ctx, i)
+        return np.ctypeslib.as_array(row, shape=(self.vocab,)).copy()
+
+    def prompt(self, tokens: list[int], n_seq: int) -> np.ndarray:
+        """Evaluate ``tokens`` into sequence 0 (reusing the cached common prefix), share it
+        with sequences 1..n_seq-1; returns the logits after the last prompt token."""
+        reuse = 0
+        limit = min(len(self.cached), len(tokens) - 1)  # the last token is always decoded
+        while reuse < limit and self.cached[reuse] == tokens[reuse]:
+            reuse += 1
+        self.lc.llama_memory_seq_rm(self.memory, -1, reuse, -1)
+        for start in range(reuse, len(tokens), self.n_ctx):
+            chunk = tokens[start:start + self.n_ctx]
+            self._decode([(t, start + j, 0, start + j == len(tokens) - 1)
+                          for j, t in enumerate(chunk)])
+        self.cached = list(tokens)
+        for seq in range(1, n_seq):
+            self.lc.llama_memory_seq_cp(self.memory, 0, seq, 0, len(tokens))
+        return self._logits(-1)
+
+    def step(self, feed: list[tuple[int, int]], position: int) -> list[np.ndarray]:
+        """One token for each (sequence, token) at ``position``; their next-token logits."""
+        self._decode([(token, position, seq, True) for seq, token in feed])
+        return [self._logits(i) for i in range(len(feed))]
+
+    def forget_continuations(self, n_prompt: int) -> None:
+        self.lc.llama_memory_seq_rm(self.memory, -1, n_prompt, -1)
+        for seq in range(1, self.n_seq):
+            self.lc.llama_memory_seq_rm(self.memory, seq, 0, -1)
 
 
 def _logsumexp(x: np.ndarray) -> float:

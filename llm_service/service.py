@@ -147,9 +147,15 @@ class LLMService:
     def _sampled(self, prompt: str, library: list[str], draw: int = 0):
         # seeds depend on the draw and the sample's index only, so an answer does not depend
         # on the requests that came before it
-        samples = [self.backend.sample(prompt, self.config.max_tokens, self.config.temperature,
-                                       seed=self.config.seed + draw * self.config.num_samples + i)
-                   for i in range(self.config.num_samples)]
+        seeds = [self.config.seed + draw * self.config.num_samples + i
+                 for i in range(self.config.num_samples)]
+        if self.config.parallel_samples and hasattr(self.backend, "sample_many"):
+            samples = self.backend.sample_many(prompt, seeds, self.config.max_tokens,
+                                               self.config.temperature)
+        else:
+            samples = [self.backend.sample(prompt, self.config.max_tokens,
+                                           self.config.temperature, seed=seed)
+                       for seed in seeds]
         matches = self.matcher.match([s.text for s in samples], library)
         probs = np.zeros(len(library))
         kept = []

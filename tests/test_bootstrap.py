@@ -202,6 +202,8 @@ def test_scripted_run_chains_relabels_and_grows_the_library():
                       {(PICK_MUG, HEAT_MUG): "Heat the mug.",
                        (PICK_MUG, HEAT_MUG, PLACE_MUG): "Put a hot mug on the dining table."})
     boss = bootstrapper(script)
+    offered_first = _propose_texts(script)
+    boss.propose = script.propose
     (first,) = run_episodes(boss, 1)
     assert first.chain == [PICK_MUG, HEAT_MUG] and first.outcome == "success"
     assert [s.annotation for s in first.segments] == [PICK_MUG, HEAT_MUG]
@@ -221,7 +223,9 @@ def test_scripted_run_chains_relabels_and_grows_the_library():
     boss.propose = script.propose
     (second,) = run_episodes(boss, 1)
     assert script.propose_calls[-1] == [PICK_MUG, HEAT_MUG]
-    assert HEAT_MUG not in offered[0]  # the primitive just executed is not offered again
+    # every primitive is in the prompt (one prompt prefix for all proposals); the one just
+    # executed is removed from the answer instead
+    assert HEAT_MUG in offered[0] and offered[0] == offered_first[0]
     assert second.chain == ["Heat the mug.", PLACE_MUG] and second.outcome == "success"
     assert [s.annotation for s in second.segments] == [PICK_MUG, HEAT_MUG, PLACE_MUG]
     assert second.episode_return == 3.0 and boss.library.version == 2
@@ -348,20 +352,27 @@ def tiny_checkpoint(tmp_path_factory):
     return root / "pre" / "checkpoints" / "latest.pt"
 
 
+def _random_chaining_with(online) -> Bootstrapper:
+    """BOSS-Rand on two households, acting with ``online``'s policy and library."""
+    from boss.bootstrap import learner_callables, no_llm_callables
+    from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
+
+    table = LanguageTable(LanguageEmbedder(default_cache_dir()))
+    policy_logits, values = learner_callables(online.learner)
+    propose, summarize = no_llm_callables()
+    return Bootstrapper(BootstrapConfig(floorplan="unseen-0", next_skill="random"),
+                        make_skill_env("unseen-0", 2, 40), online.library_snapshot(),
+                        policy_logits, values, table.lookup, propose, summarize)
+
+
 def test_practise_in_one_process_stores_relabelled_data_and_trains_after_the_warmup(
         tiny_checkpoint):
-    from boss.bootstrap import learner_callables, no_llm_callables, practise
-    from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
+    from boss.bootstrap import practise
     from learner.online import OnlineLearner
 
     online = OnlineLearner(tiny_checkpoint, None, SkillLibrary.initial("unseen-0"),
                            updates_per_episode=3, warmup_episodes=2)
-    table = LanguageTable(LanguageEmbedder(default_cache_dir()))
-    policy_logits, values = learner_callables(online.learner)
-    propose, summarize = no_llm_callables()
-    boss = Bootstrapper(BootstrapConfig(floorplan="unseen-0", next_skill="random"),
-                        make_skill_env("unseen-0", 2, 40), online.library_snapshot(),
-                        policy_logits, values, table.lookup, propose, summarize)
+    boss = _random_chaining_with(online)
     seen = []
     counters = practise(boss, online, num_env_steps=200,
                         on_episode=lambda episode, index, steps: seen.append(episode))
@@ -374,6 +385,40 @@ def test_practise_in_one_process_stores_relabelled_data_and_trains_after_the_war
     assert counters["env_steps"] >= 200
     assert 0 < stats["first_skill/feasible_mass"] <= 1
     assert stats["first_skill/feasible_mass_uniform"] == pytest.approx(28 / 35, abs=0.02)
+
+
+def test_practise_with_the_async_learner_trains_what_the_ratio_asks_and_publishes_versions(
+        tiny_checkpoint):
+    from boss.bootstrap import practise
+    from learner.online import OnlineLearner
+
+    published = []
+    online = OnlineLearner(tiny_checkpoint, None, SkillLibrary.initial("unseen-0"),
+                           updates_per_episode=3, warmup_episodes=2, mode="async",
+                           publish=lambda state: published.append(state) or len(published))
+    boss = _random_chaining_with(online)
+    seen, versions = [], []
+    practise(boss, online, num_env_steps=200, load_weights=versions.append,
+             on_episode=lambda episode, index, steps: seen.append(episode))
+    stats = online.finish()
+    limiter = online.limiter
+    # the ratio was derived from the episodes up to the first trained one: 3 updates per
+    # episode of their mean length, 8 online rows per batch of 16
+    first = seen[:3]
+    mean_rows = sum(lab.end - lab.start for e in first for lab in e.labels) / 3
+    assert limiter.samples_per_insert == pytest.approx(3 * 8 / mean_rows)
+    trained_rows = sum(lab.end - lab.start for e in seen[2:] for lab in e.labels)
+    assert limiter.inserts == trained_rows
+    # after finish the learner has taken what it owed, to within one batch
+    assert stats["updates"] == limiter.samples // 8 == online.learner.step - 2
+    assert 0 <= limiter.inserts * limiter.samples_per_insert - limiter.samples < 8 + 1e-6
+    assert stats["updates_per_trained_episode"] == pytest.approx(
+        3 * trained_rows / mean_rows / (len(seen) - 2), abs=0.5)
+    # a version every 3 updates, and one for the rest at the end; each published once
+    assert stats["policy_version"] == -(-stats["updates"] // 3) == len(published) - 1
+    assert online.weights_if_newer(stats["policy_version"] - 1) == (
+        stats["policy_version"], len(published))
+    assert stats["learner_mode"] == "async" and stats["policy_lag_updates_mean"] >= 0
 
 
 def _propose_texts(script):
@@ -410,11 +455,15 @@ def _observe(field: str, value):
         script = Scripted(PICK_MUG, proposals, names)
         (episode,) = run_episodes(bootstrapper(script, **config), 1)
         return len(script.propose_calls), len(episode.chain)
-    if field in ("next_skill_primitives_only", "repeat_next_skill"):
+    if field == "next_skill_primitives_only":
         script = Scripted(PICK_MUG, proposals, names)
         offered = _propose_texts(script)
         run_episodes(bootstrapper(script, library=_with_composite(), **config), 1)
-        return "Heat the mug." in offered[0], PICK_MUG in offered[0]
+        return "Heat the mug." in offered[0]
+    if field == "repeat_next_skill":  # the LLM asks for the skill just done again
+        script = Scripted(PICK_MUG, {PICK_MUG: PICK_MUG}, names)
+        (episode,) = run_episodes(bootstrapper(script, **config), 1)
+        return episode.chain[1] == PICK_MUG
     if field == "max_steps_per_primitive":
         (episode,) = run_episodes(bootstrapper(Scripted(PICK_MUG, {}, {}, False), **config), 1)
         return episode.length

@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
 TINY_NET = ["--hidden", "32", "--channels", "8", "--language-hidden", "8"]
 TINY_RUN = ["--num-workers", "2", "--envs-per-worker", "2", "--updates-per-episode", "2",
-            "--warmup-episodes", "0",
+            "--warmup-episodes", "0", "--max-steps-per-primitive", "20",
             "--frame-every", "10", "--llm.model", "smollm2-135m", "--llm.num-samples", "2",
             "--checkpoint-every-s", "5"]
 
@@ -45,7 +45,9 @@ def test_two_workers_through_the_cli_then_resume_and_evaluate(pretrained, tmp_pa
     assert result.returncode == 0, result.stderr[-2000:]
     summary = json.loads((run / "summary.json").read_text())
     assert summary["env_steps"] >= 320 and summary["episodes"] >= 4
-    assert summary["updates"] == 2 * summary["episodes"] and summary["llm_failures"] == 0
+    # the default async learner: paced by the derived samples-per-insert ratio
+    assert summary["learner_mode"] == "async" and summary["samples_per_insert"] > 0
+    assert summary["updates"] > 0 and summary["llm_failures"] == 0
     for name in ("config.json", "library.json", "library_history.jsonl",
                  "checkpoints/latest.pt"):
         assert (run / name).exists(), name
@@ -64,10 +66,13 @@ def test_two_workers_through_the_cli_then_resume_and_evaluate(pretrained, tmp_pa
                  "--num-env-steps", "80", *TINY_RUN)
     assert again.returncode == 1 and "--resume" in again.stderr
     resumed = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
-                   "--num-env-steps", "160", "--resume", *TINY_RUN, timeout=600)
+                   "--num-env-steps", "160", "--resume", "--learner-mode", "sync", *TINY_RUN,
+                   timeout=600)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     after = json.loads((run / "summary.json").read_text())
     assert after["episodes"] > summary["episodes"]  # counters continue from the checkpoint
+    # sync: exactly --updates-per-episode updates per episode
+    assert after["updates"] - summary["updates"] == 2 * (after["episodes"] - summary["episodes"])
 
     evaluated = boss("eval", "--checkpoint", str(run / "checkpoints" / "latest.pt"),
                      "--episodes-per-task", "1", "--json")
@@ -123,7 +128,7 @@ def test_ray_job_submit_against_a_local_cluster(pretrained, tmp_path):
     temp_dir = Path("/tmp") / f"ray-boss-test-{os.getpid()}"  # Ray's socket paths must be short
     started = subprocess.run(
         [ray, "start", "--head", "--port", str(port), "--node-ip-address", "127.0.0.1",
-         "--num-cpus", "4", "--include-dashboard", "true", "--dashboard-host", "127.0.0.1",
+         "--num-cpus", "5", "--include-dashboard", "true", "--dashboard-host", "127.0.0.1",
          "--dashboard-port", str(dashboard), "--dashboard-agent-listen-port",
          str(_free_port()), "--temp-dir", str(temp_dir),
          "--disable-usage-stats"], env=env, capture_output=True, text=True, timeout=180)
@@ -214,7 +219,7 @@ def test_the_same_run_gives_identical_records_in_one_process_and_on_ray(pretrain
         local.run(240)
     finally:
         torch.set_num_threads(threads)
-    _init_ray(None, 2)
+    _init_ray(None)
     try:
         learner = ray.remote(OnlineLearner).remote(pretrained, None,
                                                    SkillLibrary.initial("unseen-0"),
@@ -229,3 +234,24 @@ def test_the_same_run_gives_identical_records_in_one_process_and_on_ray(pretrain
     assert len(in_process) >= 3
     assert any(meta["labels"] and meta["first_skill"] for meta, _ in in_process)
     assert on_ray == in_process
+
+
+@pytest.mark.parametrize("cores,workers,replicas,use_llm", [(2, 2, 1, True), (2, 1, 1, True),
+                                                             (16, 8, 2, True), (2, 3, 1, False),
+                                                             (3, 1, 1, True)])
+def test_a_local_runs_cpu_reservations_add_up_to_the_cores_with_a_thread_each(
+        pretrained, tmp_path, cores, workers, replicas, use_llm):
+    from actors.launch import BootstrapRunConfig, CpuPlan
+    from boss.config import LLMConfig
+
+    run = BootstrapRunConfig(checkpoint=pretrained, out=tmp_path, num_workers=workers,
+                             llm_replicas=replicas)
+    plan = CpuPlan.for_run(run, LLMConfig(), use_llm, local_cpus=cores)
+    assert cores - 0.01 < plan.total(run, use_llm) <= cores
+    actors = 1 + workers + (replicas if use_llm else 0)
+    threads = plan.threads(plan.learner) + workers * plan.threads(plan.worker) + (
+        replicas * plan.threads(plan.llm) if use_llm else 0)
+    assert threads == max(actors, threads) and threads <= max(cores, actors)
+    # on a cluster: a CPU per actor, an LLM replica one per llama.cpp thread
+    cluster = CpuPlan.for_run(run, LLMConfig(n_threads=3), use_llm, local_cpus=None)
+    assert (cluster.learner, cluster.worker, cluster.llm) == (1.0, 1.0, 3.0)

@@ -82,23 +82,32 @@ def test_floorplans_command_lists_and_draws():
 
 
 def test_quickstart_end_to_end(tmp_path):
-    """The README's first command on a tiny budget: dataset, pretraining, BOSS-Rand and BOSS
-    bootstrapping on local Ray with a real LLM, zero-shot comparison of the three agents."""
+    """The README's first command on a tiny budget: dataset, pretraining, then the report over
+    two seeds (BOSS-Rand and BOSS bootstrapping on local Ray with a real LLM, the matched
+    No Bootstrap control, zero-shot evaluation), printed with its CIs and orderings."""
     run = tmp_path / "run"
     result = boss("quickstart", "--out", str(run), "--num-trajectories", "80",
-                  "--num-updates", "20", "--num-env-steps", "200", "--num-workers", "1",
-                  "--warmup-episodes", "1",
+                  "--num-updates", "20", "--num-env-steps", "160", "--num-workers", "1",
+                  "--warmup-episodes", "1", "--seeds", "0,1",
                   "--episodes-per-task", "1", "--hidden", "32", "--channels", "8",
                   "--language-hidden", "8", "--llm.model", "smollm2-135m",
                   "--llm.num-samples", "2")
     assert result.returncode == 0, result.stderr[-2000:]
-    for method in ("No Bootstrap", "BOSS-Rand", "BOSS"):
-        assert any(line.startswith(method + " ") for line in result.stdout.splitlines()), method
-    results = json.loads((run / "results.json").read_text())
-    assert set(results["evaluation"]) == {"No Bootstrap", "BOSS-Rand", "BOSS"}
-    assert all(len(r["tasks"]) == 10 for r in results["evaluation"].values())
-    # past the one-episode warm-up both runs trained on what they collected
-    assert all(r["updates"] > 0 and r["warmup_episodes"] == 1
-               for r in results["bootstrap"].values())
+    rows = [line for line in result.stdout.splitlines() if line.startswith("| ")]
+    for method in ("No Bootstrap", "No Bootstrap (matched)", "BOSS-Rand", "BOSS"):
+        assert sum(line.startswith(f"| {method} |") for line in rows) == 2, method  # IQM, mean
+    assert "- BOSS > BOSS-Rand: return:" in result.stdout  # an ordering verdict, 2 seeds
+    report = json.loads((run / "results.json").read_text())["report"]
+    assert set(report["methods"]) == {"no-bootstrap", "no-bootstrap-matched", "boss-rand",
+                                      "boss"}
+    assert all(len(m["seeds"]) == 2 for m in report["methods"].values())
+    # past the one-episode warm-up both runs trained on what they collected, and the matched
+    # control made as many updates as BOSS
+    cells = run / "report" / "cells"
     for name in ("boss", "boss-rand"):
-        assert list((run / name / "episodes").glob("*.mcap"))
+        for seed in (0, 1):
+            summary = json.loads((cells / name / "unseen-0" / f"seed-{seed}" / "train"
+                                  / "summary.json").read_text())
+            assert summary["updates"] > 0 and summary["warmup_episodes"] == 1
+            assert list((cells / name / "unseen-0" / f"seed-{seed}" / "train" / "episodes")
+                        .glob("*.mcap"))

@@ -1,6 +1,7 @@
 """The LLM service's logic with a scripted language model (the real one is tested in
 test_llm_integration.py): aggregation, thresholds, caching, summary validation, fallbacks."""
 
+import numpy as np
 import pytest
 
 from boss.config import LLMConfig
@@ -271,3 +272,23 @@ def test_prompts_use_training_examples_only():
     assert all(f"- {s}" in prompt for s in LIBRARY)
     assert summary_prompt(["a", "b"]).endswith("Steps:\n1. a\n2. b\nSummary:")
     assert training_examples() == examples  # fixed, so the prompt prefix stays cacheable
+
+
+def test_draw_token_samples_the_tempered_softmax_and_reports_the_raw_log_probability():
+    from llm_service.backends import draw_token
+
+    logits = np.array([0.0, 1.0, 2.0, -45.0, 1.5], np.float32)
+    rng = np.random.default_rng(0)
+    for temperature in (1.0, 0.5):
+        draws = [draw_token(logits, temperature, rng) for _ in range(20_000)]
+        freq = np.bincount([t for t, _ in draws], minlength=5) / len(draws)
+        scaled = np.exp(logits.astype(np.float64) / temperature)
+        assert np.abs(freq - scaled / scaled.sum()).max() < 0.012, (temperature, freq)
+        raw = logits.astype(np.float64) - np.log(np.exp(logits.astype(np.float64)).sum())
+        assert all(abs(lp - raw[t]) < 1e-5 for t, lp in draws[:50])
+    assert draw_token(logits, 0.0, rng)[0] == 2
+    # a uniform beyond the candidates near the best token falls back to the whole vocabulary
+    flat = np.zeros(4, np.float32)
+    flat[3] = -40.0
+    always_last = type("Rng", (), {"random": lambda self: 1.0 - 1e-18})()
+    assert draw_token(flat, 1.0, always_last)[0] in (2, 3)

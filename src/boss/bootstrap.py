@@ -316,20 +316,25 @@ class Bootstrapper:
         episode = self._episodes[env]
         candidates = (self.library.primitive_indices() if self.config.next_skill_primitives_only
                       else list(range(len(self.library.skills))))
-        if not self.config.repeat_next_skill:  # the last primitive, also after a composite
-            last = episode.executed[-1]
-            others = [i for i in candidates if self.library.skills[i].text != last]
-            candidates = others or candidates
         texts = [self.library.skills[i].text for i in candidates]
+        # no repeat of the last primitive (also after a composite); it is removed from the
+        # answer, not from the prompt, so every proposal of a library version shares one
+        # prompt prefix and the LLM's KV cache holds it
+        allowed = np.array([self.config.repeat_next_skill or t != episode.executed[-1]
+                            for t in texts])
+        if not allowed.any():
+            allowed[:] = True
         if self.config.next_skill == "random":
-            probs = np.full(len(texts), 1 / len(texts))
+            probs = allowed / allowed.sum()
         else:
             started = time.perf_counter()
             # the prompt lists what was executed: the primitives, also those of a composite
             probs, transcript = self.propose(texts, episode.executed)
             episode.llm_ms += (time.perf_counter() - started) * 1000
-            probs = np.asarray(probs, dtype=np.float64)
             episode.llm_transcripts.append(transcript)
+            probs = np.asarray(probs, dtype=np.float64) * allowed
+            if probs.sum() <= 0:  # all the mass was on the repeat
+                probs = allowed / allowed.sum()
         choice = candidates[int(self.rng.choice(len(texts), p=probs / probs.sum()))]
         return self.library.skills[choice]
 
@@ -500,6 +505,8 @@ class Learner(Protocol):
 
     def library_snapshot(self) -> SkillLibrary: ...
 
+    def library_if_newer(self, version: int) -> SkillLibrary | None: ...
+
 
 class Practice:
     """Algorithm 1's outer loop around one :class:`Bootstrapper`: every finished episode goes
@@ -527,7 +534,9 @@ class Practice:
             if self.load_weights is not None:
                 self.load_weights(state)
             self.loop.policy_version = version
-        self.loop.library = self.learner.library_snapshot()
+        library = self.learner.library_if_newer(self.loop.library.version)
+        if library is not None:
+            self.loop.library = library
 
     def run(self, num_env_steps: int) -> dict:
         """Collect until ``num_env_steps`` more steps were taken; returns the counters."""

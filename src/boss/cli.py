@@ -122,8 +122,11 @@ class QuickstartCommand:
 
         results = run_main_job(self.job, self.network, self.llm)
         print(comparison_table(results))
-        print(f"results: {self.job.out / 'results.json'}  episode logs: boss episodes ls "
-              f"{self.job.out / 'boss'}")
+        first_seed = self.job.seeds.split(",")[0].strip()
+        logs = (self.job.out / "report" / "cells" / "boss" / self.job.floorplan
+                / f"seed-{first_seed}" / "train")
+        print(f"results: {self.job.out / 'results.json'}, report: "
+              f"{self.job.out / 'report' / 'table.md'}; episode logs: boss episodes ls {logs}")
         return 0
 
 

@@ -176,6 +176,9 @@ class LLMConfig:
     """With the cache on, a repeated proposal request draws N fresh samples and answers with
     the mean of its draws' distributions until it has this many draws, then reuses that mean:
     an estimate of the distribution the paper's procedure samples from (1: one frozen draw)."""
+    parallel_samples: bool = True
+    """Decode a proposal's N samples together, one llama.cpp batch per token over a shared
+    prompt (the same draws as one after another, in less time); off: one after another."""
     n_ctx: int = 2048
     """Context window of a local model."""
     n_threads: int = 2
