@@ -246,11 +246,12 @@ def _start_actors(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfi
     from llm_service.actor import LLMPool
 
     resume_from = Path(run.out) / "checkpoints" / "latest.pt" if run.resume else None
-    # async: threaded, so that an ingest waiting for the rate limiter does not hold up
-    # weights or stats; sync: one call at a time, as before (a worker's ingest and its
-    # updates finish before the next call starts)
+    # async: threaded (a thread per worker's waiting ingest and some to spare), so that an
+    # ingest waiting for the rate limiter does not hold up weights or stats; sync: one call
+    # at a time, as before (a worker's ingest and its updates finish before the next call)
     actors.learner = ray.remote(OnlineLearner).options(
-        num_cpus=cpus.learner, max_concurrency=4 if run.learner_mode == "async" else 1).remote(
+        num_cpus=cpus.learner,
+        max_concurrency=run.num_workers + 3 if run.learner_mode == "async" else 1).remote(
         run.checkpoint, dataset, SkillLibrary.initial(loop.floorplan),
         updates_per_episode=run.updates_per_episode, num_threads=cpus.threads(cpus.learner),
         resume_from=resume_from, warmup_episodes=run.warmup_episodes, mode=run.learner_mode,

@@ -89,6 +89,8 @@ class OnlineLearner:
                  rate_tolerance_updates: float = 30.0, publish=None):
         if mode not in ("async", "sync"):
             raise ValueError(f"learner mode must be async or sync, not {mode!r}")
+        if rate_tolerance_updates < 1:  # below half a batch, neither side could ever proceed
+            raise ValueError("rate_tolerance_updates must be at least 1")
         torch.set_num_threads(num_threads)
         self.learner, self.config = load_learner(checkpoint)
         self.library = library
@@ -168,7 +170,10 @@ class OnlineLearner:
                             batch_size=[label.end - label.start])
                  for label, language_id in zip(episode.labels, ids, strict=True)]
         rows = sum(len(p) for p in parts)
-        if self.limiter is not None and not self.limiter.insert(rows):
+        if self.limiter is not None and self._trainer is None and not self._finishing:
+            self._start_thread()  # a resumed run: its limiter may already wait for samples
+        counted = self.limiter is not None
+        if counted and not self.limiter.insert(rows):
             raise RuntimeError("the learner stopped while an episode waited to be stored")
         with self._lock:
             for part in parts:
@@ -183,8 +188,13 @@ class OnlineLearner:
             self._record_diagnostics(episode)
             training = self.episodes > self.warmup_episodes
             self.trained_rows += rows if training else 0
-            if training and self.mode == "async" and self._trainer is None:
+            started_training = (training and self.mode == "async"
+                                and self.limiter is None)
+            if started_training:
                 self._start_training(rows)
+        if training and self.mode == "async" and not counted and not started_training:
+            # stored while another episode created the limiter: count its rows now
+            self.limiter.insert(rows)
         if training and self.mode == "sync":
             with self._networks:
                 started = time.perf_counter()
@@ -206,11 +216,13 @@ class OnlineLearner:
         per_batch = self._online_rows_per_batch()
         ratio = self.requested_samples_per_insert or (
             self.updates_per_episode * per_batch / (self.online_rows / self.episodes))
-        if self.limiter is None:  # a resumed run keeps its own
-            self.limiter = SampleToInsertRatio(ratio, self.rate_tolerance_updates * per_batch)
-            self.limiter.inserts = first_rows
+        self.limiter = SampleToInsertRatio(ratio, self.rate_tolerance_updates * per_batch)
+        self.limiter.inserts = first_rows
         print(f"learner: async, {self.limiter} (about {self.updates_per_episode} updates "
               f"per episode of {self.online_rows / self.episodes:.0f} rows)", flush=True)
+        self._start_thread()
+
+    def _start_thread(self) -> None:
         self._trainer = threading.Thread(target=self._train, name="learner", daemon=True)
         self._trainer.start()
 

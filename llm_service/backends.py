@@ -147,10 +147,18 @@ class LlamaCppBackend:
         tokens = self.tokenize(prompt)
         if len(tokens) + len(seeds) * (max_tokens + 1) > self.llm.n_ctx():
             raise BackendError("prompt and samples exceed the context window")
-        first_logits = self._parallel.prompt(tokens, len(seeds))
-        outs: list[list[int]] = [[] for _ in seeds]
-        logprobs: list[list[float]] = [[] for _ in seeds]
-        active, step_logits = list(range(len(seeds))), [first_logits] * len(seeds)
+        try:
+            outs, logprobs = self._decode_together(tokens, rngs, max_tokens, temperature)
+        finally:
+            self._parallel.forget_continuations(len(tokens))
+        return [self._sample_of(o, lp) for o, lp in zip(outs, logprobs, strict=True)]
+
+    def _decode_together(self, tokens: list[int], rngs: list, max_tokens: int,
+                         temperature: float) -> tuple[list[list[int]], list[list[float]]]:
+        first_logits = self._parallel.prompt(tokens, len(rngs))
+        outs: list[list[int]] = [[] for _ in rngs]
+        logprobs: list[list[float]] = [[] for _ in rngs]
+        active, step_logits = list(range(len(rngs))), [first_logits] * len(rngs)
         position = len(tokens)
         while active:
             feed = []
@@ -167,8 +175,7 @@ class LlamaCppBackend:
             step_logits = self._parallel.step(feed, position)
             active = [i for i, _ in feed]
             position += 1
-        self._parallel.forget_continuations(len(tokens))
-        return [self._sample_of(o, lp) for o, lp in zip(outs, logprobs, strict=True)]
+        return outs, logprobs
 
     def score(self, prompt: str, continuations: list[str]) -> list[tuple[float, int]]:
         """(sum of token log-probabilities, number of tokens) of each continuation.
@@ -257,9 +264,13 @@ def draw_token(logits: np.ndarray, temperature: float, rng: np.random.Generator
     cdf = np.cumsum(weights[near], dtype=np.float64)
     if target < cdf[-1]:
         token = int(near[min(np.searchsorted(cdf, target, side="right"), len(near) - 1)])
-    else:
-        cdf = np.cumsum(weights, dtype=np.float64)
-        token = int(min(np.searchsorted(cdf, target, side="right"), len(cdf) - 1))
+    else:  # the far tokens follow the near ones on the same cumulative scale
+        far = np.flatnonzero(shifted <= -30.0 * temperature)
+        if len(far) == 0:
+            token = int(near[-1])
+        else:
+            far_cdf = cdf[-1] + np.cumsum(weights[far], dtype=np.float64)
+            token = int(far[min(np.searchsorted(far_cdf, target, side="right"), len(far) - 1)])
     return token, float(shifted[token]) - log_z
 
 
@@ -315,6 +326,7 @@ class _MultiSequenceContext:
         while reuse < limit and self.cached[reuse] == tokens[reuse]:
             reuse += 1
         self.lc.llama_memory_seq_rm(self.memory, -1, reuse, -1)
+        self.cached = list(tokens[:reuse])  # what the cache holds if a decode below fails
         for start in range(reuse, len(tokens), self.n_ctx):
             chunk = tokens[start:start + self.n_ctx]
             self._decode([(t, start + j, 0, start + j == len(tokens) - 1)

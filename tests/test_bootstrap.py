@@ -409,16 +409,57 @@ def test_practise_with_the_async_learner_trains_what_the_ratio_asks_and_publishe
     assert limiter.samples_per_insert == pytest.approx(3 * 8 / mean_rows)
     trained_rows = sum(lab.end - lab.start for e in seen[2:] for lab in e.labels)
     assert limiter.inserts == trained_rows
-    # after finish the learner has taken what it owed, to within one batch
+    # after finish the learner owes less than one batch; it may have run ahead of the ratio
+    # by up to the error buffer (the band is symmetric)
     assert stats["updates"] == limiter.samples // 8 == online.learner.step - 2
-    assert 0 <= limiter.inserts * limiter.samples_per_insert - limiter.samples < 8 + 1e-6
-    assert stats["updates_per_trained_episode"] == pytest.approx(
-        3 * trained_rows / mean_rows / (len(seen) - 2), abs=0.5)
+    assert -limiter.error_buffer <= limiter.error < 8
+    owed_updates = limiter.inserts * limiter.samples_per_insert / 8
+    assert owed_updates - 1 < stats["updates"] <= owed_updates + limiter.error_buffer / 8
     # a version every 3 updates, and one for the rest at the end; each published once
     assert stats["policy_version"] == -(-stats["updates"] // 3) == len(published) - 1
     assert online.weights_if_newer(stats["policy_version"] - 1) == (
         stats["policy_version"], len(published))
     assert stats["learner_mode"] == "async" and stats["policy_lag_updates_mean"] >= 0
+
+
+def test_the_async_learner_counts_concurrent_ingests_and_resumes_a_limiter_that_waits(
+        tiny_checkpoint, tmp_path):
+    """Episodes stored by concurrent ingests (Ray runs them in threads) while the first one
+    creates the limiter are all counted; a run resumed with more inserts than the band allows
+    starts training before its first insert, so the ingest cannot wait forever."""
+    import threading
+
+    from boss.bootstrap import practise
+    from learner.online import OnlineLearner
+
+    def learner(**kwargs):
+        return OnlineLearner(tiny_checkpoint, None, SkillLibrary.initial("unseen-0"),
+                             updates_per_episode=3, mode="async", **kwargs)
+
+    collector = learner()
+    seen = []
+    practise(_random_chaining_with(collector), collector, num_env_steps=240,
+             on_episode=lambda episode, index, steps: seen.append(episode))
+    collector.finish()
+    online = learner(samples_per_insert=2.0)
+    threads = [threading.Thread(target=online.ingest, args=(e,)) for e in seen[:4]]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=60)
+    assert online.limiter.inserts == online.trained_rows == sum(
+        lab.end - lab.start for e in seen[:4] for lab in e.labels)
+    online.finish()
+    online.limiter.inserts += 200  # as if saved while ingests had run ahead of the learner
+    assert not online.limiter.can_insert()
+    online.save(tmp_path / "ckpt.pt")
+    resumed = learner(resume_from=tmp_path / "ckpt.pt")
+    done = threading.Thread(target=resumed.ingest, args=(seen[4],))
+    done.start()
+    done.join(timeout=60)
+    assert not done.is_alive(), "the resumed ingest waited for samples nobody takes"
+    stats = resumed.finish()
+    assert stats["updates"] > online.updates and resumed.limiter.owed_samples() < 8
 
 
 def _propose_texts(script):

@@ -291,4 +291,4 @@ def test_draw_token_samples_the_tempered_softmax_and_reports_the_raw_log_probabi
     flat = np.zeros(4, np.float32)
     flat[3] = -40.0
     always_last = type("Rng", (), {"random": lambda self: 1.0 - 1e-18})()
-    assert draw_token(flat, 1.0, always_last)[0] in (2, 3)
+    assert draw_token(flat, 1.0, always_last)[0] == 3
