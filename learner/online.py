@@ -217,9 +217,7 @@ class OnlineLearner:
         ratio = self.requested_samples_per_insert or (
             self.updates_per_episode * per_batch / (self.online_rows / self.episodes))
         self.limiter = SampleToInsertRatio(ratio, self.rate_tolerance_updates * per_batch)
-        self.limiter.inserts = first_rows
-        print(f"learner: async, {self.limiter} (about {self.updates_per_episode} updates "
-              f"per episode of {self.online_rows / self.episodes:.0f} rows)", flush=True)
+        self.limiter.inserts = first_rows  # the driver announces the ratio (stats)
         self._start_thread()
 
     def _start_thread(self) -> None:

@@ -325,7 +325,7 @@ class Bootstrapper:
         if not allowed.any():
             allowed[:] = True
         if self.config.next_skill == "random":
-            probs = allowed / allowed.sum()
+            probs = allowed.astype(np.float64)  # normalised below
         else:
             started = time.perf_counter()
             # the prompt lists what was executed: the primitives, also those of a composite
@@ -334,7 +334,7 @@ class Bootstrapper:
             episode.llm_transcripts.append(transcript)
             probs = np.asarray(probs, dtype=np.float64) * allowed
             if probs.sum() <= 0:  # all the mass was on the repeat
-                probs = allowed / allowed.sum()
+                probs = allowed.astype(np.float64)
         choice = candidates[int(self.rng.choice(len(texts), p=probs / probs.sum()))]
         return self.library.skills[choice]
 
