@@ -258,8 +258,11 @@ def _start_actors(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfi
         samples_per_insert=run.samples_per_insert,
         rate_tolerance_updates=run.rate_tolerance_updates, publish=ray.put)
     if use_llm:
+        skill_texts = [*SkillLibrary.initial(loop.floorplan).texts,
+                       *json.loads((dataset / "strings.json").read_text())["annotations"]]
         actors.pool = LLMPool(replace(llm, n_threads=cpus.threads(cpus.llm)), run.llm_replicas,
-                              run.llm_timeout_s, num_cpus_per_replica=cpus.llm)
+                              run.llm_timeout_s, num_cpus_per_replica=cpus.llm,
+                              skill_texts=skill_texts)
     for i in range(run.num_workers):
         worker_llm = (LLMPool.of_replicas(actors.pool.replicas, run.llm_timeout_s)
                       if actors.pool else None)

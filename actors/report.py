@@ -32,6 +32,7 @@ PLAN_MUST_MATCH = ("checkpoint", "dataset", "num_env_steps", "warmup_episodes", 
                    "episodes_per_task", "num_workers", "envs_per_worker", "llm")
 # what plans written before a setting existed did
 PLANNED_BEFORE_SETTING = {"learner_mode": "sync"}
+LLM_PLANNED_BEFORE_SETTING = {"sample_vocab_frequent": -1}
 
 
 @dataclass(frozen=True)
@@ -186,6 +187,8 @@ def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
             old = json.loads(path.read_text())
         except ValueError:
             raise ValueError(f"{path} is not a report plan (invalid JSON)") from None
+        if isinstance(old.get("llm"), dict):
+            old["llm"] = {**LLM_PLANNED_BEFORE_SETTING, **old["llm"]}
         for key in PLAN_MUST_MATCH:
             if old.get(key, PLANNED_BEFORE_SETTING.get(key)) != plan[key]:
                 raise ValueError(f"{out} was planned with {key}="

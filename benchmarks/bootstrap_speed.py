@@ -7,7 +7,13 @@ episode and the samples-per-insert both modes achieved (online rows trained on p
 stored; the async run is given the ratio the sync run achieved, so both train as much per
 datum), LLM ms per episode and
 policy lag in versions and in updates. Prints one JSON object; ``speedup_env_steps_per_s`` is
-async over sync.
+async over sync; ``cpu_busy_fraction`` is how busy the machine's cores were during a mode's
+run (start-up included).
+
+Modes: ``sync`` and ``async`` (today's LLM path: batched samples from the cut vocabulary);
+``sync-whole-vocab`` (batched samples over Gemma's whole vocabulary, the path before the cut)
+and ``sync-sequential-whole-vocab`` (samples one after another, whole vocabulary: the LLM
+path before batching) measure what the LLM changes did to LLM ms per episode, same run.
 
 Usage: python benchmarks/bootstrap_speed.py --checkpoint runs/rep/pretrain60k/checkpoints/latest.pt
        [--num-env-steps 1600] [--warmup-episodes 20] [--modes sync,async] [--competing-process]
@@ -29,6 +35,12 @@ KEYS = ("seconds", "env_steps", "episodes", "updates", "env_steps_per_s",
         "policy_lag_updates_mean", "limiter_wait_s", "library_size", "llm_failures")
 
 
+LLM_OF_MODE = {"sync": {}, "async": {},
+               "sync-whole-vocab": {"sample_vocab_frequent": -1},
+               "sync-sequential-whole-vocab": {"sample_vocab_frequent": -1,
+                                               "parallel_samples": False}}
+
+
 def projection(result: dict, cores: int, env_steps: int = 500_000) -> dict:
     """Wall time of a paper-sized run from a measured run's rates, here and on a node with
     ``cores`` cores. Collection scales with the cores it gets (workers and LLM replicas are
@@ -44,6 +56,13 @@ def projection(result: dict, cores: int, env_steps: int = 500_000) -> dict:
             "learner_cap_steps_per_s": round(learner_cap, 1),
             "bound_on_big_node": "learner" if learner_cap < steps_per_s * cores / (
                 os.cpu_count() or 2) else "collection"}
+
+
+def _cpu_times() -> tuple[float, float]:
+    """(busy, total) jiffies of the whole machine, from /proc/stat (Linux)."""
+    fields = [float(x) for x in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
+    idle = fields[3] + fields[4]  # idle + iowait
+    return sum(fields) - idle, sum(fields)
 
 
 def _spin(stop) -> None:
@@ -77,20 +96,27 @@ def main() -> None:
     results = {}
     try:
         for mode in args.modes.split(","):
+            if mode not in LLM_OF_MODE:
+                parser.error(f"unknown mode {mode!r}: expected one of {', '.join(LLM_OF_MODE)}")
             # the async run trains at the ratio the sync run achieved, when there was one
             ratio = (results["sync"]["samples_per_insert_achieved"]
                      if mode == "async" and "sync" in results else None)
             run = BootstrapRunConfig(checkpoint=args.checkpoint, out=root / mode,
                                      num_workers=args.num_workers,
                                      num_env_steps=args.num_env_steps,
-                                     warmup_episodes=args.warmup_episodes, learner_mode=mode,
+                                     warmup_episodes=args.warmup_episodes,
+                                     learner_mode="async" if mode == "async" else "sync",
                                      samples_per_insert=ratio, frame_every=0)
-            started = time.perf_counter()
+            started, (busy0, total0) = time.perf_counter(), _cpu_times()
             summary = bootstrap(run, BootstrapConfig(floorplan="unseen-0",
                                                      next_skill=args.next_skill),
-                                LLMConfig(), progress=False)
+                                LLMConfig(**LLM_OF_MODE[mode]), progress=False)
             results[mode] = {k: summary.get(k) for k in KEYS}
             results[mode]["wall_s_with_startup"] = round(time.perf_counter() - started, 1)
+            busy1, total1 = _cpu_times()
+            # how busy all cores were (start-up included): idle cores are what an async
+            # learner could fill, busy ones it cannot
+            results[mode]["cpu_busy_fraction"] = round((busy1 - busy0) / (total1 - total0), 3)
     finally:
         stop.set()
         if competitor is not None:
@@ -105,6 +131,11 @@ def main() -> None:
     if "sync" in results and "async" in results:
         out["speedup_env_steps_per_s"] = round(
             results["async"]["env_steps_per_s"] / results["sync"]["env_steps_per_s"], 2)
+    for before in ("sync-whole-vocab", "sync-sequential-whole-vocab"):
+        if "sync" in results and before in results:
+            out[f"llm_ms_per_episode_{before}_over_sync"] = round(
+                results[before]["llm_ms_per_episode"]
+                / max(results["sync"]["llm_ms_per_episode"], 1e-9), 2)
     print(json.dumps(out))
 
 

@@ -4,8 +4,13 @@
   cache is cleared before every sample, and every text is embedded anew);
 * ``boss_ms_per_call``: boss with the prompt prefix warm in the KV cache and the embedding
   cache on, no answer cache, the N samples generated one after another;
-* ``parallel_ms_per_call``: the same requests with the N samples decoded together (the
-  default), and how often both drew the same N texts;
+* ``parallel_ms_per_call``: the same requests with the N samples decoded together, and how
+  often both drew the same N texts;
+* ``restricted_ms_per_call``: decoded together by the copy of the model with a cut vocabulary
+  (what a bootstrapping run uses: the prompts' and the household annotations' tokens plus the
+  most frequent pieces), the probability mass the cut loses at the first sampled token, and
+  the total-variation distance of its proposals from the full vocabulary's (same seeds), next
+  to the distance between two draws of the full model with different seeds;
 * ``boss_ms_per_call_amortized``: boss with its answer cache over a realistic stream of
   requests (first skills recur during bootstrapping: chains drawn Zipf-like from a few);
 * ``exact_ms_per_call``: exact mode (every library skill scored), warm prefix;
@@ -22,6 +27,7 @@ import json
 import resource
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -60,6 +66,26 @@ def paper_procedure(backend: LlamaCppBackend, model, library, chain, n, temperat
     return probs / max(probs.sum(), 1e-12)
 
 
+def skill_texts(dataset: str | None) -> list[str]:
+    """The skill texts a bootstrapping run names: floorplan skills (and a dataset's)."""
+    texts = [s for fp in ("unseen-0", "unseen-1", "unseen-2", "unseen-3")
+             for s in suite_floorplan(fp).skill_library]
+    if dataset:
+        texts += json.loads((Path(dataset) / "strings.json").read_text())["annotations"]
+    return texts
+
+
+def first_token_mass_kept(backend: LlamaCppBackend, prompt: str) -> float:
+    """Probability the full model gives the cut vocabulary's tokens at the first sampled
+    token of ``prompt``."""
+    tokens = backend.tokenize(prompt)
+    context = backend._context(restricted=False)
+    logits = context.prompt(tokens, 1).astype(np.float64)
+    context.forget_continuations(len(tokens))
+    p = np.exp(logits - logits.max())
+    return float(p[backend._restricted.kept].sum() / p.sum())
+
+
 def _tv(p, q) -> float:
     return 0.5 * float(np.abs(np.asarray(p) - np.asarray(q)).sum())
 
@@ -70,6 +96,9 @@ def main() -> None:
     parser.add_argument("--paper-calls", type=int, default=2)
     parser.add_argument("--agreement-chains", type=int, default=8)
     parser.add_argument("--threads", type=int, default=LLMConfig().n_threads)
+    parser.add_argument("--dataset", default=None,
+                        help="a boss dataset whose annotations the cut vocabulary keeps too "
+                             "(default: the evaluation floorplans' skills only)")
     args = parser.parse_args()
     started = time.perf_counter()
     library = library_of_40()
@@ -94,9 +123,11 @@ def main() -> None:
                           embedder=embedder)
     boss_ms, parallel_ms, exact_ms, top1, tv, same = [], [], [], [], [], []
     tv_parallel, tv_seeds = [], []  # the batched path's effect vs plain sampling noise
+    batched_values = []
     for chain in chains:
         sampled = service.propose(library, chain, mode="sample")
         batched = parallel.propose(library, chain, mode="sample")  # the same seeds
+        batched_values.append(batched.value)
         other_seeds = service.propose(library, chain, mode="sample")  # the next draw's seeds
         tv_parallel.append(_tv(sampled.value, batched.value))
         tv_seeds.append(_tv(sampled.value, other_seeds.value))
@@ -120,6 +151,19 @@ def main() -> None:
         cached.propose(library, distinct[i])
     amortized_ms = (time.perf_counter() - t) * 1000 / len(stream)
 
+    # the same requests sampled by the cut-vocabulary copy (what bootstrapping runs use);
+    # from here on the backend samples from the copy
+    restricted = LLMService(replace(config, parallel_samples=True), backend=backend,
+                            embedder=embedder, skill_texts=skill_texts(args.dataset))
+    restricted.propose(library, [library[0]])  # its context's prefix, warm like the others'
+    restricted_ms, tv_restricted, kept_mass = [], [], []
+    for chain, batched in zip(chains, batched_values, strict=True):
+        cut = restricted.propose(library, chain, mode="sample")  # the same seeds
+        restricted_ms.append(cut.transcript["latency_ms"])
+        tv_restricted.append(_tv(batched, cut.value))
+        kept_mass.append(first_token_mass_kept(backend, proposal_prompt(library, chain)))
+    vocabulary = backend.vocabulary_fallbacks
+
     result = {
         "paper_procedure_ms_per_call": round(float(np.mean(paper_ms)), 1),
         "boss_ms_per_call": round(float(np.mean(boss_ms)), 1),
@@ -128,6 +172,13 @@ def main() -> None:
         "parallel_same_samples_as_sequential": round(float(np.mean(same)), 3),
         "tv_parallel_vs_sequential_same_seeds": round(float(np.mean(tv_parallel)), 3),
         "tv_sequential_other_seeds": round(float(np.mean(tv_seeds)), 3),
+        "restricted_ms_per_call": round(float(np.mean(restricted_ms)), 1),
+        "speedup_restricted_vs_boss": round(float(np.mean(boss_ms) / np.mean(restricted_ms)),
+                                            2),
+        "restricted_vocabulary": restricted.sample_vocabulary,
+        "restricted_prompt_fallbacks": vocabulary,
+        "restricted_first_token_mass_kept": round(float(np.mean(kept_mass)), 3),
+        "tv_restricted_vs_parallel_same_seeds": round(float(np.mean(tv_restricted)), 3),
         "boss_ms_per_call_amortized": round(amortized_ms, 1),
         "exact_ms_per_call": round(float(np.mean(exact_ms)), 1),
         "speedup_amortized_vs_paper": round(float(np.mean(paper_ms)) / amortized_ms, 1),

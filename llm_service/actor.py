@@ -27,10 +27,11 @@ class LLMReplica:
     """One language model. ``backend_factory`` (optional) builds the backend, for tests."""
 
     def __init__(self, config: LLMConfig, backend_factory: Callable | None = None,
-                 embedder_factory: Callable | None = None):
+                 embedder_factory: Callable | None = None, skill_texts: list[str] | None = None):
         backend = backend_factory() if backend_factory is not None else None
         embedder = embedder_factory() if embedder_factory is not None else None
-        self.service = LLMService(config, backend=backend, embedder=embedder)
+        self.service = LLMService(config, backend=backend, embedder=embedder,
+                                  skill_texts=skill_texts)
 
     def propose(self, library, chain, mode=None) -> Answer:
         return self.service.propose(library, chain, mode)
@@ -43,18 +44,20 @@ class LLMReplica:
 
 
 class LLMPool:
-    """Round-robin over ``num_replicas`` replicas with a per-request timeout."""
+    """Round-robin over ``num_replicas`` replicas with a per-request timeout; ``skill_texts``
+    (the environment's skill descriptions) let replicas sample from a cut vocabulary."""
 
     def __init__(self, config: LLMConfig, num_replicas: int = 1, timeout_s: float = 120.0,
                  backend_factory: Callable | None = None, num_cpus_per_replica: float = 1.0,
-                 embedder_factory: Callable | None = None):
+                 embedder_factory: Callable | None = None, skill_texts: list[str] | None = None):
         if num_replicas < 1:
             raise ValueError(f"num_replicas must be at least 1, got {num_replicas}")
         self.timeout_s = timeout_s
         # a seed per replica: replicas answering the same request must not repeat each
         # other's draws (replica 0 keeps the configured seed)
         self.replicas = [LLMReplica.options(num_cpus=num_cpus_per_replica).remote(
-            replace(config, seed=config.seed + 7919 * i), backend_factory, embedder_factory)
+            replace(config, seed=config.seed + 7919 * i), backend_factory, embedder_factory,
+            skill_texts)
             for i in range(num_replicas)]
         self._next = 0
         self.failures = 0

@@ -25,11 +25,15 @@ from pathlib import Path
 
 import numpy as np
 
+from llm_service.vocabulary import RestrictedVocabulary, cuttable, restricted_copy
+
 
 @dataclass
 class Sample:
     text: str
     token_logprobs: list[float] = field(default_factory=list)
+    vocabulary: int | None = None
+    """Size of the vocabulary the tokens were drawn from (None: not known, a server)."""
 
     @property
     def mean_token_prob(self) -> float:
@@ -89,6 +93,45 @@ class LlamaCppBackend:
         self._n_threads = n_threads
         self._parallel_n_seq = parallel_sequences
         self._parallel: _MultiSequenceContext | None = None  # made on first use
+        # sampling from a copy with a cut vocabulary (see restrict_sampling)
+        self._restricted: RestrictedVocabulary | None = None
+        self._restricted_model = None
+        self._restricted_parallel: _MultiSequenceContext | None = None
+        self.vocabulary_fallbacks = 0  # samples drawn from the full model: prompt not covered
+
+    def restrict_sampling(self, texts: list[str], n_frequent: int) -> int | None:
+        """Draw samples from a copy of the model that keeps only the tokens of ``texts``, its
+        ``n_frequent`` most frequent pieces, single Latin characters, bytes and specials (see
+        :mod:`llm_service.vocabulary`): the same transformer, an output layer over far fewer
+        tokens. Scoring keeps the full model. Returns the copy's vocabulary size, or None for
+        a model whose vocabulary is not cut (it samples from all of it)."""
+        import llama_cpp as lc
+
+        if not cuttable(self.model_path):
+            return None
+        required = sorted({t for text in texts for t in self.tokenize(text, add_bos=False)})
+        vocabulary = restricted_copy(self.model_path, n_frequent, required, _cache_dir())
+        model = lc.llama_model_load_from_file(str(vocabulary.path).encode(),
+                                              lc.llama_model_default_params())
+        if not model:
+            raise BackendError(f"llama.cpp could not load {vocabulary.path}")
+        self._release_restricted()
+        self._restricted, self._restricted_model = vocabulary, model
+        return vocabulary.size
+
+    def _release_restricted(self) -> None:
+        import llama_cpp as lc
+
+        self._restricted_parallel = None  # its context goes before the model it runs
+        if self._restricted_model is not None:
+            lc.llama_model_free(self._restricted_model)
+        self._restricted, self._restricted_model = None, None
+
+    def __del__(self):
+        try:
+            self._release_restricted()
+        except Exception:  # interpreter shutdown
+            pass
 
     def tokenize(self, text: str, add_bos: bool = True) -> list[int]:
         return self.llm.tokenize(text.encode(), add_bos=add_bos, special=False)
@@ -100,6 +143,10 @@ class LlamaCppBackend:
         and :meth:`sample_many` give the same text for the same seed."""
         from llama_cpp import LogitsProcessorList
 
+        if self._restricted is not None and self._restricted.to_restricted(
+                self.tokenize(prompt)) is not None:
+            # the restricted copy only decodes in batches; one sequence is the same draw
+            return self.sample_many(prompt, [seed], max_tokens, temperature)[0]
         rng = np.random.default_rng(seed)
         chosen: list[tuple[int, float]] = []
 
@@ -120,14 +167,14 @@ class LlamaCppBackend:
             out.append(token)
             if len(out) >= max_tokens:
                 break
-        return self._sample_of(out, logprobs)
+        return self._sample_of(out, logprobs, self.llm.n_vocab())
 
     def _ends_line(self, token: int) -> bool:
         return token == self.llm.token_eos() or b"\n" in self.llm.detokenize([token])
 
-    def _sample_of(self, tokens: list[int], logprobs: list[float]) -> Sample:
+    def _sample_of(self, tokens: list[int], logprobs: list[float], vocabulary: int) -> Sample:
         text = self.llm.detokenize(tokens).decode(errors="replace")
-        return Sample(text.strip(), logprobs[:len(tokens)] or logprobs)
+        return Sample(text.strip(), logprobs[:len(tokens)] or logprobs, vocabulary)
 
     def sample_many(self, prompt: str, seeds: list[int], max_tokens: int = 32,
                     temperature: float = 0.8) -> list[Sample]:
@@ -135,27 +182,47 @@ class LlamaCppBackend:
         sequence 0 of a multi-sequence context, shared with the others (a unified KV cache
         holds it once), and every decode step advances all unfinished sequences in one
         llama.cpp batch. Same tokens as :meth:`sample` for the same seeds (up to the float
-        noise of batched matrix products)."""
-        if self._parallel is None:
-            self._parallel = _MultiSequenceContext(self.llm, self._parallel_n_seq,
-                                                   self.llm.n_ctx(), self._n_threads)
-        if len(seeds) > self._parallel.n_seq:
-            return [s for start in range(0, len(seeds), self._parallel.n_seq)
-                    for s in self.sample_many(prompt, seeds[start:start + self._parallel.n_seq],
+        noise of batched matrix products). After :meth:`restrict_sampling`, prompts the copy
+        covers are decoded by it."""
+        tokens = self.tokenize(prompt)
+        ids = self._restricted.to_restricted(tokens) if self._restricted is not None else None
+        if self._restricted is not None and ids is None:
+            self.vocabulary_fallbacks += 1
+        context = self._context(restricted=ids is not None)
+        if len(seeds) > context.n_seq:
+            return [s for start in range(0, len(seeds), context.n_seq)
+                    for s in self.sample_many(prompt, seeds[start:start + context.n_seq],
                                               max_tokens, temperature)]
         rngs = [np.random.default_rng(seed) for seed in seeds]
-        tokens = self.tokenize(prompt)
         if len(tokens) + len(seeds) * (max_tokens + 1) > self.llm.n_ctx():
             raise BackendError("prompt and samples exceed the context window")
+        to_full = self._restricted.to_full if ids is not None else int
         try:
-            outs, logprobs = self._decode_together(tokens, rngs, max_tokens, temperature)
+            outs, logprobs = self._decode_together(context, ids or tokens, to_full, rngs,
+                                                   max_tokens, temperature)
         finally:
-            self._parallel.forget_continuations(len(tokens))
-        return [self._sample_of(o, lp) for o, lp in zip(outs, logprobs, strict=True)]
+            context.forget_continuations(len(tokens))
+        return [self._sample_of(o, lp, context.vocab)
+                for o, lp in zip(outs, logprobs, strict=True)]
 
-    def _decode_together(self, tokens: list[int], rngs: list, max_tokens: int,
-                         temperature: float) -> tuple[list[list[int]], list[list[float]]]:
-        first_logits = self._parallel.prompt(tokens, len(rngs))
+    def _context(self, restricted: bool) -> _MultiSequenceContext:
+        if restricted:
+            if self._restricted_parallel is None:
+                self._restricted_parallel = _MultiSequenceContext(
+                    self._restricted_model, self._restricted.size, self._parallel_n_seq,
+                    self.llm.n_ctx(), self._n_threads)
+            return self._restricted_parallel
+        if self._parallel is None:
+            self._parallel = _MultiSequenceContext(self.llm._model.model, self.llm.n_vocab(),
+                                                   self._parallel_n_seq, self.llm.n_ctx(),
+                                                   self._n_threads)
+        return self._parallel
+
+    def _decode_together(self, context: _MultiSequenceContext, tokens: list[int], to_full,
+                         rngs: list, max_tokens: int, temperature: float
+                         ) -> tuple[list[list[int]], list[list[float]]]:
+        """Tokens are fed in ``context``'s ids and returned as full-vocabulary ids."""
+        first_logits = context.prompt(tokens, len(rngs))
         outs: list[list[int]] = [[] for _ in rngs]
         logprobs: list[list[float]] = [[] for _ in rngs]
         active, step_logits = list(range(len(rngs))), [first_logits] * len(rngs)
@@ -165,14 +232,14 @@ class LlamaCppBackend:
             for i, logits in zip(active, step_logits, strict=True):
                 token, logprob = draw_token(logits, temperature, rngs[i])
                 logprobs[i].append(logprob)
-                if self._ends_line(token):
+                if self._ends_line(to_full(token)):
                     continue
-                outs[i].append(token)
+                outs[i].append(to_full(token))
                 if len(outs[i]) < max_tokens:
                     feed.append((i, token))
             if not feed:
                 break
-            step_logits = self._parallel.step(feed, position)
+            step_logits = context.step(feed, position)
             active = [i for i, _ in feed]
             position += 1
         return outs, logprobs
@@ -279,21 +346,20 @@ class _MultiSequenceContext:
     KV cache (split caches crashed llama_decode here). Sequence 0 keeps the last prompt; the
     other sequences share its cells after ``llama_memory_seq_cp``."""
 
-    def __init__(self, llm, n_seq: int, n_ctx: int, n_threads: int):
+    def __init__(self, model, vocab: int, n_seq: int, n_ctx: int, n_threads: int):
         import llama_cpp as lc
 
-        self.lc, self.n_seq, self.n_ctx = lc, n_seq, n_ctx
+        self.lc, self.n_seq, self.n_ctx, self.vocab = lc, n_seq, n_ctx, vocab
         params = lc.llama_context_default_params()
         params.n_ctx, params.n_batch = n_ctx, n_ctx
         params.n_ubatch = min(512, n_ctx)
         params.n_seq_max, params.kv_unified = n_seq, True
         params.n_threads = params.n_threads_batch = n_threads
-        self.ctx = lc.llama_init_from_model(llm._model.model, params)
+        self.ctx = lc.llama_init_from_model(model, params)
         if not self.ctx:
             raise BackendError("llama.cpp could not create a multi-sequence context")
         self.memory = lc.llama_get_memory(self.ctx)
         self.batch = lc.llama_batch_init(n_ctx, 0, n_seq)
-        self.vocab = llm.n_vocab()
         self.cached: list[int] = []  # the prompt tokens sequence 0 holds
 
     def __del__(self):

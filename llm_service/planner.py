@@ -16,7 +16,9 @@ from boss.planners import PlanCache, SkillPlanner, llm_distribution
 from llm_service.backends import prompt_hash
 from llm_service.prompts import saycan_prompt
 
-LLM_SETTINGS_NOT_SHAPING = ("n_threads", "answer_cache", "proposal_pool", "parallel_samples")
+# the planners' service names no skill texts, so its samples never use the cut vocabulary
+LLM_SETTINGS_NOT_SHAPING = ("n_threads", "answer_cache", "proposal_pool", "parallel_samples",
+                            "sample_vocab_frequent")
 
 
 def make_planner(config: TaskEvalConfig, llm: LLMConfig, service=None) -> SkillPlanner | None:

@@ -149,3 +149,9 @@ def saycan_prompt(instruction: str, executed: list[str], examples=None) -> str:
         + (f"{_numbered(executed)}\n" if executed else "")
         + f"{len(executed) + 1}."
     )
+
+
+def prompt_texts(skills: list[str]) -> list[str]:
+    """Proposal and summary prompts over ``skills``: every token the sampling prompts can
+    hold, in the contexts they appear in (a cut vocabulary keeps these)."""
+    return [proposal_prompt(skills, skills[:2]), summary_prompt(skills)]

@@ -26,7 +26,7 @@ from boss.config import LLMConfig
 from boss.models.language import LanguageEmbedder, default_cache_dir
 from llm_service.backends import BackendError, LlamaCppBackend, OpenAIBackend, prompt_hash
 from llm_service.matching import SkillMatcher
-from llm_service.prompts import proposal_prompt, saycan_prompt, summary_prompt
+from llm_service.prompts import prompt_texts, proposal_prompt, saycan_prompt, summary_prompt
 
 
 @dataclass
@@ -80,11 +80,21 @@ class LLMService:
     the Ray actor serialises access."""
 
     def __init__(self, config: LLMConfig | None = None, backend=None,
-                 embedder: LanguageEmbedder | None = None):
+                 embedder: LanguageEmbedder | None = None,
+                 skill_texts: list[str] | None = None):
+        """``skill_texts``: every skill description the environment can produce (its
+        annotations); with them, samples come from the cut-vocabulary copy of the model
+        (``LLMConfig.sample_vocab_frequent``)."""
         config = config or LLMConfig()
         config.validate()
         self.config = config
         self.backend = backend if backend is not None else make_backend(config)
+        self.sample_vocabulary = None  # size of the cut vocabulary samples come from
+        if skill_texts and config.sample_vocab_frequent >= 0 and hasattr(
+                self.backend, "restrict_sampling"):
+            texts = [*prompt_texts(list(skill_texts)[:64]), *(f" {t}" for t in skill_texts)]
+            self.sample_vocabulary = self.backend.restrict_sampling(
+                texts, config.sample_vocab_frequent)
         self.embedder = embedder or LanguageEmbedder(default_cache_dir())
         self.matcher = SkillMatcher(self.embedder, verb_prefix=config.verb_prefix)
         self._answers: dict[tuple, Answer] = {}
@@ -170,7 +180,8 @@ class LLMService:
                          "dropped": dropped})
         fallback = probs.sum() <= 0
         probs = np.full(len(library), 1 / len(library)) if fallback else probs / probs.sum()
-        return probs, {"samples": kept, "fallback": "uniform" if fallback else None}
+        return probs, {"samples": kept, "fallback": "uniform" if fallback else None,
+                       "sample_vocabulary": samples[0].vocabulary if samples else None}
 
     def _exact(self, prompt: str, library: list[str]):
         scores = self._line_scores(prompt, library)
@@ -227,7 +238,7 @@ class LLMService:
             problem = valid_summary(sample.text, chain)
             attempts.append({"text": sample.text, "temperature": temperature,
                              "mean_token_prob": round(sample.mean_token_prob, 5),
-                             "rejected": problem})
+                             "sample_vocabulary": sample.vocabulary, "rejected": problem})
             if problem is None:
                 name, source = sample.text, "llm" if attempt == 0 else "llm_retry"
                 break

@@ -61,6 +61,15 @@ def test_two_workers_through_the_cli_then_resume_and_evaluate(pretrained, tmp_pa
         assert versions == sorted(versions) and versions[-1] > versions[0], versions
     listing = boss("episodes", "ls", str(run))
     assert listing.returncode == 0 and len(listing.stdout.splitlines()) == len(episodes) + 1
+    stats = boss("episodes", "stats", str(run), "--json")
+    assert stats.returncode == 0, stats.stderr[-2000:]
+    stats = json.loads(stats.stdout)
+    assert stats["episodes"] == len(episodes) == summary["episodes"]
+    assert stats["env_steps"] == sum(e["length"] for e in episodes)
+    assert stats["chains_reached"] == sum(len(e["chain"]) >= 2 for e in episodes)
+    assert sum(stats["skills_chosen_per_episode"].values()) == len(episodes)
+    assert stats["proposals"]["calls"] >= stats["chains_reached"]  # one per chain step at least
+    assert stats["summaries"]["calls"] >= stats["skills_added"]
 
     again = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
                  "--num-env-steps", "80", *TINY_RUN)

@@ -105,3 +105,17 @@ def test_a_replica_serves_the_real_model():
     exact = p.propose(LIBRARY, ["Pick up the knife."], mode="exact")
     assert len(exact.transcript["scores"]) == 3
     p.shutdown()
+
+
+def test_a_gemma_replica_told_the_skill_texts_samples_from_the_cut_vocabulary():
+    """The default bootstrapping path: the driver names the skill texts, the replica builds
+    (or reuses) the cut-vocabulary copy and its proposals and summaries come from it."""
+    p = LLMPool(LLMConfig(num_samples=3), num_replicas=1, num_cpus_per_replica=0.5,
+                skill_texts=LIBRARY)
+    answer = p.propose(LIBRARY, ["Pick up the knife."])
+    summary = p.summarize(["Pick up the knife.", "Put the knife in the drawer."])
+    assert p.failures == 0
+    assert 30_000 < answer.transcript["sample_vocabulary"] < 40_000  # of 262,144
+    assert summary.transcript["attempts"][0]["sample_vocabulary"] == answer.transcript[
+        "sample_vocabulary"]
+    p.shutdown()

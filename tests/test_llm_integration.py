@@ -250,8 +250,10 @@ def test_parallel_sampling_draws_what_sequential_sampling_draws(gemma):
     prompt) against one generation after another with the same seeds. Tokens are drawn by
     the same sampler from the raw logits, so the paths differ only by the float noise of
     llama.cpp's batched kernels (measured: mean |token log-prob difference| 0.02-0.04, up to
-    0.19, and 7-10 of 10 identical texts): greedy decoding agrees exactly, sampled texts
-    mostly. Two prompts in turn exercise the prefix reuse of the multi-sequence context."""
+    0.19; identical texts for at least 12 of these 20 seeds on an Intel Xeon, 9 on an AMD EPYC,
+    whose kernels round differently): greedy decoding agrees exactly, sampled texts often.
+    A broken batch (wrong positions or shared cells) would agree on none. Two prompts in
+    turn exercise the prefix reuse of the multi-sequence context."""
     from llm_service.prompts import proposal_prompt
 
     backend = gemma.backend
@@ -268,7 +270,60 @@ def test_parallel_sampling_draws_what_sequential_sampling_draws(gemma):
                 same += 1
                 differences += [abs(x - y) for x, y in zip(a.token_logprobs,
                                                             b.token_logprobs, strict=True)]
-    assert same >= 12, same  # of 20
+    assert same >= 6, same  # of 20
     assert np.mean(differences) < 0.1
     greedy = backend.sample_many(PROMPT, [0, 1], max_tokens=16, temperature=0.0)
     assert greedy[0].text == greedy[1].text == backend.sample(PROMPT, 16, 0.0).text != ""
+
+
+def test_the_cut_vocabulary_copy_computes_the_same_logits_for_the_tokens_it_keeps(tmp_path,
+                                                                                  monkeypatch):
+    """The copy keeps the transformer and cuts the tied output layer to the kept rows: the
+    kept tokens' logits are the same numbers (measured: identical), so its samples are the
+    full model's conditioned on the kept set. A prompt with a cut token is sampled by the full
+    model (counted); the copy is written once and reused."""
+    from llm_service.prompts import prompt_texts, proposal_prompt
+
+    monkeypatch.setenv("BOSS_CACHE_DIR", str(tmp_path))
+    backend = LlamaCppBackend("gemma3-270m", n_threads=2)
+    texts = [*prompt_texts(LIBRARY), *(f" {s}" for s in LIBRARY)]
+    size = backend.restrict_sampling(texts, 4096)
+    copy = backend._restricted.path
+    assert 4096 < size < 10_000 and copy.stat().st_size < 0.5 * backend.model_path.stat().st_size
+
+    prompt = proposal_prompt(LIBRARY, [KNIFE])
+    tokens = backend.tokenize(prompt)
+    ids = backend._restricted.to_restricted(tokens)
+    assert ids is not None
+    full = backend._context(restricted=False).prompt(tokens, 1)
+    cut = backend._context(restricted=True).prompt(ids, 1)
+    assert cut.shape == (size,)
+    np.testing.assert_allclose(cut, full[backend._restricted.kept], atol=1e-3)
+
+    # greedy continuations agree (their tokens are kept), sampled ones come from the copy
+    assert (backend.sample_many(prompt, [0], 16, 0.0)[0].text
+            == _full_vocabulary_greedy(backend, prompt))
+    samples = backend.sample_many(prompt, list(range(10)), 32, 0.5)
+    assert all(s.vocabulary == size for s in samples) and len({s.text for s in samples}) > 1
+    assert backend.sample(prompt, 32, 0.5, seed=3).vocabulary == size
+    assert backend.vocabulary_fallbacks == 0
+    uncovered = backend.sample_many("Quantum chromodynamics describes", [0], 8, 0.0)[0]
+    assert uncovered.vocabulary == backend.llm.n_vocab() and backend.vocabulary_fallbacks == 1
+
+    mtime = copy.stat().st_mtime_ns
+    assert backend.restrict_sampling(texts, 4096) == size and copy.stat().st_mtime_ns == mtime
+
+
+def _full_vocabulary_greedy(backend, prompt):
+    saved, backend._restricted = backend._restricted, None
+    try:
+        return backend.sample_many(prompt, [0], 16, 0.0)[0].text
+    finally:
+        backend._restricted = saved
+
+
+def test_smollm2_keeps_its_whole_vocabulary(local_smollm):
+    """SmolLM2's GPT-2-style BPE vocabulary (merges) is not cut; it samples from all of it."""
+    assert local_smollm.restrict_sampling(LIBRARY, 4096) is None
+    sample = local_smollm.sample_many(PROMPT, [0], 8, 0.0)[0]
+    assert sample.vocabulary == local_smollm.llm.n_vocab()

@@ -1,6 +1,8 @@
 """The LLM service's logic with a scripted language model (the real one is tested in
 test_llm_integration.py): aggregation, thresholds, caching, summary validation, fallbacks."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -292,3 +294,51 @@ def test_draw_token_samples_the_tempered_softmax_and_reports_the_raw_log_probabi
     flat[3] = -40.0
     always_last = type("Rng", (), {"random": lambda self: 1.0 - 1e-18})()
     assert draw_token(flat, 1.0, always_last)[0] == 3
+
+
+def test_a_cut_vocabulary_keeps_named_frequent_latin_byte_and_special_tokens():
+    from llm_service.vocabulary import RestrictedVocabulary, kept_token_ids
+
+    # ids: 0 <pad> (control), 1 <unused0> (control), 2 <0x41> (byte), 3 "\n" (user-defined),
+    # then normal pieces ranked by score
+    tokens = ["<pad>", "<unused0>", "<0x41>", "\n", "\u2581the", "\u2581tomato", "\u2581sink",
+              "\u0939", "a", "\u2581Remove"]
+    types = np.array([3, 3, 6, 4, 1, 1, 1, 1, 1, 1])
+    scores = np.array([0, 0, 0, 0, -1, -50, -40, -2, -60, -30], dtype=float)
+    kept = kept_token_ids(tokens, types, scores, n_frequent=2, required=[5])
+    # the two best-scored normal pieces (the, the Devanagari letter), the named tomato, the
+    # Latin letter; every special but the unused placeholder
+    assert kept.tolist() == [0, 2, 3, 4, 5, 7, 8]
+    vocab = RestrictedVocabulary(Path("unused.gguf"), kept)
+    assert vocab.to_restricted([4, 5, 0]) == [3, 4, 0]
+    assert vocab.to_restricted([4, 6]) is None  # "sink" was cut
+    assert vocab.to_restricted([99]) is None
+    assert [vocab.to_full(i) for i in (3, 4, 0)] == [4, 5, 0]
+
+
+def test_skill_texts_switch_sampling_to_the_cut_vocabulary_unless_turned_off():
+    class CuttableLLM(ScriptedLLM):
+        def __init__(self):
+            super().__init__([("Slice the tomato.", 0.9)])
+            self.restricted = None
+
+        def restrict_sampling(self, texts, n_frequent):
+            self.restricted = (texts, n_frequent)
+            return 123
+
+    backend = CuttableLLM()
+    cut = LLMService(LLMConfig(sample_vocab_frequent=64), backend=backend,
+                     embedder=ExactMatchEmbedder(), skill_texts=LIBRARY)
+    texts, n_frequent = backend.restricted
+    assert n_frequent == 64 and cut.sample_vocabulary == 123
+    # the prompts themselves (template and skills in their contexts) and each skill text
+    assert any("Steps:" in t and LIBRARY[0] in t for t in texts)
+    assert f" {LIBRARY[3]}" in texts
+    off = CuttableLLM()
+    LLMService(LLMConfig(sample_vocab_frequent=-1), backend=off,
+               embedder=ExactMatchEmbedder(), skill_texts=LIBRARY)
+    untold = CuttableLLM()
+    LLMService(LLMConfig(), backend=untold, embedder=ExactMatchEmbedder())
+    assert off.restricted is None and untold.restricted is None
+    with pytest.raises(ValueError, match="sample_vocab_frequent"):
+        LLMConfig(sample_vocab_frequent=-2).validate()

@@ -168,3 +168,22 @@ def test_every_method_in_a_tiny_report(pretrained, tmp_path):  # noqa: F811
     oracle_summary = json.loads((out / "cells" / "oracle" / "unseen-0" / "seed-0" / "train"
                                  / "summary.json").read_text())
     assert oracle_summary["llm"] is None and oracle_summary["library_size"] == 35
+
+
+def test_a_plan_from_before_the_cut_vocabulary_resumes_only_with_the_whole_vocabulary(
+        pretrained, tmp_path):  # noqa: F811
+    """Runs planned before ``sample_vocab_frequent`` existed sampled from the whole vocabulary:
+    resuming them with the new default would mix two proposal distributions in one report."""
+    from actors.report import ReportConfig, _write_plan
+    from boss.config import LLMConfig
+
+    config = ReportConfig(out=tmp_path / "r", checkpoint=pretrained)
+    _write_plan(config, LLMConfig(sample_vocab_frequent=-1))
+    path = tmp_path / "r" / "plan.json"
+    old = json.loads(path.read_text())
+    del old["llm"]["sample_vocab_frequent"]
+    path.write_text(json.dumps(old))
+    with pytest.raises(ValueError, match="was planned with llm="):
+        _write_plan(config, LLMConfig())
+    assert _write_plan(config, LLMConfig(sample_vocab_frequent=-1))["llm"][
+        "sample_vocab_frequent"] == -1

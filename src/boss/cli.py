@@ -340,6 +340,31 @@ class EpisodesLsCommand:
 
 
 @dataclass(frozen=True)
+class EpisodesStatsCommand:
+    """What a run's logs say about its practice: chains reached and completed, the first
+    skill's feasible mass, proposals (fresh, dropped samples, fallbacks), summaries, skills
+    added."""
+
+    run_dir: Annotated[Path, tyro.conf.Positional]
+    """A `boss bootstrap` run directory."""
+    json: bool = False
+    """Print the statistics as one JSON object."""
+
+    def run_command(self) -> int:
+        from boss.episode_log import episode_stats, log_files
+
+        if not log_files(self.run_dir):
+            raise UserError(f"{self.run_dir} has no episode logs (episodes/*.mcap)")
+        stats = episode_stats(self.run_dir)
+        if self.json:
+            print(json.dumps(stats))
+            return 0
+        for key, value in stats.items():
+            print(f"{key}: {value}")
+        return 0
+
+
+@dataclass(frozen=True)
 class EpisodesShowCommand:
     """An episode's metadata, skill events, LLM transcripts and step table."""
 
@@ -401,6 +426,7 @@ class EpisodesCommand:
 
     command: (Annotated[EpisodesLsCommand, tyro.conf.subcommand("ls")]
               | Annotated[EpisodesShowCommand, tyro.conf.subcommand("show")]
+              | Annotated[EpisodesStatsCommand, tyro.conf.subcommand("stats")]
               | Annotated[EpisodesExportCommand, tyro.conf.subcommand("export")])
 
     def run_command(self) -> int:

@@ -179,6 +179,12 @@ class LLMConfig:
     parallel_samples: bool = True
     """Decode a proposal's N samples together, one llama.cpp batch per token over a shared
     prompt (the same draws as one after another, in less time); off: one after another."""
+    sample_vocab_frequent: int = 32768
+    """Sample from a copy of the local model whose output layer keeps only the tokens of the
+    prompts and the environment's skill annotations, plus this many of its most frequent
+    pieces (the full model's distribution conditioned on those tokens; far cheaper for
+    Gemma's 262k-token vocabulary). -1: the whole vocabulary. Used where the caller names its
+    skill texts (bootstrapping runs); scoring always uses the whole vocabulary."""
     n_ctx: int = 2048
     """Context window of a local model."""
     n_threads: int = 2
@@ -199,6 +205,9 @@ class LLMConfig:
             raise ValueError(f"proposal_pool must be >= 1, got {self.proposal_pool}")
         if self.temperature < 0:
             raise ValueError(f"temperature must be >= 0, got {self.temperature}")
+        if self.sample_vocab_frequent < -1:
+            raise ValueError("sample_vocab_frequent must be >= 0, or -1 for the whole "
+                             f"vocabulary, got {self.sample_vocab_frequent}")
 
 
 @dataclass(frozen=True)

@@ -182,14 +182,16 @@ class EpisodeLogWriter:
 # --- reading -----------------------------------------------------------------------------------
 
 
-def iter_messages(path: Path) -> Iterator[tuple[str, dict]]:
-    """(topic, decoded JSON) of every message in ``path``, in file order. A file cut short
-    yields everything up to its last complete chunk."""
+def iter_messages(path: Path, topics: frozenset[str] | None = None
+                  ) -> Iterator[tuple[str, dict]]:
+    """(topic, decoded JSON) of every message in ``path`` (of ``topics`` only, if given), in
+    file order. A file cut short yields everything up to its last complete chunk."""
     with open(path, "rb") as stream:
         reader = NonSeekingReader(stream)
         try:
             for _schema, channel, message in reader.iter_messages(log_time_order=False):
-                yield channel.topic, json.loads(message.data)
+                if topics is None or channel.topic in topics:
+                    yield channel.topic, json.loads(message.data)
         except (McapError, EOFError, ValueError, KeyError):
             return  # truncated: the complete chunks were read
 
@@ -200,12 +202,59 @@ def log_files(run_dir: Path) -> list[Path]:
 
 def read_episodes(run_dir: Path) -> list[dict]:
     """The ``/episode`` records of every log file of a run, with the file they are in."""
-    episodes = []
+    return [{**payload, "file": str(path)} for path in log_files(run_dir)
+            for _, payload in iter_messages(path, frozenset({"/episode"}))]
+
+
+def episode_stats(run_dir: Path) -> dict:
+    """What a run's logs say about its practice: how far chains got, how the first skill was
+    chosen, what the LLM answered and what the library gained."""
+    episodes, transcripts = [], []
     for path in log_files(run_dir):
-        for topic, payload in iter_messages(path):
+        for topic, payload in iter_messages(path, frozenset({"/episode", "/llm"})):
             if topic == "/episode":
-                episodes.append({**payload, "file": str(path)})
-    return episodes
+                episodes.append(payload)
+            else:
+                transcripts.append(payload["transcript"])
+    reached = [e for e in episodes if len(e["chain"]) >= 2]  # the first skill succeeded
+    first = [e["first_skill"] for e in episodes if e.get("first_skill")]
+    proposals = [t for t in transcripts if t.get("operation") == "propose"]
+    fresh = [t for t in proposals if not t.get("cache_hit")]
+    samples = [s for t in fresh for s in t.get("samples", [])]
+    summaries = [t for t in transcripts if t.get("operation") == "summarize"]
+    return {
+        "episodes": len(episodes),
+        "env_steps": sum(e["length"] for e in episodes),
+        "return_mean": _mean(e["return"] for e in episodes),
+        "success_share": _mean(e["outcome"] == "success" for e in episodes),
+        "skills_chosen_per_episode": _counts(len(e["chain"]) for e in episodes),
+        "return_per_episode": _counts(int(e["return"]) for e in episodes),
+        "chains_reached": len(reached),
+        "chains_completed": sum(e["outcome"] == "success" for e in reached),
+        "first_skill_feasible_mass_mean": _mean(f["feasible_mass"] for f in first),
+        "skills_added": sum(e["added_skill"] is not None for e in episodes),
+        "proposals": {"calls": len(proposals), "fresh": len(fresh),
+                      "samples": len(samples),
+                      "samples_dropped": sum(s.get("dropped") is not None for s in samples),
+                      "uniform_fallbacks": sum(t.get("fallback") == "uniform" for t in fresh),
+                      "failed_requests": sum("error" in t for t in proposals),
+                      "mean_latency_ms": _mean(t.get("latency_ms", 0.0) for t in fresh),
+                      "sample_vocabulary": _counts(t.get("sample_vocabulary") for t in fresh)},
+        "summaries": {"calls": len(summaries),
+                      "source": _counts(t.get("source") for t in summaries)},
+    }
+
+
+def _mean(values) -> float | None:
+    values = [float(v) for v in values]
+    return round(sum(values) / len(values), 4) if values else None
+
+
+def _counts(values) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for value in values:
+        counts[str(value)] = counts.get(str(value), 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: (len(kv[0]), kv[0])))
 
 
 def read_episode(run_dir: Path, episode_id: str) -> dict:
