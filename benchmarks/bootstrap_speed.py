@@ -8,7 +8,9 @@ stored; the async run is given the ratio the sync run achieved, so both train as
 datum), LLM ms per episode and
 policy lag in versions and in updates. Prints one JSON object; ``speedup_env_steps_per_s`` is
 async over sync; ``cpu_busy_fraction`` is how busy the machine's cores were during a mode's
-run (start-up included).
+run (start-up included); ``llm_service_ms_per_episode`` is the LLM's own answering time
+per episode from the episode logs (the workers' ``llm_ms_per_episode`` also counts waiting for
+a busy or still-starting replica).
 
 Modes: ``sync`` and ``async`` (today's LLM path: batched samples from the cut vocabulary);
 ``sync-whole-vocab`` (batched samples over Gemma's whole vocabulary, the path before the cut)
@@ -86,6 +88,7 @@ def main() -> None:
 
     from actors.launch import BootstrapRunConfig, bootstrap
     from boss.config import BootstrapConfig, LLMConfig
+    from boss.episode_log import episode_stats
 
     stop = multiprocessing.Event()
     competitor = None
@@ -112,6 +115,12 @@ def main() -> None:
                                                      next_skill=args.next_skill),
                                 LLMConfig(**LLM_OF_MODE[mode]), progress=False)
             results[mode] = {k: summary.get(k) for k in KEYS}
+            stats = episode_stats(root / mode)
+            # the LLM's own answering time per episode, without waits for a starting replica
+            results[mode]["llm_service_ms_per_episode"] = round(
+                stats["llm_service_ms_total"] / max(stats["episodes"], 1), 1)
+            results[mode]["llm_calls"] = (stats["proposals"]["fresh"]
+                                          + stats["summaries"]["calls"])
             results[mode]["wall_s_with_startup"] = round(time.perf_counter() - started, 1)
             busy1, total1 = _cpu_times()
             # how busy all cores were (start-up included): idle cores are what an async
@@ -133,9 +142,9 @@ def main() -> None:
             results["async"]["env_steps_per_s"] / results["sync"]["env_steps_per_s"], 2)
     for before in ("sync-whole-vocab", "sync-sequential-whole-vocab"):
         if "sync" in results and before in results:
-            out[f"llm_ms_per_episode_{before}_over_sync"] = round(
-                results[before]["llm_ms_per_episode"]
-                / max(results["sync"]["llm_ms_per_episode"], 1e-9), 2)
+            for key in ("llm_ms_per_episode", "llm_service_ms_per_episode"):
+                out[f"{key}_{before}_over_sync"] = round(
+                    results[before][key] / max(results["sync"][key], 1e-9), 2)
     print(json.dumps(out))
 
 

@@ -92,11 +92,13 @@ class LlamaCppBackend:
                          n_threads_batch=n_threads, seed=seed, verbose=False)
         self._n_threads = n_threads
         self._parallel_n_seq = parallel_sequences
-        self._parallel: _MultiSequenceContext | None = None  # made on first use
+        # multi-sequence contexts, made on first use, by (cut vocabulary?, single sample?):
+        # single samples (summaries) get their own, so that their prompt and the proposals'
+        # each stay in a KV cache instead of evicting one another
+        self._contexts: dict[tuple[bool, bool], _MultiSequenceContext] = {}
         # sampling from a copy with a cut vocabulary (see restrict_sampling)
         self._restricted: RestrictedVocabulary | None = None
         self._restricted_model = None
-        self._restricted_parallel: _MultiSequenceContext | None = None
         self.vocabulary_fallbacks = 0  # samples drawn from the full model: prompt not covered
 
     def restrict_sampling(self, texts: list[str], n_frequent: int) -> int | None:
@@ -122,7 +124,8 @@ class LlamaCppBackend:
     def _release_restricted(self) -> None:
         import llama_cpp as lc
 
-        self._restricted_parallel = None  # its context goes before the model it runs
+        for key in [k for k in self._contexts if k[0]]:  # contexts go before their model
+            del self._contexts[key]
         if self._restricted_model is not None:
             lc.llama_model_free(self._restricted_model)
         self._restricted, self._restricted_model = None, None
@@ -145,8 +148,8 @@ class LlamaCppBackend:
 
         if self._restricted is not None and self._restricted.to_restricted(
                 self.tokenize(prompt)) is not None:
-            # the restricted copy only decodes in batches; one sequence is the same draw
-            return self.sample_many(prompt, [seed], max_tokens, temperature)[0]
+            # the copy decodes through a multi-sequence context; one sequence is the same draw
+            return self._sample_together(prompt, [seed], max_tokens, temperature, single=True)[0]
         rng = np.random.default_rng(seed)
         chosen: list[tuple[int, float]] = []
 
@@ -184,15 +187,19 @@ class LlamaCppBackend:
         llama.cpp batch. Same tokens as :meth:`sample` for the same seeds (up to the float
         noise of batched matrix products). After :meth:`restrict_sampling`, prompts the copy
         covers are decoded by it."""
+        return self._sample_together(prompt, seeds, max_tokens, temperature, single=False)
+
+    def _sample_together(self, prompt: str, seeds: list[int], max_tokens: int,
+                         temperature: float, single: bool) -> list[Sample]:
         tokens = self.tokenize(prompt)
         ids = self._restricted.to_restricted(tokens) if self._restricted is not None else None
         if self._restricted is not None and ids is None:
             self.vocabulary_fallbacks += 1
-        context = self._context(restricted=ids is not None)
+        context = self._context(restricted=ids is not None, single=single)
         if len(seeds) > context.n_seq:
             return [s for start in range(0, len(seeds), context.n_seq)
-                    for s in self.sample_many(prompt, seeds[start:start + context.n_seq],
-                                              max_tokens, temperature)]
+                    for s in self._sample_together(prompt, seeds[start:start + context.n_seq],
+                                                   max_tokens, temperature, single)]
         rngs = [np.random.default_rng(seed) for seed in seeds]
         if len(tokens) + len(seeds) * (max_tokens + 1) > self.llm.n_ctx():
             raise BackendError("prompt and samples exceed the context window")
@@ -205,18 +212,15 @@ class LlamaCppBackend:
         return [self._sample_of(o, lp, context.vocab)
                 for o, lp in zip(outs, logprobs, strict=True)]
 
-    def _context(self, restricted: bool) -> _MultiSequenceContext:
-        if restricted:
-            if self._restricted_parallel is None:
-                self._restricted_parallel = _MultiSequenceContext(
-                    self._restricted_model, self._restricted.size, self._parallel_n_seq,
-                    self.llm.n_ctx(), self._n_threads)
-            return self._restricted_parallel
-        if self._parallel is None:
-            self._parallel = _MultiSequenceContext(self.llm._model.model, self.llm.n_vocab(),
-                                                   self._parallel_n_seq, self.llm.n_ctx(),
-                                                   self._n_threads)
-        return self._parallel
+    def _context(self, restricted: bool, single: bool = False) -> _MultiSequenceContext:
+        key = (restricted, single)
+        if key not in self._contexts:
+            model, vocab = ((self._restricted_model, self._restricted.size) if restricted
+                            else (self.llm._model.model, self.llm.n_vocab()))
+            self._contexts[key] = _MultiSequenceContext(
+                model, vocab, 1 if single else self._parallel_n_seq, self.llm.n_ctx(),
+                self._n_threads)
+        return self._contexts[key]
 
     def _decode_together(self, context: _MultiSequenceContext, tokens: list[int], to_full,
                          rngs: list, max_tokens: int, temperature: float

@@ -282,7 +282,7 @@ def test_the_cut_vocabulary_copy_computes_the_same_logits_for_the_tokens_it_keep
     kept tokens' logits are the same numbers (measured: identical), so its samples are the
     full model's conditioned on the kept set. A prompt with a cut token is sampled by the full
     model (counted); the copy is written once and reused."""
-    from llm_service.prompts import prompt_texts, proposal_prompt
+    from llm_service.prompts import prompt_texts, proposal_prompt, summary_prompt
 
     monkeypatch.setenv("BOSS_CACHE_DIR", str(tmp_path))
     backend = LlamaCppBackend("gemma3-270m", n_threads=2)
@@ -307,6 +307,12 @@ def test_the_cut_vocabulary_copy_computes_the_same_logits_for_the_tokens_it_keep
     assert all(s.vocabulary == size for s in samples) and len({s.text for s in samples}) > 1
     assert backend.sample(prompt, 32, 0.5, seed=3).vocabulary == size
     assert backend.vocabulary_fallbacks == 0
+    # a summary (one sample) has its own context: the proposal prompt stays cached
+    summary = summary_prompt([KNIFE, MUG_IN_MICROWAVE])
+    assert backend.sample(summary, 16, 0.0).vocabulary == size
+    assert backend._context(restricted=True).cached == ids
+    assert backend._context(restricted=True, single=True).cached == (
+        backend._restricted.to_restricted(backend.tokenize(summary)))
     uncovered = backend.sample_many("Quantum chromodynamics describes", [0], 8, 0.0)[0]
     assert uncovered.vocabulary == backend.llm.n_vocab() and backend.vocabulary_fallbacks == 1
 

@@ -242,6 +242,9 @@ def episode_stats(run_dir: Path) -> dict:
                       "sample_vocabulary": _counts(t.get("sample_vocabulary") for t in fresh)},
         "summaries": {"calls": len(summaries),
                       "source": _counts(t.get("source") for t in summaries)},
+        # time the LLM service spent answering (waits for a busy or starting replica are not
+        # in it; the workers' llm_ms_per_episode includes them)
+        "llm_service_ms_total": round(sum(t.get("latency_ms", 0.0) for t in transcripts), 1),
     }
 
 
