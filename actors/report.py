@@ -190,10 +190,17 @@ def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
         if isinstance(old.get("llm"), dict):
             old["llm"] = {**LLM_PLANNED_BEFORE_SETTING, **old["llm"]}
         for key in PLAN_MUST_MATCH:
-            if old.get(key, PLANNED_BEFORE_SETTING.get(key)) != plan[key]:
-                raise ValueError(f"{out} was planned with {key}="
-                                 f"{old.get(key, PLANNED_BEFORE_SETTING.get(key))}, this run asks "
-                                 f"for {key}={plan[key]}; use another --out")
+            planned = old.get(key, PLANNED_BEFORE_SETTING.get(key))
+            if planned != plan[key]:
+                if isinstance(planned, dict) and isinstance(plan[key], dict):  # name what differs
+                    differ = sorted(k for k in {*planned, *plan[key]}
+                                    if planned.get(k) != plan[key].get(k))
+                    planned = {k: planned.get(k) for k in differ}
+                    asked = {k: plan[key].get(k) for k in differ}
+                else:
+                    asked = plan[key]
+                raise ValueError(f"{out} was planned with {key}={planned}, this run asks for "
+                                 f"{key}={asked}; use another --out")
         for key in ("methods", "floorplans", "seeds"):  # a report may grow
             plan[key] = list(dict.fromkeys([*old.get(key, []), *plan[key]]))
         plan["commits"] = list(dict.fromkeys([*old.get("commits", []), _git_commit()]))

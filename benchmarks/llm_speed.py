@@ -162,7 +162,7 @@ def main() -> None:
         restricted_ms.append(cut.transcript["latency_ms"])
         tv_restricted.append(_tv(batched, cut.value))
         kept_mass.append(first_token_mass_kept(backend, proposal_prompt(library, chain)))
-    vocabulary = backend.vocabulary_fallbacks
+    respelled = backend.respelled_prompts
 
     result = {
         "paper_procedure_ms_per_call": round(float(np.mean(paper_ms)), 1),
@@ -176,7 +176,7 @@ def main() -> None:
         "speedup_restricted_vs_boss": round(float(np.mean(boss_ms) / np.mean(restricted_ms)),
                                             2),
         "restricted_vocabulary": restricted.sample_vocabulary,
-        "restricted_prompt_fallbacks": vocabulary,
+        "restricted_respelled_prompts": respelled,
         "restricted_first_token_mass_kept": round(float(np.mean(kept_mass)), 3),
         "tv_restricted_vs_parallel_same_seeds": round(float(np.mean(tv_restricted)), 3),
         "boss_ms_per_call_amortized": round(amortized_ms, 1),

@@ -99,7 +99,9 @@ class LlamaCppBackend:
         # sampling from a copy with a cut vocabulary (see restrict_sampling)
         self._restricted: RestrictedVocabulary | None = None
         self._restricted_model = None
-        self.vocabulary_fallbacks = 0  # samples drawn from the full model: prompt not covered
+        # prompts holding a token the copy does not have (a skill named with a word outside
+        # it, spelled from kept pieces by the copy); those tokens are spelled the same way
+        self.respelled_prompts = 0
 
     def restrict_sampling(self, texts: list[str], n_frequent: int) -> int | None:
         """Draw samples from a copy of the model that keeps only the tokens of ``texts``, its
@@ -132,9 +134,35 @@ class LlamaCppBackend:
 
     def __del__(self):
         try:
+            self._contexts.clear()  # every context goes before the model it runs on
             self._release_restricted()
         except Exception:  # interpreter shutdown
             pass
+
+    def _restricted_ids(self, tokens: list[int]) -> list[int]:
+        """``tokens`` (full vocabulary) in the copy's ids; a token the copy lacks is replaced
+        by the copy's own spelling of its text, so the prompt around it (and its cached
+        prefix) stays token for token the same."""
+        import llama_cpp as lc
+
+        ids = self._restricted.to_restricted(tokens)
+        if ids is not None:
+            return ids
+        self.respelled_prompts += 1
+        vocab = lc.llama_model_get_vocab(self._restricted_model)
+        ids = []
+        for token in tokens:
+            kept = self._restricted.to_restricted([token])
+            if kept is not None:
+                ids += kept
+                continue
+            text = self.llm.detokenize([token])
+            buffer = (lc.llama_token * (len(text) + 8))()
+            n = lc.llama_tokenize(vocab, text, len(text), buffer, len(buffer), False, False)
+            if n <= 0:
+                raise BackendError(f"the cut vocabulary cannot spell {text!r}")
+            ids += list(buffer[:n])
+        return ids
 
     def tokenize(self, text: str, add_bos: bool = True) -> list[int]:
         return self.llm.tokenize(text.encode(), add_bos=add_bos, special=False)
@@ -146,8 +174,7 @@ class LlamaCppBackend:
         and :meth:`sample_many` give the same text for the same seed."""
         from llama_cpp import LogitsProcessorList
 
-        if self._restricted is not None and self._restricted.to_restricted(
-                self.tokenize(prompt)) is not None:
+        if self._restricted is not None:
             # the copy decodes through a multi-sequence context; one sequence is the same draw
             return self._sample_together(prompt, [seed], max_tokens, temperature, single=True)[0]
         rng = np.random.default_rng(seed)
@@ -185,32 +212,31 @@ class LlamaCppBackend:
         sequence 0 of a multi-sequence context, shared with the others (a unified KV cache
         holds it once), and every decode step advances all unfinished sequences in one
         llama.cpp batch. Same tokens as :meth:`sample` for the same seeds (up to the float
-        noise of batched matrix products). After :meth:`restrict_sampling`, prompts the copy
-        covers are decoded by it."""
+        noise of batched matrix products). After :meth:`restrict_sampling`, the copy decodes
+        them."""
         return self._sample_together(prompt, seeds, max_tokens, temperature, single=False)
 
     def _sample_together(self, prompt: str, seeds: list[int], max_tokens: int,
                          temperature: float, single: bool) -> list[Sample]:
+        restricted = self._restricted is not None
         tokens = self.tokenize(prompt)
-        ids = self._restricted.to_restricted(tokens) if self._restricted is not None else None
-        if self._restricted is not None and ids is None:
-            self.vocabulary_fallbacks += 1
-        context = self._context(restricted=ids is not None, single=single)
-        if len(seeds) > context.n_seq:
-            return [s for start in range(0, len(seeds), context.n_seq)
-                    for s in self._sample_together(prompt, seeds[start:start + context.n_seq],
-                                                   max_tokens, temperature, single)]
-        rngs = [np.random.default_rng(seed) for seed in seeds]
-        if len(tokens) + len(seeds) * (max_tokens + 1) > self.llm.n_ctx():
-            raise BackendError("prompt and samples exceed the context window")
-        to_full = self._restricted.to_full if ids is not None else int
-        try:
-            outs, logprobs = self._decode_together(context, ids or tokens, to_full, rngs,
-                                                   max_tokens, temperature)
-        finally:
-            context.forget_continuations(len(tokens))
-        return [self._sample_of(o, lp, context.vocab)
-                for o, lp in zip(outs, logprobs, strict=True)]
+        if restricted:
+            tokens = self._restricted_ids(tokens)
+        context = self._context(restricted=restricted, single=single)
+        to_full = self._restricted.to_full if restricted else int
+        samples: list[Sample] = []
+        for start in range(0, len(seeds), context.n_seq):
+            rngs = [np.random.default_rng(seed) for seed in seeds[start:start + context.n_seq]]
+            if len(tokens) + len(rngs) * (max_tokens + 1) > self.llm.n_ctx():
+                raise BackendError("prompt and samples exceed the context window")
+            try:
+                outs, logprobs = self._decode_together(context, tokens, to_full, rngs,
+                                                       max_tokens, temperature)
+            finally:
+                context.forget_continuations(len(tokens))
+            samples += [self._sample_of(o, lp, context.vocab)
+                        for o, lp in zip(outs, logprobs, strict=True)]
+        return samples
 
     def _context(self, restricted: bool, single: bool = False) -> _MultiSequenceContext:
         key = (restricted, single)

@@ -11,8 +11,8 @@ measures what that does to the proposal distribution.
 What is kept: the tokens of the texts the caller names (its prompts and the environment's
 skill annotations), the model's most frequent pieces (for summaries' own words), single Latin
 characters, bytes and special tokens. Prompts are still tokenized with the full vocabulary,
-then mapped to the copy's ids; a prompt with a token outside the kept set cannot be fed to the
-copy (the caller falls back to the full model).
+then mapped to the copy's ids; a token outside the kept set (a word the copy spelled from
+pieces in a skill name it wrote) is spelled by the copy's own tokenizer.
 """
 
 from __future__ import annotations
@@ -28,6 +28,8 @@ import numpy as np
 _NORMAL, _CONTROL = 1, 3
 # single characters of Latin scripts stay: English text falls back to them
 _LATIN_END = 0x250
+# part of a copy's cache key: a change to what is kept or how it is written makes new copies
+_FORMAT = 1
 
 
 @dataclass(frozen=True)
@@ -84,9 +86,13 @@ def cuttable(source: Path) -> bool:
     import gguf
 
     reader = gguf.GGUFReader(str(source))
+    arch = reader.fields["general.architecture"].contents()
     return (reader.fields["tokenizer.ggml.model"].contents() == "llama"
             and "tokenizer.ggml.scores" in reader.fields
             and "tokenizer.ggml.merges" not in reader.fields
+            # fields the copy would have to rewrite and does not
+            and "general.alignment" not in reader.fields
+            and f"{arch}.vocab_size" not in reader.fields
             and not any(t.name == "output.weight" for t in reader.tensors))
 
 
@@ -96,8 +102,8 @@ def restricted_copy(source: Path, n_frequent: int, required: list[int], cache_di
     (written once into ``cache_dir``, then reused); ``source`` must be :func:`cuttable`."""
     stat = Path(source).stat()
     required = sorted({int(t) for t in required})
-    key = hashlib.sha256(f"{Path(source).resolve()}:{stat.st_size}:{stat.st_mtime_ns}:"
-                         f"{n_frequent}:{required}".encode()).hexdigest()[:12]
+    key = hashlib.sha256(f"{_FORMAT}:{Path(source).resolve()}:{stat.st_size}:"
+                         f"{stat.st_mtime_ns}:{n_frequent}:{required}".encode()).hexdigest()[:12]
     path = Path(cache_dir) / f"{Path(source).stem}-vocab-{key}.gguf"
     kept_path = path.with_suffix(".kept.npy")
     if path.exists() and kept_path.exists():
@@ -117,12 +123,13 @@ def _write_copy(source: Path, target: Path, n_frequent: int, required: list[int]
     reader = gguf.GGUFReader(str(source))
     fields = reader.fields
     tokens = fields["tokenizer.ggml.tokens"].contents()
+    special_ids = {k for k in fields if k.startswith("tokenizer.ggml.") and k.endswith("_token_id")}
+    required = [*required, *(int(fields[k].contents()) for k in special_ids)]
     kept = kept_token_ids(tokens, np.asarray(fields["tokenizer.ggml.token_type"].contents()),
                           np.asarray(fields["tokenizer.ggml.scores"].contents()), n_frequent,
                           required)
     index = {int(old): new for new, old in enumerate(kept)}
     per_token = {"tokenizer.ggml.tokens", "tokenizer.ggml.scores", "tokenizer.ggml.token_type"}
-    special_ids = {k for k in fields if k.startswith("tokenizer.ggml.") and k.endswith("_token_id")}
     embedding = next(t for t in reader.tensors if t.name == "token_embd.weight")
 
     tmp = target.with_suffix(f".tmp-{os.getpid()}")
@@ -137,9 +144,7 @@ def _write_copy(source: Path, target: Path, n_frequent: int, required: list[int]
         if field.name in per_token:
             value = [value[i] for i in kept]
         elif field.name in special_ids:
-            if int(value) not in index:
-                continue  # a special token the copy does not have (e.g. an unused one)
-            value = index[int(value)]
+            value = index[int(value)]  # every special id is kept
         writer.add_key_value(field.name, value, value_type, sub_type=sub_type)
     tensors = [(t, t.data[kept] if t is embedding else t.data) for t in reader.tensors]
     for tensor, data in tensors:

@@ -280,8 +280,8 @@ def test_the_cut_vocabulary_copy_computes_the_same_logits_for_the_tokens_it_keep
                                                                                   monkeypatch):
     """The copy keeps the transformer and cuts the tied output layer to the kept rows: the
     kept tokens' logits are the same numbers (measured: identical), so its samples are the
-    full model's conditioned on the kept set. A prompt with a cut token is sampled by the full
-    model (counted); the copy is written once and reused."""
+    full model's conditioned on the kept set. A prompt with a cut token has that token
+    spelled from kept pieces (counted); the copy is written once and reused."""
     from llm_service.prompts import prompt_texts, proposal_prompt, summary_prompt
 
     monkeypatch.setenv("BOSS_CACHE_DIR", str(tmp_path))
@@ -306,15 +306,25 @@ def test_the_cut_vocabulary_copy_computes_the_same_logits_for_the_tokens_it_keep
     samples = backend.sample_many(prompt, list(range(10)), 32, 0.5)
     assert all(s.vocabulary == size for s in samples) and len({s.text for s in samples}) > 1
     assert backend.sample(prompt, 32, 0.5, seed=3).vocabulary == size
-    assert backend.vocabulary_fallbacks == 0
+    assert backend.respelled_prompts == 0
     # a summary (one sample) has its own context: the proposal prompt stays cached
     summary = summary_prompt([KNIFE, MUG_IN_MICROWAVE])
     assert backend.sample(summary, 16, 0.0).vocabulary == size
     assert backend._context(restricted=True).cached == ids
     assert backend._context(restricted=True, single=True).cached == (
         backend._restricted.to_restricted(backend.tokenize(summary)))
-    uncovered = backend.sample_many("Quantum chromodynamics describes", [0], 8, 0.0)[0]
-    assert uncovered.vocabulary == backend.llm.n_vocab() and backend.vocabulary_fallbacks == 1
+    # a word the copy lacks (e.g. in a skill the copy itself named) is spelled from kept
+    # pieces; the text and the tokens around it stay the same
+    text = "Steps:\n1. Remove the quantum chromodynamics.\n2."
+    full_tokens = backend.tokenize(text)
+    assert backend._restricted.to_restricted(full_tokens) is None
+    spelled = backend._restricted_ids(full_tokens)
+    assert backend.respelled_prompts == 1 and len(spelled) > len(full_tokens)
+    assert backend.llm.detokenize([backend._restricted.to_full(i) for i in spelled]) == (
+        backend.llm.detokenize(full_tokens))
+    assert spelled[:4] == backend._restricted.to_restricted(full_tokens[:4])
+    respelled = backend.sample_many(text, [0], 8, 0.0)[0]
+    assert respelled.vocabulary == size and backend.respelled_prompts == 2
 
     mtime = copy.stat().st_mtime_ns
     assert backend.restrict_sampling(texts, 4096) == size and copy.stat().st_mtime_ns == mtime

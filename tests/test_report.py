@@ -183,7 +183,9 @@ def test_a_plan_from_before_the_cut_vocabulary_resumes_only_with_the_whole_vocab
     old = json.loads(path.read_text())
     del old["llm"]["sample_vocab_frequent"]
     path.write_text(json.dumps(old))
-    with pytest.raises(ValueError, match="was planned with llm="):
+    only_what_differs = (r"planned with llm=\{.sample_vocab_frequent.: -1\}, "
+                         r"this run asks for llm=\{.sample_vocab_frequent.: 32768\}")
+    with pytest.raises(ValueError, match=only_what_differs):
         _write_plan(config, LLMConfig())
     assert _write_plan(config, LLMConfig(sample_vocab_frequent=-1))["llm"][
         "sample_vocab_frequent"] == -1

@@ -219,7 +219,8 @@ def episode_stats(run_dir: Path) -> dict:
     reached = [e for e in episodes if len(e["chain"]) >= 2]  # the first skill succeeded
     first = [e["first_skill"] for e in episodes if e.get("first_skill")]
     proposals = [t for t in transcripts if t.get("operation") == "propose"]
-    fresh = [t for t in proposals if not t.get("cache_hit")]
+    # fresh LLM draws: neither a cached answer nor the pool's fallback for a failed request
+    fresh = [t for t in proposals if not t.get("cache_hit") and "error" not in t]
     samples = [s for t in fresh for s in t.get("samples", [])]
     summaries = [t for t in transcripts if t.get("operation") == "summarize"]
     return {
