@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from llm_service.vocabulary import RestrictedVocabulary, cuttable, restricted_copy
+from llm_service.vocabulary import RestrictedVocabulary, restricted_copy
 
 
 @dataclass
@@ -111,10 +111,10 @@ class LlamaCppBackend:
         a model whose vocabulary is not cut (it samples from all of it)."""
         import llama_cpp as lc
 
-        if not cuttable(self.model_path):
-            return None
         required = sorted({t for text in texts for t in self.tokenize(text, add_bos=False)})
         vocabulary = restricted_copy(self.model_path, n_frequent, required, _cache_dir())
+        if vocabulary is None:
+            return None
         model = lc.llama_model_load_from_file(str(vocabulary.path).encode(),
                                               lc.llama_model_default_params())
         if not model:

@@ -78,49 +78,57 @@ def kept_token_ids(tokens: list[str], token_types: np.ndarray, scores: np.ndarra
     return np.array(sorted(keep), dtype=np.int64)
 
 
-def cuttable(source: Path) -> bool:
-    """Whether ``source``'s vocabulary can be cut: a SentencePiece vocabulary (no merges that
-    removed tokens would break) ranked by scores, with the output layer tied to the token
+def _cuttable(reader) -> bool:
+    """Whether the model ``reader`` reads can be cut: a SentencePiece vocabulary (no merges
+    that removed tokens would break) ranked by scores, with the output layer tied to the token
     embedding (GPT-2-style BPE models such as SmolLM2 are not cut; their vocabularies are
     small anyway)."""
-    import gguf
-
-    reader = gguf.GGUFReader(str(source))
-    arch = reader.fields["general.architecture"].contents()
-    return (reader.fields["tokenizer.ggml.model"].contents() == "llama"
-            and "tokenizer.ggml.scores" in reader.fields
-            and "tokenizer.ggml.merges" not in reader.fields
+    fields = reader.fields
+    arch = fields["general.architecture"].contents()
+    return (fields["tokenizer.ggml.model"].contents() == "llama"
+            and "tokenizer.ggml.scores" in fields
+            and "tokenizer.ggml.merges" not in fields
             # fields the copy would have to rewrite and does not
-            and "general.alignment" not in reader.fields
-            and f"{arch}.vocab_size" not in reader.fields
+            and "general.alignment" not in fields
+            and f"{arch}.vocab_size" not in fields
             and not any(t.name == "output.weight" for t in reader.tensors))
 
 
 def restricted_copy(source: Path, n_frequent: int, required: list[int], cache_dir: Path
-                    ) -> RestrictedVocabulary:
-    """The copy of ``source`` that keeps ``required`` tokens and ``n_frequent`` frequent ones
-    (written once into ``cache_dir``, then reused); ``source`` must be :func:`cuttable`."""
+                    ) -> RestrictedVocabulary | None:
+    """The copy of ``source`` that keeps ``required`` tokens and ``n_frequent`` frequent ones,
+    written once into ``cache_dir`` and then reused; None for a model that is not cut (that is
+    remembered too). A cached answer does not read ``source``: parsing Gemma's 262k-token
+    metadata takes ~13 s here."""
+    import gguf
+
     stat = Path(source).stat()
+    identity = f"{_FORMAT}:{Path(source).resolve()}:{stat.st_size}:{stat.st_mtime_ns}"
     required = sorted({int(t) for t in required})
-    key = hashlib.sha256(f"{_FORMAT}:{Path(source).resolve()}:{stat.st_size}:"
-                         f"{stat.st_mtime_ns}:{n_frequent}:{required}".encode()).hexdigest()[:12]
+    key = hashlib.sha256(f"{identity}:{n_frequent}:{required}".encode()).hexdigest()[:12]
     path = Path(cache_dir) / f"{Path(source).stem}-vocab-{key}.gguf"
     kept_path = path.with_suffix(".kept.npy")
+    refused = Path(cache_dir) / (f"{Path(source).stem}-"
+                                 f"{hashlib.sha256(identity.encode()).hexdigest()[:12]}.not-cut")
     if path.exists() and kept_path.exists():
         return RestrictedVocabulary(path, np.load(kept_path))
+    if refused.exists():
+        return None
     path.parent.mkdir(parents=True, exist_ok=True)
-    kept = _write_copy(Path(source), path, n_frequent, required)
+    reader = gguf.GGUFReader(str(source))
+    if not _cuttable(reader):
+        refused.touch()
+        return None
+    kept = _write_copy(reader, path, n_frequent, required)
     tmp = kept_path.with_suffix(f".tmp-{os.getpid()}.npy")
     np.save(tmp, kept)
     os.replace(tmp, kept_path)
     return RestrictedVocabulary(path, kept)
 
 
-def _write_copy(source: Path, target: Path, n_frequent: int, required: list[int]
-                ) -> np.ndarray:
+def _write_copy(reader, target: Path, n_frequent: int, required: list[int]) -> np.ndarray:
     import gguf
 
-    reader = gguf.GGUFReader(str(source))
     fields = reader.fields
     tokens = fields["tokenizer.ggml.tokens"].contents()
     special_ids = {k for k in fields if k.startswith("tokenizer.ggml.") and k.endswith("_token_id")}
