@@ -5,20 +5,32 @@ LLM pool (``llm_service``), ``num_workers`` rollout workers. Workers stream epis
 learner, which trains on them and hands back newer weights; the driver watches the learner's
 counters, writes TensorBoard scalars, the skill library over time and periodic checkpoints.
 
-Run directory: ``config.json``, ``checkpoints/latest.pt``, ``tensorboard/``,
-``library.json`` (final), ``library_history.jsonl`` (one line per observed library version),
-``episodes/worker*.mcap``, ``summary.json``.
+Run directory: ``config.json``, ``checkpoints/latest.pt`` (with its replay folder beside it),
+``tensorboard/``, ``library.json`` (final), ``library_history.jsonl`` (one line per observed
+library version), ``episodes/worker*.mcap``, ``summary.json``. A resumed run adds
+``config-attemptNN.json`` and ``library_history-NN.jsonl``: files an earlier attempt wrote are
+never changed, only the checkpoint, ``library.json`` and ``summary.json`` (the run's current
+state) are replaced, atomically or at the end.
+
+Faults: a rollout worker that dies or raises is restarted as a new incarnation (its episode ids
+and log files carry it); what its logs hold that the learner lacks is stored, the episodes it
+had begun are counted as lost. SIGTERM or Ctrl-C stops gracefully with a checkpoint and
+``"status": "interrupted"``.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
+import threading
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
+
+import numpy as np
 
 from boss.config import BootstrapConfig, LLMConfig, TrainedConfig
 
@@ -60,6 +72,9 @@ class BootstrapRunConfig:
     """LLM actors (one llama context each)."""
     llm_timeout_s: float = 120.0
     """A proposal or summary slower than this falls back (uniform / concatenation)."""
+    llm_max_consecutive_failures: int = 10
+    """After this many failed LLM calls in a row (per worker) the run stops with a checkpoint
+    instead of falling back for good (which would turn BOSS into random chaining)."""
     no_llm: bool = False
     """Start no LLM actor: chains are named by concatenating their annotations (BOSS-Rand as
     the paper states it, single-skill practice with --max-chain-skills 1). The oracle never
@@ -71,7 +86,15 @@ class BootstrapRunConfig:
     checkpoint_every_s: float = 120.0
     """Seconds between checkpoints."""
     resume: bool = False
-    """Continue the run in `out` from its checkpoint (library, weights, counters)."""
+    """Continue the run in `out` from its checkpoint (weights, optimiser, replay, library,
+    ledger, counters, RNG) up to --num-env-steps in all; episodes its logs hold that the
+    checkpoint lacks are stored first."""
+    resume_auto: bool = False
+    """Resume if `out` holds a checkpoint, else start (for job retries: running the same
+    command again after it finished changes nothing)."""
+    max_worker_restarts: int = 3
+    """A rollout worker that dies or raises is restarted (a new incarnation); after this many
+    failures in a row without storing an episode the run stops with a checkpoint."""
     ray_address: str | None = None
     """Join this Ray cluster (default: $RAY_ADDRESS, else a local Ray bound to 127.0.0.1)."""
 
@@ -91,7 +114,15 @@ class BootstrapRunConfig:
             raise FileNotFoundError(f"checkpoint {self.checkpoint} does not exist")
         if self.dataset is not None and not (Path(self.dataset) / "manifest.json").is_file():
             raise FileNotFoundError(f"{self.dataset} is not a boss dataset")
+        if self.max_worker_restarts < 0:
+            raise ValueError("max_worker_restarts must be >= 0")
+        if self.llm_max_consecutive_failures < 1:
+            raise ValueError("llm_max_consecutive_failures must be at least 1")
+        if self.resume and self.resume_auto:
+            raise ValueError("pass --resume or --resume-auto, not both")
         existing = Path(self.out) / "checkpoints" / "latest.pt"
+        if self.resume_auto:
+            return
         if existing.exists() and not self.resume:
             raise FileExistsError(f"{self.out} already holds a run; pass --resume to continue "
                                   "it or choose another --out")
@@ -164,18 +195,54 @@ def _init_ray(address: str | None) -> int | None:
     return int(ray.cluster_resources().get("CPU", 0))
 
 
+class RunError(RuntimeError):
+    """The run cannot go on (an actor died for good, a worker keeps failing); one line."""
+
+
+def _first_line(err: BaseException) -> str:
+    cause = getattr(err, "cause", None)  # a RayTaskError: the exception the actor raised
+    if isinstance(cause, BaseException) and cause is not err:
+        return _first_line(cause)
+    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+    return f"{type(err).__name__}: {lines[0] if lines else ''}".rstrip(": ")
+
+
+class _StopOnSignal:
+    """SIGTERM or a first Ctrl-C asks the run to stop gracefully (workers finish their step
+    and close their logs, the learner checkpoints); a second Ctrl-C interrupts at once."""
+
+    def __init__(self):
+        self.requested: str | None = None
+        self._previous: dict = {}
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.requested = signal.Signals(signum).name
+
+    def __enter__(self) -> _StopOnSignal:
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGTERM, signal.SIGINT):
+                self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+
+
 @dataclass
 class _Actors:
     """The run's Ray actors; :meth:`shutdown` kills whatever was started."""
 
     learner: object = None
     pool: object = None
-    workers: list = field(default_factory=list)
+    workers: dict = field(default_factory=dict)  # worker index -> live handle
 
     def shutdown(self) -> None:
         import ray
 
-        for worker in self.workers:
+        for worker in self.workers.values():
             ray.kill(worker)
         if self.pool is not None:
             self.pool.shutdown()
@@ -185,27 +252,50 @@ class _Actors:
 
 def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
               llm: LLMConfig | None = None, progress: bool = True) -> dict:
-    """Run BOSS (or BOSS-Rand, ``loop.next_skill="random"``) on ``loop.floorplan`` and return
-    the run's summary."""
+    """Run BOSS (or BOSS-Rand, ``loop.next_skill="random"``) on ``loop.floorplan`` to
+    ``run.num_env_steps`` steps in all (a resumed run: in all its attempts) and return the
+    run's summary (``status``: complete or interrupted)."""
+    import ray.exceptions
+
     loop, llm = loop or BootstrapConfig(), llm or LLMConfig()
     dataset, pretrained = _validated(run, loop, llm)
+    previous = _previous_attempt(run)
     use_llm = not run.no_llm and loop.next_skill != "oracle"
     out = Path(run.out)
     out.mkdir(parents=True, exist_ok=True)
-    _write_config(out, run, loop, llm, pretrained)
-    cpus = CpuPlan.for_run(run, llm, use_llm, _init_ray(run.ray_address))
-    cpus.check_fits(run, use_llm)
+    attempt = 0 if previous is None else previous.get("attempt", 0) + 1
+    _write_config(out, run, loop, llm, pretrained, attempt)
     actors = _Actors()
     try:
-        _start_actors(actors, run, loop, llm, dataset, use_llm, cpus)
-        started = time.perf_counter()
-        results = _watch(actors, run, out, progress)
-        seconds = time.perf_counter() - started
-        summary = _summarise(actors, run, loop, llm if use_llm else None, results, seconds)
+        cpus = CpuPlan.for_run(run, llm, use_llm, _init_ray(run.ray_address))
+        cpus.check_fits(run, use_llm)
+        with _StopOnSignal() as stop:  # after ray.init, which installs handlers of its own
+            _start_learner_and_llm(actors, run, loop, llm, dataset, use_llm, cpus,
+                                   resume=previous is not None)
+            started = time.perf_counter()
+            watch = _Watch(actors, run, loop, cpus, out, progress, stop, attempt)
+            watch.run(previous)
+            summary = _summarise(actors, run, loop, llm if use_llm else None, watch,
+                                 time.perf_counter() - started)
+    except ray.exceptions.RayError as err:
+        raise RunError(f"the run failed: {_first_line(err)}") from None
     finally:
         actors.shutdown()
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def _previous_attempt(run: BootstrapRunConfig) -> dict | None:
+    """The checkpoint's bootstrapping state when this invocation resumes a run, else None."""
+    from learner.checkpoint import load_checkpoint
+
+    path = Path(run.out) / "checkpoints" / "latest.pt"
+    if not (run.resume or (run.resume_auto and path.exists())):
+        return None
+    state = load_checkpoint(path).get("bootstrap")
+    if state is None:
+        raise ValueError(f"{path} is not a bootstrapping checkpoint")
+    return state
 
 
 def _validated(run: BootstrapRunConfig, loop: BootstrapConfig,
@@ -230,22 +320,25 @@ def _validated(run: BootstrapRunConfig, loop: BootstrapConfig,
 
 
 def _write_config(out: Path, run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig,
-                  pretrained: TrainedConfig) -> None:
-    (out / "config.json").write_text(json.dumps(
+                  pretrained: TrainedConfig, attempt: int) -> None:
+    """``config.json`` for the first attempt, ``config-attempt01.json`` ... for resumes: a file
+    written by an earlier attempt is never changed."""
+    name = "config.json" if attempt == 0 else f"config-attempt{attempt:02d}.json"
+    (out / name).write_text(json.dumps(
         {"bootstrap": json.loads(json.dumps(asdict(run), default=str)), "loop": asdict(loop),
-         "llm": asdict(llm), "pretrained": pretrained.to_dict()}, indent=2))
+         "llm": asdict(llm), "pretrained": pretrained.to_dict(), "attempt": attempt}, indent=2))
 
 
-def _start_actors(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfig,
-                  llm: LLMConfig, dataset: Path, use_llm: bool, cpus: CpuPlan) -> None:
+def _start_learner_and_llm(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfig,
+                           llm: LLMConfig, dataset: Path, use_llm: bool, cpus: CpuPlan,
+                           resume: bool) -> None:
     import ray
 
-    from actors.rollout import RayLearnerClient, RolloutWorker
     from boss.bootstrap import SkillLibrary
     from learner.online import OnlineLearner
     from llm_service.actor import LLMPool
 
-    resume_from = Path(run.out) / "checkpoints" / "latest.pt" if run.resume else None
+    resume_from = Path(run.out) / "checkpoints" / "latest.pt" if resume else None
     # async: threaded (a thread per worker's waiting ingest and some to spare), so that an
     # ingest waiting for the rate limiter does not hold up weights or stats; sync: one call
     # at a time, as before (a worker's ingest and its updates finish before the next call)
@@ -263,86 +356,247 @@ def _start_actors(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfi
         actors.pool = LLMPool(replace(llm, n_threads=cpus.threads(cpus.llm)), run.llm_replicas,
                               run.llm_timeout_s, num_cpus_per_replica=cpus.llm,
                               skill_texts=skill_texts)
-    for i in range(run.num_workers):
-        worker_llm = (LLMPool.of_replicas(actors.pool.replicas, run.llm_timeout_s)
+
+
+def worker_seed(seed: int, worker: int, incarnation: int) -> int:
+    """A worker incarnation's seed: the first incarnation keeps the seed runs always had, a
+    restarted one gets a fresh stream."""
+    if incarnation == 0:
+        return seed + 1000 * worker
+    return int(np.random.SeedSequence([seed, worker, incarnation]).generate_state(1)[0])
+
+
+@dataclass
+class _WorkerSlot:
+    """One rollout worker index across its incarnations."""
+
+    index: int
+    target_steps: int  # steps this invocation owes, over all incarnations
+    stored_at_start: int  # its stored env steps when this invocation began
+    incarnation: int = -1
+    failures_in_a_row: int = 0
+    stored_at_restart: int = 0
+
+
+class _Watch:
+    """Runs the workers to the budget, restarting one that dies, while writing TensorBoard
+    scalars, the library's history and periodic checkpoints."""
+
+    def __init__(self, actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfig,
+                 cpus: CpuPlan, out: Path, progress: bool, stop: _StopOnSignal, attempt: int):
+        self.actors, self.run_config, self.loop, self.cpus = actors, run, loop, cpus
+        self.out, self.progress, self.stop, self.attempt = out, progress, stop, attempt
+        self.checkpoint_path = out / "checkpoints" / "latest.pt"
+        self.results: list[dict] = []
+        self.worker_restarts = 0
+        self.episodes_lost_in_progress = 0  # begun by workers that died
+        self.episodes_recovered = 0  # logged, not stored, then stored from the logs
+        self.stored_before = 0  # env steps in stored episodes when this invocation began
+        self.status = "complete"
+        self._slots: dict[int, _WorkerSlot] = {}
+        self._pending: dict = {}  # run() reference -> worker index
+
+    # --- workers ----------------------------------------------------------------------------
+
+    def _start_worker(self, slot: _WorkerSlot, steps: int) -> None:
+        import ray
+
+        from actors.rollout import RayLearnerClient, RolloutWorker
+        from boss.episode_log import next_incarnation
+        from llm_service.actor import LLMPool
+
+        run, actors = self.run_config, self.actors
+        slot.incarnation = max(slot.incarnation + 1,
+                               next_incarnation(self.out / "episodes", slot.index))
+        worker_llm = (LLMPool.of_replicas(actors.pool.replicas, run.llm_timeout_s,
+                                          run.llm_max_consecutive_failures)
                       if actors.pool else None)
-        actors.workers.append(ray.remote(RolloutWorker).options(num_cpus=cpus.worker).remote(
-            worker_id=i, config=replace(loop, seed=loop.seed + 1000 * i),
+        seed = worker_seed(self.loop.seed, slot.index, slot.incarnation)
+        handle = ray.remote(RolloutWorker).options(
+            num_cpus=self.cpus.worker, max_concurrency=2).remote(  # 2: stop() while run()
+            worker_id=slot.index, config=replace(self.loop, seed=seed),
             checkpoint=run.checkpoint, learner=RayLearnerClient(actors.learner), llm=worker_llm,
             run_dir=run.out, num_envs=run.envs_per_worker, frame_every=run.frame_every,
-            episodes_per_file=run.episodes_per_file, num_threads=cpus.threads(cpus.worker)))
+            episodes_per_file=run.episodes_per_file,
+            num_threads=self.cpus.threads(self.cpus.worker), incarnation=slot.incarnation)
+        actors.workers[slot.index] = handle
+        self._pending[handle.run.remote(steps)] = slot.index
 
+    def _stored_steps(self) -> dict[int, int]:
+        import ray
 
-def _watch(actors: _Actors, run: BootstrapRunConfig, out: Path, progress: bool) -> list[dict]:
-    """Run the workers to the step budget while writing TensorBoard scalars, the library's
-    history and periodic checkpoints; returns the workers' counters."""
-    import ray
-    from torch.utils.tensorboard import SummaryWriter
-    from tqdm import tqdm
+        return ray.get(self.actors.learner.steps_by_worker.remote())
 
-    learner = actors.learner
-    checkpoint_path = out / "checkpoints" / "latest.pt"
-    steps_per_worker = -(-run.num_env_steps // run.num_workers)
-    started = time.perf_counter()
-    pending = [w.run.remote(steps_per_worker) for w in actors.workers]
-    seen_version, last_checkpoint, announced = -1, time.perf_counter(), False
-    results: list[dict] = []
-    with (SummaryWriter(str(out / "tensorboard")) as writer,
-          (out / "library_history.jsonl").open("a") as history_file,
-          tqdm(total=run.num_env_steps, unit="step", disable=not progress, desc="bootstrap",
-               dynamic_ncols=True) as bar):
-        while pending:
-            done, pending = ray.wait(pending, timeout=2.0)
-            results += ray.get(done)
-            stats = ray.get(learner.stats.remote())
-            elapsed = time.perf_counter() - started
-            bar.n = min(stats["env_steps"], run.num_env_steps)
-            if stats["samples_per_insert"] is not None and not announced:
-                announced = True
-                bar.write(f"learner: async from episode {stats['episodes']}, "
-                          f"{stats['samples_per_insert']} samples per insert (online rows; "
-                          f"~{run.updates_per_episode} updates per episode), tolerance "
-                          f"{run.rate_tolerance_updates:g} updates", file=sys.stderr)
-            bar.set_postfix(episodes=stats["episodes"], skills=stats["library_size"],
-                            upd_s=stats["updates_per_s"], lag=stats["policy_lag_mean"],
-                            llm_ms=stats["llm_ms_per_episode"])
-            bar.refresh()
-            for name, value in stats.items():
-                if not isinstance(value, (int, float)):  # the mode; no ratio before training
-                    continue
-                writer.add_scalar(name if "/" in name else f"bootstrap/{name}", value,
+    def _restart(self, index: int, err: BaseException) -> None:
+        """A worker died or raised: store what its logs hold that the learner lacks, count
+        what was lost, and start a new incarnation for the steps it still owes (or abort after
+        too many failures in a row)."""
+        import ray
+
+        from llm_service.actor import LLMUnavailable
+
+        slot = self._slots[index]
+        ray.kill(self.actors.workers.pop(index))
+        if isinstance(getattr(err, "cause", None), LLMUnavailable):  # a restart cannot help
+            ray.get(self.actors.learner.save.remote(self.checkpoint_path))
+            raise RunError(f"{err.cause}; a checkpoint was written, resume with --resume once "
+                           "the LLM works")
+        self.episodes_lost_in_progress += self.run_config.envs_per_worker
+        self.episodes_recovered += recover_logged_episodes(self.actors.learner, self.out, index)
+        stored = self._stored_steps().get(index, 0)
+        progressed = stored > slot.stored_at_restart
+        slot.failures_in_a_row = 1 if progressed else slot.failures_in_a_row + 1
+        slot.stored_at_restart = stored
+        if slot.failures_in_a_row > self.run_config.max_worker_restarts:
+            ray.get(self.actors.learner.save.remote(self.checkpoint_path))
+            raise RunError(f"rollout worker {index} failed {slot.failures_in_a_row} times in a "
+                           f"row without storing an episode ({_first_line(err)}); a checkpoint "
+                           f"was written, resume with --resume")
+        self.worker_restarts += 1
+        owed = slot.target_steps - (stored - slot.stored_at_start)
+        if owed > 0:
+            self._start_worker(slot, owed)
+
+    # --- the loop ---------------------------------------------------------------------------
+
+    def run(self, previous: dict | None) -> None:
+        import ray
+        from ray.exceptions import RayActorError, RayTaskError
+        from torch.utils.tensorboard import SummaryWriter
+        from tqdm import tqdm
+
+        run, learner = self.run_config, self.actors.learner
+        if previous is not None:
+            self.episodes_recovered += recover_logged_episodes(learner, self.out)
+        stats = ray.get(learner.stats.remote())
+        self.stored_before = stats["env_steps"]
+        owed_total = run.num_env_steps - self.stored_before
+        if previous is not None and previous.get("budget_done", 0) >= run.num_env_steps:
+            owed_total = 0  # a finished run: resuming it again changes nothing
+        per_worker = -(-max(owed_total, 0) // run.num_workers)
+        stored = self._stored_steps()
+        for i in range(run.num_workers):
+            slot = _WorkerSlot(i, per_worker, stored.get(i, 0))
+            slot.stored_at_restart = slot.stored_at_start
+            self._slots[i] = slot
+            if per_worker > 0:
+                self._start_worker(slot, per_worker)
+        started = time.perf_counter()
+        seen_version, last_checkpoint, announced, stopping = -1, time.perf_counter(), False, False
+        history = ("library_history.jsonl" if self.attempt == 0
+                   else f"library_history-{self.attempt:02d}.jsonl")
+        with (SummaryWriter(str(self.out / "tensorboard")) as writer,
+              (self.out / history).open("a") as history_file,
+              tqdm(total=run.num_env_steps, initial=min(self.stored_before, run.num_env_steps),
+                   unit="step", disable=not self.progress, desc="bootstrap",
+                   dynamic_ncols=True) as bar):
+            while self._pending:
+                if self.stop.requested and not stopping:
+                    stopping, self.status = True, "interrupted"
+                    bar.write(f"boss: {self.stop.requested}: stopping the workers and writing "
+                              "a checkpoint", file=sys.stderr)
+                    for worker in self.actors.workers.values():
+                        worker.stop.remote()
+                done, _ = ray.wait(list(self._pending), timeout=2.0)
+                for ref in done:
+                    index = self._pending.pop(ref)
+                    try:
+                        self.results.append(ray.get(ref))
+                        self.actors.workers.pop(index, None)
+                    except (RayActorError, RayTaskError) as err:
+                        if stopping:
+                            self.actors.workers.pop(index, None)
+                            self.episodes_lost_in_progress += run.envs_per_worker
+                            continue
+                        bar.write(f"boss: rollout worker {index} failed ({_first_line(err)}); "
+                                  "restarting it", file=sys.stderr)
+                        self._restart(index, err)
+                stats = ray.get(learner.stats.remote())
+                elapsed = time.perf_counter() - started
+                bar.n = min(stats["env_steps"], run.num_env_steps)
+                if stats["samples_per_insert"] is not None and not announced:
+                    announced = True
+                    bar.write(f"learner: async from episode {stats['episodes']}, "
+                              f"{stats['samples_per_insert']} samples per insert (online rows; "
+                              f"~{run.updates_per_episode} updates per episode), tolerance "
+                              f"{run.rate_tolerance_updates:g} updates", file=sys.stderr)
+                bar.set_postfix(episodes=stats["episodes"], skills=stats["library_size"],
+                                upd_s=stats["updates_per_s"], lag=stats["policy_lag_mean"],
+                                llm_ms=stats["llm_ms_per_episode"])
+                bar.refresh()
+                for name, value in stats.items():
+                    if not isinstance(value, (int, float)):  # the mode; no ratio before training
+                        continue
+                    writer.add_scalar(name if "/" in name else f"bootstrap/{name}", value,
+                                      stats["episodes"])
+                writer.add_scalar("perf/env_steps_per_s",
+                                  (stats["env_steps"] - self.stored_before) / elapsed,
                                   stats["episodes"])
-            writer.add_scalar("perf/env_steps_per_s", stats["env_steps"] / elapsed,
-                              stats["episodes"])
-            if stats["library_version"] != seen_version:
-                seen_version = stats["library_version"]
-                library = ray.get(learner.library_snapshot.remote())
-                history_file.write(json.dumps(_library_line(library, stats, elapsed)) + "\n")
-                history_file.flush()
-            if time.perf_counter() - last_checkpoint > run.checkpoint_every_s:
-                ray.get(learner.save.remote(checkpoint_path))
-                last_checkpoint = time.perf_counter()
-        ray.get(learner.finish.remote())  # async: the updates the ratio still owes
-        ray.get(learner.save.remote(checkpoint_path))
-    return results
+                if stats["library_version"] != seen_version:
+                    seen_version = stats["library_version"]
+                    library = ray.get(learner.library_snapshot.remote())
+                    history_file.write(json.dumps(_library_line(library, stats, elapsed)) + "\n")
+                    history_file.flush()
+                if time.perf_counter() - last_checkpoint > run.checkpoint_every_s:
+                    ray.get(learner.save.remote(self.checkpoint_path))
+                    last_checkpoint = time.perf_counter()
+            ray.get(learner.finish.remote())  # async: the updates the ratio still owes
+            if self.status == "complete":
+                ray.get(learner.mark_budget_done.remote(run.num_env_steps))
+            ray.get(learner.save.remote(self.checkpoint_path))
+
+
+def recover_logged_episodes(learner, run_dir: Path, worker: int | None = None) -> int:
+    """Store the episodes the logs hold (of ``worker``, or of all) that the learner's ledger
+    lacks, with the skills they added; returns how many."""
+    import ray
+
+    from boss.bootstrap import LibrarySkill
+    from boss.episode_log import iter_logged_episodes, log_files, worker_of_file
+
+    known = ray.get(learner.ledger_ids.remote())
+    count = 0
+    for path in log_files(run_dir):
+        if worker is not None and worker_of_file(path) != worker:
+            continue
+        for episode in iter_logged_episodes(path):
+            if episode.episode_id in known:
+                continue
+            if episode.added_skill:
+                ray.get(learner.add_skill.remote(LibrarySkill(
+                    episode.added_skill, episode.added_primitives, tuple(episode.executed))))
+            ray.get(learner.ingest.remote(episode))
+            count += 1
+    return count
 
 
 def _summarise(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfig,
-               llm: LLMConfig | None, results: list[dict], seconds: float) -> dict:
+               llm: LLMConfig | None, watch: _Watch, seconds: float) -> dict:
     import ray
 
     out = Path(run.out)
+    results = watch.results
     library = ray.get(actors.learner.library_snapshot.remote())
     stats = ray.get(actors.learner.stats.remote())
     (out / "library.json").write_text(json.dumps(library.to_json(), indent=2))
     env_steps = sum(r["env_steps"] for r in results)
+    worker_episodes = sum(r["episodes"] for r in results)
     return {
+        "status": watch.status, "attempt": watch.attempt,
         "run_dir": str(out), "checkpoint": str(out / "checkpoints" / "latest.pt"),
         "seconds": round(seconds, 1), "floorplan": loop.floorplan,
         "next_skill": loop.next_skill, "llm": llm.model if llm else None,
         "max_chain_skills": loop.max_chain_skills, "num_workers": run.num_workers,
+        # steps the workers of this invocation took (with unfinished episodes), and the steps
+        # of the episodes stored in all (every attempt) and before this invocation
         "env_steps": env_steps, "env_steps_in_finished_episodes": stats["env_steps"],
+        "env_steps_stored_before": watch.stored_before, "num_env_steps": run.num_env_steps,
         "episodes": stats["episodes"], "updates": stats["updates"],
+        "worker_restarts": watch.worker_restarts,
+        "episodes_recovered_from_logs": watch.episodes_recovered,
+        "episodes_lost_in_progress": watch.episodes_lost_in_progress,
+        "episodes_unfinished_at_end": sum(r["unfinished_episodes"] for r in results),
+        "episodes_sent_twice": stats["duplicates_skipped"],
         "warmup_episodes": run.warmup_episodes,
         "env_steps_per_s": round(env_steps / seconds, 1),
         "updates_per_s_learner": stats["updates_per_s"],
@@ -355,7 +609,7 @@ def _summarise(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfig,
         "policy_lag_mean": stats["policy_lag_mean"],
         "policy_lag_updates_mean": stats["policy_lag_updates_mean"],
         "llm_ms_per_episode": round(sum(r["llm_ms_per_episode"] * r["episodes"]
-                                        for r in results) / max(stats["episodes"], 1), 1),
+                                        for r in results) / max(worker_episodes, 1), 1),
         "llm_failures": sum(r["llm_failures"] for r in results),
         "first_skill": {"rule": loop.first_skill_rule,
                         "temperature": loop.first_skill_temperature,

@@ -4,8 +4,9 @@ One cell is one method on one floorplan with one seed, in its own folder
 ``OUT/cells/METHOD/FLOORPLAN/seed-S/``: ``train/`` (a `boss bootstrap` run or the matched
 offline run, when the method trains), ``eval.json`` (the zero-shot evaluation, written last and
 atomically) and ``plans.jsonl`` (a planner's decisions). A cell with ``eval.json`` is done and
-skipped, a training run with its ``summary.json`` is reused, anything else left by an
-interrupted report is removed and redone, so the same command resumes a report. ``plan.json``
+skipped, a training run with its ``summary.json`` is reused, a bootstrapping run an interrupted
+report left is resumed from its checkpoint and logs (``--resume-auto``), anything else is
+removed and redone, so the same command resumes a report. ``plan.json``
 records what the report was asked for (budgets, pretrained checkpoint, LLM, git commit); a
 rerun with other budgets is refused. Cells run seed by seed, so an interrupted report has
 complete seeds to aggregate (``--aggregate-only``).
@@ -271,11 +272,14 @@ class _Cells:
                                                           "run_dir": str(source)}
         run_dir = (cell / "train").resolve()
         summary = _finished_training(run_dir)
-        if summary is None:
+        if summary is None and method.training == "bootstrap":
+            # resumes what an interrupted or crashed attempt left (its checkpoint and logs)
+            summary = self._bootstrap(method, floorplan, seed, run_dir)
+            if summary["status"] == "interrupted":
+                raise KeyboardInterrupt  # the report stops; the same command continues it
+        elif summary is None:
             shutil.rmtree(run_dir, ignore_errors=True)  # an interrupted earlier attempt
-            summary = (self._bootstrap(method, floorplan, seed, run_dir)
-                       if method.training == "bootstrap"
-                       else self._offline_matched(method, floorplan, seed, run_dir))
+            summary = self._offline_matched(method, floorplan, seed, run_dir)
         return run_dir / "checkpoints" / "latest.pt", {
             "kind": method.training, "run_dir": str(run_dir),
             **{k: summary.get(k) for k in ("updates", "env_steps", "episodes", "seconds",
@@ -289,7 +293,7 @@ class _Cells:
                                 envs_per_worker=c.envs_per_worker,
                                 num_env_steps=c.num_env_steps, frame_every=c.frame_every,
                                 warmup_episodes=c.warmup_episodes,
-                                learner_mode=c.learner_mode)
+                                learner_mode=c.learner_mode, resume_auto=True)
 
     def _offline_matched(self, method: Method, floorplan: str, seed: int, run_dir: Path
                          ) -> dict:
@@ -363,7 +367,8 @@ def _finished_training(run_dir: Path) -> dict | None:
     summary = run_dir / "summary.json"
     if not summary.exists() or not (run_dir / "checkpoints" / "latest.pt").exists():
         return None
-    return json.loads(summary.read_text())
+    summary = json.loads(summary.read_text())
+    return None if summary.get("status") == "interrupted" else summary
 
 
 def _run_cells(config: ReportConfig, llm: LLMConfig, progress: bool) -> dict:

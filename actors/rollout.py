@@ -14,6 +14,7 @@ The worker talks to the learner and the LLM through small clients (:class:`RayLe
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -30,7 +31,7 @@ from boss.bootstrap import (
     no_llm_callables,
 )
 from boss.envs.skill_env import make_skill_env
-from boss.episode_log import EpisodeLogWriter
+from boss.episode_log import EpisodeLogWriter, episode_id
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.pretrain import load_learner
 
@@ -80,9 +81,10 @@ class RolloutWorker:
 
     def __init__(self, worker_id: int, config: BootstrapConfig, checkpoint: Path, learner,
                  llm, run_dir: Path, num_envs: int = 4, frame_every: int = 4,
-                 episodes_per_file: int = 25, num_threads: int = 1):
+                 episodes_per_file: int = 25, num_threads: int = 1, incarnation: int = 0):
         torch.set_num_threads(num_threads)
         self.worker_id = worker_id
+        self.incarnation = incarnation
         self.learner = learner
         self.llm = llm
         self.policy, checkpoint_config = load_learner(checkpoint)
@@ -98,19 +100,30 @@ class RolloutWorker:
                             frame_every=frame_every)
         self.practice = Practice(loop, learner, load_weights=self.policy.load_acting_state,
                                  on_episode=self._log)
-        self.log = EpisodeLogWriter(Path(run_dir) / "episodes", worker_id, episodes_per_file)
+        self.log = EpisodeLogWriter(Path(run_dir) / "episodes", worker_id, episodes_per_file,
+                                    incarnation)
         self.seed = config.seed
         self.llm_ms = 0.0
 
     def _log(self, episode, index: int, env_steps: int) -> None:
-        self.log.write(episode, f"w{self.worker_id}-{index:05d}", {
+        episode.episode_id = episode_id(self.worker_id, self.incarnation, index)
+        self.log.write(episode, episode.episode_id, {
             "seed": self.seed, "policy_version": episode.policy_version,
             "library_version": episode.library_version, "worker_env_steps": env_steps})
         episode.images = []  # the log has them; the learner does not need them
         self.llm_ms += episode.llm_ms
 
+    def pid(self) -> int:
+        return os.getpid()
+
+    def stop(self) -> None:
+        """Finish the current step, then return from :meth:`run` (called from another
+        thread: the actor runs two calls at a time)."""
+        self.practice.stopping = True
+
     def run(self, num_env_steps: int) -> dict:
-        """Collect until this worker has taken ``num_env_steps`` steps; returns its counters."""
+        """Collect until this worker has taken ``num_env_steps`` steps (or :meth:`stop`);
+        returns its counters."""
         started = time.perf_counter()
         try:
             counters = self.practice.run(num_env_steps)
@@ -119,9 +132,11 @@ class RolloutWorker:
         finally:
             self.log.close()
         seconds = time.perf_counter() - started
-        return {"worker_id": self.worker_id, "env_steps": counters["env_steps"],
-                "episodes": counters["episodes"], "seconds": round(seconds, 1),
-                "env_steps_per_s": round(num_env_steps / seconds, 1),
+        return {"worker_id": self.worker_id, "incarnation": self.incarnation,
+                "env_steps": counters["env_steps"], "episodes": counters["episodes"],
+                "unfinished_episodes": counters["unfinished_episodes"],
+                "stopped": self.practice.stopping, "seconds": round(seconds, 1),
+                "env_steps_per_s": round(counters["env_steps"] / seconds, 1),
                 "llm_ms_per_episode": round(self.llm_ms / max(counters["episodes"], 1), 1),
                 "llm_failures": getattr(self.llm, "failures", 0),
                 "log_files": [str(p) for p in self.log.files]}

@@ -17,6 +17,11 @@ rollouts) have been stored:
   episodes, i.e. the same updates per episode on average; ingestion never waits behind an
   update, only behind the limiter when the learner lags by more than its tolerance.
 
+Every stored episode's id goes into a ledger (checkpointed with the replay), so an episode sent
+twice (a worker re-sending after a restart, a resumed run re-storing what its logs hold) is
+stored once, and a run's logs can be checked against what was trained on
+(``boss episodes verify``).
+
 Either way a new policy version is published every ``updates_per_episode`` updates: the acting
 weights go through ``publish`` once (``ray.put`` on Ray) and workers fetch them only when the
 version changed. Policy lag is measured in versions and in updates.
@@ -27,6 +32,7 @@ that can be done from the start state, and how the LLM's proposals were mapped.
 from __future__ import annotations
 
 import copy
+import shutil
 import threading
 import time
 from dataclasses import asdict, dataclass
@@ -39,7 +45,12 @@ from tensordict import TensorDict
 from boss.bootstrap import Episode, LibrarySkill, SkillLibrary, labelled_transitions
 from boss.data.household_dataset import HouseholdDataset
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
-from learner.checkpoint import load_checkpoint, save_checkpoint
+from learner.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    restore_rng_state,
+    save_checkpoint,
+)
 from learner.pretrain import load_learner
 from learner.rate_limiter import SampleToInsertRatio
 from learner.replay import MixedReplay
@@ -75,6 +86,13 @@ class ProposalCounts:
             self.samples_dropped_empty += sum(s.get("dropped") == "empty" for s in samples)
             self.samples_dropped_below_threshold += sum(
                 s.get("dropped") == "below_threshold" for s in samples)
+
+
+def _primitive(saved):
+    """A library skill's primitive as checkpoints hold it (``str(Skill)``; older ones: fields)."""
+    from boss.envs.household.skills import Skill
+
+    return Skill.parse(saved) if isinstance(saved, str) else Skill(**saved)
 
 
 def _mean(values: list[float]) -> float:
@@ -119,6 +137,10 @@ class OnlineLearner:
         self.lags: list[int] = []
         self.lags_updates: list[int] = []
         self.llm_ms: list[float] = []
+        self.ledger: dict[str, int] = {}  # stored episode id -> its env steps, in order
+        self.duplicates_skipped = 0
+        self.attempt = 0  # 0 for a fresh run, +1 per resume
+        self.budget_done = 0  # the env-step budget a finished invocation completed
         self.update_seconds = 0.0
         self.metrics: dict[str, float] = {}
         self._lock = threading.RLock()  # replay, counters, library
@@ -162,8 +184,15 @@ class OnlineLearner:
     # --- training ---------------------------------------------------------------------------
 
     def ingest(self, episode: Episode) -> dict:
-        """Store every relabelled trajectory of ``episode``; in sync mode also train on it."""
+        """Store every relabelled trajectory of ``episode``; in sync mode also train on it. An
+        episode whose id was stored before is skipped (counted)."""
         self._raise_trainer_error()
+        with self._lock:
+            if episode.episode_id and episode.episode_id in self.ledger:
+                self.duplicates_skipped += 1
+                return self.stats()
+            if episode.episode_id:  # claimed now: a concurrent re-send waits for nothing
+                self.ledger[episode.episode_id] = episode.length
         with self._lock:  # the language table grows here and is read by every batch
             ids = [self.table.add([label.language])[0] for label in episode.labels]
         parts = [TensorDict(labelled_transitions(episode, label, language_id, self.history),
@@ -206,6 +235,24 @@ class OnlineLearner:
                 self.update_seconds += time.perf_counter() - started
                 self._publish_version()
         return self.stats()
+
+    def mark_budget_done(self, num_env_steps: int) -> None:
+        """Record that the run's workers completed a budget of ``num_env_steps`` in all."""
+        self.budget_done = num_env_steps
+
+    def steps_by_worker(self) -> dict[int, int]:
+        """Env steps of the stored episodes per worker id (from the ledger's ids)."""
+        from boss.episode_log import worker_of
+
+        with self._lock:
+            steps: dict[int, int] = {}
+            for key, length in self.ledger.items():
+                steps[worker_of(key)] = steps.get(worker_of(key), 0) + length
+            return steps
+
+    def ledger_ids(self) -> set[str]:
+        with self._lock:
+            return set(self.ledger)
 
     def _online_rows_per_batch(self) -> int:
         return self.config.iql.batch_size // 2
@@ -283,6 +330,7 @@ class OnlineLearner:
             return {
                 "episodes": self.episodes, "env_steps": self.env_steps,
                 "updates": self.updates, "policy_version": self.policy_version,
+                "duplicates_skipped": self.duplicates_skipped, "attempt": self.attempt,
                 "library_version": self.library.version,
                 "library_size": len(self.library.skills),
                 "online_transitions": len(self.replay.online),
@@ -311,33 +359,66 @@ class OnlineLearner:
     # --- checkpoints ------------------------------------------------------------------------
 
     def save(self, path: Path) -> None:
-        """Networks, optimiser, counters, the rate limiter and the library, atomically
-        (``torch.load``-able with ``weights_only=True``: the library is stored as plain
-        lists). Waits for the update in progress, if any."""
+        """Networks, optimiser, RNG, counters, the rate limiter, the library, the ledger and the
+        online replay, atomically: the replay goes to a new folder beside ``path``
+        (TorchRL's ``dumps``), then ``path`` is replaced by a checkpoint naming it, then older
+        replay folders are removed; a crash at any point leaves a complete checkpoint.
+        ``torch.load``-able with ``weights_only=True`` (the library is plain lists). Waits for
+        the update in progress, if any."""
+        path = Path(path)
         with self._networks, self._lock:
             library = {"version": self.library.version,
                        "skills": [{"text": s.text, "annotations": list(s.annotations),
-                                   "primitives": [{**asdict(p), "kind": int(p.kind)}
-                                                  for p in s.primitives]}
+                                   "primitives": [str(p) for p in s.primitives]}
                                   for s in self.library.skills]}
+            # named by the rows stored; an empty buffer has no storage to dump yet
+            replay = f"{path.stem}-replay-{self.online_rows:010d}" if len(self.replay.online) \
+                else None
+            if replay and not (path.parent / replay).exists():
+                tmp = path.parent / f".{replay}.tmp"
+                shutil.rmtree(tmp, ignore_errors=True)
+                tmp.mkdir(parents=True)
+                self.replay.online.dumps(tmp)
+                tmp.rename(path.parent / replay)
             save_checkpoint(path, self.learner.state_dict(), self.config.to_dict(), extra={
                 "bootstrap": {"library": library, "episodes": self.episodes,
                               "env_steps": self.env_steps, "policy_version": self.policy_version,
                               "updates": self.updates, "online_rows": self.online_rows,
-                              "trained_rows": self.trained_rows,
+                              "trained_rows": self.trained_rows, "attempt": self.attempt,
+                              "budget_done": self.budget_done,
+                              "ledger": [[k, v] for k, v in self.ledger.items()],
+                              "replay": replay,
+                              "language": list(self.table.texts),
                               "limiter": self.limiter.state_dict() if self.limiter else None}})
+            stale = [*path.parent.glob(f"{path.stem}-replay-*"),
+                     *path.parent.glob(f".{path.stem}-replay-*.tmp")]  # a dump cut short
+            for old in stale:
+                if old.name != replay:
+                    shutil.rmtree(old, ignore_errors=True)
 
     def _resume(self, path: Path) -> None:
-        from boss.envs.household.skills import Skill, SkillKind
-
         payload = load_checkpoint(path)
         self.learner.load_state_dict(payload["learner"])
         state = payload["bootstrap"]
         self.library = SkillLibrary(
-            [LibrarySkill(s["text"], tuple(Skill(**{**p, "kind": SkillKind(p["kind"])})
-                                          for p in s["primitives"]),
+            [LibrarySkill(s["text"], tuple(_primitive(p) for p in s["primitives"]),
                           tuple(s["annotations"])) for s in state["library"]["skills"]],
             state["library"]["version"])
+        if state.get("replay"):  # checkpoints before the ledger kept no replay
+            folder = Path(path).parent / state["replay"]
+            if not folder.is_dir():
+                raise CheckpointError(f"checkpoint {path} names its replay {folder}, which is "
+                                      "missing")
+            saved = state.get("language", [])  # the replay's language ids index this table
+            self.table.add(saved)
+            if self.table.texts[:len(saved)] != saved:
+                raise CheckpointError(f"checkpoint {path} was written with another offline "
+                                      "dataset (its language table differs)")
+            self.replay.online.loads(folder)
+        self.ledger = dict(state.get("ledger", []))
+        self.attempt = state.get("attempt", 0) + 1
+        self.budget_done = state.get("budget_done", 0)
+        restore_rng_state(payload["rng"])
         self.episodes, self.env_steps = state["episodes"], state["env_steps"]
         self.policy_version = state["policy_version"]
         self.updates = state.get("updates", 0)

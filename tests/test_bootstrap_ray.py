@@ -74,12 +74,14 @@ def test_two_workers_through_the_cli_then_resume_and_evaluate(pretrained, tmp_pa
     again = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
                  "--num-env-steps", "80", *TINY_RUN)
     assert again.returncode == 1 and "--resume" in again.stderr
+    # --num-env-steps is the run's total: 160 more
     resumed = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
-                   "--num-env-steps", "160", "--resume", "--learner-mode", "sync", *TINY_RUN,
-                   timeout=600)
+                   "--num-env-steps", str(summary["env_steps_in_finished_episodes"] + 160),
+                   "--resume", "--learner-mode", "sync", *TINY_RUN, timeout=600)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     after = json.loads((run / "summary.json").read_text())
     assert after["episodes"] > summary["episodes"]  # counters continue from the checkpoint
+    assert after["env_steps"] >= 160 and after["attempt"] == 1
     # sync: exactly --updates-per-episode updates per episode
     assert after["updates"] - summary["updates"] == 2 * (after["episodes"] - summary["episodes"])
 

@@ -30,7 +30,7 @@ def run_dir(tmp_path_factory):
 def test_files_hold_chunks_of_episodes_readable_by_the_stock_reader(run_dir):
     out, episodes = run_dir
     files = sorted((out / "episodes").glob("*.mcap"))
-    assert [f.name for f in files] == ["worker01-00000.mcap", "worker01-00001.mcap"]
+    assert [f.name for f in files] == ["worker01-i00-00000.mcap", "worker01-i00-00001.mcap"]
     with open(files[0], "rb") as stream:
         reader = make_reader(stream)
         summary = reader.get_summary()
@@ -62,7 +62,7 @@ def test_episode_records_round_trip(run_dir):
 
 def test_a_truncated_file_reads_up_to_its_last_complete_chunk(run_dir, tmp_path):
     out, _ = run_dir
-    source = out / "episodes" / "worker01-00000.mcap"
+    source = out / "episodes" / "worker01-i00-00000.mcap"
     full = list(iter_messages(source))
     cut = tmp_path / "cut.mcap"
     data = source.read_bytes()

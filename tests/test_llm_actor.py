@@ -1,13 +1,16 @@
 """The Ray wrapper of the LLM service: answers pass through, failures become fallbacks."""
 
+import os
+import signal
 import sys
+import threading
 import time
 
 import pytest
 import ray
 
 from boss.config import LLMConfig
-from llm_service.actor import LLMPool
+from llm_service.actor import LLMPool, LLMUnavailable
 from llm_service.backends import BackendError, Sample
 
 LIBRARY = ["Pick up the knife.", "Slice the tomato.", "Turn on the lamp."]
@@ -52,11 +55,12 @@ def local_ray():
     ray.shutdown()
 
 
-def pool(timeout_s=30.0, **kwargs):
+def pool(timeout_s=30.0, num_replicas=2, max_consecutive_failures=10, **kwargs):
     config = LLMConfig(num_samples=2, verb_prefix=False)
-    return LLMPool(config, num_replicas=2, timeout_s=timeout_s,
+    return LLMPool(config, num_replicas=num_replicas, timeout_s=timeout_s,
                    backend_factory=factory(**kwargs), num_cpus_per_replica=0.5,
-                   embedder_factory=WordEmbedder)
+                   embedder_factory=WordEmbedder,
+                   max_consecutive_failures=max_consecutive_failures)
 
 
 def test_answers_pass_through_the_replicas():
@@ -94,6 +98,49 @@ def test_a_slow_model_times_out_into_the_fallback():
 def test_replica_count_is_validated():
     with pytest.raises(ValueError, match="num_replicas"):
         LLMPool(LLMConfig(), num_replicas=0)
+    with pytest.raises(ValueError, match="max_consecutive_failures"):
+        LLMPool(LLMConfig(), max_consecutive_failures=0)
+
+
+def test_the_circuit_breaker_opens_after_failures_in_a_row():
+    p = pool(fail=True, max_consecutive_failures=3)
+    for _ in range(2):
+        assert p.propose(LIBRARY, ["Pick up the knife."]).transcript["fallback"] == "uniform"
+    with pytest.raises(LLMUnavailable, match="3 calls in a row.*server is down"):
+        p.summarize(LIBRARY[:2])
+    p.shutdown()
+    working = pool(max_consecutive_failures=2)
+    working.consecutive_failures = 1  # one failure, then an answer: the count starts again
+    working.propose(LIBRARY, ["Pick up the knife."])
+    assert working.consecutive_failures == 0
+    working.shutdown()
+
+
+def test_a_replica_killed_during_a_request_restarts_and_the_request_is_answered():
+    p = pool(num_replicas=1, delay_s=2.0)
+    pid = ray.get(p.replicas[0].pid.remote())
+    answers = []
+    call = threading.Thread(target=lambda: answers.append(
+        p.propose(LIBRARY, ["Pick up the knife."])))
+    call.start()
+    time.sleep(1.0)  # the request is being answered
+    os.kill(pid, signal.SIGKILL)
+    call.join(timeout=60)
+    (answer,) = answers
+    # asked again once the replica was back: a real answer
+    assert "error" not in answer.transcript and answer.transcript["model"] == "scripted"
+    assert p.failures == 0 and p.retries >= 1
+    assert ray.get(p.replicas[0].pid.remote()) != pid
+    p.shutdown()
+
+
+def test_a_replica_dead_for_good_falls_back_then_opens_the_breaker():
+    p = pool(num_replicas=1, max_consecutive_failures=2)
+    ray.kill(p.replicas[0], no_restart=True)
+    answer = p.propose(LIBRARY, ["Pick up the knife."])
+    assert answer.transcript["fallback"] == "uniform" and "Died" in answer.transcript["error"]
+    with pytest.raises(LLMUnavailable):
+        p.propose(LIBRARY, ["Pick up the knife."])
 
 
 def test_a_replica_serves_the_real_model():

@@ -169,6 +169,8 @@ class Episode:
     llm_ms: float = 0.0  # time spent waiting for the LLM
     images: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (step, RGB frame)
     task: str | None = None  # the evaluation task's instruction (oracle episodes only)
+    episode_id: str = ""  # set by whoever logs it (``w0-i0-00012``: worker, incarnation, index)
+    added_primitives: tuple[Hashable, ...] = ()  # of ``added_skill`` (hidden from the agent)
 
     @property
     def language_spans(self) -> list[tuple[str, int, int]]:
@@ -338,6 +340,10 @@ class Bootstrapper:
         choice = candidates[int(self.rng.choice(len(texts), p=probs / probs.sum()))]
         return self.library.skills[choice]
 
+    def unfinished_episodes(self) -> int:
+        """Episodes begun and not finished (they are dropped when practice stops)."""
+        return sum(e is not None and e.length > 0 for e in self._episodes)
+
     def step(self) -> list[Episode]:
         """One action in every environment; returns the episodes that finished."""
         starting = [env for env in range(self.env.num_envs) if self._episodes[env] is None]
@@ -424,6 +430,7 @@ class Bootstrapper:
             added = self.add_skill(LibrarySkill(episode.summary, primitives,
                                                 tuple(episode.executed)))
             episode.added_skill = episode.summary if added else None
+            episode.added_primitives = primitives if added else ()
         self._episodes[env] = None
         self.env.clear_skills(env)
         return episode
@@ -522,6 +529,7 @@ class Practice:
         loop.add_skill = self._add_skill
         self.env_steps = 0
         self.episodes = 0
+        self.stopping = False  # set from another thread: stop after the current step
 
     def _add_skill(self, skill: LibrarySkill) -> bool:
         added, self.loop.library = self.learner.add_skill(skill)
@@ -539,10 +547,11 @@ class Practice:
             self.loop.library = library
 
     def run(self, num_env_steps: int) -> dict:
-        """Collect until ``num_env_steps`` more steps were taken; returns the counters."""
+        """Collect until ``num_env_steps`` more steps were taken (or :attr:`stopping`);
+        returns the counters."""
         self._sync()
         target = self.env_steps + num_env_steps
-        while self.env_steps < target:
+        while self.env_steps < target and not self.stopping:
             finished = self.loop.step()
             self.env_steps += self.loop.env.num_envs
             for episode in finished:
@@ -553,6 +562,7 @@ class Practice:
             if finished:
                 self._sync()
         return {"env_steps": self.env_steps, "episodes": self.episodes,
+                "unfinished_episodes": self.loop.unfinished_episodes(),
                 "library_size": len(self.loop.library.skills),
                 "library_version": self.loop.library.version}
 

@@ -21,7 +21,7 @@ from typing import Annotated, Literal
 
 import tyro
 
-from actors.launch import BootstrapRunConfig
+from actors.launch import BootstrapRunConfig, RunError
 from actors.main_job import MainJobConfig
 from actors.report import ReportConfig
 from boss.config import (
@@ -292,6 +292,10 @@ class BootstrapCommand:
         summary = bootstrap(self.run, self.loop, self.llm)
         print(json.dumps({k: v for k, v in summary.items() if k != "workers"}))
         print(f"episode logs: {summary['episode_logs']}  (boss episodes ls {summary['run_dir']})")
+        if summary["status"] == "interrupted":
+            print(f"boss: interrupted; a checkpoint was written, continue with --resume "
+                  f"(--out {summary['run_dir']})", file=sys.stderr)
+            return 130
         return 0
 
 
@@ -365,6 +369,36 @@ class EpisodesStatsCommand:
 
 
 @dataclass(frozen=True)
+class EpisodesVerifyCommand:
+    """Check that a run's logs, checkpoint and summary agree: ids unique, every stored episode
+    logged once, counters consistent, nothing lost that was not counted, versions monotone.
+    Exit status 1 when a check fails."""
+
+    run_dir: Annotated[Path, tyro.conf.Positional]
+    """A `boss bootstrap` run directory."""
+    json: bool = False
+    """Print the checks as one JSON object."""
+
+    def run_command(self) -> int:
+        from boss.verify import verify_run
+
+        result = verify_run(self.run_dir)
+        if self.json:
+            print(json.dumps(result))
+        else:
+            for check in result["checks"]:
+                print(f"{'ok  ' if check['ok'] else 'FAIL'} {check['name']:<24} {check['detail']}")
+            cut = result["files_cut_short"]
+            print(f"{result['files']} log files ({len(cut)} cut short by a crash"
+                  + (f": {', '.join(cut)}" if cut else "") + f"); run status: {result['status']}")
+        if not result["ok"]:
+            failed = [c["name"] for c in result["checks"] if not c["ok"]]
+            print(f"boss: error: {self.run_dir} fails {', '.join(failed)}", file=sys.stderr)
+            return 1
+        return 0
+
+
+@dataclass(frozen=True)
 class EpisodesShowCommand:
     """An episode's metadata, skill events, LLM transcripts and step table."""
 
@@ -427,6 +461,7 @@ class EpisodesCommand:
     command: (Annotated[EpisodesLsCommand, tyro.conf.subcommand("ls")]
               | Annotated[EpisodesShowCommand, tyro.conf.subcommand("show")]
               | Annotated[EpisodesStatsCommand, tyro.conf.subcommand("stats")]
+              | Annotated[EpisodesVerifyCommand, tyro.conf.subcommand("verify")]
               | Annotated[EpisodesExportCommand, tyro.conf.subcommand("export")])
 
     def run_command(self) -> int:
@@ -604,7 +639,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return command.run_command()
     except (UserError, ValueError, FileExistsError, FileNotFoundError, NotADirectoryError,
-            IsADirectoryError, PermissionError, FloatingPointError, ConnectionError) as err:
+            IsADirectoryError, PermissionError, FloatingPointError, ConnectionError,
+            RunError) as err:
         if os.environ.get("BOSS_DEBUG"):
             raise
         print(f"boss: error: {err}", file=sys.stderr)

@@ -11,7 +11,12 @@ Channels (JSON-encoded, JSON-schema described):
   steps, so Foxglove shows them as a video.
 
 Files are written with zstd chunks and finished when a chunk of episodes is complete; a file
-cut short by a crash still reads up to its last complete chunk (:func:`read_episodes`).
+cut short by a crash still reads up to its last complete chunk (:func:`read_episodes`). File
+names carry the worker and its incarnation (``worker01-i02-00003.mcap``: worker 1's third
+start, its fourth file) and a file is only ever created, never reopened, so a restarted worker
+or a resumed run cannot overwrite what an earlier one wrote. The logs hold everything the
+learner stored (observations, allowed actions, rewards, labels), so an episode that was logged
+but never reached the learner can be rebuilt (:func:`iter_logged_episodes`) and stored later.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from __future__ import annotations
 import base64
 import io
 import json
+import re
 import time
 from collections.abc import Iterator
 from dataclasses import asdict
@@ -29,6 +35,7 @@ from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
 from mcap.writer import CompressionType, Writer
 
+from boss.envs.household.world import NUM_ACTIONS as _NUM_ACTIONS
 from boss.envs.household.world import action_name
 
 SCHEMAS = {
@@ -44,6 +51,16 @@ SCHEMAS = {
                              "description": "the worker's environment steps so far"},
         "labels": {"type": "array", "description": "the relabelled trajectories stored: "
                    "language, [start, end), reward steps, kind, success"},
+        "segments": {"type": "array", "description": "primitives attempted: annotation, "
+                     "[start, end), success"},
+        "skill_starts": {"type": "array", "description": "step at which each chain skill "
+                         "began"},
+        "final_observation": {"type": "object", "description": "the observation after the "
+                              "last step (view, held, direction)"},
+        "added_primitives": {"type": "array", "description": "the primitives of the skill "
+                             "added to the library (hidden from the agent)"},
+        "llm_ms": {"type": "number", "description": "time the episode waited for the LLM"},
+        "incarnation": {"type": "integer", "description": "the worker's start (0: first)"},
         "first_skill": {"type": ["object", "null"], "description": "V(s1, z) per library "
                         "skill, which skills the scripted expert completes from the start "
                         "state, and the first-skill distribution's mass on those"}}},
@@ -52,6 +69,7 @@ SCHEMAS = {
         "view": {"type": "array", "description": "[k][k][channels] uint8 symbolic view"},
         "held": {"type": "array", "description": "held object (type, state)"},
         "direction": {"type": "integer"},
+        "allowed_actions": {"type": "array", "description": "the action mask's true indices"},
         "action": {"type": "integer"}, "action_name": {"type": "string"},
         "reward": {"type": "number"}, "language": {"type": "string"}}},
     "/skill": {"type": "object", "title": "boss.SkillEvent", "properties": {
@@ -78,15 +96,46 @@ def _png(image: np.ndarray) -> bytes:
     return buffer.getvalue()
 
 
-class EpisodeLogWriter:
-    """Writes finished episodes of one worker, ``episodes_per_file`` per MCAP file."""
+_FILE_NAME = re.compile(r"worker(\d+)-(?:i(\d+)-)?\d+\.mcap")  # before incarnations: no i
 
-    def __init__(self, directory: Path, worker_id: int, episodes_per_file: int = 25):
+
+def log_file_name(worker_id: int, incarnation: int, index: int) -> str:
+    return f"worker{worker_id:02d}-i{incarnation:02d}-{index:05d}.mcap"
+
+
+def episode_id(worker_id: int, incarnation: int, index: int) -> str:
+    return f"w{worker_id}-i{incarnation}-{index:05d}"
+
+
+def worker_of(episode_id: str) -> int:
+    """The worker id in an episode id (``w3-i1-00012`` and the older ``w3-00012``)."""
+    return int(episode_id.split("-", 1)[0][1:])
+
+
+def worker_of_file(path: Path) -> int | None:
+    match = _FILE_NAME.fullmatch(Path(path).name)
+    return int(match.group(1)) if match else None
+
+
+def next_incarnation(directory: Path, worker_id: int) -> int:
+    """The first incarnation of ``worker_id`` with no log file in ``directory``."""
+    used = [int(m.group(2) or 0) for p in Path(directory).glob("*.mcap")
+            if (m := _FILE_NAME.fullmatch(p.name)) and int(m.group(1)) == worker_id]
+    return max(used) + 1 if used else 0
+
+
+class EpisodeLogWriter:
+    """Writes finished episodes of one worker incarnation, ``episodes_per_file`` per MCAP
+    file; refuses to touch a file that exists."""
+
+    def __init__(self, directory: Path, worker_id: int, episodes_per_file: int = 25,
+                 incarnation: int = 0):
         if episodes_per_file < 1:
             raise ValueError("episodes_per_file must be positive")
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
         self.worker_id = worker_id
+        self.incarnation = incarnation
         self.episodes_per_file = episodes_per_file
         self._file_index = 0
         self._in_file = 0
@@ -96,8 +145,9 @@ class EpisodeLogWriter:
         self.files: list[Path] = []
 
     def _open(self) -> None:
-        path = self.directory / f"worker{self.worker_id:02d}-{self._file_index:05d}.mcap"
-        self._stream = open(path, "wb")  # noqa: SIM115 (closed in _close)
+        path = self.directory / log_file_name(self.worker_id, self.incarnation,
+                                              self._file_index)
+        self._stream = open(path, "xb")  # noqa: SIM115 (closed in close); never overwrites
         # small chunks: each episode ends up in complete chunks soon after it is written
         self._writer = Writer(self._stream, chunk_size=256 * 1024,
                               compression=CompressionType.ZSTD)
@@ -133,6 +183,7 @@ class EpisodeLogWriter:
             self._put("/step", {
                 "episode_id": episode_id, "t": t, "view": frame["view"].tolist(),
                 "held": frame["held"].tolist(), "direction": int(frame["direction"]),
+                "allowed_actions": np.flatnonzero(episode.masks[t]).tolist(),
                 "action": episode.actions[t], "action_name": action_name(episode.actions[t]),
                 "reward": episode.rewards[t], "language": language[t]}, base + t)
         for segment in episode.segments:
@@ -147,15 +198,22 @@ class EpisodeLogWriter:
         for transcript in episode.llm_transcripts:
             self._put("/llm", {"episode_id": episode_id, "transcript": transcript},
                       base + episode.length)
+        last = episode.frames[episode.length]
         self._put("/episode", {
             "episode_id": episode_id, "worker_id": self.worker_id,
+            "incarnation": self.incarnation,
             "floorplan": episode.floorplan, "chain": episode.chain,
             "return": episode.episode_return, "length": episode.length,
             "outcome": episode.outcome, "summary": episode.summary,
             "added_skill": episode.added_skill, "task": episode.task,
             "labels": [asdict(label) for label in episode.labels],
             "first_skill": asdict(episode.first_skill) if episode.first_skill else None,
-            **meta},
+            "segments": [asdict(s) for s in episode.segments],
+            "skill_starts": list(episode.skill_starts),
+            "final_observation": {"view": last["view"].tolist(), "held": last["held"].tolist(),
+                                  "direction": int(last["direction"])},
+            "added_primitives": [str(p) for p in episode.added_primitives],
+            "llm_ms": round(episode.llm_ms, 1), **meta},
                   base + episode.length)
         self._writer.flush()  # the episode's chunk reaches the disk: a crash loses no episode
         self._in_file += 1
@@ -194,6 +252,55 @@ def iter_messages(path: Path, topics: frozenset[str] | None = None
                     yield channel.topic, json.loads(message.data)
         except (McapError, EOFError, ValueError, KeyError):
             return  # truncated: the complete chunks were read
+
+
+def iter_logged_episodes(path: Path) -> Iterator:
+    """The :class:`~boss.bootstrap.Episode` of every complete episode record in ``path``, as
+    the learner stored it (frames, allowed actions, rewards, labels, transcripts, versions);
+    pictures are not rebuilt."""
+    from boss.bootstrap import Episode, FirstSkillDiagnostics, Label, Segment
+    from boss.envs.household.skills import Skill
+
+    steps: dict[str, list[dict]] = {}
+    transcripts: dict[str, list[dict]] = {}
+    for topic, payload in iter_messages(path, frozenset({"/step", "/llm", "/episode"})):
+        owner = payload["episode_id"]
+        if topic == "/step":
+            steps.setdefault(owner, []).append(payload)
+            continue
+        if topic == "/llm":
+            transcripts.setdefault(owner, []).append(payload["transcript"])
+            continue
+        rows = sorted(steps.pop(owner, []), key=lambda r: r["t"])
+        if len(rows) != payload["length"] or "final_observation" not in payload:
+            continue  # written before logs held whole episodes, or cut
+        frames = [_observation(r) for r in rows] + [_observation(payload["final_observation"])]
+        masks = []
+        for row in rows:
+            mask = np.zeros(_NUM_ACTIONS, bool)
+            mask[row["allowed_actions"]] = True
+            masks.append(mask)
+        first = payload.get("first_skill")
+        yield Episode(
+            payload["floorplan"], list(payload["chain"]),
+            [Segment(**s) for s in payload["segments"]], frames,
+            [r["action"] for r in rows], masks, [float(r["reward"]) for r in rows],
+            labels=[Label(**{**label, "reward_steps": tuple(label["reward_steps"])})
+                    for label in payload["labels"]],
+            summary=payload["summary"], added_skill=payload["added_skill"],
+            llm_transcripts=transcripts.pop(owner, []),
+            first_skill=FirstSkillDiagnostics(**first) if first else None,
+            skill_starts=list(payload["skill_starts"]),
+            policy_version=payload.get("policy_version", 0),
+            library_version=payload.get("library_version", 0),
+            llm_ms=payload.get("llm_ms", 0.0), task=payload.get("task"), episode_id=owner,
+            added_primitives=tuple(Skill.parse(p) for p in payload["added_primitives"]))
+
+
+def _observation(record: dict) -> dict[str, np.ndarray]:
+    return {"view": np.asarray(record["view"], np.uint8),
+            "held": np.asarray(record["held"], np.uint8),
+            "direction": np.int64(record["direction"])}
 
 
 def log_files(run_dir: Path) -> list[Path]:

@@ -105,10 +105,11 @@ def _library_growth(plots: Path, runs) -> Path:
     colours = _colours([m for m, _, _ in runs])
     labelled = set()
     for method, _seed, run_dir in runs:
-        path = run_dir / "library_history.jsonl"
-        if not path.exists():
-            continue
-        lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        # a resumed run continues its history in library_history-01.jsonl, ...
+        paths = [run_dir / "library_history.jsonl",
+                 *sorted(run_dir.glob("library_history-*.jsonl"))]
+        lines = [json.loads(line) for path in paths if path.exists()
+                 for line in path.read_text().splitlines() if line.strip()]
         if len({line["size"] for line in lines}) < 2:  # a run whose library never grows
             continue
         steps = [0] + [line["env_steps"] for line in lines]

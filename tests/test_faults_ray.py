@@ -1,0 +1,210 @@
+"""Faults injected into real `boss bootstrap` runs on Ray (tiny budgets, random chaining, no
+LLM, so each takes about a minute on 2 cores): a rollout worker SIGKILLed by its PID mid-run is
+restarted and the run completes its budget; a driver SIGKILLed mid-run is resumed to the total
+budget without changing a file the first attempt wrote; SIGTERM stops gracefully with a
+checkpoint and finished logs. Every run ends with `boss episodes verify`."""
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from test_bootstrap_ray import pretrained  # noqa: F401 (a fixture)
+from test_cli import boss
+
+from boss.episode_log import read_episodes
+
+ROOT = Path(__file__).resolve().parents[1]
+FAST_RUN = ["--num-workers", "2", "--envs-per-worker", "2", "--updates-per-episode", "2",
+            "--warmup-episodes", "0", "--max-steps-per-primitive", "20", "--frame-every", "0",
+            "--next-skill", "random", "--no-llm", "--checkpoint-every-s", "3",
+            "--episodes-per-file", "4"]
+
+
+def _start(checkpoint, run, steps, *extra):
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "PYTHONPATH": f"{ROOT / 'src'}:{ROOT}"}
+    return subprocess.Popen(
+        [sys.executable, "-m", "boss.cli", "bootstrap", "household", "--checkpoint",
+         str(checkpoint), "--out", str(run), "--num-env-steps", str(steps), *FAST_RUN, *extra],
+        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True)
+
+
+def _descendants(pid: int) -> list[tuple[int, str]]:
+    """(pid, command line) of every process below ``pid``."""
+    parent, cmdline = {}, {}
+    for proc in Path("/proc").glob("[0-9]*"):
+        try:
+            parent[int(proc.name)] = int((proc / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            cmdline[int(proc.name)] = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (OSError, ValueError, IndexError):
+            pass
+    found, frontier = [], {pid}
+    while frontier:
+        children = {p for p, pp in parent.items() if pp in frontier}
+        found += [(p, cmdline.get(p, "")) for p in children]
+        frontier = children
+    return found
+
+
+def _wait_for_episodes(run: Path, proc, n: int, timeout_s: float = 240) -> list[dict]:
+    deadline = time.time() + timeout_s
+    while time.time() < deadline:
+        if proc.poll() is not None:
+            raise AssertionError(f"the run ended early: {proc.stderr.read()[-2000:]}")
+        episodes = read_episodes(run) if (run / "episodes").exists() else []
+        if len(episodes) >= n and (run / "checkpoints" / "latest.pt").exists():
+            return episodes
+        time.sleep(0.5)
+    raise AssertionError(f"fewer than {n} episodes after {timeout_s} s")
+
+
+def _finish(proc, timeout_s: float = 300) -> tuple[int, str]:
+    try:
+        _, stderr = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise
+    return proc.returncode, stderr
+
+
+def _reap(pids: list[int], timeout_s: float = 20) -> None:
+    """Wait for the crashed driver's Ray processes to die with it; kill what outlives it."""
+    deadline = time.time() + timeout_s
+    while time.time() < deadline and any(Path(f"/proc/{p}").exists() for p in pids):
+        time.sleep(0.5)
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+
+
+def _verify(run: Path) -> dict:
+    checked = boss("episodes", "verify", str(run), "--json")
+    assert checked.returncode == 0, checked.stdout + checked.stderr
+    return json.loads(checked.stdout)
+
+
+def _hashes(run: Path) -> dict[str, str]:
+    """Every file of the run but its current state (checkpoint, summary, final library)."""
+    state = {"summary.json", "library.json"}
+    return {str(p.relative_to(run)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in run.rglob("*") if p.is_file() and p.name not in state
+            and "checkpoints" not in p.parts}
+
+
+def test_a_rollout_worker_killed_mid_run_is_restarted_and_the_run_completes(
+        pretrained, tmp_path):  # noqa: F811
+    run = tmp_path / "run"
+    proc = _start(pretrained, run, 600)
+    try:
+        _wait_for_episodes(run, proc, 3)
+        workers = [pid for pid, cmd in _descendants(proc.pid) if "ray::RolloutWorker" in cmd]
+        assert len(workers) == 2, _descendants(proc.pid)
+        os.kill(workers[0], signal.SIGKILL)
+        code, stderr = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert code == 0, stderr[-3000:]
+    assert "restarting it" in stderr
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["status"] == "complete" and summary["worker_restarts"] == 1
+    assert summary["episodes_lost_in_progress"] == 2  # the killed worker's two households
+    # the budget counts stored steps: each worker's share of 600 minus what was unfinished
+    assert summary["env_steps_in_finished_episodes"] >= 600 - 4 * 2 * 20 * 3
+    episodes = read_episodes(run)
+    assert {(e["worker_id"], e["incarnation"]) for e in episodes} >= {(0, 0), (1, 0)}
+    assert len({(e["worker_id"], e["incarnation"]) for e in episodes}) == 3
+    result = _verify(run)
+    assert result["episodes_stored"] == summary["episodes"] == result["episodes_logged"]
+
+
+def test_a_killed_driver_resumes_to_the_total_budget_without_changing_earlier_files(
+        pretrained, tmp_path):  # noqa: F811
+    run = tmp_path / "run"
+    proc = _start(pretrained, run, 600)
+    try:
+        _wait_for_episodes(run, proc, 6)
+        time.sleep(3.5)  # past a periodic checkpoint, so some episodes are only in the logs
+        ray_processes = [pid for pid, _ in _descendants(proc.pid)]
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    _reap(ray_processes)
+    before = _hashes(run)
+    assert any(name.startswith("episodes/") for name in before)
+    resumed = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
+                   "--num-env-steps", "600", "--resume", *FAST_RUN, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    after = _hashes(run)
+    assert {k: after.get(k) for k in before} == before  # nothing the crashed attempt wrote changed
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["attempt"] == 1 and summary["status"] == "complete"
+    assert summary["env_steps_in_finished_episodes"] >= 600 - 2 * 2 * 20 * 3
+    assert summary["env_steps_stored_before"] > 0
+    assert (run / "config-attempt01.json").exists()
+    result = _verify(run)
+    assert result["episodes_stored"] == result["episodes_logged"]
+    # a job retry of the finished run: nothing more runs, nothing changes
+    stored = result["episodes_stored"]
+    again = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
+                 "--num-env-steps", "600", "--resume-auto", *FAST_RUN, timeout=600)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert _verify(run)["episodes_stored"] == stored
+    assert json.loads((run / "summary.json").read_text())["env_steps"] == 0
+
+
+def test_sigterm_stops_gracefully_and_the_run_resumes(pretrained, tmp_path):  # noqa: F811
+    run = tmp_path / "run"
+    proc = _start(pretrained, run, 4000)
+    try:
+        _wait_for_episodes(run, proc, 3)
+        os.kill(proc.pid, signal.SIGTERM)
+        code, stderr = _finish(proc, timeout_s=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert code == 130, stderr[-3000:]
+    assert "continue with --resume" in stderr
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["status"] == "interrupted"
+    assert summary["env_steps_in_finished_episodes"] < 4000
+    result = _verify(run)
+    assert result["files_cut_short"] == []  # the workers finished their files
+    assert result["episodes_stored"] == result["episodes_logged"]  # and drained to the learner
+    resumed = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
+                   "--num-env-steps", str(summary["env_steps_in_finished_episodes"] + 200),
+                   "--resume", *FAST_RUN, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert json.loads((run / "summary.json").read_text())["status"] == "complete"
+    _verify(run)
+
+
+def test_a_dead_llm_stops_the_run_with_one_line_instead_of_random_chaining(
+        pretrained, tmp_path):  # noqa: F811
+    run = tmp_path / "run"
+    flags = [f for f in FAST_RUN if f not in ("--next-skill", "random", "--no-llm")]
+    dead = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
+                "--num-env-steps", "2000", *flags, "--llm.server-url", "http://127.0.0.1:9/v1",
+                "--llm-max-consecutive-failures", "3", timeout=600)
+    assert dead.returncode == 1
+    last = dead.stderr.strip().splitlines()[-1]
+    assert last.startswith("boss: error: the LLM failed 3 calls in a row"), dead.stderr[-2000:]
+    assert "resume with --resume" in last
+    assert (run / "checkpoints" / "latest.pt").exists()
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--resume", "--resume-auto"], "not both"), (["--max-worker-restarts", "-1"], ">= 0")])
+def test_bad_fault_settings_fail_with_one_line(pretrained, tmp_path, flags, message):  # noqa: F811
+    bad = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out",
+               str(tmp_path / "r"), *flags)
+    assert bad.returncode == 1 and message in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1

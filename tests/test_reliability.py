@@ -1,0 +1,201 @@
+"""Nothing lost, nothing duplicated, without Ray: episode logs hold whole episodes (an episode
+logged but never stored can be rebuilt exactly), log files are never reopened, the learner's
+ledger stores an episode once, a checkpoint carries the replay, ledger and RNG and survives a
+crash while it is written, and `boss episodes verify` catches what it should."""
+
+import json
+import shutil
+
+import pytest
+import torch
+from test_bootstrap import (
+    HEAT_MUG,
+    PICK_MUG,
+    Scripted,
+    bootstrapper,
+    run_episodes,
+    tiny_checkpoint,  # noqa: F401 (a fixture)
+)
+from test_cli import boss
+
+from boss.bootstrap import SkillLibrary, labelled_transitions
+from boss.episode_log import (
+    EpisodeLogWriter,
+    episode_id,
+    iter_logged_episodes,
+    log_files,
+    next_incarnation,
+    worker_of,
+)
+from learner.checkpoint import CheckpointError
+
+
+@pytest.fixture(scope="module")
+def episodes():
+    script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG}, {(PICK_MUG, HEAT_MUG): "Heat the mug."})
+    loop = bootstrapper(script, num_envs=2)
+    found = run_episodes(loop, 4)
+    for i, episode in enumerate(found):
+        episode.episode_id = episode_id(3, 1, i)
+    return found
+
+
+def _write(directory, episodes, incarnation=1, per_file=2):
+    writer = EpisodeLogWriter(directory, worker_id=3, episodes_per_file=per_file,
+                              incarnation=incarnation)
+    for episode in episodes:
+        writer.write(episode, episode.episode_id, {"seed": 0,
+                                                   "policy_version": episode.policy_version,
+                                                   "library_version": episode.library_version})
+    writer.close()
+    return writer.files
+
+
+def test_a_logged_episode_rebuilds_the_rows_the_learner_stored(episodes, tmp_path):
+    files = _write(tmp_path, episodes)
+    assert [f.name for f in files] == ["worker03-i01-00000.mcap", "worker03-i01-00001.mcap"]
+    rebuilt = [e for path in files for e in iter_logged_episodes(path)]
+    assert [e.episode_id for e in rebuilt] == [e.episode_id for e in episodes]
+    assert any(e.added_skill for e in episodes)
+    for original, again in zip(episodes, rebuilt, strict=True):
+        assert again.labels == original.labels and again.chain == original.chain
+        assert again.segments == original.segments and again.added_skill == original.added_skill
+        assert again.added_primitives == original.added_primitives
+        assert [t["operation"] for t in again.llm_transcripts] == [
+            t["operation"] for t in original.llm_transcripts]
+        for label in original.labels:
+            want = labelled_transitions(original, label, 7)
+            got = labelled_transitions(again, label, 7)
+            assert set(want.keys()) == set(got.keys())
+            for key in ("action", "action_mask", "view", "held", "direction"):
+                assert torch.equal(want[key], got[key]), key
+                assert want[key].dtype == got[key].dtype, key
+            for key in want["next"]:
+                assert torch.equal(want["next"][key], got["next"][key]), key
+    assert worker_of(rebuilt[0].episode_id) == 3 and worker_of("w12-00003") == 12
+
+
+def test_log_files_are_created_never_reopened(episodes, tmp_path):
+    _write(tmp_path, episodes[:1], incarnation=0)
+    (tmp_path / "worker03-00007.mcap").write_bytes(b"")  # a name from before incarnations
+    assert next_incarnation(tmp_path, 3) == 1 and next_incarnation(tmp_path, 4) == 0
+    before = (tmp_path / "worker03-i00-00000.mcap").read_bytes()
+    with pytest.raises(FileExistsError):
+        _write(tmp_path, episodes[:1], incarnation=0)
+    assert (tmp_path / "worker03-i00-00000.mcap").read_bytes() == before
+    _write(tmp_path, episodes[:1], incarnation=next_incarnation(tmp_path, 3))
+    assert next_incarnation(tmp_path, 3) == 2
+
+
+def _learner(checkpoint, **kwargs):
+    from learner.online import OnlineLearner
+
+    return OnlineLearner(checkpoint, None, SkillLibrary.initial("unseen-0"),
+                         updates_per_episode=2, **kwargs)
+
+
+def test_the_ledger_stores_an_episode_once_and_a_resume_restores_replay_ledger_and_rng(
+        tiny_checkpoint, episodes, tmp_path):  # noqa: F811
+    online = _learner(tiny_checkpoint)
+    online.ingest(episodes[0])
+    stats = online.ingest(episodes[0])  # sent again (a re-send after a restart)
+    assert stats["episodes"] == 1 and stats["duplicates_skipped"] == 1
+    assert stats["updates"] == 2
+    online.ingest(episodes[1])
+    path = tmp_path / "checkpoints" / "latest.pt"
+    online.save(path)
+    first_replay = sorted(p.name for p in path.parent.glob("latest-replay-*"))
+    assert len(first_replay) == 1
+    after_save = torch.rand(4)
+    again = _learner(tiny_checkpoint, resume_from=path)
+    assert torch.equal(torch.rand(4), after_save)  # the learner's RNG continues
+    assert again.attempt == 1 and again.ledger == online.ledger
+    assert len(again.replay.online) == len(online.replay.online) > 0
+    rows = slice(0, len(online.replay.online))
+    for key in ("action", "view", "language_id"):
+        assert torch.equal(again.replay.online.storage[rows][key],
+                           online.replay.online.storage[rows][key])
+    assert again.table.texts == online.table.texts
+    assert again.ingest(episodes[1])["duplicates_skipped"] == 1  # stored before the checkpoint
+    again.ingest(episodes[2])
+    again.save(path)
+    assert sorted(p.name for p in path.parent.glob("latest-replay-*")) != first_replay
+    assert len(list(path.parent.glob("latest-replay-*"))) == 1  # the older one is removed
+    assert again.steps_by_worker() == {3: sum(e.length for e in episodes[:3])}
+    shutil.rmtree(next(path.parent.glob("latest-replay-*")))
+    with pytest.raises(CheckpointError, match="replay"):
+        _learner(tiny_checkpoint, resume_from=path)
+
+
+def test_a_checkpoint_write_that_fails_leaves_the_previous_one_valid(
+        tiny_checkpoint, episodes, tmp_path, monkeypatch):  # noqa: F811
+    import learner.checkpoint as checkpoint_module
+
+    online = _learner(tiny_checkpoint)
+    online.ingest(episodes[0])
+    path = tmp_path / "latest.pt"
+    online.save(path)
+    online.ingest(episodes[1])
+
+    def crash(payload, file):
+        with open(file, "wb") as stream:
+            stream.write(b"half a checkpoint")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(checkpoint_module.torch, "save", crash)
+    with pytest.raises(OSError, match="disk full"):
+        online.save(path)
+    monkeypatch.undo()
+    again = _learner(tiny_checkpoint, resume_from=path)
+    assert list(again.ledger) == [episodes[0].episode_id]
+    assert len(again.replay.online) == sum(lab.end - lab.start for lab in episodes[0].labels)
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+@pytest.fixture()
+def verified_run(tiny_checkpoint, episodes, tmp_path):  # noqa: F811
+    """A run directory as `boss bootstrap` leaves it: logs, checkpoint, summary."""
+    online = _learner(tiny_checkpoint)
+    _write(tmp_path / "episodes", episodes)
+    for episode in episodes:
+        online.ingest(episode)
+    online.save(tmp_path / "checkpoints" / "latest.pt")
+    stats = online.stats()
+    (tmp_path / "summary.json").write_text(json.dumps({
+        "status": "complete", "episodes": stats["episodes"], "updates": stats["updates"],
+        "env_steps_in_finished_episodes": stats["env_steps"]}))
+    return tmp_path
+
+
+def test_verify_passes_a_consistent_run_and_names_what_breaks(verified_run):
+    ok = boss("episodes", "verify", str(verified_run), "--json")
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    result = json.loads(ok.stdout)
+    assert result["ok"] and result["episodes_logged"] == result["episodes_stored"] == 4
+    files = log_files(verified_run)
+    shutil.copy(files[0], verified_run / "episodes" / "worker03-i09-00000.mcap")
+    duplicated = boss("episodes", "verify", str(verified_run))
+    assert duplicated.returncode == 1
+    assert "FAIL ids_unique" in duplicated.stdout and "ledger_logged" in duplicated.stderr
+    (verified_run / "episodes" / "worker03-i09-00000.mcap").unlink()
+    files[1].unlink()  # stored episodes whose log is gone
+    missing = boss("episodes", "verify", str(verified_run))
+    assert missing.returncode == 1 and "logged 0 times" in missing.stdout
+
+
+def test_verify_counts_logged_but_unstored_episodes_only_for_unfinished_runs(verified_run,
+                                                                              episodes):
+    extra = episodes[0]
+    saved_id = extra.episode_id
+    try:
+        extra.episode_id = episode_id(3, 2, 0)
+        _write(verified_run / "episodes", [extra], incarnation=2)
+    finally:
+        extra.episode_id = saved_id
+    complete = boss("episodes", "verify", str(verified_run))
+    assert complete.returncode == 1 and "never stored" in complete.stdout
+    summary = json.loads((verified_run / "summary.json").read_text())
+    (verified_run / "summary.json").write_text(json.dumps({**summary,
+                                                           "status": "interrupted"}))
+    interrupted = boss("episodes", "verify", str(verified_run))
+    assert interrupted.returncode == 0 and "not stored yet" in interrupted.stdout
