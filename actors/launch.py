@@ -92,9 +92,17 @@ class BootstrapRunConfig:
     resume_auto: bool = False
     """Resume if `out` holds a checkpoint, else start (for job retries: running the same
     command again after it finished changes nothing)."""
+    max_learner_restarts: int = 3
+    """A learner whose process dies is restarted (from the last checkpoint, replay included;
+    episodes logged since are stored again from the logs) at most this many times."""
+    worker_stall_timeout_s: float = 600.0
+    """A rollout worker that stores no episode for this long is taken as hung, killed and
+    restarted (a long LLM wait or a slow start counts against it: keep it well above those)."""
     max_worker_restarts: int = 3
     """A rollout worker that dies or raises is restarted (a new incarnation); after this many
     failures in a row without storing an episode the run stops with a checkpoint."""
+    allow_unauthenticated_ray: bool = False
+    """Run even though RAY_AUTH_MODE=disabled turned Ray's token authentication off."""
     ray_address: str | None = None
     """Join this Ray cluster (default: $RAY_ADDRESS, else a local Ray bound to 127.0.0.1)."""
 
@@ -114,8 +122,10 @@ class BootstrapRunConfig:
             raise FileNotFoundError(f"checkpoint {self.checkpoint} does not exist")
         if self.dataset is not None and not (Path(self.dataset) / "manifest.json").is_file():
             raise FileNotFoundError(f"{self.dataset} is not a boss dataset")
-        if self.max_worker_restarts < 0:
-            raise ValueError("max_worker_restarts must be >= 0")
+        if self.max_worker_restarts < 0 or self.max_learner_restarts < 0:
+            raise ValueError("max_worker_restarts and max_learner_restarts must be >= 0")
+        if not self.worker_stall_timeout_s > 0:
+            raise ValueError("worker_stall_timeout_s must be positive")
         if self.llm_max_consecutive_failures < 1:
             raise ValueError("llm_max_consecutive_failures must be at least 1")
         if self.resume and self.resume_auto:
@@ -176,18 +186,31 @@ class CpuPlan:
 _started_local_ray = False
 
 
-def _init_ray(address: str | None) -> int | None:
-    """Join ``address`` (or $RAY_ADDRESS), or start a local Ray bound to 127.0.0.1 that
-    advertises this machine's cores; returns the local Ray's CPUs (None on a cluster)."""
+def _init_ray(address: str | None, allow_unauthenticated: bool = False) -> int | None:
+    """Join ``address`` (or $RAY_ADDRESS), or start a local Ray that listens on 127.0.0.1
+    only and advertises this machine's cores; returns the local Ray's CPUs (None on a
+    cluster). Refuses to run with Ray's token authentication turned off unless allowed."""
+    if (os.environ.get("RAY_AUTH_MODE", "").lower() == "disabled"
+            and not allow_unauthenticated):
+        raise ValueError("RAY_AUTH_MODE=disabled turns off Ray's token authentication, and "
+                         "anyone who reaches a Ray port can run code; unset it, or pass "
+                         "--allow-unauthenticated-ray")
+    address = address or os.environ.get("RAY_ADDRESS")
+    if not address:
+        # Ray on Linux replaces a loopback node address by the machine's own IP (so that a
+        # one-machine head can take other nodes), and then its servers bind every interface;
+        # a local run keeps 127.0.0.1, so its servers bind loopback only
+        os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
     import ray
+    import ray._private.ray_constants as ray_constants
 
     global _started_local_ray
     if ray.is_initialized():
         return int(ray.cluster_resources().get("CPU", 0)) if _started_local_ray else None
-    address = address or os.environ.get("RAY_ADDRESS")
     if address:
         ray.init(address=address, log_to_driver=False)
         return None
+    ray_constants.ENABLE_RAY_CLUSTER = False  # read at ray.init; the variable at import
     # address="local": a fresh instance even if another Ray runs on this machine
     ray.init(address="local", num_cpus=os.cpu_count() or 2, include_dashboard=False,
              _node_ip_address="127.0.0.1", log_to_driver=False)
@@ -267,8 +290,11 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
     _write_config(out, run, loop, llm, pretrained, attempt)
     actors = _Actors()
     try:
-        cpus = CpuPlan.for_run(run, llm, use_llm, _init_ray(run.ray_address))
+        local_cpus = _init_ray(run.ray_address, run.allow_unauthenticated_ray)
+        cpus = CpuPlan.for_run(run, llm, use_llm, local_cpus)
         cpus.check_fits(run, use_llm)
+        if local_cpus is None:
+            check_shared_storage(out)
         with _StopOnSignal() as stop:  # after ray.init, which installs handlers of its own
             _start_learner_and_llm(actors, run, loop, llm, dataset, use_llm, cpus,
                                    resume=previous is not None)
@@ -283,6 +309,37 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
         actors.shutdown()
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def check_shared_storage(out: Path, timeout_s: float = 60.0) -> None:
+    """Refuse a run directory that some node of the cluster cannot read: workers there would
+    write their episode logs where the driver, the learner and ``--resume`` never look."""
+    import ray
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    nodes = [n["NodeID"] for n in ray.nodes() if n["Alive"] and n["Resources"].get("CPU")]
+    if len(nodes) < 2:
+        return
+    token = os.urandom(8).hex()
+    marker = Path(out).resolve() / f".shared-storage-check-{token}"
+    marker.write_text(token)
+    try:
+        reader = ray.remote(num_cpus=0)(_reads_token)
+        reads = {node: reader.options(scheduling_strategy=NodeAffinitySchedulingStrategy(
+            node, soft=False)).remote(str(marker), token) for node in nodes}
+        blind = [node[:12] for node, ref in reads.items() if not ray.get(ref, timeout=timeout_s)]
+    finally:
+        marker.unlink(missing_ok=True)
+    if blind:
+        raise ValueError(f"--out {out} is not on storage every node sees (nodes "
+                         f"{', '.join(blind)} cannot read it); use a shared mount such as NFS")
+
+
+def _reads_token(path: str, token: str) -> bool:
+    try:
+        return Path(path).read_text() == token
+    except OSError:
+        return False
 
 
 def _previous_attempt(run: BootstrapRunConfig) -> dict | None:
@@ -333,23 +390,31 @@ def _start_learner_and_llm(actors: _Actors, run: BootstrapRunConfig, loop: Boots
                            llm: LLMConfig, dataset: Path, use_llm: bool, cpus: CpuPlan,
                            resume: bool) -> None:
     import ray
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
     from boss.bootstrap import SkillLibrary
     from learner.online import OnlineLearner
     from llm_service.actor import LLMPool
 
-    resume_from = Path(run.out) / "checkpoints" / "latest.pt" if resume else None
+    checkpoint = Path(run.out) / "checkpoints" / "latest.pt"
     # async: threaded (a thread per worker's waiting ingest and some to spare), so that an
     # ingest waiting for the rate limiter does not hold up weights or stats; sync: one call
-    # at a time, as before (a worker's ingest and its updates finish before the next call)
+    # at a time, as before (a worker's ingest and its updates finish before the next call).
+    # A learner whose process dies is restarted from the run's checkpoint and the calls in
+    # flight are sent again (at least once: the ledger makes a repeated ingest a no-op).
+    # pinned to the driver's node (the head, under `ray submit` and `ray job submit`): the
+    # replay lives in its memory and the checkpoint it restarts from on its disk
+    here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
     actors.learner = ray.remote(OnlineLearner).options(
-        num_cpus=cpus.learner,
+        num_cpus=cpus.learner, max_restarts=run.max_learner_restarts, max_task_retries=-1,
+        scheduling_strategy=here,
         max_concurrency=run.num_workers + 3 if run.learner_mode == "async" else 1).remote(
         run.checkpoint, dataset, SkillLibrary.initial(loop.floorplan),
         updates_per_episode=run.updates_per_episode, num_threads=cpus.threads(cpus.learner),
-        resume_from=resume_from, warmup_episodes=run.warmup_episodes, mode=run.learner_mode,
-        samples_per_insert=run.samples_per_insert,
-        rate_tolerance_updates=run.rate_tolerance_updates, publish=ray.put)
+        resume_from=checkpoint if resume else None, warmup_episodes=run.warmup_episodes,
+        mode=run.learner_mode, samples_per_insert=run.samples_per_insert,
+        rate_tolerance_updates=run.rate_tolerance_updates, publish=ray.put,
+        restart_from=checkpoint)
     if use_llm:
         skill_texts = [*SkillLibrary.initial(loop.floorplan).texts,
                        *json.loads((dataset / "strings.json").read_text())["annotations"]]
@@ -376,6 +441,8 @@ class _WorkerSlot:
     incarnation: int = -1
     failures_in_a_row: int = 0
     stored_at_restart: int = 0
+    progress_steps: int = 0  # its stored steps when they last grew
+    progress_at: float = 0.0  # time.monotonic() then (or at its start)
 
 
 class _Watch:
@@ -392,6 +459,11 @@ class _Watch:
         self.episodes_lost_in_progress = 0  # begun by workers that died
         self.episodes_recovered = 0  # logged, not stored, then stored from the logs
         self.stored_before = 0  # env steps in stored episodes when this invocation began
+        self.learner_restarts = 0
+        self.workers_hung = 0  # killed by the watchdog (then restarted)
+        self.updates_lost = 0  # trained since the checkpoint a restarted learner came back from
+        self._learner_token: str | None = None
+        self._last_updates = 0
         self.status = "complete"
         self._slots: dict[int, _WorkerSlot] = {}
         self._pending: dict = {}  # run() reference -> worker index
@@ -420,7 +492,25 @@ class _Watch:
             episodes_per_file=run.episodes_per_file,
             num_threads=self.cpus.threads(self.cpus.worker), incarnation=slot.incarnation)
         actors.workers[slot.index] = handle
+        slot.progress_at = time.monotonic()
         self._pending[handle.run.remote(steps)] = slot.index
+
+    def _kill_stalled(self, bar) -> None:
+        """The watchdog: kill a worker whose stored steps did not grow for the stall timeout;
+        its run() then fails and it is restarted like a worker that died."""
+        import ray
+
+        stored, now = self._stored_steps(), time.monotonic()
+        for index, handle in list(self.actors.workers.items()):
+            slot = self._slots[index]
+            if stored.get(index, 0) > slot.progress_steps:
+                slot.progress_steps, slot.progress_at = stored.get(index, 0), now
+            elif now - slot.progress_at > self.run_config.worker_stall_timeout_s:
+                bar.write(f"boss: rollout worker {index} stored nothing for "
+                          f"{now - slot.progress_at:.0f} s; killing it as hung", file=sys.stderr)
+                self.workers_hung += 1
+                slot.progress_at = now  # once per stall
+                ray.kill(handle)
 
     def _stored_steps(self) -> dict[int, int]:
         import ray
@@ -457,6 +547,24 @@ class _Watch:
         if owed > 0:
             self._start_worker(slot, owed)
 
+    def _learner_stats(self, bar) -> dict:
+        """The learner's counters; a learner Ray restarted since the last call (a new token)
+        came back from the checkpoint, so the episodes logged since are stored again."""
+        import ray
+
+        stats = ray.get(self.actors.learner.stats.remote())
+        if self._learner_token is not None and stats["incarnation_token"] != self._learner_token:
+            self.learner_restarts += 1
+            self.updates_lost += max(self._last_updates - stats["updates"], 0)
+            recovered = recover_logged_episodes(self.actors.learner, self.out)
+            self.episodes_recovered += recovered
+            if bar is not None:
+                bar.write(f"boss: the learner was restarted from its checkpoint; {recovered} "
+                          "logged episodes stored again", file=sys.stderr)
+            stats = ray.get(self.actors.learner.stats.remote())
+        self._learner_token, self._last_updates = stats["incarnation_token"], stats["updates"]
+        return stats
+
     # --- the loop ---------------------------------------------------------------------------
 
     def run(self, previous: dict | None) -> None:
@@ -468,7 +576,7 @@ class _Watch:
         run, learner = self.run_config, self.actors.learner
         if previous is not None:
             self.episodes_recovered += recover_logged_episodes(learner, self.out)
-        stats = ray.get(learner.stats.remote())
+        stats = self._learner_stats(None)
         self.stored_before = stats["env_steps"]
         owed_total = run.num_env_steps - self.stored_before
         if previous is not None and previous.get("budget_done", 0) >= run.num_env_steps:
@@ -477,7 +585,7 @@ class _Watch:
         stored = self._stored_steps()
         for i in range(run.num_workers):
             slot = _WorkerSlot(i, per_worker, stored.get(i, 0))
-            slot.stored_at_restart = slot.stored_at_start
+            slot.stored_at_restart = slot.progress_steps = slot.stored_at_start
             self._slots[i] = slot
             if per_worker > 0:
                 self._start_worker(slot, per_worker)
@@ -511,7 +619,9 @@ class _Watch:
                         bar.write(f"boss: rollout worker {index} failed ({_first_line(err)}); "
                                   "restarting it", file=sys.stderr)
                         self._restart(index, err)
-                stats = ray.get(learner.stats.remote())
+                if not stopping:
+                    self._kill_stalled(bar)
+                stats = self._learner_stats(bar)
                 elapsed = time.perf_counter() - started
                 bar.n = min(stats["env_steps"], run.num_env_steps)
                 if stats["samples_per_insert"] is not None and not announced:
@@ -548,10 +658,9 @@ class _Watch:
 
 def recover_logged_episodes(learner, run_dir: Path, worker: int | None = None) -> int:
     """Store the episodes the logs hold (of ``worker``, or of all) that the learner's ledger
-    lacks, with the skills they added; returns how many."""
+    lacks (and the skills they added); returns how many."""
     import ray
 
-    from boss.bootstrap import LibrarySkill
     from boss.episode_log import iter_logged_episodes, log_files, worker_of_file
 
     known = ray.get(learner.ledger_ids.remote())
@@ -562,10 +671,7 @@ def recover_logged_episodes(learner, run_dir: Path, worker: int | None = None) -
         for episode in iter_logged_episodes(path):
             if episode.episode_id in known:
                 continue
-            if episode.added_skill:
-                ray.get(learner.add_skill.remote(LibrarySkill(
-                    episode.added_skill, episode.added_primitives, tuple(episode.executed))))
-            ray.get(learner.ingest.remote(episode))
+            ray.get(learner.ingest.remote(episode))  # with the skill it added, if lost
             count += 1
     return count
 
@@ -592,7 +698,9 @@ def _summarise(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfig,
         "env_steps": env_steps, "env_steps_in_finished_episodes": stats["env_steps"],
         "env_steps_stored_before": watch.stored_before, "num_env_steps": run.num_env_steps,
         "episodes": stats["episodes"], "updates": stats["updates"],
-        "worker_restarts": watch.worker_restarts,
+        "worker_restarts": watch.worker_restarts, "workers_hung": watch.workers_hung,
+        "learner_restarts": watch.learner_restarts,
+        "updates_lost_in_learner_restarts": watch.updates_lost,
         "episodes_recovered_from_logs": watch.episodes_recovered,
         "episodes_lost_in_progress": watch.episodes_lost_in_progress,
         "episodes_unfinished_at_end": sum(r["unfinished_episodes"] for r in results),

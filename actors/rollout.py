@@ -63,7 +63,12 @@ class RayLearnerClient:
         if newer is None:
             return None
         version, state = newer  # the learner published the state once, with ray.put
-        return version, ray.get(state) if isinstance(state, ray.ObjectRef) else state
+        if not isinstance(state, ray.ObjectRef):
+            return version, state
+        try:
+            return version, ray.get(state)
+        except ray.exceptions.ObjectLostError:  # its owner, the learner, died: ask again later
+            return None
 
     def add_skill(self, skill):
         return ray.get(self.handle.add_skill.remote(skill))

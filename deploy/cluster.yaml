@@ -1,6 +1,8 @@
 # Ray cluster launcher config for machines you already have (on-premise provider).
 #   ray up deploy/cluster.yaml
 #   ray submit deploy/cluster.yaml deploy/submit.py -- --checkpoint CKPT --out RUN_DIR --num-workers 8
+# RUN_DIR (and CKPT, the dataset) must be on storage every node sees (NFS, a shared mount):
+# rollout workers on other nodes write their episode logs there; the run checks at start-up.
 #   ray down deploy/cluster.yaml
 # Fill in the head and worker addresses and the SSH user; every machine needs Python >= 3.11.
 # For a cloud provider replace `provider` and `available_node_types` as in Ray's examples;
@@ -15,8 +17,11 @@ provider:
 auth:
   ssh_user: SSH_USER
 
-min_workers: 1
 max_workers: 1
+
+# Ray's token authentication on every node: `ray up` ships this machine's token
+# (~/.ray/auth_token) to the cluster; never `disabled`, the Ray ports run arbitrary code
+auth_mode: token
 
 # the repository (without its .venv) goes to every node
 file_mounts:
@@ -27,10 +32,13 @@ rsync_exclude: [".venv", "runs", "data", "**/__pycache__"]
 setup_commands:
   - cd ~/boss && ./install.sh
 
+# the venv's ray on every node (the system may have none, or another version). The dashboard
+# listens on the head's loopback only: reach it with `ray dashboard deploy/cluster.yaml` (an
+# SSH tunnel).
 head_start_ray_commands:
-  - ray stop
-  - ~/boss/.venv/bin/ray start --head --port=6379 --dashboard-host=0.0.0.0 --autoscaling-config=~/ray_bootstrap_config.yaml
+  - ~/boss/.venv/bin/ray stop
+  - ~/boss/.venv/bin/ray start --head --port=6379 --dashboard-host=127.0.0.1 --autoscaling-config=~/ray_bootstrap_config.yaml
 
 worker_start_ray_commands:
-  - ray stop
+  - ~/boss/.venv/bin/ray stop
   - ~/boss/.venv/bin/ray start --address=$RAY_HEAD_IP:6379

@@ -32,6 +32,7 @@ that can be done from the start state, and how the LLM's proposals were mapped.
 from __future__ import annotations
 
 import copy
+import os
 import shutil
 import threading
 import time
@@ -104,7 +105,8 @@ class OnlineLearner:
                  updates_per_episode: int = 15, num_threads: int = 1,
                  resume_from: Path | None = None, warmup_episodes: int = 0,
                  mode: LearnerMode = "sync", samples_per_insert: float | None = None,
-                 rate_tolerance_updates: float = 30.0, publish=None):
+                 rate_tolerance_updates: float = 30.0, publish=None,
+                 restart_from: Path | None = None):
         if mode not in ("async", "sync"):
             raise ValueError(f"learner mode must be async or sync, not {mode!r}")
         if rate_tolerance_updates < 1:  # below half a batch, neither side could ever proceed
@@ -148,6 +150,11 @@ class OnlineLearner:
         self._trainer: threading.Thread | None = None
         self._finishing = False
         self._trainer_error: BaseException | None = None
+        # restart_from: where the run checkpoints; a learner that Ray restarts after its
+        # process died is constructed again with the same arguments and continues from there
+        self.incarnation_token = os.urandom(8).hex()
+        if resume_from is None and restart_from is not None and Path(restart_from).exists():
+            resume_from = restart_from
         if resume_from is not None:
             self._resume(resume_from)
         self._updates_at_version = {self.policy_version: self.learner.step}
@@ -165,8 +172,9 @@ class OnlineLearner:
             return self.library
 
     def library_if_newer(self, version: int) -> SkillLibrary | None:
+        # newer only: a learner restarted from its checkpoint may be behind its workers
         with self._lock:
-            return self.library if self.library.version != version else None
+            return self.library if self.library.version > version else None
 
     # --- weights ----------------------------------------------------------------------------
 
@@ -193,6 +201,9 @@ class OnlineLearner:
                 return self.stats()
             if episode.episode_id:  # claimed now: a concurrent re-send waits for nothing
                 self.ledger[episode.episode_id] = episode.length
+            if episode.added_skill and episode.added_primitives:  # again, after a restart
+                self.library.add(LibrarySkill(episode.added_skill, episode.added_primitives,
+                                              tuple(episode.executed)))
         with self._lock:  # the language table grows here and is read by every batch
             ids = [self.table.add([label.language])[0] for label in episode.labels]
         parts = [TensorDict(labelled_transitions(episode, label, language_id, self.history),
@@ -331,6 +342,7 @@ class OnlineLearner:
                 "episodes": self.episodes, "env_steps": self.env_steps,
                 "updates": self.updates, "policy_version": self.policy_version,
                 "duplicates_skipped": self.duplicates_skipped, "attempt": self.attempt,
+                "incarnation_token": self.incarnation_token,
                 "library_version": self.library.version,
                 "library_size": len(self.library.skills),
                 "online_transitions": len(self.replay.online),

@@ -5,6 +5,7 @@ budget without changing a file the first attempt wrote; SIGTERM stops gracefully
 checkpoint and finished logs. Every run ends with `boss episodes verify`."""
 
 import hashlib
+import ipaddress
 import json
 import os
 import signal
@@ -126,6 +127,44 @@ def test_a_rollout_worker_killed_mid_run_is_restarted_and_the_run_completes(
     assert result["episodes_stored"] == summary["episodes"] == result["episodes_logged"]
 
 
+def test_a_hung_worker_is_killed_by_the_watchdog_and_restarted(pretrained, tmp_path):  # noqa: F811
+    run = tmp_path / "run"
+    proc = _start(pretrained, run, 600, "--worker-stall-timeout-s", "8")
+    try:
+        _wait_for_episodes(run, proc, 3)
+        workers = [pid for pid, cmd in _descendants(proc.pid) if "ray::RolloutWorker" in cmd]
+        os.kill(workers[0], signal.SIGSTOP)  # alive, but never stores another episode
+        code, stderr = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert code == 0, stderr[-3000:]
+    assert "killing it as hung" in stderr
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["workers_hung"] == 1 and summary["worker_restarts"] == 1
+    _verify(run)
+
+
+def test_a_learner_killed_mid_run_comes_back_from_its_checkpoint_and_the_run_completes(
+        pretrained, tmp_path):  # noqa: F811
+    run = tmp_path / "run"
+    proc = _start(pretrained, run, 600)
+    try:
+        _wait_for_episodes(run, proc, 4)
+        (learner,) = [pid for pid, cmd in _descendants(proc.pid) if "ray::OnlineLearner" in cmd]
+        os.kill(learner, signal.SIGKILL)
+        code, stderr = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert code == 0, stderr[-3000:]
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["learner_restarts"] == 1 and summary["worker_restarts"] == 0
+    assert summary["env_steps_in_finished_episodes"] >= 600 - 2 * 2 * 20 * 3
+    result = _verify(run)  # every logged episode stored once, counters agree
+    assert result["episodes_stored"] == result["episodes_logged"] == summary["episodes"]
+
+
 def test_a_killed_driver_resumes_to_the_total_budget_without_changing_earlier_files(
         pretrained, tmp_path):  # noqa: F811
     run = tmp_path / "run"
@@ -199,6 +238,65 @@ def test_a_dead_llm_stops_the_run_with_one_line_instead_of_random_chaining(
     assert last.startswith("boss: error: the LLM failed 3 calls in a row"), dead.stderr[-2000:]
     assert "resume with --resume" in last
     assert (run / "checkpoints" / "latest.pt").exists()
+
+
+def _listening(pids: list[int]) -> list[tuple[int, str]]:
+    """(pid, local address) of every listening TCP socket the processes hold."""
+    inodes = {}
+    for pid in pids:
+        try:
+            for fd in Path(f"/proc/{pid}/fd").iterdir():
+                target = os.readlink(fd)
+                if target.startswith("socket:["):
+                    inodes[target[8:-1]] = pid
+        except OSError:
+            pass
+    found = []
+    for table, width in (("tcp", 8), ("tcp6", 32)):
+        for line in Path(f"/proc/net/{table}").read_text().splitlines()[1:]:
+            fields = line.split()
+            if fields[3] != "0A" or fields[9] not in inodes:  # 0A: LISTEN
+                continue
+            address, port = fields[1].split(":")
+            found.append((inodes[fields[9]], _ip(address, width), int(port, 16)))
+    return found
+
+
+def _ip(hex_address: str, width: int):
+    raw = bytes.fromhex(hex_address)  # the kernel's byte order: 32-bit words, little-endian
+    if width == 8:
+        return ipaddress.IPv4Address(raw[::-1])
+    return ipaddress.IPv6Address(b"".join(raw[i:i + 4][::-1] for i in range(0, 16, 4)))
+
+
+def _loopback(ip) -> bool:
+    return ip.is_loopback or bool(getattr(ip, "ipv4_mapped", None) and ip.ipv4_mapped.is_loopback)
+
+
+def test_a_local_run_listens_on_loopback_only(pretrained, tmp_path):  # noqa: F811
+    run = tmp_path / "run"
+    proc = _start(pretrained, run, 4000)
+    try:
+        _wait_for_episodes(run, proc, 2)
+        sockets = _listening([proc.pid, *(pid for pid, _ in _descendants(proc.pid))])
+        os.kill(proc.pid, signal.SIGTERM)
+        _finish(proc, timeout_s=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert len(sockets) >= 3, sockets  # GCS, raylet, workers' gRPC servers at least
+    exposed = [(pid, str(ip), port) for pid, ip, port in sockets if not _loopback(ip)]
+    assert exposed == [], exposed
+
+
+def test_a_run_without_ray_authentication_is_refused(pretrained, tmp_path):  # noqa: F811
+    env = {**os.environ, "RAY_AUTH_MODE": "disabled"}
+    refused = subprocess.run(
+        [sys.executable, "-m", "boss.cli", "bootstrap", "household", "--checkpoint",
+         str(pretrained), "--out", str(tmp_path / "r"), *FAST_RUN], cwd=ROOT, env=env,
+        capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 1 and "--allow-unauthenticated-ray" in refused.stderr
+    assert len(refused.stderr.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize("flags, message", [
