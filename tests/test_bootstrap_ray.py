@@ -185,9 +185,13 @@ def test_online_learner_ingests_versions_weights_and_resumes_the_library(pretrai
     version, state = online.weights_if_newer(0)
     assert version == 1 and "optimizer" not in state and online.weights_if_newer(1) is None
     initial = {s.text: s.primitives[0] for s in SkillLibrary.initial("unseen-0").skills}
+    # the episode's new composite came with it (a learner restarted from a checkpoint gets
+    # back the skills of the episodes stored again); adding it once more changes nothing
+    library = online.library_snapshot()
+    assert library.texts[-1] == "Heat the mug." and library.version == 1
     added, library = online.add_skill(LibrarySkill(
         "Heat the mug.", (initial[PICK_MUG], initial[HEAT_MUG]), (PICK_MUG, HEAT_MUG)))
-    assert added and library.version == 1
+    assert not added and library.version == 1
     online.save(tmp_path / "ckpt.pt")
     again = OnlineLearner(pretrained, None, SkillLibrary.initial("unseen-0"),
                           resume_from=tmp_path / "ckpt.pt")

@@ -50,3 +50,44 @@ def test_the_submit_script_runs_itself_again_with_the_venvs_python(tmp_path):
                              timeout=60)
     assert missing.returncode == 1 and "install.sh" in missing.stderr
     assert len(missing.stderr.strip().splitlines()) == 1
+
+
+def _unknown_fields(value, schema: dict, path: str = "") -> list[str]:
+    """Fields the schema does not declare (what `kubectl apply --validate=strict` refuses;
+    JSON Schema alone lets them through, and Kubernetes would silently drop them)."""
+    if isinstance(value, dict) and "properties" in schema:
+        found = []
+        for key, item in value.items():
+            if key not in schema["properties"]:
+                if not schema.get("additionalProperties"):
+                    found.append(f"{path}.{key}")
+                continue
+            found += _unknown_fields(item, schema["properties"][key], f"{path}.{key}")
+        return found
+    if isinstance(value, list) and "items" in schema:
+        return [f for i, item in enumerate(value)
+                for f in _unknown_fields(item, schema["items"], f"{path}[{i}]")]
+    return []
+
+
+def test_the_kuberay_rayjob_manifest_matches_the_rayjob_schema():
+    """Against the RayJob CRD of KubeRay v1.7.0-rc.0-5-gfeeaf72fa (vendored, gzipped)."""
+    import gzip
+
+    import jsonschema
+
+    crd = yaml.safe_load(gzip.open(ROOT / "tests" / "data" / "kuberay" / "ray.io_rayjobs.yaml.gz"))
+    (version,) = [v for v in crd["spec"]["versions"] if v["name"] == "v1"]
+    schema = version["schema"]["openAPIV3Schema"]
+    manifest = yaml.safe_load((ROOT / "deploy" / "rayjob.yaml").read_text())
+    assert manifest["apiVersion"] == "ray.io/v1" and manifest["kind"] == "RayJob"
+    jsonschema.validate(manifest, schema)
+    assert _unknown_fields(manifest, schema) == []
+    spec = manifest["spec"]
+    assert spec["rayClusterSpec"]["authOptions"]["mode"] == "token"
+    assert "--resume-auto" in spec["entrypoint"] and "deploy/submit.py" in spec["entrypoint"]
+    typo = {**manifest, "spec": {**spec, "entrypoints": spec["entrypoint"]}}
+    assert _unknown_fields(typo, schema) == [".spec.entrypoints"]
+    wrong = {**manifest, "spec": {**spec, "backoffLimit": "three"}}
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(wrong, schema)

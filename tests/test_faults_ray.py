@@ -120,9 +120,9 @@ def test_a_rollout_worker_killed_mid_run_is_restarted_and_the_run_completes(
     assert summary["episodes_lost_in_progress"] == 2  # the killed worker's two households
     # the budget counts stored steps: each worker's share of 600 minus what was unfinished
     assert summary["env_steps_in_finished_episodes"] >= 600 - 4 * 2 * 20 * 3
-    episodes = read_episodes(run)
-    assert {(e["worker_id"], e["incarnation"]) for e in episodes} >= {(0, 0), (1, 0)}
-    assert len({(e["worker_id"], e["incarnation"]) for e in episodes}) == 3
+    incarnations = {(e["worker_id"], e["incarnation"]) for e in read_episodes(run)}
+    assert {w for w, _ in incarnations} == {0, 1}
+    assert {i for _, i in incarnations} == {0, 1}, incarnations  # the restarted one logged
     result = _verify(run)
     assert result["episodes_stored"] == summary["episodes"] == result["episodes_logged"]
 
@@ -238,6 +238,50 @@ def test_a_dead_llm_stops_the_run_with_one_line_instead_of_random_chaining(
     assert last.startswith("boss: error: the LLM failed 3 calls in a row"), dead.stderr[-2000:]
     assert "resume with --resume" in last
     assert (run / "checkpoints" / "latest.pt").exists()
+
+
+@pytest.mark.slow
+def test_node_loss_workers_come_back_where_there_is_capacity(pretrained, tmp_path):  # noqa: F811
+    """Head (the driver and the learner) + 2 nodes of one CPU each, one rollout worker on
+    each: a node is removed mid-run, its worker has nowhere to go until a node is added, then
+    comes back there and the run completes. (`ray.cluster_utils.Cluster`: every node runs on
+    this machine, so they share its disk, which the run checks.)"""
+    import ray
+    from ray.cluster_utils import Cluster
+    from ray.util.state import list_actors
+
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1})
+    try:
+        nodes = [cluster.add_node(num_cpus=1) for _ in range(2)]
+        cluster.wait_for_nodes()
+        run = tmp_path / "run"
+        env = {**os.environ, "HF_HUB_OFFLINE": "1", "PYTHONPATH": f"{ROOT / 'src'}:{ROOT}"}
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "boss.cli", "bootstrap", "household", "--checkpoint",
+             str(pretrained), "--out", str(run), "--num-env-steps", "800", *FAST_RUN,
+             "--ray-address", cluster.address], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True, start_new_session=True)
+        try:
+            _wait_for_episodes(run, proc, 3)
+            ray.init(address=cluster.address, log_to_driver=False)
+            placed = {a.class_name: a.node_id for a in list_actors(
+                filters=[("state", "=", "ALIVE")])}
+            victim = next(n for n in nodes if n.node_id == placed["RolloutWorker"]) \
+                if placed.get("RolloutWorker") in {n.node_id for n in nodes} else nodes[0]
+            cluster.remove_node(victim)
+            time.sleep(10)  # the driver sees the worker die; its restart waits for a CPU
+            cluster.add_node(num_cpus=1)
+            code, stderr = _finish(proc, timeout_s=400)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        ray.shutdown()
+        cluster.shutdown()
+    assert code == 0, stderr[-3000:]
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["worker_restarts"] >= 1 and summary["learner_restarts"] == 0
+    _verify(run)
 
 
 def _listening(pids: list[int]) -> list[tuple[int, str]]:

@@ -380,7 +380,7 @@ class EpisodesVerifyCommand:
     """Print the checks as one JSON object."""
 
     def run_command(self) -> int:
-        from boss.verify import verify_run
+        from actors.verify import verify_run
 
         result = verify_run(self.run_dir)
         if self.json:
