@@ -104,6 +104,27 @@ def test_tiny_report_writes_every_artefact_and_a_rerun_skips_every_cell(pretrain
     assert aggregated.returncode == 0, aggregated.stderr[-2000:]
     assert set(json.loads(aggregated.stdout)["methods"]) == methods
 
+    for seed in (0, 1):  # every bootstrapping run's logs agree with what it trained on
+        train = out / "cells" / "boss" / "unseen-0" / f"seed-{seed}" / "train"
+        verified = boss("episodes", "verify", str(train))
+        assert verified.returncode == 0, verified.stdout + verified.stderr
+
+    # a bootstrapping cell whose run was interrupted is resumed, not redone: the run had
+    # finished its budget, so nothing more is collected and its logs stay as they were
+    resumed = out / "cells" / "boss" / "unseen-0" / "seed-1"
+    logs = {p.name: p.read_bytes() for p in (resumed / "train" / "episodes").iterdir()}
+    (resumed / "eval.json").unlink()
+    summary_path = resumed / "train" / "summary.json"
+    summary_path.write_text(json.dumps({**json.loads(summary_path.read_text()),
+                                        "status": "interrupted"}))
+    continued = boss(*args, timeout=600)
+    assert continued.returncode == 0, continued.stderr[-3000:]
+    assert "cells: 1 run, 5 already done" in continued.stdout
+    assert {p.name: p.read_bytes() for p in (resumed / "train" / "episodes").iterdir()} == logs
+    summary = json.loads(summary_path.read_text())
+    assert summary["status"] == "complete" and summary["attempt"] == 1
+    assert summary["env_steps"] == 0
+
 
 @pytest.mark.parametrize("args, message", [
     (["--aggregate-only"], "holds no report"),
