@@ -199,3 +199,21 @@ def test_verify_counts_logged_but_unstored_episodes_only_for_unfinished_runs(ver
                                                            "status": "interrupted"}))
     interrupted = boss("episodes", "verify", str(verified_run))
     assert interrupted.returncode == 0 and "not stored yet" in interrupted.stdout
+
+
+def test_a_first_signal_asks_to_stop_and_a_second_ctrl_c_interrupts_at_once():
+    import os
+    import signal
+
+    from actors.launch import _StopOnSignal
+
+    before = signal.getsignal(signal.SIGTERM)
+    with _StopOnSignal() as stop:
+        os.kill(os.getpid(), signal.SIGTERM)
+        assert stop.requested == "SIGTERM"
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+    assert signal.getsignal(signal.SIGTERM) is before  # the handlers are put back
+    with _StopOnSignal() as stop:
+        os.kill(os.getpid(), signal.SIGINT)  # a first Ctrl-C: graceful, like SIGTERM
+        assert stop.requested == "SIGINT"
