@@ -10,7 +10,7 @@ Checks, each reported with what it found:
 * ``nothing_lost_uncounted``: a run whose summary says it is complete stored every episode it
   logged (a crashed or interrupted one may hold logged episodes that a resume stores);
 * ``versions_monotone``: within each worker incarnation, policy and library versions never go
-  back, nor does the library across the library history files.
+  back in the order episodes started, nor does the library across the library history files.
 
 Files cut short by a crash are reported (they read up to their last complete chunk).
 """
@@ -123,12 +123,23 @@ def _nothing_lost(state: dict, records: list[dict], summary: dict | None) -> dic
 
 
 def _versions_monotone(records: list[dict], run_dir: Path) -> dict:
+    """Versions are stamped when an episode starts; a worker steps several households, so an
+    episode that started earlier can finish later: compare in order of start."""
     problems = []
+    config = run_dir / "config.json"
+    households = (json.loads(config.read_text())["bootstrap"].get("envs_per_worker", 1)
+                  if config.exists() else 1)
+
+    def started(r: dict) -> tuple:
+        if "worker_env_steps" not in r:  # written without the worker's step count
+            return (0, r["episode_id"])
+        return (r["worker_env_steps"] // households - r["length"], r["episode_id"])
+
     by_incarnation: dict[tuple, list[dict]] = {}
     for r in records:
         by_incarnation.setdefault((r["worker_id"], r.get("incarnation", 0)), []).append(r)
     for (worker, incarnation), rows in sorted(by_incarnation.items()):
-        rows.sort(key=lambda r: r["episode_id"])
+        rows.sort(key=started)
         for key in ("policy_version", "library_version"):
             versions = [r.get(key, 0) for r in rows]
             if versions != sorted(versions):

@@ -217,3 +217,22 @@ def test_a_first_signal_asks_to_stop_and_a_second_ctrl_c_interrupts_at_once():
     with _StopOnSignal() as stop:
         os.kill(os.getpid(), signal.SIGINT)  # a first Ctrl-C: graceful, like SIGTERM
         assert stop.requested == "SIGINT"
+
+
+def test_versions_are_compared_in_the_order_episodes_started(tmp_path):
+    from actors.verify import _versions_monotone
+
+    (tmp_path / "config.json").write_text(json.dumps({"bootstrap": {"envs_per_worker": 2}}))
+
+    def record(index, finished_step, length, version):
+        return {"episode_id": episode_id(0, 0, index), "worker_id": 0, "incarnation": 0,
+                "worker_env_steps": 2 * finished_step, "length": length,
+                "policy_version": version, "library_version": 0}
+
+    # a long episode began at step 20 with version 1 and finished after a short one that
+    # began at step 50 with version 3: fine (versions are stamped at the start)
+    overlapping = [record(0, 100, 50, 3), record(1, 120, 100, 1)]
+    assert _versions_monotone(overlapping, tmp_path)["ok"]
+    going_back = [record(0, 100, 50, 3), record(1, 120, 60, 1)]  # began at 60 with version 1
+    check = _versions_monotone(going_back, tmp_path)
+    assert not check["ok"] and "policy_version goes back" in check["detail"]
