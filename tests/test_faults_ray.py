@@ -127,6 +127,7 @@ def test_a_rollout_worker_killed_mid_run_is_restarted_and_the_run_completes(
     assert result["episodes_stored"] == summary["episodes"] == result["episodes_logged"]
 
 
+@pytest.mark.slow  # ~1 min; the default run keeps the worker-kill, resume and SIGTERM tests
 def test_a_hung_worker_is_killed_by_the_watchdog_and_restarted(pretrained, tmp_path):  # noqa: F811
     run = tmp_path / "run"
     proc = _start(pretrained, run, 600, "--worker-stall-timeout-s", "8")
@@ -145,6 +146,7 @@ def test_a_hung_worker_is_killed_by_the_watchdog_and_restarted(pretrained, tmp_p
     _verify(run)
 
 
+@pytest.mark.slow  # ~1 min; the default run keeps the worker-kill, resume and SIGTERM tests
 def test_a_learner_killed_mid_run_comes_back_from_its_checkpoint_and_the_run_completes(
         pretrained, tmp_path):  # noqa: F811
     run = tmp_path / "run"
@@ -226,6 +228,7 @@ def test_sigterm_stops_gracefully_and_the_run_resumes(pretrained, tmp_path):  # 
     _verify(run)
 
 
+@pytest.mark.slow  # ~1 min; the default run keeps the worker-kill, resume and SIGTERM tests
 def test_a_dead_llm_stops_the_run_with_one_line_instead_of_random_chaining(
         pretrained, tmp_path):  # noqa: F811
     run = tmp_path / "run"
