@@ -495,12 +495,13 @@ class _Watch:
         slot.progress_at = time.monotonic()
         self._pending[handle.run.remote(steps)] = slot.index
 
-    def _kill_stalled(self, bar) -> None:
-        """The watchdog: kill a worker whose stored steps did not grow for the stall timeout;
-        its run() then fails and it is restarted like a worker that died."""
+    def _kill_stalled(self, stored: dict[int, int], bar) -> None:
+        """The watchdog: kill a worker whose stored steps (the learner's ``steps_by_worker``)
+        did not grow for the stall timeout; its run() then fails and it is restarted like a
+        worker that died."""
         import ray
 
-        stored, now = self._stored_steps(), time.monotonic()
+        now = time.monotonic()
         for index, handle in list(self.actors.workers.items()):
             slot = self._slots[index]
             if stored.get(index, 0) > slot.progress_steps:
@@ -517,6 +518,12 @@ class _Watch:
 
         return ray.get(self.actors.learner.steps_by_worker.remote())
 
+    def _abort(self, message: str) -> None:
+        import ray
+
+        ray.get(self.actors.learner.save.remote(self.checkpoint_path))
+        raise RunError(f"{message}; a checkpoint was written, resume with --resume")
+
     def _restart(self, index: int, err: BaseException) -> None:
         """A worker died or raised: store what its logs hold that the learner lacks, count
         what was lost, and start a new incarnation for the steps it still owes (or abort after
@@ -528,9 +535,7 @@ class _Watch:
         slot = self._slots[index]
         ray.kill(self.actors.workers.pop(index))
         if isinstance(getattr(err, "cause", None), LLMUnavailable):  # a restart cannot help
-            ray.get(self.actors.learner.save.remote(self.checkpoint_path))
-            raise RunError(f"{err.cause}; a checkpoint was written, resume with --resume once "
-                           "the LLM works")
+            self._abort(str(err.cause))
         self.episodes_lost_in_progress += self.run_config.envs_per_worker
         self.episodes_recovered += recover_logged_episodes(self.actors.learner, self.out, index)
         stored = self._stored_steps().get(index, 0)
@@ -538,10 +543,8 @@ class _Watch:
         slot.failures_in_a_row = 1 if progressed else slot.failures_in_a_row + 1
         slot.stored_at_restart = stored
         if slot.failures_in_a_row > self.run_config.max_worker_restarts:
-            ray.get(self.actors.learner.save.remote(self.checkpoint_path))
-            raise RunError(f"rollout worker {index} failed {slot.failures_in_a_row} times in a "
-                           f"row without storing an episode ({_first_line(err)}); a checkpoint "
-                           f"was written, resume with --resume")
+            self._abort(f"rollout worker {index} failed {slot.failures_in_a_row} times in a "
+                        f"row without storing an episode ({_first_line(err)})")
         self.worker_restarts += 1
         owed = slot.target_steps - (stored - slot.stored_at_start)
         if owed > 0:
@@ -619,9 +622,9 @@ class _Watch:
                         bar.write(f"boss: rollout worker {index} failed ({_first_line(err)}); "
                                   "restarting it", file=sys.stderr)
                         self._restart(index, err)
-                if not stopping:
-                    self._kill_stalled(bar)
                 stats = self._learner_stats(bar)
+                if not stopping:
+                    self._kill_stalled(stats["steps_by_worker"], bar)
                 elapsed = time.perf_counter() - started
                 bar.n = min(stats["env_steps"], run.num_env_steps)
                 if stats["samples_per_insert"] is not None and not announced:

@@ -140,6 +140,7 @@ class OnlineLearner:
         self.lags_updates: list[int] = []
         self.llm_ms: list[float] = []
         self.ledger: dict[str, int] = {}  # stored episode id -> its env steps, in order
+        self._steps_by_worker: dict[int, int] = {}  # the ledger's steps, summed per worker
         self.duplicates_skipped = 0
         self.attempt = 0  # 0 for a fresh run, +1 per resume
         self.budget_done = 0  # the env-step budget a finished invocation completed
@@ -201,6 +202,7 @@ class OnlineLearner:
                 return self.stats()
             if episode.episode_id:  # claimed now: a concurrent re-send waits for nothing
                 self.ledger[episode.episode_id] = episode.length
+                self._count_for_worker(episode.episode_id, episode.length)
             if episode.added_skill and episode.added_primitives:  # again, after a restart
                 self.library.add(LibrarySkill(episode.added_skill, episode.added_primitives,
                                               tuple(episode.executed)))
@@ -252,14 +254,15 @@ class OnlineLearner:
         self.budget_done = num_env_steps
 
     def steps_by_worker(self) -> dict[int, int]:
-        """Env steps of the stored episodes per worker id (from the ledger's ids)."""
+        """Env steps of the stored episodes per worker id."""
+        with self._lock:
+            return dict(self._steps_by_worker)
+
+    def _count_for_worker(self, episode_id: str, length: int) -> None:
         from boss.episode_log import worker_of
 
-        with self._lock:
-            steps: dict[int, int] = {}
-            for key, length in self.ledger.items():
-                steps[worker_of(key)] = steps.get(worker_of(key), 0) + length
-            return steps
+        worker = worker_of(episode_id)
+        self._steps_by_worker[worker] = self._steps_by_worker.get(worker, 0) + length
 
     def ledger_ids(self) -> set[str]:
         with self._lock:
@@ -343,6 +346,7 @@ class OnlineLearner:
                 "updates": self.updates, "policy_version": self.policy_version,
                 "duplicates_skipped": self.duplicates_skipped, "attempt": self.attempt,
                 "incarnation_token": self.incarnation_token,
+                "steps_by_worker": dict(self._steps_by_worker),
                 "library_version": self.library.version,
                 "library_size": len(self.library.skills),
                 "online_transitions": len(self.replay.online),
@@ -428,6 +432,8 @@ class OnlineLearner:
                                       "dataset (its language table differs)")
             self.replay.online.loads(folder)
         self.ledger = dict(state.get("ledger", []))
+        for key, length in self.ledger.items():
+            self._count_for_worker(key, length)
         self.attempt = state.get("attempt", 0) + 1
         self.budget_done = state.get("budget_done", 0)
         restore_rng_state(payload["rng"])

@@ -86,6 +86,24 @@ def _reap(pids: list[int], timeout_s: float = 20) -> None:
             pass
 
 
+def _signal_mid_run(checkpoint, run: Path, actor: str, sig: int, episodes: int, *extra
+                    ) -> tuple[int, str, list[int]]:
+    """Start a 600-step run, wait for ``episodes`` logged episodes and a checkpoint, send
+    ``sig`` to the first process whose command line names ``actor``, let the run end; returns
+    its exit status, its stderr and the matching processes found."""
+    proc = _start(checkpoint, run, 600, *extra)
+    try:
+        _wait_for_episodes(run, proc, episodes)
+        found = [pid for pid, cmd in _descendants(proc.pid) if actor in cmd]
+        assert found, _descendants(proc.pid)
+        os.kill(found[0], sig)
+        code, stderr = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    return code, stderr, found
+
+
 def _verify(run: Path) -> dict:
     checked = boss("episodes", "verify", str(run), "--json")
     assert checked.returncode == 0, checked.stdout + checked.stderr
@@ -103,16 +121,9 @@ def _hashes(run: Path) -> dict[str, str]:
 def test_a_rollout_worker_killed_mid_run_is_restarted_and_the_run_completes(
         pretrained, tmp_path):  # noqa: F811
     run = tmp_path / "run"
-    proc = _start(pretrained, run, 600)
-    try:
-        _wait_for_episodes(run, proc, 3)
-        workers = [pid for pid, cmd in _descendants(proc.pid) if "ray::RolloutWorker" in cmd]
-        assert len(workers) == 2, _descendants(proc.pid)
-        os.kill(workers[0], signal.SIGKILL)
-        code, stderr = _finish(proc)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+    code, stderr, workers = _signal_mid_run(pretrained, run, "ray::RolloutWorker",
+                                            signal.SIGKILL, 3)
+    assert len(workers) == 2, workers
     assert code == 0, stderr[-3000:]
     assert "restarting it" in stderr
     summary = json.loads((run / "summary.json").read_text())
@@ -130,15 +141,9 @@ def test_a_rollout_worker_killed_mid_run_is_restarted_and_the_run_completes(
 @pytest.mark.slow  # ~1 min; the default run keeps the worker-kill, resume and SIGTERM tests
 def test_a_hung_worker_is_killed_by_the_watchdog_and_restarted(pretrained, tmp_path):  # noqa: F811
     run = tmp_path / "run"
-    proc = _start(pretrained, run, 600, "--worker-stall-timeout-s", "8")
-    try:
-        _wait_for_episodes(run, proc, 3)
-        workers = [pid for pid, cmd in _descendants(proc.pid) if "ray::RolloutWorker" in cmd]
-        os.kill(workers[0], signal.SIGSTOP)  # alive, but never stores another episode
-        code, stderr = _finish(proc)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+    # SIGSTOP: alive, but never stores another episode
+    code, stderr, _ = _signal_mid_run(pretrained, run, "ray::RolloutWorker", signal.SIGSTOP,
+                                      3, "--worker-stall-timeout-s", "8")
     assert code == 0, stderr[-3000:]
     assert "killing it as hung" in stderr
     summary = json.loads((run / "summary.json").read_text())
@@ -150,15 +155,9 @@ def test_a_hung_worker_is_killed_by_the_watchdog_and_restarted(pretrained, tmp_p
 def test_a_learner_killed_mid_run_comes_back_from_its_checkpoint_and_the_run_completes(
         pretrained, tmp_path):  # noqa: F811
     run = tmp_path / "run"
-    proc = _start(pretrained, run, 600)
-    try:
-        _wait_for_episodes(run, proc, 4)
-        (learner,) = [pid for pid, cmd in _descendants(proc.pid) if "ray::OnlineLearner" in cmd]
-        os.kill(learner, signal.SIGKILL)
-        code, stderr = _finish(proc)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+    code, stderr, learners = _signal_mid_run(pretrained, run, "ray::OnlineLearner",
+                                             signal.SIGKILL, 4)
+    assert len(learners) == 1, learners
     assert code == 0, stderr[-3000:]
     summary = json.loads((run / "summary.json").read_text())
     assert summary["learner_restarts"] == 1 and summary["worker_restarts"] == 0
@@ -239,7 +238,7 @@ def test_a_dead_llm_stops_the_run_with_one_line_instead_of_random_chaining(
     assert dead.returncode == 1
     last = dead.stderr.strip().splitlines()[-1]
     assert last.startswith("boss: error: the LLM failed 3 calls in a row"), dead.stderr[-2000:]
-    assert "resume with --resume" in last
+    assert "resume with --resume" in last and "checkpoint was written" in last
     assert (run / "checkpoints" / "latest.pt").exists()
 
 
