@@ -392,23 +392,22 @@ def _start_learner_and_llm(actors: _Actors, run: BootstrapRunConfig, loop: Boots
     import ray
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
+    from actors.rollout import learner_concurrency
     from boss.bootstrap import SkillLibrary
     from learner.online import OnlineLearner
     from llm_service.actor import LLMPool
 
     checkpoint = Path(run.out) / "checkpoints" / "latest.pt"
-    # async: threaded (a thread per worker's waiting ingest and some to spare), so that an
-    # ingest waiting for the rate limiter does not hold up weights or stats; sync: one call
-    # at a time, as before (a worker's ingest and its updates finish before the next call).
-    # A learner whose process dies is restarted from the run's checkpoint and the calls in
-    # flight are sent again (at least once: the ledger makes a repeated ingest a no-op).
+    # threads: see learner_concurrency. A learner whose process dies is restarted from the
+    # run's checkpoint and the calls in flight are sent again (at least once: the ledger
+    # makes a repeated ingest a no-op).
     # pinned to the driver's node (the head, under `ray submit` and `ray job submit`): the
     # replay lives in its memory and the checkpoint it restarts from on its disk
     here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
-    actors.learner = ray.remote(OnlineLearner).options(
+    actors.learner = ray.remote(**learner_concurrency(run.num_workers, run.learner_mode))(
+        OnlineLearner).options(
         num_cpus=cpus.learner, max_restarts=run.max_learner_restarts, max_task_retries=-1,
-        scheduling_strategy=here,
-        max_concurrency=run.num_workers + 3 if run.learner_mode == "async" else 1).remote(
+        scheduling_strategy=here).remote(
         run.checkpoint, dataset, SkillLibrary.initial(loop.floorplan),
         updates_per_episode=run.updates_per_episode, num_threads=cpus.threads(cpus.learner),
         resume_from=checkpoint if resume else None, warmup_episodes=run.warmup_episodes,
@@ -473,7 +472,7 @@ class _Watch:
     def _start_worker(self, slot: _WorkerSlot, steps: int) -> None:
         import ray
 
-        from actors.rollout import RayLearnerClient, RolloutWorker
+        from actors.rollout import INGEST_GROUP, RayLearnerClient, RolloutWorker
         from boss.episode_log import next_incarnation
         from llm_service.actor import LLMPool
 
@@ -487,7 +486,8 @@ class _Watch:
         handle = ray.remote(RolloutWorker).options(
             num_cpus=self.cpus.worker, max_concurrency=2).remote(  # 2: stop() while run()
             worker_id=slot.index, config=replace(self.loop, seed=seed),
-            checkpoint=run.checkpoint, learner=RayLearnerClient(actors.learner), llm=worker_llm,
+            checkpoint=run.checkpoint, learner=RayLearnerClient(actors.learner, ingest_group=(
+                INGEST_GROUP if run.learner_mode == "async" else None)), llm=worker_llm,
             run_dir=run.out, num_envs=run.envs_per_worker, frame_every=run.frame_every,
             episodes_per_file=run.episodes_per_file,
             num_threads=self.cpus.threads(self.cpus.worker), incarnation=slot.incarnation)

@@ -35,19 +35,38 @@ from boss.episode_log import EpisodeLogWriter, episode_id
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.pretrain import load_learner
 
+INGEST_GROUP = "ingest"
+MAX_IN_FLIGHT = 2
+
+
+def learner_concurrency(num_workers: int, mode: str) -> dict:
+    """``ray.remote`` arguments for the learner actor. Async: every worker's ingests (up to
+    ``MAX_IN_FLIGHT + 1`` at once, each possibly waiting for the rate limiter) get threads of
+    their own group, so weights, library and stats calls never queue behind them; sync: one
+    call at a time (a worker's ingest and its updates finish before the next call)."""
+    if mode != "async":
+        return {"max_concurrency": 1}
+    return {"max_concurrency": 3,
+            "concurrency_groups": {INGEST_GROUP: (MAX_IN_FLIGHT + 1) * num_workers}}
+
 
 class RayLearnerClient:
     """The learner actor seen from a worker; ``ingest`` keeps at most ``max_in_flight``
-    episodes unacknowledged, so collection overlaps training without running away from it."""
+    episodes unacknowledged, so collection overlaps training without running away from it.
+    ``ingest_group``: the learner's concurrency group for ingests (see
+    :func:`learner_concurrency`), if it has one."""
 
-    def __init__(self, handle, max_in_flight: int = 2):
+    def __init__(self, handle, max_in_flight: int = MAX_IN_FLIGHT,
+                 ingest_group: str | None = None):
         self.handle = handle
         self.max_in_flight = max_in_flight
+        self._ingest = (handle.ingest.options(concurrency_group=ingest_group)
+                        if ingest_group else handle.ingest)
         self._in_flight: list = []
         self.last_stats: dict = {}
 
     def ingest(self, episode) -> dict:
-        self._in_flight.append(self.handle.ingest.remote(episode))
+        self._in_flight.append(self._ingest.remote(episode))
         while len(self._in_flight) > self.max_in_flight:
             self.last_stats = ray.get(self._in_flight.pop(0))
         return self.last_stats

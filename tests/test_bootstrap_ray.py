@@ -8,6 +8,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -270,3 +271,45 @@ def test_a_local_runs_cpu_reservations_add_up_to_the_cores_with_a_thread_each(
     # on a cluster: a CPU per actor, an LLM replica one per llama.cpp thread
     cluster = CpuPlan.for_run(run, LLMConfig(n_threads=3), use_llm, local_cpus=None)
     assert (cluster.learner, cluster.worker, cluster.llm) == (1.0, 1.0, 3.0)
+
+
+def test_weights_are_served_while_every_workers_ingests_wait_for_the_learner():
+    """Each worker can have MAX_IN_FLIGHT + 1 ingests at the learner at once; when all of them
+    wait (the learner lags), a weights request must still answer at once. With W + 3 shared
+    threads (the old options) it queued behind them, which the scaling emulation showed as a
+    learner-bound run going at 0.72 of the model's rate."""
+    import ray
+
+    from actors.launch import _init_ray
+    from actors.rollout import INGEST_GROUP, MAX_IN_FLIGHT, RayLearnerClient, learner_concurrency
+
+    class BlockingLearner:  # ingests wait, as the real one's do behind its rate limiter
+        def __init__(self):
+            self.gate = threading.Event()
+
+        def ingest(self, episode) -> dict:
+            self.gate.wait(60)
+            return {}
+
+        def weights_if_newer(self, version: int):
+            return None
+
+        def open(self) -> None:
+            self.gate.set()
+
+    _init_ray(None)
+    try:
+        num_workers = 3
+        learner = ray.remote(**learner_concurrency(num_workers, "async"))(
+            BlockingLearner).remote()
+        clients = [RayLearnerClient(learner, ingest_group=INGEST_GROUP)
+                   for _ in range(num_workers)]
+        for client in clients:  # what each worker's ingests leave at the learner
+            client._in_flight = [client._ingest.remote(None) for _ in range(MAX_IN_FLIGHT + 1)]
+        time.sleep(1.0)  # they are all running (and waiting) now
+        ray.get(learner.weights_if_newer.remote(0), timeout=5)
+        ray.get(learner.open.remote(), timeout=5)
+        for client in clients:
+            client.drain()
+    finally:
+        ray.shutdown()
