@@ -139,6 +139,32 @@ def test_a_rollout_worker_killed_mid_run_is_restarted_and_the_run_completes(
 
 
 @pytest.mark.slow  # ~1 min; the default run keeps the worker-kill, resume and SIGTERM tests
+def test_a_worker_failing_again_and_again_stops_the_run_with_one_line_and_a_checkpoint(
+        pretrained, tmp_path):  # noqa: F811
+    run = tmp_path / "run"
+    proc = _start(pretrained, run, 600, "--max-worker-restarts", "1")
+    try:
+        _wait_for_episodes(run, proc, 2)
+        first = {pid for pid, cmd in _descendants(proc.pid) if "ray::RolloutWorker" in cmd}
+        os.kill(min(first), signal.SIGKILL)
+        deadline = time.time() + 120
+        while not (again := {pid for pid, cmd in _descendants(proc.pid)
+                             if "ray::RolloutWorker" in cmd} - first):
+            assert time.time() < deadline and proc.poll() is None, "no restarted worker"
+            time.sleep(0.2)
+        os.kill(again.pop(), signal.SIGKILL)  # before it stores anything: 2 failures in a row
+        code, stderr = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert code != 0
+    errors = [line for line in stderr.splitlines() if line.startswith("boss: error:")]
+    assert len(errors) == 1 and "failed 2 times in a row" in errors[0], stderr[-3000:]
+    assert "Traceback" not in stderr
+    assert (run / "checkpoints" / "latest.pt").exists()
+
+
+@pytest.mark.slow  # ~1 min; the default run keeps the worker-kill, resume and SIGTERM tests
 def test_a_hung_worker_is_killed_by_the_watchdog_and_restarted(pretrained, tmp_path):  # noqa: F811
     run = tmp_path / "run"
     # SIGSTOP: alive, but never stores another episode

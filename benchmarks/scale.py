@@ -1,0 +1,500 @@
+"""Scaling, honest on 2 cores: what was measured, what was emulated, what is a model.
+
+* **measured**: real ``boss bootstrap`` runs (BOSS, the packaged LLM) with 1 and 2 rollout
+  workers on this machine, and every actor's CPU time read from /proc while they run. The CPU
+  time per unit of work is the calibration: worker ms per env step, learner ms per update, LLM
+  ms per call (the replica's own answering time), LLM calls and env steps per episode, and the
+  bytes of an episode and of a weight publication.
+* **emulated**: a 3-node ``ray.cluster_utils.Cluster`` (head with the learner pinned to it,
+  two nodes for the workers and LLM replicas) whose actors spend the calibrated costs in
+  ``sleep`` (so 16 workers fit on 2 cores) but talk the way the real ones do: the real
+  learner client (at most 2 episodes unacknowledged), the real sample-to-insert rate limiter,
+  weights published once with ``ray.put`` and fetched by version, LLM replicas that answer one
+  call at a time, round-robin. Workers 1-16 x replicas 1-4, at the calibrated learner cost and
+  with a 10x faster (hypothetical) learner so the workers and the LLM become binding. A
+  busy-loop variant burns the same costs as CPU time and must plateau at this machine's cores:
+  proof the harness sees saturation.
+* **model**: env steps/s = min(workers, LLM, learner, network) from the calibration, checked
+  against every emulated point and projected for a 16-core node and a 4 x 16-core cluster.
+
+Prints one JSON object. Usage:
+python benchmarks/scale.py --checkpoint CKPT [--real-env-steps 3000] [--measure-s 25]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pickle
+import random
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+ROLES = {"RolloutWorker": "worker", "OnlineLearner": "learner", "LLMReplica": "llm"}
+NIC_BYTES_PER_S = 1.25e9  # model assumption: a 10 Gbit/s link into the head node
+
+
+# --- measured --------------------------------------------------------------------------------
+
+class ActorCpuSampler(threading.Thread):
+    """CPU seconds (user + system) of this process's Ray actors by role, sampled from /proc:
+    a process's last reading before it exits is its total."""
+
+    def __init__(self, period_s: float = 0.5):
+        super().__init__(daemon=True)
+        self.period_s = period_s
+        self.seconds: dict[int, tuple[str, float]] = {}
+        self.series: list[tuple[float, dict[str, float]]] = []  # (unix time, by_role())
+        self.stopping = threading.Event()
+        self.tick = os.sysconf("SC_CLK_TCK")
+
+    def run(self) -> None:
+        while not self.stopping.is_set():
+            for proc in Path("/proc").glob("[0-9]*"):
+                try:
+                    title = (proc / "cmdline").read_bytes().split(b"\0")[0].decode()
+                    role = next((r for name, r in ROLES.items() if f"ray::{name}" in title), None)
+                    if role is None:
+                        continue
+                    fields = (proc / "stat").read_text().rsplit(")", 1)[1].split()
+                    self.seconds[int(proc.name)] = (
+                        role, (int(fields[11]) + int(fields[12])) / self.tick)
+                except (OSError, ValueError, IndexError):
+                    pass
+            self.series.append((time.time(), self.by_role()))
+            self.stopping.wait(self.period_s)
+
+    def at(self, unix_time: float) -> dict[str, float]:
+        """CPU seconds by role at ``unix_time``, interpolated between samples."""
+        times = [t for t, _ in self.series]
+        return {role: float(np.interp(unix_time, times, [c[role] for _, c in self.series]))
+                for role in ROLES.values()}
+
+    def by_role(self) -> dict[str, float]:
+        totals = {role: 0.0 for role in ROLES.values()}
+        for role, seconds in self.seconds.values():
+            totals[role] += seconds
+        return {role: round(s, 1) for role, s in totals.items()}
+
+
+def real_run(checkpoint: Path, out: Path, num_workers: int, num_env_steps: int,
+             warmup_episodes: int) -> dict:
+    from actors.launch import BootstrapRunConfig, bootstrap
+    from boss.config import BootstrapConfig, LLMConfig
+    from boss.episode_log import episode_stats
+
+    sampler = ActorCpuSampler()
+    sampler.start()
+    run = BootstrapRunConfig(checkpoint=checkpoint, out=out, num_workers=num_workers,
+                             num_env_steps=num_env_steps, warmup_episodes=warmup_episodes,
+                             frame_every=0)
+    try:
+        summary = bootstrap(run, BootstrapConfig(floorplan="unseen-0"), LLMConfig(),
+                            progress=False)
+    finally:
+        sampler.stopping.set()
+        sampler.join()
+    stats = episode_stats(out)
+    return {"num_workers": num_workers, "env_steps": summary["env_steps"],
+            "steady_state": steady_state(out, sampler),
+            "episodes": summary["episodes"], "updates": summary["updates"],
+            "seconds": summary["seconds"], "env_steps_per_s": summary["env_steps_per_s"],
+            "limiter_insert_wait_s": summary["limiter_wait_s"]["insert"],
+            "cpu_s_by_role": sampler.by_role(),
+            "llm_calls": stats["proposals"]["fresh"] + stats["summaries"]["calls"],
+            "llm_service_ms_total": stats["llm_service_ms_total"],
+            "updates_per_trained_episode": summary["updates_per_trained_episode"]}
+
+
+def steady_state(run_dir: Path, sampler: ActorCpuSampler) -> dict:
+    """Work done and CPU seconds spent by role between the first update and the last
+    progress record (the run's TensorBoard scalars carry their wall times): start-up (loading
+    models, the dataset, spawning processes) and the final checkpoint are left out."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir / "tensorboard"))
+    events.Reload()
+    updates = events.Scalars("bootstrap/updates")
+    steps = {e.step: e.value for e in events.Scalars("bootstrap/env_steps")}  # same records
+    first = next(i for i, e in enumerate(updates) if e.value > 0)
+    start, end = updates[first], updates[-1]
+    cpu_start, cpu_end = sampler.at(start.wall_time), sampler.at(end.wall_time)
+    return {"seconds": round(end.wall_time - start.wall_time, 1),
+            "updates": int(end.value - start.value),
+            "env_steps": int(steps[end.step] - steps[start.step]),
+            "cpu_s_by_role": {r: round(cpu_end[r] - cpu_start[r], 2) for r in cpu_end}}
+
+
+def payload_bytes(checkpoint: Path, run_dir: Path) -> tuple[int, int]:
+    """(pickled bytes of the acting weights a worker fetches, and of an episode)."""
+    from boss.episode_log import iter_logged_episodes, log_files
+    from learner.pretrain import load_learner
+
+    learner, _ = load_learner(checkpoint)
+    weights = len(pickle.dumps(learner.acting_state()))
+    episodes = [len(pickle.dumps(e)) for e in iter_logged_episodes(log_files(run_dir)[0])]
+    return int(weights), int(sum(episodes) / max(len(episodes), 1))
+
+
+@dataclass(frozen=True)
+class Costs:
+    """The calibration: what one unit of each actor's work costs, and how much work a step
+    brings."""
+
+    worker_ms_per_env_step: float
+    learner_ms_per_update: float
+    llm_ms_per_call: float
+    llm_calls_per_episode: float
+    env_steps_per_episode: float
+    updates_per_episode: float
+    envs_per_worker: int
+    weights_bytes: int
+    episode_bytes: int
+
+
+def calibrate(run: dict, weights_bytes: int, episode_bytes: int, envs_per_worker: int) -> Costs:
+    """Worker and learner costs from the steady state (CPU seconds per unit of work); the
+    LLM's from its own answering times; the episode shape from the whole run."""
+    steady = run["steady_state"]
+    cpu = steady["cpu_s_by_role"]
+    return Costs(
+        worker_ms_per_env_step=round(1000 * cpu["worker"] / steady["env_steps"], 3),
+        learner_ms_per_update=round(1000 * cpu["learner"] / max(steady["updates"], 1), 2),
+        llm_ms_per_call=round(run["llm_service_ms_total"] / max(run["llm_calls"], 1), 1),
+        llm_calls_per_episode=round(run["llm_calls"] / run["episodes"], 3),
+        env_steps_per_episode=round(run["env_steps"] / run["episodes"], 2),
+        updates_per_episode=run["updates_per_trained_episode"],
+        envs_per_worker=envs_per_worker, weights_bytes=weights_bytes,
+        episode_bytes=episode_bytes)
+
+
+# --- model -----------------------------------------------------------------------------------
+
+def model(costs: Costs, workers: int, replicas: int, llm_threads: int = 2,
+          cores: float | None = None, nodes: int = 1,
+          nic_bytes_per_s: float = NIC_BYTES_PER_S) -> dict:
+    """Env steps/s each part of the system could sustain alone, and the binding one. A worker
+    steps its households together and waits for every LLM call any of them makes; the learner
+    is paced at ``updates_per_episode`` updates per episode. On ``nodes`` > 1 the head's link
+    carries every episode in and every weight version (one per episode's worth of updates)
+    out once per other node (Ray's object store copies an object to a node once, its workers
+    share that copy). ``cores`` adds the machine's CPU (the LLM using ``llm_threads``)."""
+    per_episode = costs.env_steps_per_episode
+    llm_ms_per_step = costs.llm_ms_per_call * costs.llm_calls_per_episode / per_episode
+    # a call blocks the worker's households together: per env step it waits for its own calls
+    worker_ms_per_step = costs.worker_ms_per_env_step + llm_ms_per_step
+    terms = {
+        "workers": workers * 1000 / worker_ms_per_step,
+        "llm": replicas * 1000 / llm_ms_per_step if llm_ms_per_step else float("inf"),
+        "learner": 1000 * per_episode / (costs.learner_ms_per_update * costs.updates_per_episode),
+    }
+    if nodes > 1:
+        bytes_per_step = (costs.episode_bytes + (nodes - 1) * costs.weights_bytes) / per_episode
+        terms["network"] = nic_bytes_per_s / bytes_per_step
+    if cores:
+        cpu_ms_per_step = (costs.worker_ms_per_env_step + llm_threads * llm_ms_per_step
+                           + costs.learner_ms_per_update * costs.updates_per_episode
+                           / per_episode)
+        terms["cores"] = cores * 1000 / cpu_ms_per_step
+    binding = min(terms, key=terms.get)
+    return {"env_steps_per_s": round(terms[binding], 1), "binding": binding,
+            "terms": {k: round(v, 1) for k, v in terms.items()}}
+
+
+def node_table(costs: Costs, cores: int, nodes: int, llm_threads: int = 2) -> list[dict]:
+    """Every split of ``nodes`` x ``cores`` into 1 learner core, LLM replicas of
+    ``llm_threads`` cores and rollout workers of one core."""
+    rows = []
+    for replicas in range(1, 5):
+        workers = nodes * cores - 1 - replicas * llm_threads
+        if workers >= 1:
+            predicted = model(costs, workers, replicas, llm_threads, nodes=nodes)
+            rows.append({"workers": workers, "llm_replicas": replicas, **predicted})
+    return rows
+
+
+# --- emulated --------------------------------------------------------------------------------
+
+def spend(ms: float, busy: bool) -> None:
+    """Spend ``ms`` of work: asleep (an emulated dedicated core), or burning this thread's CPU
+    time (so two busy actors on one core take twice as long)."""
+    if not busy:
+        time.sleep(ms / 1000)
+        return
+    until = time.thread_time() + ms / 1000
+    while time.thread_time() < until:
+        pass
+
+
+@dataclass
+class EmulatedEpisode:
+    episode_id: str
+    length: int
+    payload: bytes
+
+
+def _emulation_actors():
+    import ray
+
+    from learner.rate_limiter import SampleToInsertRatio
+
+    class EmulatedLearner:
+        """Paced like the real learner: ``updates_per_episode`` per episode's worth of rows,
+        tolerance 30 updates, a new weight version every ``updates_per_episode`` updates."""
+
+        def __init__(self, costs: Costs, busy: bool):
+            self.costs, self.busy = costs, busy
+            self.rows_per_batch = 128
+            self.limiter = SampleToInsertRatio(
+                costs.updates_per_episode * self.rows_per_batch / costs.env_steps_per_episode,
+                30 * self.rows_per_batch)
+            self.env_steps = self.updates = self.version = 0
+            self.published = (0, ray.put(np.zeros(costs.weights_bytes, np.uint8)))
+            self.thread = threading.Thread(target=self._train, daemon=True)
+            self.thread.start()
+
+        def _train(self) -> None:
+            while self.limiter.sample(self.rows_per_batch):
+                spend(self.costs.learner_ms_per_update, self.busy)
+                self.updates += 1
+                if self.updates % round(self.costs.updates_per_episode) == 0:
+                    self.version += 1
+                    self.published = (self.version,
+                                      ray.put(np.zeros(self.costs.weights_bytes, np.uint8)))
+
+        def ingest(self, episode: EmulatedEpisode) -> dict:
+            self.limiter.insert(episode.length)
+            self.env_steps += episode.length
+            return {}
+
+        def weights_if_newer(self, version: int):
+            return None if version >= self.published[0] else self.published
+
+        def counters(self) -> tuple[int, int]:
+            return self.env_steps, self.updates
+
+        def stop(self) -> None:
+            self.limiter.close()
+
+    class EmulatedLLM:
+        def answer(self, ms: float, busy: bool) -> None:
+            spend(ms, busy)
+
+    class EmulatedWorker:
+        def __init__(self):
+            import actors.rollout  # noqa: F401 (its import, torch's, is start-up work)
+
+        def run(self, worker_id: int, learner, replicas: list, costs: Costs, busy: bool,
+                duration_s: float) -> int:
+            """Step for ``duration_s``. The households start as if they had been running for
+            a while (each at a random point of an episode, credited in full when it ends):
+            the learner's count of stored steps then measures the steady rate from the
+            start, however long an episode lasts."""
+            from actors.rollout import INGEST_GROUP, RayLearnerClient
+
+            rng = random.Random(worker_id)
+            client = RayLearnerClient(learner, ingest_group=INGEST_GROUP)
+            payload = bytes(costs.episode_bytes)
+            length = max(1, round(costs.env_steps_per_episode))
+            left = [rng.randint(1, length) for _ in range(costs.envs_per_worker)]
+            calls = [self._calls(rng, costs, n) for n in left]
+            version, episodes, turn = 0, 0, worker_id
+            deadline = time.perf_counter() + duration_s
+            while time.perf_counter() < deadline:
+                spend(costs.worker_ms_per_env_step * costs.envs_per_worker, busy)
+                for h in range(costs.envs_per_worker):
+                    left[h] -= 1
+                    for _ in range(calls[h].count(left[h])):  # waits, as a worker does
+                        ray.get(replicas[turn % len(replicas)].answer.remote(
+                            costs.llm_ms_per_call, busy))
+                        turn += 1
+                    if left[h] == 0:
+                        client.ingest(EmulatedEpisode(f"w{worker_id}-{episodes}", length,
+                                                      payload))
+                        episodes += 1
+                        newer = client.weights_if_newer(version)
+                        version = newer[0] if newer else version
+                        left[h] = length
+                        calls[h] = self._calls(rng, costs, length)
+            client.drain()
+            return episodes
+
+        @staticmethod
+        def _calls(rng: random.Random, costs: Costs, steps: int) -> list[int]:
+            mean = costs.llm_calls_per_episode * steps / costs.env_steps_per_episode
+            count = int(mean) + (rng.random() < mean - int(mean))
+            return [rng.randrange(steps) for _ in range(count)]
+
+    return EmulatedLearner, ray.remote(EmulatedLLM), ray.remote(EmulatedWorker)
+
+
+def _cpu_busy() -> tuple[float, float]:
+    fields = [float(x) for x in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
+    return sum(fields) - fields[3] - fields[4], sum(fields)
+
+
+class Emulation:
+    """Head (1 CPU: the learner) + 2 nodes of 12 logical CPUs; 16 workers and 4 LLM replicas
+    created once and reused by every configuration."""
+
+    def __init__(self):
+        import ray
+        from ray.cluster_utils import Cluster
+
+        # custom resources keep workers and replicas off the head and the learner on it
+        self.cluster = Cluster(initialize_head=True,
+                               head_node_args={"num_cpus": 1, "resources": {"learner": 1}})
+        for _ in range(2):
+            self.cluster.add_node(num_cpus=12, resources={"rollout": 12})
+        ray.init(address=self.cluster.address, include_dashboard=False,
+                 runtime_env={"env_vars": {"PYTHONPATH": os.environ.get("PYTHONPATH", "")}})
+        self.cluster.wait_for_nodes()
+        self.learner_cls, llm_cls, worker_cls = _emulation_actors()
+        spread = {"num_cpus": 1, "resources": {"rollout": 1}, "scheduling_strategy": "SPREAD"}
+        self.workers = [worker_cls.options(**spread).remote() for _ in range(16)]
+        self.replicas = [llm_cls.options(**spread).remote() for _ in range(4)]
+        ray.get([w.__ray_ready__.remote() for w in self.workers + self.replicas])
+
+    def point(self, costs: Costs, workers: int, replicas: int, busy: bool, warmup_s: float,
+              measure_s: float) -> dict:
+        """Stored env steps/s and updates/s at the learner over ``measure_s`` after
+        ``warmup_s``."""
+        import ray
+
+        from actors.rollout import learner_concurrency
+
+        learner = ray.remote(**learner_concurrency(workers, "async"))(self.learner_cls).options(
+            num_cpus=1, resources={"learner": 1}).remote(costs, busy)
+        runs = [w.run.remote(i, learner, self.replicas[:replicas], costs, busy,
+                             warmup_s + measure_s + 1.0)
+                for i, w in enumerate(self.workers[:workers])]
+        time.sleep(warmup_s)
+        (steps0, updates0), busy0 = ray.get(learner.counters.remote()), _cpu_busy()
+        started = time.perf_counter()
+        time.sleep(measure_s)
+        (steps1, updates1), busy1 = ray.get(learner.counters.remote()), _cpu_busy()
+        seconds = time.perf_counter() - started
+        ray.get(learner.stop.remote())
+        ray.get(runs)
+        ray.kill(learner)
+        return {"workers": workers, "llm_replicas": replicas,
+                "env_steps_per_s": round((steps1 - steps0) / seconds, 1),
+                "updates_per_s": round((updates1 - updates0) / seconds, 1),
+                "machine_cpu_busy": round((busy1[0] - busy0[0]) / (busy1[1] - busy0[1]), 3)}
+
+    def close(self) -> None:
+        import ray
+
+        ray.shutdown()
+        self.cluster.shutdown()
+
+
+def sweep(emulation: Emulation, costs: Costs, workers: list[int], replicas: list[int],
+          busy: bool, warmup_s: float, measure_s: float) -> list[dict]:
+    points = []
+    for r in replicas:
+        for w in workers:
+            point = emulation.point(costs, w, r, busy, warmup_s, measure_s)
+            predicted = model(costs, w, r, cores=os.cpu_count() if busy else None)
+            point.update(model_env_steps_per_s=predicted["env_steps_per_s"],
+                         model_binding=predicted["binding"],
+                         emulated_over_model=round(point["env_steps_per_s"]
+                                                   / predicted["env_steps_per_s"], 2))
+            points.append(point)
+            print(json.dumps({"busy": busy, **point}), flush=True, file=sys.stderr)
+    return points
+
+
+def emulate(costs: Costs, fast_learner: Costs, workers: list[int], replicas: list[int],
+            warmup_s: float, measure_s: float) -> dict:
+    emulation = Emulation()
+    try:
+        return {
+            # learner-bound at every size: the replicas change nothing, two suffice
+            "calibrated": sweep(emulation, costs, workers, [min(replicas), max(replicas)],
+                                False, warmup_s, measure_s),
+            "learner_10x_faster": sweep(emulation, fast_learner, workers, replicas, False,
+                                        warmup_s, measure_s),
+            "busy_loop_learner_10x_faster": sweep(emulation, fast_learner, [1, 2, 4, 8], [1],
+                                                  True, warmup_s, measure_s),
+        }
+    finally:
+        emulation.close()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", type=Path, required=True)
+    parser.add_argument("--real-env-steps", type=int, default=3000)
+    parser.add_argument("--real-warmup-episodes", type=int, default=10,
+                        help="episodes stored before training (the paper's 50 would leave "
+                             "a short run few updates to calibrate on)")
+    parser.add_argument("--warmup-s", type=float, default=3.0)
+    parser.add_argument("--measure-s", type=float, default=25.0)
+    parser.add_argument("--workers", default="1,2,4,8,16")
+    parser.add_argument("--replicas", default="1,2,4")
+    parser.add_argument("--calibration", type=Path, default=None,
+                        help="reuse the 'measured' part of an earlier output (or the "
+                             "measured.json it leaves in --out) instead of the real runs")
+    parser.add_argument("--model-only", action="store_true",
+                        help="with --calibration: print the calibration and the model, "
+                             "no emulation")
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    if not args.checkpoint.exists():
+        parser.error(f"no checkpoint at {args.checkpoint}")
+    if args.model_only and not args.calibration:
+        parser.error("--model-only needs --calibration")
+    workers = [int(w) for w in args.workers.split(",")]
+    replicas = [int(r) for r in args.replicas.split(",")]
+    if max(workers) > 16 or max(replicas) > 4 or min(workers + replicas) < 1:
+        parser.error("--workers must be within 1-16 and --replicas within 1-4")
+
+    if args.calibration:
+        measured = json.loads(args.calibration.read_text())["measured"]
+    else:
+        root = Path(args.out or tempfile.mkdtemp(prefix="boss-scale-"))
+        runs = [real_run(args.checkpoint, root / f"workers-{n}", n, args.real_env_steps,
+                         args.real_warmup_episodes) for n in (1, 2)]
+        (root / "runs.json").write_text(json.dumps(runs))  # kept whatever happens next
+        weights_bytes, episode_bytes = payload_bytes(args.checkpoint, root / "workers-2")
+        import ray
+
+        if ray.is_initialized():
+            ray.shutdown()
+        measured = {"runs": runs, "weights_bytes": weights_bytes,
+                    "episode_bytes": episode_bytes,
+                    "speedup_1_to_2_workers": round(runs[1]["env_steps_per_s"]
+                                                    / runs[0]["env_steps_per_s"], 2)}
+        # kept before the emulation starts: --calibration reuses it
+        (root / "measured.json").write_text(json.dumps({"measured": measured}))
+    from actors.launch import BootstrapRunConfig
+
+    costs = calibrate(measured["runs"][1], measured["weights_bytes"], measured["episode_bytes"],
+                      BootstrapRunConfig.envs_per_worker)
+    fast_learner = replace(costs, learner_ms_per_update=costs.learner_ms_per_update / 10)
+    if args.model_only:
+        emulated = None
+    else:
+        emulated = emulate(costs, fast_learner, workers, replicas, args.warmup_s,
+                           args.measure_s)
+    print(json.dumps({
+        "cpus": os.cpu_count(), "measured": measured, "calibration": asdict(costs),
+        "emulated": emulated,
+        "model": {"this_machine_2_workers": model(costs, 2, 1, cores=os.cpu_count()),
+                  "node_16_cores": node_table(costs, 16, 1),
+                  "cluster_4x16_cores": node_table(costs, 16, 4),
+                  "cluster_4x16_learner_10x_faster": node_table(fast_learner, 16, 4),
+                  "nic_bytes_per_s_assumed": NIC_BYTES_PER_S}}))
+
+
+if __name__ == "__main__":
+    main()

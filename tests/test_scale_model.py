@@ -1,0 +1,61 @@
+"""benchmarks/scale.py's calibration and throughput model (the part that projects to hardware
+we do not have, so a wrong term would go unnoticed): each term, the binding one, the splits of
+a node's cores."""
+
+import importlib.util
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+spec = importlib.util.spec_from_file_location("scale", ROOT / "benchmarks" / "scale.py")
+scale = importlib.util.module_from_spec(spec)
+sys.modules["scale"] = scale  # dataclasses look their module up
+spec.loader.exec_module(scale)
+
+COSTS = scale.Costs(worker_ms_per_env_step=15.0, learner_ms_per_update=40.0,
+                    llm_ms_per_call=600.0, llm_calls_per_episode=0.36,
+                    env_steps_per_episode=40.0, updates_per_episode=15.0, envs_per_worker=4,
+                    weights_bytes=4_000_000, episode_bytes=200_000)
+
+
+def test_calibration_divides_each_actors_cpu_time_by_its_work():
+    run = {"steady_state": {"cpu_s_by_role": {"worker": 60.0, "learner": 60.0, "llm": 30.0},
+                            "env_steps": 4000, "updates": 1500},
+           "env_steps": 4000, "episodes": 100, "llm_calls": 36, "llm_service_ms_total": 21600,
+           "updates_per_trained_episode": 15.0}
+    assert scale.calibrate(run, 4_000_000, 200_000, 4) == COSTS
+
+
+def test_each_term_of_the_model():
+    terms = scale.model(COSTS, workers=4, replicas=2, cores=2, nodes=3,
+                        nic_bytes_per_s=1e9)["terms"]
+    llm_ms_per_step = 600 * 0.36 / 40  # 5.4 ms of LLM answer per env step
+    assert terms["workers"] == pytest.approx(4 * 1000 / (15 + llm_ms_per_step), abs=0.1)
+    assert terms["llm"] == pytest.approx(2 * 1000 / llm_ms_per_step, abs=0.1)
+    assert terms["learner"] == pytest.approx(1000 * 40 / (40 * 15), abs=0.1)
+    # every episode into the head, every weight version out once to each other node
+    assert terms["network"] == pytest.approx(1e9 * 40 / (200_000 + 2 * 4_000_000), abs=0.1)
+    cpu_ms_per_step = 15 + 2 * llm_ms_per_step + 40 * 15 / 40
+    assert terms["cores"] == pytest.approx(2 * 1000 / cpu_ms_per_step, abs=0.1)
+
+
+def test_the_binding_term_is_the_smallest_and_moves_as_parts_get_faster():
+    assert scale.model(COSTS, 1, 1)["binding"] == "workers"
+    assert scale.model(COSTS, 16, 1)["binding"] == "learner"
+    fast_learner = replace(COSTS, learner_ms_per_update=4.0)
+    assert scale.model(fast_learner, 16, 1)["binding"] == "llm"
+    assert scale.model(fast_learner, 8, 4)["binding"] == "workers"
+    predicted = scale.model(COSTS, 16, 1)
+    assert predicted["env_steps_per_s"] == min(predicted["terms"].values())
+
+
+def test_node_tables_give_the_learner_a_core_and_each_replica_its_threads():
+    rows = scale.node_table(COSTS, cores=16, nodes=1)
+    assert [(r["workers"], r["llm_replicas"]) for r in rows] == [(13, 1), (11, 2), (9, 3),
+                                                                 (7, 4)]
+    assert all("network" not in r["terms"] for r in rows)  # one node: nothing crosses a link
+    cluster = scale.node_table(COSTS, cores=16, nodes=4)
+    assert cluster[0]["workers"] == 61 and all("network" in r["terms"] for r in cluster)
