@@ -195,6 +195,10 @@ def _init_ray(address: str | None, allow_unauthenticated: bool = False) -> int |
         raise ValueError("RAY_AUTH_MODE=disabled turns off Ray's token authentication, and "
                          "anyone who reaches a Ray port can run code; unset it, or pass "
                          "--allow-unauthenticated-ray")
+    # every worker's result is awaited by the supervisor (restart, or stop with one line);
+    # what a stopped run leaves unretrieved (a second worker that failed the same way) would
+    # otherwise be printed as Ray "unhandled error" tracebacks after the one-line error
+    os.environ.setdefault("RAY_IGNORE_UNHANDLED_ERRORS", "1")
     address = address or os.environ.get("RAY_ADDRESS")
     if not address:
         # Ray on Linux replaces a loopback node address by the machine's own IP (so that a

@@ -257,13 +257,16 @@ def test_sigterm_stops_gracefully_and_the_run_resumes(pretrained, tmp_path):  # 
 def test_a_dead_llm_stops_the_run_with_one_line_instead_of_random_chaining(
         pretrained, tmp_path):  # noqa: F811
     run = tmp_path / "run"
+    # the LLM is asked only after a first skill succeeds, which the barely trained policy
+    # rarely manages: long primitive budgets and a breaker at 2 make the stop certain
     flags = [f for f in FAST_RUN if f not in ("--next-skill", "random", "--no-llm")]
     dead = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
-                "--num-env-steps", "2000", *flags, "--llm.server-url", "http://127.0.0.1:9/v1",
-                "--llm-max-consecutive-failures", "3", timeout=600)
-    assert dead.returncode == 1
+                "--num-env-steps", "20000", *flags, "--max-steps-per-primitive", "60",
+                "--llm.server-url", "http://127.0.0.1:9/v1",
+                "--llm-max-consecutive-failures", "2", timeout=600)
+    assert dead.returncode == 1, dead.stderr[-2000:]
     last = dead.stderr.strip().splitlines()[-1]
-    assert last.startswith("boss: error: the LLM failed 3 calls in a row"), dead.stderr[-2000:]
+    assert last.startswith("boss: error: the LLM failed 2 calls in a row"), dead.stderr[-2000:]
     assert "resume with --resume" in last and "checkpoint was written" in last
     assert (run / "checkpoints" / "latest.pt").exists()
 
