@@ -1,0 +1,167 @@
+"""``boss/JacoKitchen-v0``: the kitchen as a gymnasium env.
+
+Action: a dict of ``delta`` (3 floats in [-1, 1]: the pinch point's displacement in units of
+``MAX_DELTA_M`` = 2 cm) and ``gripper`` (0 open, 1 stay, 2 close; latched). Observation
+(low-dimensional): ``ee`` (pinch position and velocity, gripper command one-hot), ``objects``
+(bowl position, how upright it is, its velocity; plate, sink and rack positions) and
+``grasped``; with ``cameras`` also ``front_rgb`` / ``wrist_rgb`` (uint8, rendered off-screen).
+The env rewards a chain of primitive skills (``options={"skills": [...]}`` at reset, default
+``pick bowl``): 1 when the current one's detector fires, then the next one is current; the
+episode ends when the chain is done, or is truncated when one primitive takes more than
+``max_steps_per_primitive`` steps. ``info["language"]`` is the current skill's annotation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from boss.envs.jaco import scene as S
+from boss.envs.jaco.expert import JacoExpert
+from boss.envs.jaco.language import annotate
+from boss.envs.jaco.skills import Contacts, JacoSkill, bowl_state, detect, grasped
+from boss.envs.jaco.world import MAX_DELTA_M, JacoWorld
+
+CAMERAS = tuple(S.CAMERAS)
+
+
+def _skill(skill: JacoSkill | str) -> JacoSkill:
+    return skill if isinstance(skill, JacoSkill) else JacoSkill.parse(skill)
+
+
+class JacoKitchenEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, arrangement: str = "train-0", jitter_m: float | None = None,
+                 max_steps_per_primitive: int = 80, cameras: Sequence[str] = (),
+                 image_size: int = 128, render_mode: str | None = None):
+        unknown = set(cameras) - set(CAMERAS)
+        if unknown:
+            raise ValueError(f"unknown cameras {sorted(unknown)}; expected {CAMERAS}")
+        self.arrangement = S.arrangement(arrangement)
+        # training arrangements move by up to 2 cm each episode; the held-out one stays put
+        self.jitter_m = (0.0 if self.arrangement.held_out else 0.02) if jitter_m is None \
+            else jitter_m
+        self.max_steps_per_primitive = max_steps_per_primitive
+        self.cameras = tuple(cameras)
+        self.image_size = image_size
+        self.render_mode = render_mode
+        self.world = JacoWorld()
+        self.contacts = Contacts(self.world.model)
+        self._renderer: mujoco.Renderer | None = None
+        obs = {"ee": spaces.Box(-10.0, 10.0, (9,), np.float32),
+               "objects": spaces.Box(-10.0, 10.0, (13,), np.float32),
+               "grasped": spaces.Discrete(2)}
+        for camera in self.cameras:
+            obs[f"{camera}_rgb"] = spaces.Box(0, 255, (image_size, image_size, 3), np.uint8)
+        self.observation_space = spaces.Dict(obs)
+        self.action_space = spaces.Dict({"delta": spaces.Box(-1.0, 1.0, (3,), np.float32),
+                                         "gripper": spaces.Discrete(3)})
+        self.skills: list[JacoSkill] = []
+        self.completed = 0
+        self.steps_on_skill = 0
+        self._language = ""
+        self.expert_noise = 0.0
+        self._expert: JacoExpert | None = None
+
+    # --- gymnasium -----------------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        self.skills = [_skill(s) for s in options.get("skills", ["pick bowl"])]
+        if not self.skills:
+            raise ValueError("reset needs at least one skill to practise")
+        if "arrangement" in options:
+            self.arrangement = S.arrangement(options["arrangement"])
+        self.world.reset(self.arrangement, self.np_random, self.jitter_m)
+        self.completed = self.steps_on_skill = 0
+        self._language = annotate(self.skills[0], self.np_random)
+        self._expert = None
+        state = bowl_state(self.world, self.contacts)
+        return self._obs(state), self._info(state, False)
+
+    def step(self, action):
+        delta = np.asarray(action["delta"], dtype=float)
+        gripper = int(action["gripper"])
+        if delta.shape != (3,) or not np.all(np.isfinite(delta)) or gripper not in (0, 1, 2):
+            raise ValueError(f"bad action {action!r}: delta is 3 finite floats, gripper 0-2")
+        self.world.step(np.clip(delta, -1, 1) * MAX_DELTA_M, gripper)
+        self.steps_on_skill += 1
+        state = bowl_state(self.world, self.contacts)
+        done_skill = detect(self.skills[self.completed], self.world, state)
+        if done_skill:
+            self.completed += 1
+            self.steps_on_skill = 0
+            self._expert = None
+            if self.completed < len(self.skills):
+                self._language = annotate(self.skills[self.completed], self.np_random)
+        terminated = self.completed == len(self.skills)
+        truncated = not terminated and self.steps_on_skill >= self.max_steps_per_primitive
+        return (self._obs(state), float(done_skill), terminated, truncated,
+                self._info(state, done_skill))
+
+    def render(self):
+        return self.render_camera("front")
+
+    def expert_action(self) -> dict:
+        """The scripted expert's action for the current skill (``expert_noise``: its
+        teleoperation-like jitter)."""
+        if self._expert is None:
+            self._expert = JacoExpert(self.skills[min(self.completed, len(self.skills) - 1)],
+                                      self.np_random, noise=self.expert_noise,
+                                      pause_prob=0.05 if self.expert_noise else 0.0)
+        return self._expert.act(self.world, self.contacts)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # --- helpers -------------------------------------------------------------------------
+
+    def render_camera(self, camera: str, size: int | None = None) -> np.ndarray:
+        size = size or self.image_size
+        if self._renderer is None or self._renderer.height != size:
+            self.close()
+            try:
+                self._renderer = mujoco.Renderer(self.world.model, size, size)
+            except mujoco.FatalError as err:
+                raise RuntimeError(
+                    f"off-screen rendering failed ({err}); set MUJOCO_GL=egl (or osmesa) "
+                    "before mujoco is first imported") from None
+            for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
+                         mujoco.mjtRndFlag.mjRND_SKYBOX):
+                self._renderer.scene.flags[flag] = False
+        self._renderer.update_scene(self.world.data, camera=S.CAMERAS[camera])
+        for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION):
+            self._renderer.scene.flags[flag] = False
+        return self._renderer.render()
+
+    def _obs(self, state) -> dict:
+        world = self.world
+        one_hot = np.eye(3)[world.gripper_command]
+        pinch_velocity = np.zeros(6)
+        mujoco.mj_objectVelocity(world.model, world.data, mujoco.mjtObj.mjOBJ_SITE,
+                                 world.ids.pinch, pinch_velocity, 0)
+        statics = [world.data.xpos[world.ids.static_bodies[n]][:2]
+                   for n in ("plate", "sink", "rack")]
+        obs = {"ee": np.concatenate([world.pinch_m, pinch_velocity[3:], one_hot]).astype(
+                   np.float32),
+               "objects": np.concatenate([state.pos_m, [state.up_cos],
+                                          world.bowl_velocity_m_s(), *statics]).astype(
+                   np.float32),
+               "grasped": int(grasped(state))}
+        for camera in self.cameras:
+            obs[f"{camera}_rgb"] = self.render_camera(camera)
+        return obs
+
+    def _info(self, state, skill_completed: bool) -> dict:
+        current = self.skills[min(self.completed, len(self.skills) - 1)]
+        return {"skill": str(current), "language": self._language,
+                "skills_completed": self.completed, "skill_completed": skill_completed,
+                "grasped": grasped(state), "arrangement": self.arrangement.name}

@@ -1,0 +1,126 @@
+"""A scripted, closed-loop expert for the kitchen's primitive skills (the demonstrator behind
+the dataset).
+
+Each skill is a small phase machine over targets recomputed from the current state every step:
+
+* ``pick bowl``: above the bowl's rim (the hand's finger groups oppose along world x, so the
+  pinch point goes to the rim's +x side and the fingers straddle the wall), down to the rim,
+  close, lift. If the bowl is not held once lifted, open and start over (at most
+  ``MAX_RETRIES`` times).
+* ``put bowl in/on X``: up to carrying height, above the region (keeping the grasp's offset
+  from the bowl's centre, so the bowl's centre lands on the region's), down to just above its
+  floor, open, back up. In the sink and the rack the bowl goes 4 cm off the centre, away from
+  the wall the open fingers would hit when picking it up again.
+
+``noise`` adds teleoperation-like jitter: Gaussian noise on the commanded displacement, and now
+and then a step with no motion.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from boss.envs.jaco import scene as S
+from boss.envs.jaco.skills import JacoSkill, bowl_state, grasped
+from boss.envs.jaco.world import GRIPPER_CLOSE, GRIPPER_OPEN, GRIPPER_STAY, MAX_DELTA_M
+
+CARRY_Z_M = 0.18
+ABOVE_BOWL_M = 0.12
+GRASP_ABOVE_BASE_M = 0.02  # the pinch point this far above the bowl's base
+REACHED_M = 0.01
+CLOSE_STEPS = 6
+OPEN_STEPS = 5
+MAX_RETRIES = 2
+PLACE_SHIFT_X_M = -0.04
+FLOOR_Z_M = {"sink": 0.01, "rack": 0.014, "plate": 0.012}
+
+
+class JacoExpert:
+    def __init__(self, skill: JacoSkill, rng: np.random.Generator | None = None,
+                 noise: float = 0.0, pause_prob: float = 0.0):
+        self.skill = skill
+        self.rng = rng or np.random.default_rng(0)
+        self.noise = noise
+        self.pause_prob = pause_prob
+        self.phase = "above" if skill.verb == "pick" else "carry"
+        self.count = 0
+        self.retries = 0
+        self.offset: np.ndarray | None = None
+
+    def act(self, world, contacts) -> dict:
+        delta_m, gripper = (self._pick if self.skill.verb == "pick" else self._put)(
+            world, contacts)
+        delta = np.clip(delta_m / MAX_DELTA_M, -1.0, 1.0)
+        if self.noise:
+            delta = np.clip(delta + self.rng.normal(0.0, self.noise, 3), -1.0, 1.0)
+        if self.pause_prob and self.rng.random() < self.pause_prob:
+            delta = np.zeros(3)
+        return {"delta": delta.astype(np.float32), "gripper": gripper}
+
+    # --- phases --------------------------------------------------------------------------
+
+    def _toward(self, world, target: np.ndarray) -> tuple[np.ndarray, bool]:
+        """The displacement toward ``target`` and whether the hand is there."""
+        return target - world.target_m, bool(np.linalg.norm(world.pinch_m - target) < REACHED_M)
+
+    def _pick(self, world, contacts) -> tuple[np.ndarray, int]:
+        rim = world.bowl_pos_m + np.array([S.BOWL_WALL_RADIUS_M, 0.0, 0.0])
+        if self.phase == "above":
+            delta, there = self._toward(world, rim + [0, 0, ABOVE_BOWL_M])
+            if there:
+                self.phase = "down"
+            return delta, GRIPPER_OPEN
+        if self.phase == "down":
+            delta, there = self._toward(world, rim + [0, 0, GRASP_ABOVE_BASE_M])
+            if there:
+                self.phase, self.count = "close", 0
+            return delta, GRIPPER_OPEN
+        if self.phase == "close":
+            self.count += 1
+            if self.count >= CLOSE_STEPS:
+                self.phase = "lift"
+            return np.zeros(3), GRIPPER_CLOSE
+        # lift; start over if the bowl did not come along
+        state = bowl_state(world, contacts)
+        if world.pinch_m[2] > world.bowl_pos_m[2] + GRASP_ABOVE_BASE_M + 0.06 \
+                and not grasped(state) \
+                and self.retries < MAX_RETRIES:
+            self.retries += 1
+            self.phase = "above"
+            return np.zeros(3), GRIPPER_OPEN
+        lift = np.array([world.target_m[0], world.target_m[1], CARRY_Z_M])
+        return lift - world.target_m, GRIPPER_STAY
+
+    def _put(self, world, contacts) -> tuple[np.ndarray, int]:
+        if self.offset is None:
+            self.offset = world.pinch_m - world.bowl_pos_m
+        region = self.skill.target
+        centre = world.data.xpos[world.ids.static_bodies[region]]
+        # set down towards the region's -x side: the open fingers reach past the bowl's +x
+        # rim, and a bowl against the +x wall could not be picked up again
+        shift = PLACE_SHIFT_X_M if region in ("sink", "rack") else 0.0
+        above = np.array([centre[0] + shift + self.offset[0], centre[1] + self.offset[1],
+                          CARRY_Z_M])
+        if self.phase == "carry":
+            delta, there = self._toward(world, np.array([*world.pinch_m[:2], CARRY_Z_M]))
+            if there or world.pinch_m[2] >= CARRY_Z_M - REACHED_M:
+                self.phase = "over"
+            return delta, GRIPPER_STAY
+        if self.phase == "over":
+            delta, there = self._toward(world, above)
+            # the far side of the table is at the edge of the arm's reach: close enough is fine
+            if there or np.linalg.norm((world.pinch_m - above)[:2]) < 2 * REACHED_M:
+                self.phase = "lower"
+            return delta, GRIPPER_STAY
+        if self.phase == "lower":
+            floor = FLOOR_Z_M[region] + self.offset[2] + 0.01
+            delta, there = self._toward(world, np.array([above[0], above[1], floor]))
+            if there or world.pinch_m[2] < floor + REACHED_M:
+                self.phase, self.count = "release", 0
+            return delta, GRIPPER_STAY
+        if self.phase == "release":
+            self.count += 1
+            if self.count >= OPEN_STEPS:
+                self.phase = "retreat"
+            return np.zeros(3), GRIPPER_OPEN
+        return np.array([0.0, 0.0, MAX_DELTA_M]), GRIPPER_OPEN
