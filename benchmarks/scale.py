@@ -335,11 +335,6 @@ def _emulation_actors():
     return EmulatedLearner, ray.remote(EmulatedLLM), ray.remote(EmulatedWorker)
 
 
-def _cpu_busy() -> tuple[float, float]:
-    fields = [float(x) for x in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
-    return sum(fields) - fields[3] - fields[4], sum(fields)
-
-
 class Emulation:
     """Head (1 CPU: the learner) + 2 nodes of 12 logical CPUs; 16 workers and 4 LLM replicas
     created once and reused by every configuration."""
@@ -367,6 +362,7 @@ class Emulation:
         """Stored env steps/s and updates/s at the learner over ``measure_s`` after
         ``warmup_s``."""
         import ray
+        from bootstrap_speed import _cpu_times  # a sibling script: benchmarks/ is on the path
 
         from actors.rollout import learner_concurrency
 
@@ -376,10 +372,10 @@ class Emulation:
                              warmup_s + measure_s + 1.0)
                 for i, w in enumerate(self.workers[:workers])]
         time.sleep(warmup_s)
-        (steps0, updates0), busy0 = ray.get(learner.counters.remote()), _cpu_busy()
+        (steps0, updates0), busy0 = ray.get(learner.counters.remote()), _cpu_times()
         started = time.perf_counter()
         time.sleep(measure_s)
-        (steps1, updates1), busy1 = ray.get(learner.counters.remote()), _cpu_busy()
+        (steps1, updates1), busy1 = ray.get(learner.counters.remote()), _cpu_times()
         seconds = time.perf_counter() - started
         ray.get(learner.stop.remote())
         ray.get(runs)

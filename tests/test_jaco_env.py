@@ -98,7 +98,7 @@ def _place_bowl(world, xyz, quat=(1, 0, 0, 0), velocity=None):
 
 
 def _region_floor_z(world, region):
-    return {"sink": 0.01, "rack": 0.014, "plate": 0.012}[region] - 0.0005
+    return S.FLOOR_TOP_M[region] - 0.0005
 
 
 @pytest.mark.parametrize("region", ["sink", "rack", "plate"])

@@ -134,11 +134,9 @@ class JacoKitchenEnv(gym.Env):
                 raise RuntimeError(
                     f"off-screen rendering failed ({err}); set MUJOCO_GL=egl (or osmesa) "
                     "before mujoco is first imported") from None
-            for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
-                         mujoco.mjtRndFlag.mjRND_SKYBOX):
-                self._renderer.scene.flags[flag] = False
         self._renderer.update_scene(self.world.data, camera=S.CAMERAS[camera])
-        for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION):
+        for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
+                     mujoco.mjtRndFlag.mjRND_SKYBOX):  # most of a CPU frame's cost
             self._renderer.scene.flags[flag] = False
         return self._renderer.render()
 

@@ -32,7 +32,6 @@ CLOSE_STEPS = 6
 OPEN_STEPS = 5
 MAX_RETRIES = 2
 PLACE_SHIFT_X_M = -0.04
-FLOOR_Z_M = {"sink": 0.01, "rack": 0.014, "plate": 0.012}
 
 
 class JacoExpert:
@@ -113,7 +112,7 @@ class JacoExpert:
                 self.phase = "lower"
             return delta, GRIPPER_STAY
         if self.phase == "lower":
-            floor = FLOOR_Z_M[region] + self.offset[2] + 0.01
+            floor = S.FLOOR_TOP_M[region] + self.offset[2] + 0.01
             delta, there = self._toward(world, np.array([above[0], above[1], floor]))
             if there or world.pinch_m[2] < floor + REACHED_M:
                 self.phase, self.count = "release", 0

@@ -39,6 +39,9 @@ SINK_WALL_HEIGHT_M = 0.07
 RACK_HALF_SIZE_M = (0.15, 0.15)
 RACK_WALL_HEIGHT_M = 0.035
 
+# the height of what a bowl is set down on, as _add_sink, _add_rack and build_mjcf build it
+FLOOR_TOP_M = {"sink": 0.01, "rack": 0.014, "plate": 0.012}
+
 BLACK = (0.04, 0.04, 0.05, 1)
 GRAY = (0.55, 0.56, 0.58, 1)
 STEEL = (0.72, 0.74, 0.78, 1)
