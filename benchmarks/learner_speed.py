@@ -29,7 +29,8 @@ from torchrl.modules import MaskedCategorical, ProbabilisticActor
 from torchrl.objectives import DiscreteIQLLoss, SoftUpdate, group_optimizers
 
 from boss.config import DatasetConfig, IQLConfig, NetworkConfig
-from boss.data.household_dataset import HouseholdDataset, generate_dataset
+from boss.data.dataset import SkillDataset
+from boss.data.household_dataset import generate_dataset
 from boss.envs.household.world import NUM_ACTIONS
 from boss.models.language import LanguageTable
 from boss.models.networks import HouseholdEncoder, HouseholdPolicy, critic_head
@@ -114,7 +115,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         generate_dataset(Path(tmp) / "ds", DatasetConfig(num_trajectories=400, seed=0),
                          progress=False)
-        dataset = HouseholdDataset.load(Path(tmp) / "ds")
+        dataset = SkillDataset.load(Path(tmp) / "ds")
         replay = MixedReplay(dataset, LanguageTable(_HashEmbedder()), iql.batch_size)
         batches = [replay.sample() for _ in range(64)]
         sampling = rate(lambda _: replay.sample(), batches, 1.0)

@@ -44,7 +44,7 @@ import torch
 from tensordict import TensorDict
 
 from boss.bootstrap import Episode, LibrarySkill, SkillLibrary, labelled_transitions
-from boss.data.household_dataset import HouseholdDataset
+from boss.data.dataset import SkillDataset
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.checkpoint import (
     CheckpointError,
@@ -117,7 +117,7 @@ class OnlineLearner:
         self.history = self.config.network.history
         self.table = LanguageTable(LanguageEmbedder(default_cache_dir()))
         dataset = dataset or self.config.dataset.path  # default: the pretraining data
-        self.replay = MixedReplay(HouseholdDataset.load(dataset), self.table,
+        self.replay = MixedReplay(SkillDataset.load(dataset), self.table,
                                   self.config.iql.batch_size, self.history)
         self.mode = mode
         self.updates_per_episode = updates_per_episode

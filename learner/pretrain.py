@@ -26,7 +26,7 @@ from boss.config import (
     PretrainConfig,
     TrainedConfig,
 )
-from boss.data.household_dataset import HouseholdDataset
+from boss.data.dataset import SkillDataset
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.checkpoint import (
     CheckpointError,
@@ -43,7 +43,7 @@ CHECKPOINT = Path("checkpoints") / "latest.pt"
 RESUME_MUST_MATCH = ("view_size", "history", "hidden", "channels", "language_hidden", "stride")
 
 
-def run_config(dataset: HouseholdDataset, network: NetworkConfig, iql: IQLConfig,
+def run_config(dataset: SkillDataset, network: NetworkConfig, iql: IQLConfig,
                pretrain: PretrainConfig) -> TrainedConfig:
     data = dataset.manifest["config"]
     return TrainedConfig(
@@ -109,7 +109,7 @@ def pretrain(dataset_dir: Path, out: Path, network: NetworkConfig, iql: IQLConfi
     if resume and init_from is not None:
         raise ValueError("resume continues this run's own checkpoint; init_from starts a new "
                          "run from another one: pass one of them")
-    dataset = HouseholdDataset.load(dataset_dir)
+    dataset = SkillDataset.load(dataset_dir)
     view_size = dataset.manifest["observation"]["view"]["shape"][0]
     if view_size != network.view_size:
         raise ValueError(f"the dataset's views are {view_size}x{view_size} but view_size is "

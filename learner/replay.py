@@ -14,7 +14,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorStorage
 from torchrl.data.replay_buffers import RandomSampler
 
-from boss.data.household_dataset import HouseholdDataset
+from boss.data.dataset import SkillDataset
 from boss.models.language import LanguageTable
 from boss.trajectory import NEXT_KEYS, OBS_KEYS, TRANSITION_KEYS, history_index, next_history
 
@@ -22,7 +22,7 @@ from boss.trajectory import NEXT_KEYS, OBS_KEYS, TRANSITION_KEYS, history_index,
 class MixedReplay:
     """Samples batches half from the offline dataset and half from online data."""
 
-    def __init__(self, dataset: HouseholdDataset, language: LanguageTable, batch_size: int,
+    def __init__(self, dataset: SkillDataset, language: LanguageTable, batch_size: int,
                  history: int = 1, online_capacity: int = 200_000):
         self.dataset = dataset
         self.language = language

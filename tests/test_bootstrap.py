@@ -597,11 +597,11 @@ def test_view_settings_flow_from_the_dataset_to_the_checkpoint_bootstrapping_and
 def test_offline_and_online_rows_share_one_layout(tiny_checkpoint):
     from tensordict import TensorDict
 
-    from boss.data.household_dataset import HouseholdDataset
+    from boss.data.dataset import SkillDataset
     from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
     from learner.replay import MixedReplay
 
-    dataset = HouseholdDataset.load(tiny_checkpoint.parents[2] / "ds")
+    dataset = SkillDataset.load(tiny_checkpoint.parents[2] / "ds")
     table = LanguageTable(LanguageEmbedder(default_cache_dir()))
     replay = MixedReplay(dataset, table, batch_size=8, history=2)
     script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG}, {(PICK_MUG, HEAT_MUG): "Heat the mug."})

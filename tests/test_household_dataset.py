@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from boss.config import DatasetConfig
-from boss.data.household_dataset import HouseholdDataset, generate_dataset
+from boss.data.dataset import SkillDataset
+from boss.data.household_dataset import generate_dataset
 
 SMALL = DatasetConfig(num_trajectories=150, seed=3, num_parallel_envs=24, noisy_fraction=0.4)
 
@@ -20,7 +21,7 @@ def dataset_dir(tmp_path_factory):
 
 
 def test_round_trip_matches_the_manifest(dataset_dir):
-    ds = HouseholdDataset.load(dataset_dir)
+    ds = SkillDataset.load(dataset_dir)
     m = ds.manifest
     assert m["num_trajectories"] == len(ds.trajectories) == SMALL.num_trajectories
     assert m["num_transitions"] == len(ds.transitions) == int(ds.trajectories["length"].sum())
@@ -33,7 +34,7 @@ def test_round_trip_matches_the_manifest(dataset_dir):
 
 
 def test_every_trajectory_is_contiguous_and_consistent(dataset_dir):
-    ds = HouseholdDataset.load(dataset_dir)
+    ds = SkillDataset.load(dataset_dir)
     for i in range(len(ds.trajectories)):
         tr = ds.trajectory(i)
         n = len(tr)
@@ -53,7 +54,7 @@ def test_every_trajectory_is_contiguous_and_consistent(dataset_dir):
 
 
 def test_expert_trajectories_succeed_and_noisy_ones_are_marked(dataset_dir):
-    ds = HouseholdDataset.load(dataset_dir)
+    ds = SkillDataset.load(dataset_dir)
     eps = ds.trajectories["epsilon"]
     success = ds.trajectories["success"]
     assert success[eps == 0].all()
@@ -63,7 +64,7 @@ def test_expert_trajectories_succeed_and_noisy_ones_are_marked(dataset_dir):
 
 
 def test_torchrl_replay_buffer_samples_the_dataset(dataset_dir):
-    ds = HouseholdDataset.load(dataset_dir)
+    ds = SkillDataset.load(dataset_dir)
     batch = ds.replay_buffer(batch_size=32).sample()
     assert batch.batch_size == torch.Size([32])
     assert set(batch.keys()) >= {"view", "action", "action_mask", "annotation_id"}
@@ -73,7 +74,7 @@ def test_torchrl_replay_buffer_samples_the_dataset(dataset_dir):
 def test_same_seed_same_data(tmp_path, dataset_dir):
     again = tmp_path / "again"
     generate_dataset(again, SMALL, progress=False)
-    a, b = HouseholdDataset.load(dataset_dir), HouseholdDataset.load(again)
+    a, b = SkillDataset.load(dataset_dir), SkillDataset.load(again)
     assert torch.equal(a.transitions["view"], b.transitions["view"])
     assert torch.equal(a.transitions["action"], b.transitions["action"])
     assert a.annotations == b.annotations
@@ -106,13 +107,13 @@ def test_bad_config_is_rejected_before_writing(tmp_path, change, message):
 
 def test_missing_or_corrupt_dataset_is_reported_clearly(tmp_path, dataset_dir):
     with pytest.raises(FileNotFoundError, match="not a boss dataset"):
-        HouseholdDataset.load(tmp_path)
+        SkillDataset.load(tmp_path)
     broken = tmp_path / "broken"
     broken.mkdir()
     (broken / "manifest.json").write_text("{not json")
     (broken / "strings.json").write_text("{}")
     with pytest.raises(ValueError, match="not a readable boss dataset"):
-        HouseholdDataset.load(broken)
+        SkillDataset.load(broken)
     manifest = json.loads((dataset_dir / "manifest.json").read_text())
     manifest["format_version"] = 99
     old = tmp_path / "old"
@@ -120,5 +121,5 @@ def test_missing_or_corrupt_dataset_is_reported_clearly(tmp_path, dataset_dir):
     (old / "manifest.json").write_text(json.dumps(manifest))
     (old / "strings.json").write_text((dataset_dir / "strings.json").read_text())
     with pytest.raises(ValueError, match="regenerate it"):
-        HouseholdDataset.load(old)
+        SkillDataset.load(old)
     assert np.isfinite(manifest["steps_per_second"])

@@ -192,7 +192,9 @@ def test_both_cameras_render_the_scene_off_screen():
                                    ["pick bowl", "put bowl in rack"],
                                    ["pick bowl", "put bowl on plate"],
                                    ["pick bowl", "put bowl in sink", "pick bowl",
-                                    "put bowl on plate"]])
+                                    "put bowl on plate"],
+                                   ["pick bowl", "put bowl in sink", "pick bowl",
+                                    "put bowl in rack"]])
 def test_the_scripted_expert_solves_each_skill_in_every_arrangement(chain):
     """2 jittered episodes in each of the 5 arrangements; at least 9 of 10 succeed."""
     solved = 0

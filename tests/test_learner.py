@@ -168,11 +168,12 @@ def test_broken_checkpoints_are_reported_and_never_replace_good_ones(tmp_path):
 
 @pytest.fixture(scope="module")
 def small_dataset(tmp_path_factory):
-    from boss.data.household_dataset import HouseholdDataset, generate_dataset
+    from boss.data.dataset import SkillDataset
+    from boss.data.household_dataset import generate_dataset
     out = tmp_path_factory.mktemp("replay") / "ds"
     generate_dataset(out, DatasetConfig(num_trajectories=60, num_parallel_envs=8, seed=1),
                      progress=False)
-    return HouseholdDataset.load(out)
+    return SkillDataset.load(out)
 
 
 class FakeEmbedder:

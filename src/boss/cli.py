@@ -28,6 +28,7 @@ from boss.config import (
     BootstrapConfig,
     DatasetConfig,
     IQLConfig,
+    JacoDatasetConfig,
     LLMConfig,
     NetworkConfig,
     PretrainConfig,
@@ -46,10 +47,10 @@ class UserError(Exception):
 
 
 @dataclass(frozen=True)
-class DatasetCommand:
-    """Generate a language-annotated primitive-skill dataset from the training floorplans."""
+class HouseholdDatasetCommand:
+    """Generate the household's language-annotated primitive-skill dataset from the training
+    floorplans."""
 
-    env: Env
     out: Path
     """Directory to write; it must not exist or be empty (see --overwrite)."""
     config: Annotated[DatasetConfig, tyro.conf.OmitArgPrefixes] = DatasetConfig()
@@ -62,6 +63,36 @@ class DatasetCommand:
         manifest = generate_dataset(self.out, self.config, overwrite=self.overwrite)
         print(dataset_summary(self.out, manifest))
         return 0
+
+
+@dataclass(frozen=True)
+class JacoDatasetCommand:
+    """Generate the Jaco kitchen's primitive-skill dataset: the scripted expert with
+    teleoperation-like noise plays chains in the training table arrangements."""
+
+    out: Path
+    """Directory to write; it must not exist or be empty (see --overwrite)."""
+    config: Annotated[JacoDatasetConfig, tyro.conf.OmitArgPrefixes] = JacoDatasetConfig()
+    overwrite: bool = False
+    """Replace an existing dataset at --out (the old one stays until the new one is complete)."""
+
+    def run_command(self) -> int:
+        from boss.data.jaco_dataset import generate_jaco_dataset
+
+        manifest = generate_jaco_dataset(self.out, self.config, overwrite=self.overwrite)
+        print(jaco_dataset_summary(self.out, manifest))
+        return 0
+
+
+@dataclass(frozen=True)
+class DatasetCommand:
+    """Generate a language-annotated primitive-skill dataset (household or Jaco kitchen)."""
+
+    command: (Annotated[HouseholdDatasetCommand, tyro.conf.subcommand("household")]
+              | Annotated[JacoDatasetCommand, tyro.conf.subcommand("jaco")])
+
+    def run_command(self) -> int:
+        return self.command.run_command()
 
 
 @dataclass(frozen=True)
@@ -488,13 +519,7 @@ Command = (
 
 
 def dataset_summary(path: Path, manifest: dict) -> str:
-    lines = [f"dataset: {path}  ({manifest['num_trajectories']} trajectories, "
-             f"{manifest['num_transitions']} transitions, "
-             f"{manifest['bytes_on_disk'] / 2**20:.1f} MiB, "
-             f"{manifest['num_annotations']} distinct annotations)",
-             f"generated in {manifest['generation_seconds']:.1f} s: "
-             f"{manifest['steps_per_second']:.0f} steps/s, "
-             f"{manifest['trajectories_per_second']:.0f} trajectories/s",
+    lines = [*_dataset_header(path, manifest),
              f"{'skill type':<14}{'trajs':>7}{'expert':>8}{'noisy':>7}"
              f"{'expert ok':>11}{'noisy ok':>10}{'mean len':>10}"]
     for name, row in manifest["skill_types"].items():
@@ -504,6 +529,31 @@ def dataset_summary(path: Path, manifest: dict) -> str:
                      f"{pct(row['expert_success_rate']):>11}{pct(row['noisy_success_rate']):>10}"
                      f"{mean:>10}")
     return "\n".join(lines)
+
+
+def jaco_dataset_summary(path: Path, manifest: dict) -> str:
+    lines = _dataset_header(path, manifest)
+    lines.append(f"{'skill':<20}{'trajs':>7}{'expert ok':>11}{'mean len':>10}   ok by noise")
+    for name, row in manifest["skill_types"].items():
+        pct = lambda r: "-" if r is None else f"{100 * r:.1f}%"  # noqa: E731
+        mean = "-" if row["mean_length"] is None else f"{row['mean_length']:.1f}"
+        noise = "  ".join(f"{n}: {pct(r)}" for n, r in row["success_rate_by_noise"].items())
+        lines.append(f"{name:<20}{row['trajectories']:>7}{pct(row['expert_success_rate']):>11}"
+                     f"{mean:>10}   {noise}")
+    counts = manifest["action"]["gripper_counts"]
+    lines.append("gripper commands: " + ", ".join(
+        f"{n} {c}" for n, c in zip(manifest["action"]["gripper"], counts, strict=True)))
+    return "\n".join(lines)
+
+
+def _dataset_header(path: Path, manifest: dict) -> list[str]:
+    return [f"dataset: {path}  ({manifest['num_trajectories']} trajectories, "
+            f"{manifest['num_transitions']} transitions, "
+            f"{manifest['bytes_on_disk'] / 2**20:.1f} MiB, "
+            f"{manifest['num_annotations']} distinct annotations)",
+            f"generated in {manifest['generation_seconds']:.1f} s: "
+            f"{manifest['steps_per_second']:.0f} steps/s, "
+            f"{manifest['trajectories_per_second']:.0f} trajectories/s"]
 
 
 def skills_table(report: dict) -> str:

@@ -53,6 +53,36 @@ class DatasetConfig:
 
 
 @dataclass(frozen=True)
+class JacoDatasetConfig:
+    """How to generate the Jaco kitchen's dataset: play-style chains of primitive skills by the
+    scripted expert with teleoperation-like noise, in the training table arrangements."""
+
+    num_trajectories: int = 6_000
+    """Primitive-skill trajectories to write (the paper collected 6k by teleoperation)."""
+    seed: int = 0
+    """Seed for arrangements, jitter, chains, annotations and noise."""
+    noise_levels: tuple[float, ...] = (0.1, 0.2, 0.3)
+    """Std of the Gaussian jitter on the expert's displacement (in units of the 2 cm step); each
+    chain draws one."""
+    pause_prob: float = 0.05
+    """Chance that a step of the expert does not move (a teleoperator's hesitation)."""
+    max_chain_skills: int = 6
+    """Primitives per play chain (pick, put somewhere, pick, ...); a failure ends the chain."""
+    max_steps_per_skill: int = 100
+    """A primitive that takes longer is cut off and stored as a failure."""
+
+    def validate(self) -> None:
+        if self.num_trajectories < 1:
+            raise ValueError(f"num_trajectories must be at least 1, got {self.num_trajectories}")
+        if not self.noise_levels or any(not 0.0 <= n <= 1.0 for n in self.noise_levels):
+            raise ValueError(f"noise_levels must be in [0, 1], got {self.noise_levels}")
+        if not 0.0 <= self.pause_prob < 1.0:
+            raise ValueError(f"pause_prob must be in [0, 1), got {self.pause_prob}")
+        if self.max_chain_skills < 1 or self.max_steps_per_skill < 1:
+            raise ValueError("max_chain_skills and max_steps_per_skill must be positive")
+
+
+@dataclass(frozen=True)
 class IQLConfig:
     """IQL hyper-parameters. Defaults are the paper's (appendix, shared hyper-parameters);
     TorchRL's own defaults differ (expectile 0.5, temperature 1, smooth-L1), so every one is

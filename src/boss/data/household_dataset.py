@@ -5,25 +5,16 @@ task families and cuts the experience into one trajectory per primitive skill, e
 own natural-language annotation. A share of episodes take ε-random actions, so offline RL has
 sub-optimal data to improve on; every trajectory records its ε.
 
-On disk (``DIR``)::
-
-    manifest.json       counts, settings, seeds, versions, timings
-    strings.json        annotation / skill / floorplan tables that ids point into, and the
-                        household episodes (task, instruction, skill chain) trajectories came from
-    transitions/        memory-mapped TensorDict, one row per step (TorchRL-loadable)
-    trajectories/       memory-mapped TensorDict, one row per trajectory
-
-A transition row holds ``view``, ``held``, ``direction``, ``action_mask``, ``action`` and
-``("next", ·)`` with the next observation, ``reward``, ``done``, ``terminated``, ``truncated``,
-plus ``episode`` (trajectory id, TorchRL's default trajectory key), ``step``,
-``annotation_id``, ``skill_kind``, ``floorplan_id`` and ``epsilon``.
+Written in the format of :mod:`boss.data.dataset`. A transition row holds ``view``, ``held``,
+``direction``, ``action_mask``, ``action`` and ``("next", ·)`` with the next observation,
+``reward``, ``done``, ``terminated``, ``truncated``, plus ``episode`` (trajectory id, TorchRL's
+default trajectory key), ``step``, ``annotation_id``, ``skill_kind``, ``floorplan_id`` and
+``epsilon``; ``strings.json`` lists the floorplans and the household episodes (task,
+instruction, skill chain) trajectories came from.
 """
 
 from __future__ import annotations
 
-import json
-import os
-import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -34,6 +25,7 @@ from tensordict import TensorDict
 from tqdm import tqdm
 
 from boss.config import DatasetConfig
+from boss.data.dataset import refuse_to_overwrite, versions, write_dataset
 from boss.envs.household import floorplan as F
 from boss.envs.household.expert import Expert, SkillInfeasible
 from boss.envs.household.language import annotate
@@ -47,8 +39,6 @@ from boss.envs.household.tasks import (
 )
 from boss.envs.household.world import NUM_ACTIONS, HouseholdWorld
 from boss.trajectory import OBS_KEYS
-
-FORMAT_VERSION = 1
 
 
 @dataclass
@@ -267,17 +257,6 @@ def _trajectories_tensordict(columns: dict[str, np.ndarray], meta: list[dict]) -
     }, batch_size=[len(meta)])
 
 
-def _versions() -> dict[str, str]:
-    import gymnasium
-    import tensordict
-    import torchrl
-
-    import boss
-    return {"boss": boss.__version__, "numpy": np.__version__, "torch": torch.__version__,
-            "tensordict": tensordict.__version__, "torchrl": torchrl.__version__,
-            "gymnasium": gymnasium.__version__}
-
-
 def _summary(meta: list[dict], num_transitions: int) -> dict:
     by_kind = {}
     for kind in SkillKind:
@@ -304,9 +283,7 @@ def generate_dataset(out: Path, config: DatasetConfig, overwrite: bool = False,
     """Generate the dataset into ``out`` atomically; returns the manifest."""
     config.validate()
     out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not overwrite:
-        raise FileExistsError(f"{out} already exists and is not empty; pass --overwrite to "
-                              "replace it")
+    refuse_to_overwrite(out, overwrite)
     started = time.perf_counter()
     gen = _Generator(config)
     bar = tqdm(total=config.num_trajectories, unit="traj", disable=not progress,
@@ -318,26 +295,19 @@ def generate_dataset(out: Path, config: DatasetConfig, overwrite: bool = False,
     columns, meta = gen.assemble(config.num_trajectories)
     generation_s = time.perf_counter() - started
 
-    staging = out.parent / f".{out.name}.partial-{os.getpid()}"
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
-    try:
-        transitions = _transitions_tensordict(columns, meta)
-        transitions.memmap_(staging / "transitions")
-        _trajectories_tensordict(columns, meta).memmap_(staging / "trajectories")
-        used_episodes = sorted({m["household_episode"] for m in meta})
-        strings = {
-            "annotations": list(gen.tables.annotations),
-            "episodes": {str(i): gen.episodes[i] for i in used_episodes},
-            "skills": list(gen.tables.skills),
-            "floorplans": [p.id for p in gen.plans],
-            "skill_kinds": [ALFRED_NAMES[k] for k in SkillKind],
-        }
-        (staging / "strings.json").write_text(json.dumps(strings, indent=1))
-        total_s = time.perf_counter() - started
-        manifest = {
+    transitions = _transitions_tensordict(columns, meta)
+    used_episodes = sorted({m["household_episode"] for m in meta})
+    strings = {
+        "annotations": list(gen.tables.annotations),
+        "episodes": {str(i): gen.episodes[i] for i in used_episodes},
+        "skills": list(gen.tables.skills),
+        "floorplans": [p.id for p in gen.plans],
+        "skill_kinds": [ALFRED_NAMES[k] for k in SkillKind],
+    }
+
+    def manifest(size: int) -> dict:
+        return {
             "format": "boss-household-dataset",
-            "format_version": FORMAT_VERSION,
             "config": asdict(config),
             **_summary(meta, len(transitions)),
             "num_household_episodes": len(used_episodes),
@@ -347,83 +317,12 @@ def generate_dataset(out: Path, config: DatasetConfig, overwrite: bool = False,
             "observation": {k: {"shape": list(transitions[k].shape[1:]),
                                 "dtype": str(transitions[k].dtype)} for k in OBS_KEYS},
             "generation_seconds": round(generation_s, 2),
-            "total_seconds": round(total_s, 2),
+            "total_seconds": round(time.perf_counter() - started, 2),
             "steps_per_second": round(len(transitions) / generation_s, 1),
             "trajectories_per_second": round(len(meta) / generation_s, 1),
-            "bytes_on_disk": sum(f.stat().st_size for f in staging.rglob("*") if f.is_file()),
-            "versions": _versions(),
+            "bytes_on_disk": size,
+            "versions": versions(),
         }
-        (staging / "manifest.json").write_text(json.dumps(manifest, indent=2))
-        _replace_dir(staging, out)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
-    return manifest
 
-
-def _replace_dir(staging: Path, out: Path) -> None:
-    """Move the finished ``staging`` dir to ``out``; the old ``out`` survives until then."""
-    if out.exists():
-        retired = out.parent / f".{out.name}.old-{os.getpid()}"
-        out.rename(retired)
-        staging.rename(out)
-        if retired.is_dir():
-            shutil.rmtree(retired, ignore_errors=True)
-        else:
-            retired.unlink()
-    else:
-        staging.rename(out)
-
-
-@dataclass(frozen=True)
-class HouseholdDataset:
-    """A generated dataset, loaded memory-mapped."""
-
-    path: Path
-    manifest: dict
-    transitions: TensorDict
-    trajectories: TensorDict
-    annotations: list[str]
-    skills: list[str]
-    floorplans: list[str]
-    episodes: dict[str, dict]  # household episode id -> task, instruction, skill chain
-
-    @classmethod
-    def load(cls, path: Path) -> HouseholdDataset:
-        path = Path(path)
-        manifest_file = path / "manifest.json"
-        if not manifest_file.is_file():
-            raise FileNotFoundError(f"{path} is not a boss dataset: {manifest_file} is missing")
-        try:
-            manifest = json.loads(manifest_file.read_text())
-            strings = json.loads((path / "strings.json").read_text())
-        except (OSError, json.JSONDecodeError) as err:
-            raise ValueError(f"{path} is not a readable boss dataset: {err}") from None
-        if manifest.get("format") != "boss-household-dataset":
-            raise ValueError(f"{path} is not a boss household dataset")
-        if manifest.get("format_version") != FORMAT_VERSION:
-            raise ValueError(f"{path} has dataset format {manifest.get('format_version')}, this "
-                             f"boss reads format {FORMAT_VERSION}; regenerate it")
-        try:
-            transitions = TensorDict.load_memmap(path / "transitions")
-            trajectories = TensorDict.load_memmap(path / "trajectories")
-        except Exception as err:  # tensordict raises several types for damaged files
-            raise ValueError(f"{path}: cannot load the memory-mapped tensors ({err})") from None
-        if (len(transitions) != manifest["num_transitions"]
-                or len(trajectories) != manifest["num_trajectories"]):
-            raise ValueError(f"{path}: tensor sizes disagree with manifest.json")
-        return cls(path, manifest, transitions, trajectories, strings["annotations"],
-                   strings["skills"], strings["floorplans"], strings["episodes"])
-
-    def replay_buffer(self, batch_size: int = 64):
-        """A TorchRL replay buffer sampling transitions uniformly from the memory-mapped data."""
-        from torchrl.data import ReplayBuffer, TensorStorage
-        from torchrl.data.replay_buffers import RandomSampler
-
-        return ReplayBuffer(storage=TensorStorage(self.transitions), sampler=RandomSampler(),
-                            batch_size=batch_size)
-
-    def trajectory(self, index: int) -> TensorDict:
-        start, length = int(self.trajectories["start"][index]), int(
-            self.trajectories["length"][index])
-        return self.transitions[start:start + length]
+    return write_dataset(out, transitions, _trajectories_tensordict(columns, meta), strings,
+                         manifest)

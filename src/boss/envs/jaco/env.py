@@ -66,6 +66,7 @@ class JacoKitchenEnv(gym.Env):
         self.steps_on_skill = 0
         self._language = ""
         self.expert_noise = 0.0
+        self.expert_pause_prob = 0.05  # with noise on: now and then a step without motion
         self._expert: JacoExpert | None = None
 
     # --- gymnasium -----------------------------------------------------------------------
@@ -110,11 +111,12 @@ class JacoKitchenEnv(gym.Env):
 
     def expert_action(self) -> dict:
         """The scripted expert's action for the current skill (``expert_noise``: its
-        teleoperation-like jitter)."""
+        teleoperation-like jitter, with pauses of probability ``expert_pause_prob``)."""
         if self._expert is None:
             self._expert = JacoExpert(self.skills[min(self.completed, len(self.skills) - 1)],
                                       self.np_random, noise=self.expert_noise,
-                                      pause_prob=0.05 if self.expert_noise else 0.0)
+                                      pause_prob=self.expert_pause_prob if self.expert_noise
+                                      else 0.0)
         return self._expert.act(self.world, self.contacts)
 
     def close(self):

@@ -32,6 +32,7 @@ CLOSE_STEPS = 6
 OPEN_STEPS = 5
 MAX_RETRIES = 2
 PLACE_SHIFT_X_M = -0.04
+SETTLED_M = 0.003  # lower a carried bowl only once it moves less than this per step in the hand
 
 
 class JacoExpert:
@@ -91,8 +92,10 @@ class JacoExpert:
         return lift - world.target_m, GRIPPER_STAY
 
     def _put(self, world, contacts) -> tuple[np.ndarray, int]:
-        if self.offset is None:
-            self.offset = world.pinch_m - world.bowl_pos_m
+        # the bowl hangs from a rim grasp and can swing or slip while carried: the hand aims
+        # with the grasp offset of now, not of when the put began
+        previous, self.offset = self.offset, world.pinch_m - world.bowl_pos_m
+        swinging = previous is not None and np.linalg.norm(self.offset - previous) > SETTLED_M
         region = self.skill.target
         centre = world.data.xpos[world.ids.static_bodies[region]]
         # set down towards the region's -x side: the open fingers reach past the bowl's +x
@@ -108,7 +111,8 @@ class JacoExpert:
         if self.phase == "over":
             delta, there = self._toward(world, above)
             # the far side of the table is at the edge of the arm's reach: close enough is fine
-            if there or np.linalg.norm((world.pinch_m - above)[:2]) < 2 * REACHED_M:
+            close = there or np.linalg.norm((world.pinch_m - above)[:2]) < 2 * REACHED_M
+            if close and not swinging:
                 self.phase = "lower"
             return delta, GRIPPER_STAY
         if self.phase == "lower":

@@ -1,0 +1,153 @@
+"""The on-disk format every boss dataset shares (household and Jaco kitchen alike).
+
+A dataset directory holds::
+
+    manifest.json       format, scene, counts, settings, seeds, versions, timings
+    strings.json        the annotation and skill tables that ids point into, the scenes
+                        (floorplans or table arrangements) and the episodes trajectories came from
+    transitions/        memory-mapped TensorDict, one row per step (TorchRL-loadable)
+    trajectories/       memory-mapped TensorDict, one row per trajectory (start, length, ...)
+
+Transition rows carry the scene's observation keys, ``action`` (and ``action_mask`` where
+actions are discrete), ``("next", ·)`` with the next observation, ``reward``, ``done``,
+``terminated`` and ``truncated``, and ``episode`` (trajectory id), ``step``, ``annotation_id``.
+Writing is atomic: a staging directory is filled and renamed over ``out``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+FORMAT_VERSION = 1
+FORMATS = {"boss-household-dataset": "household", "boss-jaco-dataset": "jaco"}
+
+
+def versions() -> dict[str, str]:
+    import gymnasium
+    import tensordict
+    import torchrl
+
+    import boss
+    return {"boss": boss.__version__, "numpy": np.__version__, "torch": torch.__version__,
+            "tensordict": tensordict.__version__, "torchrl": torchrl.__version__,
+            "gymnasium": gymnasium.__version__}
+
+
+def refuse_to_overwrite(out: Path, overwrite: bool) -> None:
+    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not overwrite:
+        raise FileExistsError(f"{out} already exists and is not empty; pass --overwrite to "
+                              "replace it")
+
+
+def write_dataset(out: Path, transitions: TensorDict, trajectories: TensorDict, strings: dict,
+                  manifest: Callable[[int], dict]) -> dict:
+    """Write a dataset atomically into ``out``; ``manifest(bytes_of_the_tensors)`` gives the
+    manifest, which is returned."""
+    staging = out.parent / f".{out.name}.partial-{os.getpid()}"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    try:
+        transitions.memmap_(staging / "transitions")
+        trajectories.memmap_(staging / "trajectories")
+        (staging / "strings.json").write_text(json.dumps(strings, indent=1))
+        size = sum(f.stat().st_size for f in staging.rglob("*") if f.is_file())
+        written = {"format_version": FORMAT_VERSION, **manifest(size)}
+        if written.get("format") not in FORMATS:
+            raise ValueError(f"unknown dataset format {written.get('format')!r}")
+        (staging / "manifest.json").write_text(json.dumps(written, indent=2))
+        _replace_dir(staging, out)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return written
+
+
+def _replace_dir(staging: Path, out: Path) -> None:
+    """Move the finished ``staging`` dir to ``out``; the old ``out`` survives until then."""
+    if out.exists():
+        retired = out.parent / f".{out.name}.old-{os.getpid()}"
+        out.rename(retired)
+        staging.rename(out)
+        if retired.is_dir():
+            shutil.rmtree(retired, ignore_errors=True)
+        else:
+            retired.unlink()
+    else:
+        staging.rename(out)
+
+
+@dataclass(frozen=True)
+class SkillDataset:
+    """A generated dataset, loaded memory-mapped."""
+
+    path: Path
+    manifest: dict
+    transitions: TensorDict
+    trajectories: TensorDict
+    annotations: list[str]
+    skills: list[str]
+    scenes: list[str]  # floorplans (household) or table arrangements (Jaco kitchen)
+    episodes: dict[str, dict]  # episode id -> what was played (task or chain of skills)
+
+    @property
+    def scene(self) -> str:
+        """``household`` or ``jaco``."""
+        return FORMATS[self.manifest["format"]]
+
+    @property
+    def observation_keys(self) -> tuple[str, ...]:
+        return tuple(self.manifest["observation"])
+
+    @property
+    def discrete_actions(self) -> bool:
+        return "action_mask" in self.transitions.keys()
+
+    @classmethod
+    def load(cls, path: Path) -> SkillDataset:
+        path = Path(path)
+        manifest_file = path / "manifest.json"
+        if not manifest_file.is_file():
+            raise FileNotFoundError(f"{path} is not a boss dataset: {manifest_file} is missing")
+        try:
+            manifest = json.loads(manifest_file.read_text())
+            strings = json.loads((path / "strings.json").read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise ValueError(f"{path} is not a readable boss dataset: {err}") from None
+        if manifest.get("format") not in FORMATS:
+            raise ValueError(f"{path} is not a boss dataset (format {manifest.get('format')!r})")
+        if manifest.get("format_version") != FORMAT_VERSION:
+            raise ValueError(f"{path} has dataset format {manifest.get('format_version')}, this "
+                             f"boss reads format {FORMAT_VERSION}; regenerate it")
+        try:
+            transitions = TensorDict.load_memmap(path / "transitions")
+            trajectories = TensorDict.load_memmap(path / "trajectories")
+        except Exception as err:  # tensordict raises several types for damaged files
+            raise ValueError(f"{path}: cannot load the memory-mapped tensors ({err})") from None
+        if (len(transitions) != manifest["num_transitions"]
+                or len(trajectories) != manifest["num_trajectories"]):
+            raise ValueError(f"{path}: tensor sizes disagree with manifest.json")
+        scenes = strings.get("floorplans", strings.get("arrangements", []))
+        return cls(path, manifest, transitions, trajectories, strings["annotations"],
+                   strings["skills"], scenes, strings["episodes"])
+
+    def replay_buffer(self, batch_size: int = 64):
+        """A TorchRL replay buffer sampling transitions uniformly from the memory-mapped data."""
+        from torchrl.data import ReplayBuffer, TensorStorage
+        from torchrl.data.replay_buffers import RandomSampler
+
+        return ReplayBuffer(storage=TensorStorage(self.transitions), sampler=RandomSampler(),
+                            batch_size=batch_size)
+
+    def trajectory(self, index: int) -> TensorDict:
+        start, length = int(self.trajectories["start"][index]), int(
+            self.trajectories["length"][index])
+        return self.transitions[start:start + length]
