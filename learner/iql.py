@@ -2,7 +2,8 @@
 
 The learner holds π(a|s,z), two Q heads and a V head on one shared critic trunk, and trains
 them with :class:`torchrl.objectives.DiscreteIQLLoss` (household) or
-:class:`torchrl.objectives.IQLLoss` (continuous control, for the Jaco kitchen). One update:
+:class:`torchrl.objectives.IQLLoss` (the Jaco kitchen's hybrid actions: a Gaussian over the
+end-effector displacement and a categorical gripper command, :class:`HybridAction`). One update:
 
 1. critic trunk features for s (with gradient) and s' (without);
 2. the three TorchRL loss terms: Q regression to r + γ·V_target(s'), expectile regression of V
@@ -18,16 +19,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
+import torch.distributions as D
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
-from torchrl.modules import MaskedCategorical, ProbabilisticActor, TanhNormal
+from torchrl.modules import MaskedCategorical, ProbabilisticActor
 from torchrl.objectives import DiscreteIQLLoss, IQLLoss, SoftUpdate
 
 from boss.config import IQLConfig, NetworkConfig
 from boss.envs.household.world import NUM_ACTIONS
-from boss.models.networks import HouseholdEncoder, HouseholdPolicy, VectorEncoder, critic_head
+from boss.models.networks import HouseholdEncoder, HouseholdPolicy, JacoEncoder, critic_head
 
 OBS_KEYS = ("view", "held", "direction")
 POLICY_IN_KEYS = (*OBS_KEYS, "language")
@@ -70,47 +73,102 @@ def _household_parts(network: NetworkConfig, iql: IQLConfig) -> _Parts:
     return _Parts(policy, trunk, loss, POLICY_IN_KEYS)
 
 
-class _ContinuousPolicy(nn.Module):
-    def __init__(self, obs_dim: int, action_dim: int, network: NetworkConfig):
-        super().__init__()
-        self.encoder = VectorEncoder(obs_dim, network.hidden, network.language_hidden,
-                                     network.dropout)
-        self.head = nn.Linear(self.encoder.output_dim, 2 * action_dim)
+JACO_POLICY_IN_KEYS = ("ee", "objects", "grasped", "language")
+GRIPPER_COMMANDS = 3
 
-    def forward(self, observation, language, critic_features=None):
+
+class HybridAction(D.Distribution):
+    """π(a|s,z) of the Jaco kitchen: a diagonal Gaussian over the displacement and an
+    independent categorical over the gripper command. Action rows are ``[dx, dy, dz,
+    gripper]`` (the dataset's ACTION_LAYOUT). The gripper's log-likelihood is scaled per class
+    by ``gripper_weights``: the commands are imbalanced (close is rare), and the paper weights
+    the gripper loss inversely to each class's frequency."""
+
+    arg_constraints: dict = {}
+
+    def __init__(self, loc, scale, gripper_logits, gripper_weights=None):
+        self.displacement = D.Independent(D.Normal(loc, scale), 1)
+        self.gripper = D.Categorical(logits=gripper_logits)
+        self.gripper_weights = gripper_weights
+        super().__init__(batch_shape=loc.shape[:-1], validate_args=False)
+
+    def log_prob(self, action: torch.Tensor) -> torch.Tensor:
+        command = action[..., 3].long()
+        gripper = self.gripper.log_prob(command)
+        if self.gripper_weights is not None:
+            gripper = gripper * self.gripper_weights.to(gripper.dtype)[command]
+        return self.displacement.log_prob(action[..., :3]) + gripper
+
+    def sample(self, sample_shape=()) -> torch.Tensor:
+        return torch.cat([self.displacement.sample(sample_shape),
+                          self.gripper.sample(sample_shape).unsqueeze(-1).float()], dim=-1)
+
+    @property
+    def mode(self) -> torch.Tensor:
+        return torch.cat([self.displacement.mean,
+                          self.gripper.logits.argmax(-1, keepdim=True).float()], dim=-1)
+
+    @property
+    def deterministic_sample(self) -> torch.Tensor:
+        return self.mode
+
+
+class _JacoPolicy(nn.Module):
+    def __init__(self, network: NetworkConfig):
+        super().__init__()
+        self.encoder = JacoEncoder(network.history, network.hidden, network.language_hidden,
+                                   network.dropout)
+        self.head = nn.Linear(self.encoder.output_dim, 3 + 3 + GRIPPER_COMMANDS)
+
+    def forward(self, ee, objects, grasped, language, critic_features=None):
         # critic_features is ignored: it is an input key only because TorchRL's continuous
         # qvalue_loss keeps just the actor's input keys when it evaluates the Q network
-        loc, log_scale = self.head(self.encoder(observation, language)).chunk(2, dim=-1)
-        return loc, log_scale.clamp(-5.0, 2.0).exp()
+        out = self.head(self.encoder(ee, objects, grasped, language))
+        loc, log_scale, gripper_logits = out.split([3, 3, GRIPPER_COMMANDS], dim=-1)
+        # the displacement lives in [-1, 1] and the expert often saturates it
+        return torch.tanh(loc), log_scale.clamp(-5.0, 1.0).exp(), gripper_logits
 
 
-class _ContinuousQ(nn.Module):
-    """Q(s, a): the trunk's features concatenated with the action, through a LayerNorm head."""
+class _HybridQ(nn.Module):
+    """Q(s, a): the trunk's features with the displacement and the gripper command one-hot,
+    through a LayerNorm head."""
 
-    def __init__(self, feature_dim: int, action_dim: int, network: NetworkConfig):
+    def __init__(self, feature_dim: int, network: NetworkConfig):
         super().__init__()
-        self.head = critic_head(feature_dim + action_dim, 1, network.hidden, network.dropout)
+        self.head = critic_head(feature_dim + 3 + GRIPPER_COMMANDS, 1, network.hidden,
+                                network.dropout)
 
     def forward(self, features, action):
-        return self.head(torch.cat([features, action], dim=-1))
+        command = nn.functional.one_hot(action[..., 3].long(), GRIPPER_COMMANDS)
+        return self.head(torch.cat([features, action[..., :3], command.to(features.dtype)], -1))
 
 
-def _continuous_parts(obs_dim: int, action_dim: int, network: NetworkConfig,
-                      iql: IQLConfig) -> _Parts:
-    policy = _ContinuousPolicy(obs_dim, action_dim, network)
-    trunk = VectorEncoder(obs_dim, network.hidden, network.language_hidden, network.dropout)
+def _jaco_parts(network: NetworkConfig, iql: IQLConfig,
+                gripper_weights: tuple[float, ...]) -> _Parts:
+    policy = _JacoPolicy(network)
+    trunk = JacoEncoder(network.history, network.hidden, network.language_hidden,
+                        network.dropout)
+    weights = torch.tensor(gripper_weights, dtype=torch.float32) if gripper_weights else None
     actor = ProbabilisticActor(
-        TensorDictModule(policy, in_keys=["observation", "language", "critic_features"],
-                         out_keys=["loc", "scale"]),
-        in_keys=["loc", "scale"], out_keys=["action"], distribution_class=TanhNormal)
-    qvalue = TensorDictModule(_ContinuousQ(trunk.output_dim, action_dim, network),
+        TensorDictModule(policy, in_keys=[*JACO_POLICY_IN_KEYS, "critic_features"],
+                         out_keys=["loc", "scale", "gripper_logits"]),
+        in_keys=["loc", "scale", "gripper_logits"], out_keys=["action"],
+        distribution_class=HybridAction, distribution_kwargs={"gripper_weights": weights})
+    qvalue = TensorDictModule(_HybridQ(trunk.output_dim, network),
                               in_keys=["critic_features", "action"],
                               out_keys=["state_action_value"])
     value = TensorDictModule(critic_head(trunk.output_dim, 1, network.hidden, network.dropout),
                              in_keys=["critic_features"], out_keys=["state_value"])
     loss = IQLLoss(actor, qvalue, value, num_qvalue_nets=2, loss_function=iql.q_loss,
                    temperature=iql.beta, expectile=iql.expectile)
-    return _Parts(policy, trunk, loss, ("observation", "language"))
+    return _Parts(policy, trunk, loss, JACO_POLICY_IN_KEYS)
+
+
+def inverse_frequency_weights(counts: list[int]) -> tuple[float, ...]:
+    """Per-class weights ∝ 1 / count, scaled so that their mean over the data is 1."""
+    present = sum(int(c) > 0 for c in counts)
+    total = sum(int(c) for c in counts)
+    return tuple(round(total / (present * max(int(c), 1)), 6) for c in counts)
 
 
 class IQLLearner:
@@ -137,10 +195,12 @@ class IQLLearner:
         return cls(_household_parts(network, iql), iql)
 
     @classmethod
-    def continuous(cls, obs_dim: int, action_dim: int, network: NetworkConfig,
-                   iql: IQLConfig) -> IQLLearner:
+    def jaco(cls, network: NetworkConfig, iql: IQLConfig,
+             gripper_weights: tuple[float, ...] = ()) -> IQLLearner:
+        """The Jaco kitchen's hybrid-action learner; ``gripper_weights`` scale the gripper
+        command's log-likelihood per class (see :func:`inverse_frequency_weights`)."""
         network.validate()
-        return cls(_continuous_parts(obs_dim, action_dim, network, iql), iql)
+        return cls(_jaco_parts(network, iql, gripper_weights), iql)
 
     # --- training ---------------------------------------------------------------------------
 
@@ -223,10 +283,30 @@ class IQLLearner:
     @torch.no_grad()
     def action_logits(self, view, held, direction, language) -> torch.Tensor:
         """Unmasked policy logits [B, num_actions] (evaluation mode, no dropout)."""
+        return self.policy_outputs(view, held, direction, language)
+
+    @torch.no_grad()
+    def policy_outputs(self, *inputs):
+        """The policy network on ``inputs`` (its observation keys in order, then the
+        language), in evaluation mode: household logits, or the Jaco kitchen's (loc, scale,
+        gripper logits)."""
         self._mode(training=False)
         params = self.loss.actor_network_params
         with params.to_module(self.loss.actor_network):
-            return self.policy(view, held, direction, language)
+            return self.policy(*inputs)
+
+    def hybrid_action(self, outputs, generator: torch.Generator | None = None,
+                      greedy: bool = False) -> np.ndarray:
+        """Rows of ``[dx, dy, dz, gripper]`` from the Jaco policy's outputs: the mean and the
+        most likely command, or a sample (with ``generator``)."""
+        loc, scale, gripper_logits = outputs
+        if greedy:
+            delta, command = loc, gripper_logits.argmax(-1)
+        else:
+            delta = loc + scale * torch.randn(loc.shape, generator=generator)
+            command = torch.multinomial(torch.softmax(gripper_logits, -1), 1,
+                                        generator=generator)[:, 0]
+        return torch.cat([delta.clamp(-1, 1), command.unsqueeze(-1).float()], -1).numpy()
 
     # --- state ------------------------------------------------------------------------------
 

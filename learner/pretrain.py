@@ -1,9 +1,9 @@
 """Offline pretraining of the primitive-skill policy with IQL (``boss pretrain``).
 
-Reads a household dataset, trains :class:`~learner.iql.IQLLearner` on it for a number of
-updates, and writes into the run directory: ``config.json`` (the resolved configuration),
-``checkpoints/latest.pt`` (atomic, every ``checkpoint_every`` updates and at the end) and
-``tensorboard/`` (losses, V, Q, advantage statistics, learning rate, updates/s).
+Reads a dataset (household or Jaco kitchen), trains :class:`~learner.iql.IQLLearner` on it for
+a number of updates, and writes into the run directory: ``config.json`` (the resolved
+configuration), ``checkpoints/latest.pt`` (atomic, every ``checkpoint_every`` updates and at
+the end) and ``tensorboard/`` (losses, V, Q, advantage statistics, learning rate, updates/s).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from learner.checkpoint import (
     restore_rng_state,
     save_checkpoint,
 )
-from learner.iql import IQLLearner
+from learner.iql import IQLLearner, inverse_frequency_weights
 from learner.replay import MixedReplay
 
 CHECKPOINT = Path("checkpoints") / "latest.pt"
@@ -46,12 +46,22 @@ RESUME_MUST_MATCH = ("view_size", "history", "hidden", "channels", "language_hid
 def run_config(dataset: SkillDataset, network: NetworkConfig, iql: IQLConfig,
                pretrain: PretrainConfig) -> TrainedConfig:
     data = dataset.manifest["config"]
-    return TrainedConfig(
-        network, iql, pretrain,
-        DatasetRef(str(dataset.path), dataset.manifest["num_trajectories"], data["seed"]),
-        # how the policy sees the world; evaluation and actors must match it
-        ObservationConfig(data["view_size"], data.get("view_centered", False),
-                          data.get("see_through_walls", False)))
+    ref = DatasetRef(str(dataset.path), dataset.manifest["num_trajectories"], data["seed"])
+    if dataset.scene == "jaco":
+        weights = inverse_frequency_weights(dataset.manifest["action"]["gripper_counts"])
+        return TrainedConfig(network, iql, pretrain, ref, ObservationConfig(), scene="jaco",
+                             gripper_weights=weights)
+    # how the policy sees the world; evaluation and actors must match it
+    return TrainedConfig(network, iql, pretrain, ref,
+                         ObservationConfig(data["view_size"], data.get("view_centered", False),
+                                           data.get("see_through_walls", False)))
+
+
+def new_learner(config: TrainedConfig) -> IQLLearner:
+    """Untrained networks of the checkpoint's scene."""
+    if config.scene == "jaco":
+        return IQLLearner.jaco(config.network, config.iql, config.gripper_weights)
+    return IQLLearner.household(config.network, config.iql)
 
 
 def trained_config(payload: dict, checkpoint: Path) -> TrainedConfig:
@@ -67,7 +77,7 @@ def load_learner(checkpoint: Path) -> tuple[IQLLearner, TrainedConfig]:
     payload = load_checkpoint(checkpoint)
     config = trained_config(payload, checkpoint)
     try:
-        learner = IQLLearner.household(config.network, config.iql)
+        learner = new_learner(config)
         learner.load_state_dict(payload["learner"])
     except (KeyError, TypeError, RuntimeError) as err:
         first = str(err).strip().splitlines()[0]
@@ -79,15 +89,27 @@ def load_learner(checkpoint: Path) -> tuple[IQLLearner, TrainedConfig]:
 def evaluate_checkpoint(checkpoint: Path, evaluate, eval_config, embed=None, **extra) -> dict:
     """``evaluate(policy, embed, eval_config, history, observation, **extra)`` on a
     checkpoint's policy, with the view settings it was trained with; the report names the
-    checkpoint. ``embed`` defaults to the packaged sentence model."""
+    checkpoint. ``evaluate`` may be a dict of evaluators by scene (household, jaco).
+    ``embed`` defaults to the packaged sentence model."""
     torch.set_num_threads(2)
     learner, config = load_learner(checkpoint)
+    if isinstance(evaluate, dict):
+        if config.scene not in evaluate:
+            raise ValueError(f"{checkpoint} holds a {config.scene} policy, which this command "
+                             f"does not evaluate (it evaluates {', '.join(evaluate)})")
+        evaluate = evaluate[config.scene]
     embed = embed or LanguageEmbedder(default_cache_dir()).embed
     report = evaluate(learner, embed, eval_config, history=config.network.history,
                       observation=asdict(config.observation), **extra)
     report["checkpoint"] = str(checkpoint)
     report["updates"] = learner.step
     return report
+
+
+def _check_scene(saved: TrainedConfig, wanted: TrainedConfig, checkpoint: Path) -> None:
+    if saved.scene != wanted.scene:
+        raise CheckpointError(f"checkpoint {checkpoint} holds a {saved.scene} policy but the "
+                              f"dataset is the {wanted.scene}'s")
 
 
 def pretrain(dataset_dir: Path, out: Path, network: NetworkConfig, iql: IQLConfig,
@@ -110,26 +132,31 @@ def pretrain(dataset_dir: Path, out: Path, network: NetworkConfig, iql: IQLConfi
         raise ValueError("resume continues this run's own checkpoint; init_from starts a new "
                          "run from another one: pass one of them")
     dataset = SkillDataset.load(dataset_dir)
-    view_size = dataset.manifest["observation"]["view"]["shape"][0]
-    if view_size != network.view_size:
-        raise ValueError(f"the dataset's views are {view_size}x{view_size} but view_size is "
-                         f"{network.view_size}")
+    if dataset.scene == "household":
+        view_size = dataset.manifest["observation"]["view"]["shape"][0]
+        if view_size != network.view_size:
+            raise ValueError(f"the dataset's views are {view_size}x{view_size} but view_size "
+                             f"is {network.view_size}")
 
     torch.set_num_threads(config.num_threads)
     resolved = run_config(dataset, network, iql, config)
-    learner = IQLLearner.household(network, iql)
+    learner = new_learner(resolved)
     if resume:
         payload = load_checkpoint(checkpoint_path)
         # through the dataclass, so settings added since the checkpoint take their defaults
-        saved = asdict(trained_config(payload, checkpoint_path).network)
-        check_compatible(saved, asdict(network), RESUME_MUST_MATCH, checkpoint_path)
+        saved = trained_config(payload, checkpoint_path)
+        _check_scene(saved, resolved, checkpoint_path)
+        check_compatible(asdict(saved.network), asdict(network), RESUME_MUST_MATCH,
+                         checkpoint_path)
         learner.load_state_dict(payload["learner"])
         restore_rng_state(payload["rng"])
     else:
         if init_from is not None:
             payload = load_checkpoint(init_from)
-            saved = asdict(trained_config(payload, Path(init_from)).network)
-            check_compatible(saved, asdict(network), RESUME_MUST_MATCH, Path(init_from))
+            saved = trained_config(payload, Path(init_from))
+            _check_scene(saved, resolved, Path(init_from))
+            check_compatible(asdict(saved.network), asdict(network), RESUME_MUST_MATCH,
+                             Path(init_from))
             learner.load_state_dict(payload["learner"])
         torch.manual_seed(config.seed)
         np.random.seed(config.seed)

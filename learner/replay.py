@@ -4,7 +4,7 @@ Both sides are TorchRL replay buffers: the offline one is a :class:`TensorStorag
 dataset's memory-mapped transitions (nothing is copied into RAM), the online one a
 :class:`LazyTensorStorage` that bootstrapping fills. Batches carry ``language`` (the frozen
 sentence embedding of the row's annotation, looked up in a shared :class:`LanguageTable`) and
-observations with a leading history axis (``view: [B, K, k, k, C]``).
+observations with a leading history axis (``view: [B, K, k, k, C]``, ``ee: [B, K, 9]``).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from torchrl.data.replay_buffers import RandomSampler
 
 from boss.data.dataset import SkillDataset
 from boss.models.language import LanguageTable
-from boss.trajectory import NEXT_KEYS, OBS_KEYS, TRANSITION_KEYS, history_index, next_history
+from boss.trajectory import history_index, next_history
 
 
 class MixedReplay:
@@ -28,6 +28,11 @@ class MixedReplay:
         self.language = language
         self.batch_size = batch_size
         self.history = history
+        self.obs_keys = dataset.observation_keys
+        # the row layout of boss.trajectory, for this scene's observations and actions
+        self.transition_keys = (*self.obs_keys, "action", "language_id",
+                                *(("action_mask",) if dataset.discrete_actions else ()))
+        self.next_keys = (*self.obs_keys, "reward", "done", "terminated")
         # dataset annotation id -> row of the language table
         self.offline_language = torch.tensor(language.add(dataset.annotations))
         self.offline = ReplayBuffer(storage=TensorStorage(dataset.transitions),
@@ -36,9 +41,10 @@ class MixedReplay:
                                    sampler=RandomSampler())
 
     def extend_online(self, transitions: TensorDict) -> None:
-        """Add online transitions: TRANSITION_KEYS and ("next", NEXT_KEYS), observations with
-        their history axis already stacked by the actor that collected them."""
-        self.online.extend(transitions.select(*TRANSITION_KEYS, *(("next", k) for k in NEXT_KEYS)))
+        """Add online transitions: the transition keys and ("next", next keys), observations
+        with their history axis already stacked by the actor that collected them."""
+        self.online.extend(transitions.select(*self.transition_keys,
+                                              *(("next", k) for k in self.next_keys)))
 
     def sample(self) -> TensorDict:
         online_n = self.batch_size // 2 if len(self.online) else 0
@@ -53,19 +59,20 @@ class MixedReplay:
         index = torch.as_tensor(info["index"])
         out = TensorDict({
             "action": rows["action"],
-            "action_mask": rows["action_mask"],
             "language_id": self.offline_language[rows["annotation_id"].long()],
             "next": {"reward": rows["next", "reward"], "done": rows["next", "done"],
                      "terminated": rows["next", "terminated"]},
         }, batch_size=[n])
+        if "action_mask" in self.transition_keys:
+            out["action_mask"] = rows["action_mask"]
         if self.history == 1:
-            for key in OBS_KEYS:
+            for key in self.obs_keys:
                 out[key] = rows[key].unsqueeze(1)
                 out["next", key] = rows["next", key].unsqueeze(1)
             return out
         frames = history_index(index, rows["step"].long(), self.history)  # [n, K]
         stacked = self.offline.storage[frames.reshape(-1)]
-        for key in OBS_KEYS:
+        for key in self.obs_keys:
             past = stacked[key].reshape(n, self.history, *stacked[key].shape[1:])
             out[key] = past
             out["next", key] = next_history(past, rows["next", key])

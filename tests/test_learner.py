@@ -93,24 +93,53 @@ def test_discrete_updates_reduce_the_losses():
     assert set(stats) >= {"value_mean", "q_mean", "advantage_mean", "advantage_std"}
 
 
-def test_continuous_iql_path_trains_and_answers_value_queries():
+def _jaco_batch(n: int, generator: torch.Generator) -> TensorDict:
+    """Rows whose best action depends on the state: move towards -ee[:3], close the gripper
+    exactly when grasped is 1 (a rare class)."""
+    ee = torch.randn(n, 1, 9, generator=generator)
+    objects = torch.randn(n, 1, 13, generator=generator)
+    grasped = (torch.rand(n, 1, generator=generator) < 0.15).to(torch.uint8)
+    action = torch.cat([torch.tanh(-ee[:, 0, :3]), 2.0 * grasped.float()], -1)
+    obs = {"ee": ee, "objects": objects, "grasped": grasped}
+    return TensorDict({**obs, "language": torch.zeros(n, 384), "action": action,
+                       "next": {**obs, "language": torch.zeros(n, 384),
+                                "reward": torch.zeros(n, 1),
+                                "done": torch.zeros(n, 1, dtype=torch.bool),
+                                "terminated": torch.zeros(n, 1, dtype=torch.bool)}},
+                      batch_size=[n])
+
+
+def test_jaco_hybrid_policy_learns_displacement_and_a_rare_gripper_command():
+    from learner.iql import HybridAction, inverse_frequency_weights
+
     torch.manual_seed(0)
-    learner = IQLLearner.continuous(obs_dim=6, action_dim=3, network=TINY, iql=IQLConfig(lr=1e-3))
-    n = 64
-    obs, nxt = torch.randn(n, 6), torch.randn(n, 6)
-    action = torch.tanh(obs[:, :3])  # an action that depends on the observation
-    reward = -((action - 0.5) ** 2).sum(-1, keepdim=True)
-    batch = TensorDict({"observation": obs, "language": torch.randn(n, 384), "action": action,
-                        "next": {"observation": nxt, "language": torch.randn(n, 384),
-                                 "reward": reward, "done": torch.zeros(n, 1, dtype=torch.bool),
-                                 "terminated": torch.zeros(n, 1, dtype=torch.bool)}},
-                       batch_size=[n])
+    weights = inverse_frequency_weights([85, 0, 15])
+    assert weights[2] > weights[0] and abs((85 * weights[0] + 15 * weights[2]) / 100 - 1) < 1e-3
+    learner = IQLLearner.jaco(TINY, IQLConfig(lr=3e-3, weight_decay=0.0), weights)
+    generator = torch.Generator().manual_seed(0)
+    batch = _jaco_batch(256, generator)
     first = learner.update(batch)
-    for _ in range(80):
+    for _ in range(300):
         last = learner.update(batch)
     assert all(np.isfinite(v) for v in last.values())
-    assert last["loss_qvalue"] < first["loss_qvalue"]
-    assert learner.values(batch).shape == (n,)
+    assert last["loss_actor"] < first["loss_actor"]
+    test = _jaco_batch(200, generator)
+    inputs = [test[k] for k in ("ee", "objects", "grasped", "language")]
+    greedy = learner.hybrid_action(learner.policy_outputs(*inputs), greedy=True)
+    sampled = learner.hybrid_action(learner.policy_outputs(*inputs), generator=generator)
+    assert greedy.shape == sampled.shape == (200, 4)
+    assert np.abs(sampled[:, :3]).max() <= 1.0 and set(np.unique(sampled[:, 3])) <= {0, 1, 2}
+    target = test["action"].numpy()
+    assert np.mean((greedy[:, :3] - target[:, :3]) ** 2) < 0.05
+    assert (greedy[:, 3] == target[:, 3]).mean() > 0.95
+    assert learner.values(test).shape == (200,)
+    # the weights scale the gripper's log-likelihood per class
+    loc, scale = torch.zeros(2, 3), torch.ones(2, 3)
+    logits = torch.zeros(2, 3)
+    action = torch.tensor([[0.0, 0, 0, 0], [0.0, 0, 0, 2]])
+    plain = HybridAction(loc, scale, logits).log_prob(action)
+    weighted = HybridAction(loc, scale, logits, torch.tensor([1.0, 1.0, 4.0])).log_prob(action)
+    assert torch.allclose(weighted - plain, torch.tensor([0.0, 3 * np.log(1 / 3)]).float())
 
 
 def test_non_finite_loss_raises_before_any_step():

@@ -82,3 +82,50 @@ def test_bad_inputs_exit_1_with_one_line(tmp_path, setup, args, message):
     assert result.returncode == 1, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], result.stderr
+
+
+@pytest.fixture(scope="module")
+def jaco_dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pretrain") / "jaco"
+    result = boss("dataset", "jaco", "--out", str(out), "--num-trajectories", "30", "--seed", "4")
+    assert result.returncode == 0, result.stderr
+    return out
+
+
+def test_jaco_pretrain_resume_and_evaluate_skills(jaco_dataset, dataset, tmp_path):
+    """The hybrid-action path: the checkpoint records its scene and the gripper weights from
+    the dataset's command counts, resumes, and `boss eval-skills` evaluates every primitive
+    in the kitchen."""
+    from learner.iql import inverse_frequency_weights
+
+    run = tmp_path / "jaco"
+    first = pretrain(jaco_dataset, run, "--num-updates", "30")
+    assert first.returncode == 0, first.stderr
+    config = json.loads((run / "config.json").read_text())
+    counts = json.loads((jaco_dataset / "manifest.json").read_text())["action"]["gripper_counts"]
+    assert config["scene"] == "jaco"
+    assert tuple(config["gripper_weights"]) == inverse_frequency_weights(counts)
+    assert config["gripper_weights"][2] > config["gripper_weights"][1]  # close is the rarest
+    resumed = pretrain(jaco_dataset, run, "--num-updates", "40", "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    assert json.loads(resumed.stdout.strip().splitlines()[-1])["updates_this_run"] == 10
+
+    household_data = pretrain(dataset, run, "--num-updates", "50", "--resume")
+    assert household_data.returncode == 1
+    assert "holds a jaco policy but the dataset is the household's" in household_data.stderr
+
+    checkpoint = str(run / "checkpoints" / "latest.pt")
+    table = boss("eval-skills", "--checkpoint", checkpoint, "--episodes", "2",
+                 "--max-steps-per-skill", "4")
+    assert table.returncode == 0, table.stderr
+    assert "Jaco kitchen's train-0, train-1, train-2, train-3 arrangements" in table.stdout
+    report = boss("eval-skills", "--checkpoint", checkpoint, "--episodes", "2",
+                  "--max-steps-per-skill", "4", "--floorplans", "unseen", "--greedy", "--json")
+    assert report.returncode == 0, report.stderr
+    report = json.loads(report.stdout)
+    assert report["arrangements"] == ["eval"] and report["max_steps_per_skill"] == 4
+    assert set(report["skill_types"]) == {"pick bowl", "put bowl in sink", "put bowl in rack",
+                                          "put bowl on plate"}
+    # the expert's setup (a pick before each put) succeeded, so every episode counts
+    assert report["setup_failures"] == 0
+    assert all(row["episodes"] == 2 for row in report["skill_types"].values())

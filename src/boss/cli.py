@@ -166,7 +166,7 @@ class PretrainCommand:
     """Offline IQL pretraining of the language-conditioned primitive-skill policy."""
 
     dataset: Path
-    """Dataset directory written by `boss dataset household`."""
+    """Dataset directory written by `boss dataset household` or `boss dataset jaco`."""
     out: Path
     """Run directory: config.json, checkpoints/latest.pt, tensorboard/."""
     resume: bool = False
@@ -186,7 +186,8 @@ class PretrainCommand:
 
 @dataclass(frozen=True)
 class EvalSkillsCommand:
-    """Success rate of a checkpoint's policy on primitive skills, per skill type."""
+    """Success rate of a checkpoint's policy on primitive skills, per skill type (household or
+    Jaco kitchen, as the checkpoint was trained)."""
 
     checkpoint: Path
     """A checkpoint written by `boss pretrain` (RUN_DIR/checkpoints/latest.pt)."""
@@ -196,9 +197,11 @@ class EvalSkillsCommand:
 
     def run_command(self) -> int:
         from boss.evaluation import evaluate_skills
+        from boss.jaco_evaluation import evaluate_jaco_skills
         from learner.pretrain import evaluate_checkpoint
 
-        report = evaluate_checkpoint(self.checkpoint, evaluate_skills, self.eval)
+        report = evaluate_checkpoint(self.checkpoint, {"household": evaluate_skills,
+                                                       "jaco": evaluate_jaco_skills}, self.eval)
         print(json.dumps(report, indent=2) if self.json else skills_table(report))
         return 0
 
@@ -557,14 +560,17 @@ def _dataset_header(path: Path, manifest: dict) -> list[str]:
 
 
 def skills_table(report: dict) -> str:
-    lines = [f"primitive skills on {report['floorplans']} floorplans, checkpoint at update "
+    where = (f"the Jaco kitchen's {', '.join(report['arrangements'])} arrangements"
+             if report.get("scene") == "jaco" else f"{report['floorplans']} floorplans")
+    width = max(14, *(len(name) + 2 for name in report["skill_types"]))
+    lines = [f"primitive skills in {where}, checkpoint at update "
              f"{report['updates']} ({'greedy' if report['greedy'] else 'sampled'} actions, "
              f"{report['episodes_per_type']} episodes per type):",
-             f"{'skill type':<14}{'success':>9}{'episodes':>10}{'mean steps':>12}"]
+             f"{'skill type':<{width}}{'success':>9}{'episodes':>10}{'mean steps':>12}"]
     for name, row in report["skill_types"].items():
         rate = "-" if row["success_rate"] is None else f"{100 * row['success_rate']:.1f}%"
         steps = row["mean_steps_when_successful"]
-        lines.append(f"{name:<14}{rate:>9}{row['episodes']:>10}"
+        lines.append(f"{name:<{width}}{rate:>9}{row['episodes']:>10}"
                      f"{'-' if steps is None else steps:>12}")
     mean = report["success_rate_mean_over_types"]
     lines.append(f"mean over skill types: {'-' if mean is None else f'{100 * mean:.1f}%'}  "

@@ -121,7 +121,7 @@ class IQLConfig:
 
 @dataclass(frozen=True)
 class NetworkConfig:
-    """Sizes of the policy and critic networks (household)."""
+    """Sizes of the policy and critic networks (view settings: household only)."""
 
     hidden: int = 256
     """Width of the MLP layers."""
@@ -332,18 +332,20 @@ class SkillEvalConfig:
     """How to evaluate primitive-skill execution."""
 
     floorplans: Literal["train", "unseen"] = "train"
-    """Training floorplans (random arrangements) or the held-out ones (fixed arrangements)."""
+    """Training floorplans (random arrangements) or the held-out ones (fixed arrangements); in
+    the Jaco kitchen the training table arrangements (jittered) or the held-out one."""
     episodes: int = 20
     """Episodes per skill type."""
     seed: int = 0
     """Seed for floorplans, tasks, start poses, annotations and action sampling."""
-    max_steps_per_skill: int = 40
-    """Steps the policy gets per primitive (the paper's T)."""
+    max_steps_per_skill: int | None = None
+    """Steps the policy gets per primitive (default: the paper's T = 40 in the household, 100
+    in the Jaco kitchen, whose expert takes 35-45 at 10 Hz)."""
     greedy: bool = False
     """Take the most likely action instead of sampling from the policy."""
 
     def validate(self) -> None:
-        if self.episodes < 1 or self.max_steps_per_skill < 1:
+        if self.episodes < 1 or (self.max_steps_per_skill or 1) < 1:
             raise ValueError("episodes and max_steps_per_skill must be positive")
         if self.floorplans not in ("train", "unseen"):
             raise ValueError(f"floorplans must be train or unseen, got {self.floorplans!r}")
@@ -383,6 +385,10 @@ class TrainedConfig:
     pretrain: PretrainConfig
     dataset: DatasetRef
     observation: ObservationConfig
+    scene: str = "household"
+    """household or jaco: which networks the checkpoint holds."""
+    gripper_weights: tuple[float, ...] = ()
+    """Jaco kitchen: per-command weights of the gripper's log-likelihood (inverse frequency)."""
 
     @classmethod
     def from_dict(cls, data: dict, where: str = "checkpoint") -> TrainedConfig:

@@ -26,6 +26,8 @@ from boss.envs.household.tasks import family_skills, random_start, sample_family
 from boss.envs.household.world import HouseholdWorld
 from boss.trajectory import FrameHistory
 
+HOUSEHOLD_STEPS_PER_SKILL = 40  # the paper's T
+
 
 class LanguagePolicy(Protocol):
     """What evaluation needs from a policy: logits for a batch of stacked observations."""
@@ -91,7 +93,7 @@ def evaluate_skills(policy: LanguagePolicy, embed, config: SkillEvalConfig,
         if ep.valid:
             world.set_skills(env, [ep.chain[ep.target]])
             ep.language = annotate(ep.chain[ep.target], HouseState.of(world, env), ep.expert, rng)
-    world.max_steps_per_skill = config.max_steps_per_skill
+    world.max_steps_per_skill = config.max_steps_per_skill or HOUSEHOLD_STEPS_PER_SKILL
     language = embed([ep.language or "-" for ep in episodes])
     active = np.array([ep.valid for ep in episodes])
     frames = FrameHistory(world.obs, history)

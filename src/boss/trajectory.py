@@ -2,7 +2,9 @@
 
 A policy input holds the last ``history`` observations, oldest first (``view: [B, K, k, k,
 C]``); at the start of a trajectory the first observation is repeated. Replay rows
-(offline and online alike) carry ``TRANSITION_KEYS`` and ``("next", NEXT_KEYS)``, the next
+(offline and online alike) carry ``TRANSITION_KEYS`` and ``("next", NEXT_KEYS)`` (the
+household's keys; the Jaco kitchen's rows have ``ee``, ``objects``, ``grasped`` and no action
+mask, see ``learner.replay``), the next
 observation's history being the current one with its oldest frame dropped and s' appended.
 Acting (:class:`FrameHistory`), offline sampling (``learner.replay``) and online rows
 (``boss.bootstrap.labelled_transitions``) all stack through this module.

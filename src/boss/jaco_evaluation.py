@@ -1,0 +1,111 @@
+"""Primitive-skill evaluation in the Jaco kitchen (``boss eval-skills`` on a Jaco checkpoint).
+
+Each episode poses one primitive the way the dataset does: in a training arrangement (jittered)
+or the held-out one, the scripted expert first plays what comes before it (a put starts with
+the bowl picked up), then the policy gets the primitive's annotation and at most
+``max_steps_per_skill`` steps. Episodes of all skill types run in one batch with one forward
+pass of the policy per step.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from boss.config import SkillEvalConfig
+from boss.envs.jaco import scene as S
+from boss.envs.jaco.batch import OBS_KEYS, JacoBatch
+from boss.envs.jaco.skills import PRIMITIVES, JacoSkill
+from boss.trajectory import FrameHistory
+
+JACO_STEPS_PER_SKILL = 100
+SETUP_STEPS = 150
+
+
+@dataclass
+class _Episode:
+    skill: JacoSkill
+    language: str = ""
+    success: bool = False
+    steps: int = 0
+    valid: bool = True
+
+
+def evaluate_jaco_skills(policy, embed, config: SkillEvalConfig, history: int = 1,
+                         observation: dict | None = None) -> dict:
+    """Success of ``policy`` (a Jaco :class:`~learner.iql.IQLLearner`) per primitive skill.
+    ``config.floorplans``: ``train`` poses episodes in the training arrangements, ``unseen`` in
+    the held-out one. ``observation`` is unused (the kitchen has no view settings)."""
+    config.validate()
+    started = time.perf_counter()
+    rng = np.random.default_rng(config.seed)
+    torch_rng = torch.Generator().manual_seed(config.seed)
+    held_out = config.floorplans == "unseen"
+    arrangements = [a.name for a in S.ARRANGEMENTS if a.held_out == held_out]
+    max_steps = config.max_steps_per_skill or JACO_STEPS_PER_SKILL
+    episodes = [_Episode(skill) for skill in PRIMITIVES for _ in range(config.episodes)]
+    batch = JacoBatch(len(episodes), max_steps_per_primitive=SETUP_STEPS)
+    for env, ep in enumerate(episodes):
+        setup = [] if ep.skill.verb == "pick" else [PRIMITIVES[0]]
+        batch.reset(env, [*setup, ep.skill], arrangements[int(rng.integers(len(arrangements)))],
+                    seed=int(rng.integers(2**31)))
+    _play_setup(batch, episodes)
+    for env, ep in enumerate(episodes):
+        batch.envs[env].max_steps_per_primitive = max_steps
+        batch.envs[env].steps_on_skill = 0
+        ep.language = batch.info[env]["language"]
+    language = embed([ep.language for ep in episodes])
+    active = np.array([ep.valid for ep in episodes])
+    frames = FrameHistory(batch.obs, history)
+    while active.any():
+        obs = frames.stacked()
+        outputs = policy.policy_outputs(*(obs[k] for k in OBS_KEYS), language)
+        actions = policy.hybrid_action(outputs, torch_rng, greedy=config.greedy)
+        outcome = batch.step(actions, active)
+        frames.push(batch.obs)
+        for env in np.flatnonzero(active):
+            episodes[env].steps += 1
+            if outcome.skill_completed[env] or outcome.timed_out[env]:
+                episodes[env].success = bool(outcome.skill_completed[env])
+                active[env] = False
+    batch.close()
+    return _report(episodes, config, arrangements, max_steps, time.perf_counter() - started)
+
+
+def _play_setup(batch: JacoBatch, episodes: list[_Episode]) -> None:
+    """The expert plays each put's pick; an episode whose setup fails is left out."""
+    setting_up = np.array([ep.skill.verb == "put" for ep in episodes])
+    while setting_up.any():
+        outcome = batch.step(batch.expert_actions(np.flatnonzero(setting_up)), setting_up)
+        for env in np.flatnonzero(outcome.skill_completed | outcome.timed_out):
+            episodes[env].valid = bool(outcome.skill_completed[env])
+            setting_up[env] = False
+
+
+def _report(episodes: list[_Episode], config: SkillEvalConfig, arrangements: list[str],
+            max_steps: int, seconds: float) -> dict:
+    by_skill = {}
+    for skill in PRIMITIVES:
+        eps = [ep for ep in episodes if ep.skill == skill and ep.valid]
+        wins = [ep for ep in eps if ep.success]
+        by_skill[str(skill)] = {
+            "episodes": len(eps), "successes": len(wins),
+            "success_rate": round(len(wins) / len(eps), 4) if eps else None,
+            "mean_steps_when_successful": (round(float(np.mean([e.steps for e in wins])), 1)
+                                           if wins else None)}
+    rates = [row["success_rate"] for row in by_skill.values() if row["success_rate"] is not None]
+    valid = [ep for ep in episodes if ep.valid]
+    return {
+        "scene": "jaco", "floorplans": config.floorplans, "arrangements": arrangements,
+        "episodes_per_type": config.episodes, "greedy": config.greedy, "seed": config.seed,
+        "max_steps_per_skill": max_steps,
+        "success_rate_mean_over_types": round(float(np.mean(rates)), 4) if rates else None,
+        "success_rate_overall": round(sum(ep.success for ep in valid) / len(valid), 4)
+        if valid else None,
+        "skill_types": by_skill,
+        "setup_failures": sum(not ep.valid for ep in episodes),
+        "seconds": round(seconds, 1),
+    }
