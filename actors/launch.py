@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from boss.config import BootstrapConfig, LLMConfig, TrainedConfig
+from boss.config import JACO_SCENE, BootstrapConfig, LLMConfig, TrainedConfig
 
 if TYPE_CHECKING:  # torch and Ray load when a run starts, not when the CLI parses
     from boss.bootstrap import SkillLibrary
@@ -52,7 +52,8 @@ class BootstrapRunConfig:
     num_workers: int = 2
     """Rollout workers (Ray actors)."""
     envs_per_worker: int = 4
-    """Households each worker steps together, with one batched policy pass."""
+    """Environments (households, kitchens) each worker steps together, with one batched
+    policy pass."""
     num_env_steps: int = 4000
     """Environment steps to collect in all, over all workers."""
     updates_per_episode: int = 15
@@ -374,6 +375,10 @@ def _validated(run: BootstrapRunConfig, loop: BootstrapConfig,
 
     # fails early, with one line, if unusable
     pretrained = trained_config(load_checkpoint(run.checkpoint), run.checkpoint)
+    scene = "jaco" if loop.floorplan == JACO_SCENE else "household"
+    if pretrained.scene != scene:
+        raise ValueError(f"checkpoint {run.checkpoint} holds a {pretrained.scene} policy; "
+                         f"{loop.floorplan} needs a {scene} one")
     dataset = Path(run.dataset or pretrained.dataset.path)
     if not (dataset / "manifest.json").is_file():
         raise FileNotFoundError(f"the checkpoint's dataset {dataset} is gone; pass --dataset")

@@ -113,12 +113,12 @@ class RolloutWorker:
         self.llm = llm
         self.policy, checkpoint_config = load_learner(checkpoint)
         table = LanguageTable(LanguageEmbedder(default_cache_dir()))
-        policy_logits, values = learner_callables(self.policy)
+        policy, values = learner_callables(self.policy)
         # no LLM: BOSS-Rand as the paper states it, single-skill practice, the oracle
         propose, summarize = llm_callables(llm) if llm is not None else no_llm_callables()
         env = make_skill_env(config.floorplan, num_envs, config.max_steps_per_primitive,
-                             asdict(checkpoint_config.observation))
-        loop = Bootstrapper(config, env, learner.library_snapshot(), policy_logits, values,
+                             asdict(checkpoint_config.observation), seed=config.seed)
+        loop = Bootstrapper(config, env, learner.library_snapshot(), policy, values,
                             table.lookup, propose, summarize,
                             history=checkpoint_config.network.history,
                             frame_every=frame_every)

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 import torch.distributions as D
 from tensordict import TensorDict
@@ -294,19 +293,6 @@ class IQLLearner:
         params = self.loss.actor_network_params
         with params.to_module(self.loss.actor_network):
             return self.policy(*inputs)
-
-    def hybrid_action(self, outputs, generator: torch.Generator | None = None,
-                      greedy: bool = False) -> np.ndarray:
-        """Rows of ``[dx, dy, dz, gripper]`` from the Jaco policy's outputs: the mean and the
-        most likely command, or a sample (with ``generator``)."""
-        loc, scale, gripper_logits = outputs
-        if greedy:
-            delta, command = loc, gripper_logits.argmax(-1)
-        else:
-            delta = loc + scale * torch.randn(loc.shape, generator=generator)
-            command = torch.multinomial(torch.softmax(gripper_logits, -1), 1,
-                                        generator=generator)[:, 0]
-        return torch.cat([delta.clamp(-1, 1), command.unsqueeze(-1).float()], -1).numpy()
 
     # --- state ------------------------------------------------------------------------------
 

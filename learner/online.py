@@ -45,6 +45,7 @@ from tensordict import TensorDict
 
 from boss.bootstrap import Episode, LibrarySkill, SkillLibrary, labelled_transitions
 from boss.data.dataset import SkillDataset
+from boss.envs.skill_env import parse_primitive
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.checkpoint import (
     CheckpointError,
@@ -87,13 +88,6 @@ class ProposalCounts:
             self.samples_dropped_empty += sum(s.get("dropped") == "empty" for s in samples)
             self.samples_dropped_below_threshold += sum(
                 s.get("dropped") == "below_threshold" for s in samples)
-
-
-def _primitive(saved):
-    """A library skill's primitive as checkpoints hold it (``str(Skill)``; older ones: fields)."""
-    from boss.envs.household.skills import Skill
-
-    return Skill.parse(saved) if isinstance(saved, str) else Skill(**saved)
 
 
 def _mean(values: list[float]) -> float:
@@ -417,7 +411,8 @@ class OnlineLearner:
         self.learner.load_state_dict(payload["learner"])
         state = payload["bootstrap"]
         self.library = SkillLibrary(
-            [LibrarySkill(s["text"], tuple(_primitive(p) for p in s["primitives"]),
+            [LibrarySkill(s["text"], tuple(parse_primitive(self.config.scene, p)
+                                            for p in s["primitives"]),
                           tuple(s["annotations"])) for s in state["library"]["skills"]],
             state["library"]["version"])
         if state.get("replay"):  # checkpoints before the ledger kept no replay

@@ -110,6 +110,7 @@ def _jaco_batch(n: int, generator: torch.Generator) -> TensorDict:
 
 
 def test_jaco_hybrid_policy_learns_displacement_and_a_rare_gripper_command():
+    from boss.evaluation import choose_hybrid_actions
     from learner.iql import HybridAction, inverse_frequency_weights
 
     torch.manual_seed(0)
@@ -125,8 +126,8 @@ def test_jaco_hybrid_policy_learns_displacement_and_a_rare_gripper_command():
     assert last["loss_actor"] < first["loss_actor"]
     test = _jaco_batch(200, generator)
     inputs = [test[k] for k in ("ee", "objects", "grasped", "language")]
-    greedy = learner.hybrid_action(learner.policy_outputs(*inputs), greedy=True)
-    sampled = learner.hybrid_action(learner.policy_outputs(*inputs), generator=generator)
+    greedy = choose_hybrid_actions(learner.policy_outputs(*inputs), greedy=True)
+    sampled = choose_hybrid_actions(learner.policy_outputs(*inputs), False, generator)
     assert greedy.shape == sampled.shape == (200, 4)
     assert np.abs(sampled[:, :3]).max() <= 1.0 and set(np.unique(sampled[:, 3])) <= {0, 1, 2}
     target = test["action"].numpy()

@@ -32,7 +32,7 @@ import torch
 
 from boss.config import BootstrapConfig
 from boss.envs.skill_env import SkillEnv
-from boss.evaluation import choose_actions
+from boss.evaluation import choose_actions, choose_hybrid_actions
 from boss.trajectory import FrameHistory, history_index, next_history, repeated
 
 # the rules whose mass on feasible first skills every episode records, for comparison
@@ -154,8 +154,8 @@ class Episode:
     chain: list[str]  # library skills chosen, in order
     segments: list[Segment]
     frames: list[dict[str, np.ndarray]]  # observation before each step, and the last one
-    actions: list[int]
-    masks: list[np.ndarray]
+    actions: list[int] | list[np.ndarray]  # action ids, or [dx, dy, dz, gripper] rows
+    masks: list[np.ndarray | None]  # None where actions are continuous
     rewards: list[float]
     labels: list[Label] = field(default_factory=list)
     summary: str | None = None
@@ -235,18 +235,20 @@ def relabel(episode: Episode, summary: str | None) -> list[Label]:
 class Bootstrapper:
     """Runs BOSS episodes in every environment of ``env``, in lockstep.
 
-    ``policy_logits(obs, language) -> [B, A]`` and ``values(obs, language) -> [B]`` take
-    observations with a history axis; ``embed(list[str]) -> [N, 384]``; ``propose(texts,
-    executed) -> (probs, transcript)`` and ``summarize(executed) -> (name, transcript)`` are
-    the LLM, given the annotations of the primitives executed so far.
+    ``policy(obs, language)`` and ``values(obs, language) -> [B]`` take observations with a
+    history axis; the policy returns logits [B, A] where the scene's actions are discrete (it
+    has an action mask) and (loc, scale, gripper logits) in the Jaco kitchen;
+    ``embed(list[str]) -> [N, 384]``; ``propose(texts, executed) -> (probs, transcript)`` and
+    ``summarize(executed) -> (name, transcript)`` are the LLM, given the annotations of the
+    primitives executed so far.
     """
 
     def __init__(self, config: BootstrapConfig, env: SkillEnv, library: SkillLibrary,
-                 policy_logits: Callable, values: Callable, embed: Callable, propose: Callable,
+                 policy: Callable, values: Callable, embed: Callable, propose: Callable,
                  summarize: Callable, history: int = 1, frame_every: int = 0):
         config.validate()
         self.config, self.env, self.library = config, env, library
-        self.policy_logits, self.values, self.embed = policy_logits, values, embed
+        self.policy, self.values, self.embed = policy, values, embed
         self.propose, self.summarize = propose, summarize
         self.history = history
         self.frame_every = frame_every  # render a picture every this many steps (0: never)
@@ -363,8 +365,9 @@ class Bootstrapper:
         for env in range(self.env.num_envs):
             episode = self._episodes[env]
             obs = self.env.observation(env)
-            episode.actions.append(int(actions[env]))
-            episode.masks.append(mask[env].copy())
+            episode.actions.append(int(actions[env]) if mask is not None
+                                   else actions[env].copy())
+            episode.masks.append(mask[env].copy() if mask is not None else None)
             episode.rewards.append(float(outcome.reward[env]))
             episode.frames.append(obs)
             if outcome.skill_completed[env]:
@@ -375,11 +378,16 @@ class Bootstrapper:
                 finished.append(self._finish(env))
         return finished
 
-    def _act(self) -> tuple[np.ndarray, np.ndarray]:
-        logits = self.policy_logits(self._frames.stacked(), self.embed(self._language))
+    def _act(self) -> tuple[np.ndarray, np.ndarray | None]:
+        outputs = self.policy(self._frames.stacked(), self.embed(self._language))
         mask = self.env.action_mask()
-        actions = choose_actions(logits, mask, greedy=False, generator=self.torch_rng)
-        explore = self.rng.random(len(actions)) < self.config.epsilon
+        explore = self.rng.random(self.env.num_envs) < self.config.epsilon
+        if mask is None:  # [dx, dy, dz, gripper] rows: sampled, or uniformly random
+            actions = choose_hybrid_actions(outputs, greedy=False, generator=self.torch_rng)
+            for env in np.flatnonzero(explore):
+                actions[env] = [*self.rng.uniform(-1, 1, 3), self.rng.integers(3)]
+            return actions, None
+        actions = choose_actions(outputs, mask, greedy=False, generator=self.torch_rng)
         for env in np.flatnonzero(explore):
             actions[env] = self.rng.choice(np.flatnonzero(mask[env]))
         return actions, mask
@@ -444,9 +452,10 @@ def labelled_transitions(episode: Episode, label: Label, language_id: int,
     rows = history_index(steps, steps - label.start, history)  # [T, K]
     reward = torch.from_numpy(np.isin(steps.numpy(), label.reward_steps).astype(np.float32))
     last = steps == label.end - 1
-    out = {"action": torch.tensor([episode.actions[t] for t in steps]),
-           "action_mask": torch.from_numpy(np.stack([episode.masks[t] for t in steps])),
+    out = {"action": torch.from_numpy(np.array([episode.actions[t] for t in steps])),
            "language_id": torch.full((len(steps),), language_id, dtype=torch.int64)}
+    if episode.masks[0] is not None:  # discrete actions
+        out["action_mask"] = torch.from_numpy(np.stack([episode.masks[t] for t in steps]))
     nxt = {"reward": reward[:, None], "done": last[:, None],
            "terminated": (last & label.success)[:, None]}
     for key in episode.frames[0]:
@@ -458,17 +467,19 @@ def labelled_transitions(episode: Episode, label: Label, language_id: int,
 
 
 def learner_callables(learner) -> tuple[Callable, Callable]:
-    """(policy_logits, values) of an :class:`~learner.iql.IQLLearner` for the Bootstrapper."""
+    """(policy, values) of an :class:`~learner.iql.IQLLearner` for the Bootstrapper."""
     from tensordict import TensorDict
 
-    def policy_logits(obs, language):
-        return learner.action_logits(obs["view"], obs["held"], obs["direction"], language)
+    obs_keys = learner.critic_in_keys[:-1]  # then the language
+
+    def policy(obs, language):
+        return learner.policy_outputs(*(obs[k] for k in obs_keys), language)
 
     def values(obs, language):
         batch = TensorDict({**obs, "language": language}, batch_size=[len(language)])
         return learner.values(batch)
 
-    return policy_logits, values
+    return policy, values
 
 
 def llm_callables(llm) -> tuple[Callable, Callable]:

@@ -25,6 +25,7 @@ from actors.launch import BootstrapRunConfig, RunError
 from actors.main_job import MainJobConfig
 from actors.report import ReportConfig
 from boss.config import (
+    JACO_SCENE,
     BootstrapConfig,
     DatasetConfig,
     IQLConfig,
@@ -311,26 +312,59 @@ class LLMCommand:
         return self.command.run_command()
 
 
-@dataclass(frozen=True)
-class BootstrapCommand:
-    """Skill bootstrapping on Ray: rollout workers, the IQL learner and the LLM actor."""
+def _bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig) -> int:
+    from actors.launch import bootstrap
 
-    env: Env
+    summary = bootstrap(run, loop, llm)
+    print(json.dumps({k: v for k, v in summary.items() if k != "workers"}))
+    print(f"episode logs: {summary['episode_logs']}  (boss episodes ls {summary['run_dir']})")
+    if summary["status"] == "interrupted":
+        print(f"boss: interrupted; a checkpoint was written, continue with --resume "
+              f"(--out {summary['run_dir']})", file=sys.stderr)
+        return 130
+    return 0
+
+
+@dataclass(frozen=True)
+class HouseholdBootstrapCommand:
+    """Skill bootstrapping in an unseen household floorplan."""
+
     run: Annotated[BootstrapRunConfig, tyro.conf.OmitArgPrefixes]
     loop: Annotated[BootstrapConfig, tyro.conf.OmitArgPrefixes] = BootstrapConfig()
     llm: LLMConfig = LLMConfig()
 
     def run_command(self) -> int:
-        from actors.launch import bootstrap
+        if self.loop.floorplan == JACO_SCENE:
+            raise UserError("the kitchen is bootstrapped with `boss bootstrap jaco`")
+        return _bootstrap(self.run, self.loop, self.llm)
 
-        summary = bootstrap(self.run, self.loop, self.llm)
-        print(json.dumps({k: v for k, v in summary.items() if k != "workers"}))
-        print(f"episode logs: {summary['episode_logs']}  (boss episodes ls {summary['run_dir']})")
-        if summary["status"] == "interrupted":
-            print(f"boss: interrupted; a checkpoint was written, continue with --resume "
-                  f"(--out {summary['run_dir']})", file=sys.stderr)
-            return 130
-        return 0
+
+@dataclass(frozen=True)
+class JacoBootstrapCommand:
+    """Skill bootstrapping in the Jaco kitchen's held-out table arrangement (the paper: 15,000
+    steps)."""
+
+    run: Annotated[BootstrapRunConfig, tyro.conf.OmitArgPrefixes]
+    loop: Annotated[BootstrapConfig, tyro.conf.OmitArgPrefixes] = BootstrapConfig(
+        floorplan=JACO_SCENE, max_steps_per_primitive=100)
+    llm: LLMConfig = LLMConfig()
+
+    def run_command(self) -> int:
+        if self.loop.floorplan != JACO_SCENE:
+            raise UserError(f"the kitchen's scene is {JACO_SCENE!r}; --floorplan is for "
+                            "`boss bootstrap household`")
+        return _bootstrap(self.run, self.loop, self.llm)
+
+
+@dataclass(frozen=True)
+class BootstrapCommand:
+    """Skill bootstrapping on Ray: rollout workers, the IQL learner and the LLM actor."""
+
+    command: (Annotated[HouseholdBootstrapCommand, tyro.conf.subcommand("household")]
+              | Annotated[JacoBootstrapCommand, tyro.conf.subcommand("jaco")])
+
+    def run_command(self) -> int:
+        return self.command.run_command()
 
 
 @dataclass(frozen=True)
@@ -594,8 +628,9 @@ def episode_text(episode: dict) -> str:
                          + "; ".join(f"{p:.2f} {s}" for s, p in top))
         elif transcript.get("operation") == "summarize":
             lines.append(f"LLM summary ({transcript.get('source')}): {transcript.get('summary')}")
-    lines.append(f"{'t':>4}  {'action':<28}{'reward':>7}  language")
-    lines += [f"{s['t']:>4}  {s['action_name']:<28}{s['reward']:>7.0f}  {s['language']}"
+    width = max([28, *(len(s["action_name"]) + 2 for s in episode["steps"])])
+    lines.append(f"{'t':>4}  {'action':<{width}}{'reward':>7}  language")
+    lines += [f"{s['t']:>4}  {s['action_name']:<{width}}{s['reward']:>7.0f}  {s['language']}"
               for s in episode["steps"]]
     return "\n".join(lines)
 

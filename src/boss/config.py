@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Literal
 
 NEXT_SKILL_MODES = ("llm", "random", "oracle")
+JACO_SCENE = "jaco"  # the scene id of the Jaco kitchen (household scenes are floorplan ids)
 FIRST_SKILL_RULES = ("proportional", "softmax")
 PlannerName = Literal["none", "saycan", "saycan-p"]
 PLANNERS: tuple[str, ...] = ("none", "saycan", "saycan-p")
@@ -401,7 +402,10 @@ class TrainedConfig:
         return load_dataclass(cls, data, where)
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """As stored: JSON values (tuples become lists)."""
+        import json
+
+        return json.loads(json.dumps(dataclasses.asdict(self)))
 
 
 def load_dataclass(cls, data: dict, where: str, prefix: str = ""):

@@ -4,11 +4,12 @@ Channels (JSON-encoded, JSON-schema described):
 
 * ``/episode``: one message per episode with its metadata (floorplan, seed, policy version,
   worker, chain, return, length, outcome, summary, the skill added to the library);
-* ``/step``: per step the observation (symbolic view, held object, facing), action, reward;
+* ``/step``: per step the observation (household: symbolic view, held object, facing; Jaco
+  kitchen: the arm's end-effector state, the objects' poses, the grasp flag), action, reward;
 * ``/skill``: skill events (start, success, timeout) with the skill's annotation;
 * ``/llm``: the LLM transcripts (proposal distributions, summaries);
 * ``/frame``: rendered pictures as ``foxglove.CompressedImage`` (PNG), every ``frame_every``
-  steps, so Foxglove shows them as a video.
+  steps, so Foxglove shows them as a video (the kitchen: front and wrist camera side by side).
 
 Files are written with zstd chunks and finished when a chunk of episodes is complete; a file
 cut short by a crash still reads up to its last complete chunk (:func:`read_episodes`). File
@@ -56,7 +57,7 @@ SCHEMAS = {
         "skill_starts": {"type": "array", "description": "step at which each chain skill "
                          "began"},
         "final_observation": {"type": "object", "description": "the observation after the "
-                              "last step (view, held, direction)"},
+                              "last step (the /step observation fields)"},
         "added_primitives": {"type": "array", "description": "the primitives of the skill "
                              "added to the library (hidden from the agent)"},
         "llm_ms": {"type": "number", "description": "time the episode waited for the LLM"},
@@ -66,11 +67,20 @@ SCHEMAS = {
                         "state, and the first-skill distribution's mass on those"}}},
     "/step": {"type": "object", "title": "boss.Step", "properties": {
         "episode_id": {"type": "string"}, "t": {"type": "integer"},
-        "view": {"type": "array", "description": "[k][k][channels] uint8 symbolic view"},
-        "held": {"type": "array", "description": "held object (type, state)"},
-        "direction": {"type": "integer"},
-        "allowed_actions": {"type": "array", "description": "the action mask's true indices"},
-        "action": {"type": "integer"}, "action_name": {"type": "string"},
+        "view": {"type": "array", "description": "household: [k][k][channels] uint8 symbolic "
+                 "view"},
+        "held": {"type": "array", "description": "household: held object (type, state)"},
+        "direction": {"type": "integer", "description": "household: facing"},
+        "ee": {"type": "array", "description": "Jaco kitchen: pinch point position (m), "
+               "velocity (m/s), gripper command one-hot (open, stay, close)"},
+        "objects": {"type": "array", "description": "Jaco kitchen: bowl position (m), "
+                    "uprightness, velocity (m/s); plate, sink, rack positions (m)"},
+        "grasped": {"type": "integer", "description": "Jaco kitchen: the hand holds the bowl"},
+        "allowed_actions": {"type": "array", "description": "household: the action mask's true "
+                            "indices"},
+        "action": {"type": ["integer", "array"], "description": "household: action id; Jaco "
+                   "kitchen: [dx, dy, dz] in units of 2 cm, gripper 0 open / 1 stay / 2 close"},
+        "action_name": {"type": "string"},
         "reward": {"type": "number"}, "language": {"type": "string"}}},
     "/skill": {"type": "object", "title": "boss.SkillEvent", "properties": {
         "episode_id": {"type": "string"}, "t": {"type": "integer"},
@@ -180,12 +190,13 @@ class EpisodeLogWriter:
             if t in starts:
                 self._put("/skill", {"episode_id": episode_id, "t": t, "event": "start",
                                      "annotation": starts[t]}, base + t)
-            self._put("/step", {
-                "episode_id": episode_id, "t": t, "view": frame["view"].tolist(),
-                "held": frame["held"].tolist(), "direction": int(frame["direction"]),
-                "allowed_actions": np.flatnonzero(episode.masks[t]).tolist(),
-                "action": episode.actions[t], "action_name": action_name(episode.actions[t]),
-                "reward": episode.rewards[t], "language": language[t]}, base + t)
+            step = {"episode_id": episode_id, "t": t, **_observation_json(frame),
+                    "action": _action_json(episode.actions[t]),
+                    "action_name": _action_name(episode.actions[t]),
+                    "reward": episode.rewards[t], "language": language[t]}
+            if episode.masks[t] is not None:
+                step["allowed_actions"] = np.flatnonzero(episode.masks[t]).tolist()
+            self._put("/step", step, base + t)
         for segment in episode.segments:
             self._put("/skill", {"episode_id": episode_id, "t": segment.end - 1,
                                  "event": "success" if segment.success else "timeout",
@@ -210,8 +221,7 @@ class EpisodeLogWriter:
             "first_skill": asdict(episode.first_skill) if episode.first_skill else None,
             "segments": [asdict(s) for s in episode.segments],
             "skill_starts": list(episode.skill_starts),
-            "final_observation": {"view": last["view"].tolist(), "held": last["held"].tolist(),
-                                  "direction": int(last["direction"])},
+            "final_observation": _observation_json(last),
             "added_primitives": [str(p) for p in episode.added_primitives],
             "llm_ms": round(episode.llm_ms, 1), **meta},
                   base + episode.length)
@@ -259,7 +269,7 @@ def iter_logged_episodes(path: Path) -> Iterator:
     the learner stored it (frames, allowed actions, rewards, labels, transcripts, versions);
     pictures are not rebuilt."""
     from boss.bootstrap import Episode, FirstSkillDiagnostics, Label, Segment
-    from boss.envs.household.skills import Skill
+    from boss.envs.skill_env import parse_primitive
 
     steps: dict[str, list[dict]] = {}
     transcripts: dict[str, list[dict]] = {}
@@ -275,16 +285,13 @@ def iter_logged_episodes(path: Path) -> Iterator:
         if len(rows) != payload["length"] or "final_observation" not in payload:
             continue  # written before logs held whole episodes, or cut
         frames = [_observation(r) for r in rows] + [_observation(payload["final_observation"])]
-        masks = []
-        for row in rows:
-            mask = np.zeros(_NUM_ACTIONS, bool)
-            mask[row["allowed_actions"]] = True
-            masks.append(mask)
+        masks = [_mask(row) for row in rows]
         first = payload.get("first_skill")
+        scene = payload["floorplan"]
         yield Episode(
-            payload["floorplan"], list(payload["chain"]),
+            scene, list(payload["chain"]),
             [Segment(**s) for s in payload["segments"]], frames,
-            [r["action"] for r in rows], masks, [float(r["reward"]) for r in rows],
+            [_action(r["action"]) for r in rows], masks, [float(r["reward"]) for r in rows],
             labels=[Label(**{**label, "reward_steps": tuple(label["reward_steps"])})
                     for label in payload["labels"]],
             summary=payload["summary"], added_skill=payload["added_skill"],
@@ -294,13 +301,51 @@ def iter_logged_episodes(path: Path) -> Iterator:
             policy_version=payload.get("policy_version", 0),
             library_version=payload.get("library_version", 0),
             llm_ms=payload.get("llm_ms", 0.0), task=payload.get("task"), episode_id=owner,
-            added_primitives=tuple(Skill.parse(p) for p in payload["added_primitives"]))
+            added_primitives=tuple(parse_primitive(scene, p)
+                                   for p in payload["added_primitives"]))
+
+
+# observation keys of either scene, with the dtype the simulators give them
+OBSERVATION_DTYPES = {"view": np.uint8, "held": np.uint8, "direction": np.int64,
+                      "ee": np.float32, "objects": np.float32, "grasped": np.uint8}
+
+
+def _observation_json(frame: dict[str, np.ndarray]) -> dict:
+    """An observation as JSON values; float32 survives the round trip through JSON exactly."""
+    return {k: np.asarray(v).tolist() for k, v in frame.items()}
 
 
 def _observation(record: dict) -> dict[str, np.ndarray]:
-    return {"view": np.asarray(record["view"], np.uint8),
-            "held": np.asarray(record["held"], np.uint8),
-            "direction": np.int64(record["direction"])}
+    obs = {}
+    for key, dtype in OBSERVATION_DTYPES.items():
+        if key in record:
+            value = record[key]
+            obs[key] = np.asarray(value, dtype) if isinstance(value, list) else dtype(value)
+    return obs
+
+
+def _action_json(action) -> int | list[float]:
+    return int(action) if np.ndim(action) == 0 else np.asarray(action).tolist()
+
+
+def _action(value) -> int | np.ndarray:
+    return np.asarray(value, np.float32) if isinstance(value, list) else int(value)
+
+
+def _action_name(action) -> str:
+    if np.ndim(action) == 0:
+        return action_name(int(action))
+    dx, dy, dz, gripper = (float(v) for v in action)
+    return (f"move ({dx:+.2f}, {dy:+.2f}, {dz:+.2f}) x 2 cm, gripper "
+            f"{('open', 'stay', 'close')[int(round(gripper))]}")
+
+
+def _mask(row: dict) -> np.ndarray | None:
+    if "allowed_actions" not in row:  # continuous actions
+        return None
+    mask = np.zeros(_NUM_ACTIONS, bool)
+    mask[row["allowed_actions"]] = True
+    return mask
 
 
 def log_files(run_dir: Path) -> list[Path]:

@@ -120,6 +120,19 @@ def choose_actions(logits: torch.Tensor, mask: np.ndarray, greedy: bool,
     return torch.multinomial(torch.softmax(logits, -1), 1, generator=generator)[:, 0].numpy()
 
 
+def choose_hybrid_actions(outputs, greedy: bool, generator: torch.Generator | None = None
+                          ) -> np.ndarray:
+    """Rows of ``[dx, dy, dz, gripper]`` from the Jaco policy's (loc, scale, gripper logits):
+    the mean and the most likely command, or a sample."""
+    loc, scale, gripper_logits = outputs
+    if greedy:
+        delta, command = loc, gripper_logits.argmax(-1)
+    else:
+        delta = loc + scale * torch.randn(loc.shape, generator=generator)
+        command = torch.multinomial(torch.softmax(gripper_logits, -1), 1, generator=generator)[:, 0]
+    return torch.cat([delta.clamp(-1, 1), command.unsqueeze(-1).to(delta.dtype)], -1).numpy()
+
+
 def _play_setup(world: HouseholdWorld, episodes: list[_Episode]) -> None:
     """Let the expert play each episode's primitives before its target; invalidate failures."""
     for _ in range(60 * 8):

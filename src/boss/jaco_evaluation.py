@@ -19,6 +19,7 @@ from boss.config import SkillEvalConfig
 from boss.envs.jaco import scene as S
 from boss.envs.jaco.batch import OBS_KEYS, JacoBatch
 from boss.envs.jaco.skills import PRIMITIVES, JacoSkill
+from boss.evaluation import choose_hybrid_actions
 from boss.trajectory import FrameHistory
 
 JACO_STEPS_PER_SKILL = 100
@@ -63,7 +64,7 @@ def evaluate_jaco_skills(policy, embed, config: SkillEvalConfig, history: int = 
     while active.any():
         obs = frames.stacked()
         outputs = policy.policy_outputs(*(obs[k] for k in OBS_KEYS), language)
-        actions = policy.hybrid_action(outputs, torch_rng, greedy=config.greedy)
+        actions = choose_hybrid_actions(outputs, config.greedy, torch_rng)
         outcome = batch.step(actions, active)
         frames.push(batch.obs)
         for env in np.flatnonzero(active):

@@ -54,8 +54,9 @@ class SkillEnv(Protocol):
     def observations(self) -> dict[str, np.ndarray]:
         """The whole batch's current observations, [B, ...] per key (not copied)."""
 
-    def action_mask(self) -> np.ndarray:
-        """[B, A] bool: the actions that are possible now."""
+    def action_mask(self) -> np.ndarray | None:
+        """[B, A] bool: the actions that are possible now (None: continuous actions, rows of
+        ``[dx, dy, dz, gripper]`` in the Jaco kitchen)."""
 
     def append_skill(self, env: int, primitive: Hashable) -> None:
         """Reward ``primitive`` after the ones already in ``env``'s chain."""
@@ -75,8 +76,29 @@ class SkillEnv(Protocol):
 
 
 def make_skill_env(scene: str, num_envs: int, max_steps_per_primitive: int,
-                   observation: dict | None = None) -> SkillEnv:
-    """The :class:`SkillEnv` of ``scene`` (a household floorplan id such as ``unseen-0``)."""
+                   observation: dict | None = None, seed: int = 0) -> SkillEnv:
+    """The :class:`SkillEnv` of ``scene``: a household floorplan id such as ``unseen-0``, or
+    ``jaco`` (the kitchen's held-out arrangement)."""
+    from boss.envs.jaco.tasks import SCENE as JACO
+
+    if scene == JACO:
+        from boss.envs.jaco.skill_env import JacoSkillEnv
+
+        return JacoSkillEnv(num_envs, max_steps_per_primitive, seed)
     from boss.envs.household.skill_env import HouseholdSkillEnv
 
     return HouseholdSkillEnv(scene, num_envs, max_steps_per_primitive, **(observation or {}))
+
+
+def parse_primitive(scene: str, saved) -> Hashable:
+    """A library primitive as checkpoints and episode logs hold it (its ``str``; household
+    checkpoints before that: its fields)."""
+    from boss.envs.jaco.tasks import SCENE as JACO
+
+    if scene == JACO:
+        from boss.envs.jaco.skills import JacoSkill
+
+        return JacoSkill.parse(saved)
+    from boss.envs.household.skills import Skill
+
+    return Skill.parse(saved) if isinstance(saved, str) else Skill(**saved)

@@ -74,19 +74,18 @@ class JacoKitchenEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         options = options or {}
-        self.skills = [_skill(s) for s in options.get("skills", ["pick bowl"])]
-        if not self.skills:
-            raise ValueError("reset needs at least one skill to practise")
         if "arrangement" in options:
             self.arrangement = S.arrangement(options["arrangement"])
         self.world.reset(self.arrangement, self.np_random, self.jitter_m)
-        self.completed = self.steps_on_skill = 0
-        self._language = annotate(self.skills[0], self.np_random)
-        self._expert = None
+        self.clear_skills()
+        for skill in options.get("skills", ["pick bowl"]):  # [] : append_skill adds them
+            self.append_skill(skill)
         state = bowl_state(self.world, self.contacts)
         return self._obs(state), self._info(state, False)
 
     def step(self, action):
+        if self.completed >= len(self.skills):
+            raise RuntimeError("no skill to practise: the chain is done (append_skill adds one)")
         delta = np.asarray(action["delta"], dtype=float)
         gripper = int(action["gripper"])
         if delta.shape != (3,) or not np.all(np.isfinite(delta)) or gripper not in (0, 1, 2):
@@ -105,6 +104,18 @@ class JacoKitchenEnv(gym.Env):
         truncated = not terminated and self.steps_on_skill >= self.max_steps_per_primitive
         return (self._obs(state), float(done_skill), terminated, truncated,
                 self._info(state, done_skill))
+
+    def append_skill(self, skill: JacoSkill | str) -> None:
+        """Reward ``skill`` after the ones already in the chain."""
+        self.skills.append(_skill(skill))
+        if len(self.skills) == self.completed + 1:  # it is the current one now
+            self._language = annotate(self.skills[-1], self.np_random)
+            self.steps_on_skill = 0
+            self._expert = None
+
+    def clear_skills(self) -> None:
+        self.skills, self.completed, self.steps_on_skill = [], 0, 0
+        self._language, self._expert = "", None
 
     def render(self):
         return self.render_camera("front")
@@ -161,7 +172,7 @@ class JacoKitchenEnv(gym.Env):
         return obs
 
     def _info(self, state, skill_completed: bool) -> dict:
-        current = self.skills[min(self.completed, len(self.skills) - 1)]
-        return {"skill": str(current), "language": self._language,
+        current = self.skills[min(self.completed, len(self.skills) - 1)] if self.skills else None
+        return {"skill": str(current) if current else None, "language": self._language,
                 "skills_completed": self.completed, "skill_completed": skill_completed,
                 "grasped": grasped(state), "arrangement": self.arrangement.name}

@@ -1,0 +1,76 @@
+"""The Jaco kitchen behind the BOSS loop's :class:`~boss.envs.skill_env.SkillEnv`: a batch of
+kitchens in the held-out arrangement, where the paper bootstraps and evaluates. Actions are
+rows of ``[dx, dy, dz, gripper]``; there is no action mask (``action_mask`` is None)."""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+
+import numpy as np
+
+from boss.envs.jaco.batch import OBS_KEYS, JacoBatch
+from boss.envs.jaco.skills import JacoSkill
+from boss.envs.jaco.tasks import ARRANGEMENT, TASKS, skill_library
+from boss.envs.skill_env import PractiseTask, StepResult
+
+
+class JacoSkillEnv:
+    def __init__(self, num_envs: int, max_steps_per_primitive: int = 100, seed: int = 0,
+                 image_size: int = 96):
+        self.num_envs = num_envs
+        self.max_steps_per_primitive = max_steps_per_primitive
+        self.batch = JacoBatch(num_envs, ARRANGEMENT, max_steps_per_primitive)
+        self.rng = np.random.default_rng(seed)
+        self.image_size = image_size
+        self._completable = functools.lru_cache(maxsize=None)(self._expert_completes)
+
+    def initial_library(self) -> list[tuple[str, JacoSkill]]:
+        return skill_library()
+
+    def tasks(self) -> list[PractiseTask]:
+        return [PractiseTask(t.instruction, t.skills, t.primitives, 0) for t in TASKS]
+
+    def reset(self, env: int, start: int) -> None:
+        self.batch.reset(env, [], ARRANGEMENT, seed=int(self.rng.integers(2**31)))
+
+    def observation(self, env: int) -> dict[str, np.ndarray]:
+        return {k: self.batch.obs[k][env].copy() for k in OBS_KEYS}
+
+    def observations(self) -> dict[str, np.ndarray]:
+        return self.batch.obs
+
+    def action_mask(self) -> None:
+        return None
+
+    def append_skill(self, env: int, primitive: JacoSkill) -> None:
+        self.batch.envs[env].append_skill(primitive)
+
+    def clear_skills(self, env: int) -> None:
+        self.batch.envs[env].clear_skills()
+
+    def step(self, actions: np.ndarray) -> StepResult:
+        outcome = self.batch.step(actions)
+        return StepResult(outcome.reward, outcome.skill_completed, outcome.timed_out)
+
+    def render(self, env: int) -> np.ndarray:
+        """The front and the wrist camera side by side."""
+        kitchen = self.batch.envs[env]
+        return np.concatenate([kitchen.render_camera("front", self.image_size),
+                               kitchen.render_camera("wrist", self.image_size)], axis=1)
+
+    def completable(self, start: int, primitives: Sequence[JacoSkill]) -> bool:
+        return self._completable(tuple(primitives))
+
+    def _expert_completes(self, primitives: tuple[JacoSkill, ...]) -> bool:
+        """Whether the noise-free expert completes ``primitives`` from the start state (the
+        held-out arrangement does not move, so one run decides)."""
+        from boss.envs.jaco.env import JacoKitchenEnv
+
+        env = JacoKitchenEnv(ARRANGEMENT, 0.0, self.max_steps_per_primitive)
+        env.reset(seed=0, options={"skills": list(primitives)})
+        while True:
+            _, _, terminated, truncated, _ = env.step(env.expert_action())
+            if terminated or truncated:
+                env.close()
+                return terminated

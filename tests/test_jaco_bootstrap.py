@@ -1,0 +1,173 @@
+"""The BOSS loop in the Jaco kitchen: its SkillEnv, a chain practised by the expert through the
+loop, the episode logs (camera frames, arm state) round trip, the online learner's rows."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from boss.bootstrap import Bootstrapper, SkillLibrary, labelled_transitions, no_llm_callables
+from boss.config import BootstrapConfig
+from boss.envs.jaco.tasks import PICK, TASKS, TO_RACK, TO_SINK, library_text
+from boss.envs.skill_env import make_skill_env, parse_primitive
+
+
+@pytest.fixture(scope="module")
+def jaco_checkpoint(tmp_path_factory):
+    from boss.config import IQLConfig, JacoDatasetConfig, NetworkConfig, PretrainConfig
+    from boss.data.jaco_dataset import generate_jaco_dataset
+    from learner.pretrain import pretrain
+
+    root = tmp_path_factory.mktemp("jaco")
+    generate_jaco_dataset(root / "ds", JacoDatasetConfig(num_trajectories=12, seed=1),
+                          progress=False)
+    pretrain(root / "ds", root / "pre", NetworkConfig(hidden=32, language_hidden=8),
+             IQLConfig(batch_size=16), PretrainConfig(num_updates=2, num_threads=1),
+             progress=False)
+    return root / "pre" / "checkpoints" / "latest.pt"
+
+
+def test_the_kitchen_skill_env_has_the_papers_tasks_and_primitives():
+    env = make_skill_env("jaco", 2, 100)
+    texts = [text for text, _ in env.initial_library()]
+    assert texts == [library_text(s) for s in (PICK, TO_SINK, TO_RACK)] + [
+        "put the black bowl on the gray plate"]
+    tasks = env.tasks()
+    assert [len(t.primitives) for t in tasks] == [2, 2, 4, 4]
+    assert tasks[0].instruction == "clean the black bowl"
+    assert env.action_mask() is None
+    for task in TASKS:  # the noise-free expert solves every task from the start state
+        assert env.completable(0, task.skills), task.instruction
+    assert not env.completable(0, (TO_SINK,))  # nothing in the hand to put down
+    assert parse_primitive("jaco", str(TO_RACK)) == TO_RACK
+    env.reset(0, 0)
+    assert env.observation(0)["ee"].shape == (9,) and env.observations()["objects"].shape == (2, 13)
+    picture = env.render(0)
+    assert picture.shape == (96, 192, 3) and picture.std() > 10  # front | wrist
+
+
+def _expert_policy(env):
+    """The scripted expert as a (loc, scale, gripper logits) policy: it reads the kitchens'
+    states through ``env`` instead of the observations it is given."""
+
+    def policy(obs, language):
+        actions = env.batch.expert_actions(range(env.num_envs))
+        logits = torch.full((env.num_envs, 3), -30.0)
+        logits[torch.arange(env.num_envs), torch.from_numpy(actions[:, 3]).long()] = 30.0
+        loc = torch.from_numpy(actions[:, :3])
+        return loc, torch.full_like(loc, 1e-4), logits
+
+    return policy
+
+
+def _expert_loop(env, frame_every=0):
+    library = SkillLibrary.of(env)
+    pick = library_text(PICK)
+
+    def values(obs, language):  # V prefers the pick, the only skill possible at the start
+        return torch.tensor([1.0 if t == pick else 0.0 for t in library.texts])
+
+    from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
+
+    table = LanguageTable(LanguageEmbedder(default_cache_dir()))
+    propose, summarize = no_llm_callables()
+    config = BootstrapConfig(floorplan="jaco", next_skill="random", epsilon=0.0,
+                             max_steps_per_primitive=100, seed=3)
+    return Bootstrapper(config, env, library, _expert_policy(env), values, table.lookup,
+                        propose, summarize, frame_every=frame_every)
+
+
+def _episodes(loop, n):
+    done = []
+    while len(done) < n:
+        done += loop.step()
+    return done[:n]
+
+
+def test_the_loop_practises_a_chain_in_the_kitchen_and_adds_it_to_the_library(tmp_path):
+    from boss.episode_log import EpisodeLogWriter, iter_logged_episodes, read_episodes
+
+    env = make_skill_env("jaco", 2, 100)
+    loop = _expert_loop(env, frame_every=10)
+    episodes = _episodes(loop, 2)
+    for episode in episodes:
+        assert episode.outcome == "success" and episode.episode_return == 2.0
+        assert episode.chain[0] == library_text(PICK) and len(episode.chain) == 2
+        assert {label.kind for label in episode.labels} == {"primitive", "concatenation"}
+        assert np.asarray(episode.actions).shape == (episode.length, 4)
+        assert all(mask is None for mask in episode.masks)
+        assert episode.first_skill.feasible_mass > 0.99  # all the mass on the pick
+    added = [s for s in loop.library.skills if s.is_composite]
+    assert added and all(s.primitives[0] == PICK for s in added)
+
+    writer = EpisodeLogWriter(tmp_path / "episodes", 0, episodes_per_file=5)
+    for i, episode in enumerate(episodes):
+        episode.episode_id = f"w0-i0-{i:05d}"
+        writer.write(episode, episode.episode_id, {"seed": 0})
+    writer.close()
+    (path,) = writer.files
+    rebuilt = list(iter_logged_episodes(path))
+    assert [e.episode_id for e in rebuilt] == [e.episode_id for e in episodes]
+    for logged, original in zip(rebuilt, episodes, strict=True):
+        assert logged.added_primitives == original.added_primitives
+        for label in original.labels:
+            a = labelled_transitions(original, label, 7)
+            b = labelled_transitions(logged, label, 7)
+            assert set(a) == set(b) and "action_mask" not in a
+            for key in ("ee", "objects", "grasped", "action"):
+                assert torch.equal(a[key], b[key]), key
+                assert a[key].dtype == b[key].dtype, key
+            for key in a["next"]:
+                assert torch.equal(a["next"][key], b["next"][key]), key
+    records = read_episodes(tmp_path)
+    assert records[0]["floorplan"] == "jaco" and records[0]["outcome"] == "success"
+    from boss.episode_log import iter_messages
+
+    frames = [m for topic, m in iter_messages(path) if topic == "/frame"]
+    steps = [m for topic, m in iter_messages(path) if topic == "/step"]
+    assert frames and all(f["format"] == "png" for f in frames)
+    assert len(steps[0]["ee"]) == 9 and "allowed_actions" not in steps[0]
+    assert steps[0]["action_name"].startswith("move (")
+
+
+def test_the_online_learner_stores_and_trains_on_kitchen_episodes(jaco_checkpoint, tmp_path):
+    from learner.online import OnlineLearner
+
+    env = make_skill_env("jaco", 1, 100)
+    (episode,) = _episodes(_expert_loop(env), 1)
+    online = OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env), updates_per_episode=3)
+    stats = online.ingest(episode)
+    assert stats["updates"] == 3 and stats["online_transitions"] == sum(
+        label.end - label.start for label in episode.labels)
+    batch = online.replay.sample()
+    assert batch["action"].shape[1:] == (4,) and batch["ee"].shape[1:] == (1, 9)
+    library = online.library_snapshot()
+    assert library.skills[-1].is_composite
+    online.save(tmp_path / "ckpt.pt")
+    again = OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env),
+                          resume_from=tmp_path / "ckpt.pt")
+    assert again.library.skills[-1].primitives == library.skills[-1].primitives
+    assert len(again.replay.online) == len(online.replay.online)
+
+
+def test_boss_bootstrap_jaco_runs_on_ray_and_its_logs_verify(jaco_checkpoint, tmp_path):
+    from test_cli import boss
+
+    run = tmp_path / "run"
+    result = boss("bootstrap", "jaco", "--checkpoint", str(jaco_checkpoint), "--out", str(run),
+                  "--num-env-steps", "160", "--num-workers", "1", "--envs-per-worker", "2",
+                  "--no-llm", "--next-skill", "random", "--warmup-episodes", "0",
+                  "--updates-per-episode", "2", "--max-steps-per-primitive", "20",
+                  "--frame-every", "10", timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["floorplan"] == "jaco" and summary["env_steps"] >= 160
+    assert summary["episodes"] >= 4 and summary["updates"] > 0
+    verify = boss("episodes", "verify", str(run))
+    assert verify.returncode == 0, verify.stdout + verify.stderr
+    wrong = boss("bootstrap", "household", "--checkpoint", str(jaco_checkpoint), "--out",
+                 str(tmp_path / "wrong"), "--num-env-steps", "10", "--no-llm",
+                 "--next-skill", "random")
+    assert wrong.returncode == 1
+    assert "holds a jaco policy; unseen-0 needs a household one" in wrong.stderr
