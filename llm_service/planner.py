@@ -1,4 +1,4 @@
-"""A SayCan-family planner (``boss.planners``) on this process's LLM service.
+"""A SayCan-family or ProgPrompt planner (``boss.planners``) on this process's LLM service.
 
 Zero-shot evaluation runs in one process, so the planner talks to an in-process
 :class:`~llm_service.service.LLMService` (no Ray); its library is the floorplan's primitive
@@ -11,17 +11,40 @@ import json
 from dataclasses import asdict
 
 from boss.bootstrap import SkillLibrary
-from boss.config import SERVER_SCORES_UNTRUSTED, LLMConfig, TaskEvalConfig
-from boss.planners import PlanCache, SkillPlanner, llm_distribution
+from boss.config import JACO_SCENE, SERVER_SCORES_UNTRUSTED, LLMConfig, TaskEvalConfig
+from boss.planners import (
+    PlanCache,
+    ProgramPlanner,
+    SkillPlanner,
+    llm_distribution,
+    program_writer,
+)
 from llm_service.backends import prompt_hash
-from llm_service.prompts import saycan_prompt
+from llm_service.prompts import progprompt_prompt, saycan_prompt
 
 # the planners' service names no skill texts, so its samples never use the cut vocabulary
 LLM_SETTINGS_NOT_SHAPING = ("n_threads", "answer_cache", "proposal_pool", "parallel_samples",
                             "sample_vocab_frequent")
 
 
-def make_planner(config: TaskEvalConfig, llm: LLMConfig, service=None) -> SkillPlanner | None:
+def scene_objects(scene: str) -> list[str]:
+    """The objects a ProgPrompt program is told about: the kitchen's, or the floorplan's
+    furniture and objects."""
+    if scene == JACO_SCENE:
+        from boss.envs.jaco.suite import suite_description
+
+        return [o["type"] for o in suite_description()["floorplans"][0]["objects"]]
+    from boss.envs.household import floorplan as F
+    from boss.envs.household.catalog import TYPES
+
+    plan = F.get_floorplan(scene)
+    names = [r.type.name for r in plan.receptacles] + [TYPES[p.type_id].name
+                                                        for p in plan.arrangement]
+    return sorted(set(n.replace("_", " ").lower() for n in names))
+
+
+def make_planner(config: TaskEvalConfig, llm: LLMConfig, service=None
+                 ) -> SkillPlanner | ProgramPlanner | None:
     """The planner ``config.planner`` names (None for ``none``). ``service`` defaults to an
     ``LLMService`` built from ``llm``."""
     if config.planner == "none":
@@ -36,6 +59,12 @@ def make_planner(config: TaskEvalConfig, llm: LLMConfig, service=None) -> SkillP
     # everything that shapes p_LLM (settings, the prompt's text), so that a cache file never
     # answers for another setting or an edited prompt
     shaping = {k: v for k, v in asdict(llm).items() if k not in LLM_SETTINGS_NOT_SHAPING}
+    if config.planner == "progprompt":
+        objects = scene_objects(config.floorplan)
+        shaping["prompt"] = prompt_hash(progprompt_prompt("", library, objects))
+        tag = json.dumps(shaping, sort_keys=True, default=str)
+        return ProgramPlanner(library, program_writer(service, library, objects),
+                              PlanCache(config.plan_cache), cache_tag=tag)
     if config.planner == "saycan":
         shaping["saycan_score"] = config.saycan_score
     shaping["prompt"] = prompt_hash(saycan_prompt("", []))

@@ -10,6 +10,7 @@ valid).
 from __future__ import annotations
 
 import functools
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -148,6 +149,45 @@ def saycan_prompt(instruction: str, executed: list[str], examples=None) -> str:
         f"Human: How would you do this: {instruction}\nRobot:\n"
         + (f"{_numbered(executed)}\n" if executed else "")
         + f"{len(executed) + 1}."
+    )
+
+
+def function_name(text: str) -> str:
+    """A skill's annotation as a Python function name, as ProgPrompt writes actions ("Pick up
+    the mug." -> ``pick_up_the_mug``)."""
+    name = re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_")
+    return name if name and not name[0].isdigit() else f"do_{name}"
+
+
+def function_text(name: str) -> str:
+    """Back from a function name to words (``pick_up_the_mug`` -> "pick up the mug")."""
+    return name.replace("_", " ").strip()
+
+
+PROGRAM_INDENT = "    "
+
+
+def _program(task: str, steps) -> str:
+    body = "\n".join(f"{PROGRAM_INDENT}{function_name(step)}()" for step in steps)
+    return f"def {function_name(task)}():\n{body}"
+
+
+def progprompt_prompt(instruction: str, library: list[str], objects: list[str],
+                      examples=None) -> str:
+    """ProgPrompt (Singh et al., 2022): the task as a Python function to complete, after
+    example tasks written as functions that call their steps (from the training floorplans);
+    the task's block imports the library's skills as actions and lists the objects at hand.
+    The prompt ends with the body's first indentation, so the continuation starts with the
+    first call."""
+    examples = training_examples() if examples is None else examples
+    blocks = "\n\n".join(_program(e.task, e.steps) for e in examples)
+    actions = ", ".join(function_name(skill) for skill in library)
+    return (
+        "# a robot's tasks as Python programs: each calls the robot's actions in order\n\n"
+        f"{blocks}\n\n\n"
+        f"from actions import {actions}\n\n"
+        f"objects = {list(objects)!r}\n\n"
+        f"def {function_name(instruction)}():\n{PROGRAM_INDENT}"
     )
 
 

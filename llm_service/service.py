@@ -1,15 +1,16 @@
 """The LLM service: next-skill proposals, composite-skill summaries, SayCan scores.
 
 ``propose(library, chain)`` is the paper's "guiding skill chaining via LLMs": in ``sample``
-mode it samples N continuations of the prompt, keeps each one's average token probability,
-maps each to its nearest library skill (verb-prefixed sentence embeddings) and aggregates the
+mode it samples N continuations of the prompt, keeps each one's average token probability, maps
+each to its nearest library skill (verb-prefixed sentence embeddings) and aggregates the
 probabilities into a categorical distribution over the library. ``exact`` mode scores every
 library skill as the continuation instead (teacher-forced log-likelihood over the shared prompt
 prefix), which is the LLM's distribution over the library with no embedding mismatch.
 
-``summarize(chain)`` names a chain (the new composite skill); ``score(...)`` gives the
-log-likelihoods SayCan needs. Every answer carries a transcript (prompt hash, raw samples with
-token probabilities, matches and similarities, latency, cache hit) for the episode logs.
+``summarize(chain)`` names a chain (the new composite skill); ``score(...)`` gives the log-
+likelihoods SayCan needs; ``program(...)`` writes a task as a ProgPrompt program. Every answer
+carries a transcript (prompt hash, raw samples with token probabilities, matches and
+similarities, latency, cache hit) for the episode logs.
 """
 
 from __future__ import annotations
@@ -26,7 +27,40 @@ from boss.config import LLMConfig
 from boss.models.language import LanguageEmbedder, default_cache_dir
 from llm_service.backends import BackendError, LlamaCppBackend, OpenAIBackend, prompt_hash
 from llm_service.matching import SkillMatcher
-from llm_service.prompts import prompt_texts, proposal_prompt, saycan_prompt, summary_prompt
+from llm_service.prompts import (
+    PROGRAM_INDENT,
+    function_text,
+    progprompt_prompt,
+    prompt_texts,
+    proposal_prompt,
+    saycan_prompt,
+    summary_prompt,
+)
+
+PROGRAM_MAX_TOKENS = 128  # a task's body: several calls of the library's length
+_CALL = re.compile(r"^\s+([A-Za-z_][A-Za-z0-9_]*)\s*(\()?")
+_CLAUSE = re.compile(r"_(?:and|then|and_then)_")
+
+
+def program_calls(body: str) -> list[str]:
+    """The function calls of a generated function body, in order, up to where the body ends
+    (the first line that is not indented); a call cut short by the token limit counts."""
+    calls = []
+    lines = body.splitlines()
+    for i, line in enumerate(lines):
+        if line.strip() and not line[:1].isspace():
+            break
+        match = _CALL.match(line)
+        if match and (match.group(2) or i == len(lines) - 1):
+            calls.append(match.group(1))
+    return calls
+
+
+def call_commands(call: str) -> list[str]:
+    """A call as the skill commands it names: a run-on call (``grab_the_bowl_and_put_it_in_
+    the_sink``) is one command per clause, as the paper splits ``pick_and_place(x, y)`` into
+    a pick and a place."""
+    return [function_text(part) for part in _CLAUSE.split(call) if part.strip("_")]
 
 
 @dataclass
@@ -285,6 +319,36 @@ class LLMService:
         return self._answer(("plan", instruction, tuple(executed), library_version(library)),
                             "propose_for_instruction", prompt, compute,
                             instruction=instruction, executed=list(executed))
+
+    # --- ProgPrompt -------------------------------------------------------------------------
+
+    def program(self, instruction: str, library: list[str], objects: list[str]) -> Answer:
+        """ProgPrompt: the LLM writes ``instruction`` as a program once (greedy decoding);
+        every command in it (a call, or each clause of a run-on call) is mapped to its nearest
+        library skill. ``value`` is the list of
+        library indices, in program order (calls below ``match_threshold`` are dropped)."""
+        if not library:
+            raise ValueError("the skill library is empty")
+        prompt = progprompt_prompt(instruction, library, objects)
+
+        def compute():
+            sample = self.backend.sample(prompt, PROGRAM_MAX_TOKENS, 0.0, seed=self.config.seed)
+            calls = program_calls(PROGRAM_INDENT + sample.text)
+            commands = [(call, text) for call in calls for text in call_commands(call)]
+            matches = self.matcher.match([text for _, text in commands], library)
+            plan, mapped = [], []
+            for (call, text), (index, similarity) in zip(commands, matches, strict=True):
+                below = (self.config.match_threshold > 0
+                         and similarity < self.config.match_threshold)
+                if not below:
+                    plan.append(index)
+                mapped.append({"call": call, "command": text, "skill": library[index],
+                               "similarity": round(similarity, 4), "dropped": below})
+            return plan, {"program": sample.text, "calls": mapped,
+                          "fallback": None if plan else "no call maps to a skill"}
+
+        return self._answer(("program", instruction, library_version(library), tuple(objects)),
+                            "program", prompt, compute, instruction=instruction)
 
     def _answer(self, key: tuple, operation: str, prompt: str, compute, remember: bool = True,
                 **header) -> Answer:

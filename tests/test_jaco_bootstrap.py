@@ -171,3 +171,34 @@ def test_boss_bootstrap_jaco_runs_on_ray_and_its_logs_verify(jaco_checkpoint, tm
                  "--next-skill", "random")
     assert wrong.returncode == 1
     assert "holds a jaco policy; unseen-0 needs a household one" in wrong.stderr
+
+
+def test_pretrain_bootstrap_eval_end_to_end_through_the_cli(tmp_path):
+    """The issue's tiny pipeline: dataset -> pretrain -> bootstrap (BOSS with the packaged
+    LLM) -> zero-shot eval on the four tasks, with and without ProgPrompt."""
+    from test_cli import boss
+
+    data, pre, run = tmp_path / "ds", tmp_path / "pre", tmp_path / "run"
+    steps = [("dataset", "jaco", "--out", str(data), "--num-trajectories", "10"),
+             ("pretrain", "--dataset", str(data), "--out", str(pre), "--hidden", "32",
+              "--language-hidden", "8", "--num-updates", "10", "--batch-size", "16"),
+             ("bootstrap", "jaco", "--checkpoint", str(pre / "checkpoints" / "latest.pt"),
+              "--out", str(run), "--num-env-steps", "120", "--num-workers", "1",
+              "--envs-per-worker", "2", "--warmup-episodes", "0", "--updates-per-episode", "2",
+              "--max-steps-per-primitive", "15", "--llm.num-samples", "2")]
+    for command in steps:
+        result = boss(*command, timeout=900)
+        assert result.returncode == 0, (command[0], result.stderr[-2000:])
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["llm"] is not None and summary["llm_failures"] == 0
+    checkpoint = str(run / "checkpoints" / "latest.pt")
+    for planner in ("none", "progprompt"):
+        result = boss("eval", "--checkpoint", checkpoint, "--floorplan", "jaco", "--planner",
+                      planner, "--episodes-per-task", "1", "--max-steps-per-primitive", "5",
+                      "--json", timeout=600)
+        assert result.returncode == 0, result.stderr[-2000:]
+        report = json.loads(result.stdout)
+        assert report["floorplan"] == "jaco" and len(report["tasks"]) == 4
+        assert set(report["by_length"]) == {"2", "4"}
+        assert report["planner"]["name"] == planner
+    assert len(report["planner"]["programs"]) == 4

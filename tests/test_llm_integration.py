@@ -343,3 +343,15 @@ def test_smollm2_keeps_its_whole_vocabulary(local_smollm):
     assert local_smollm.restrict_sampling(LIBRARY, 4096) is None
     sample = local_smollm.sample_many(PROMPT, [0], 8, 0.0)[0]
     assert sample.vocabulary == local_smollm.llm.n_vocab()
+
+
+def test_progprompt_programs_from_the_packaged_model_map_to_kitchen_skills(gemma):
+    from boss.envs.jaco.tasks import TASKS, skill_library
+    from llm_service.planner import scene_objects
+
+    library = [text for text, _ in skill_library()]
+    answer = gemma.program(TASKS[2].instruction, library, scene_objects("jaco"))
+    transcript = answer.transcript
+    assert transcript["operation"] == "program" and transcript["program"]
+    assert answer.value and all(0 <= i < len(library) for i in answer.value)
+    assert len(transcript["calls"]) == len(answer.value)  # no threshold: every command maps

@@ -98,15 +98,23 @@ class DatasetCommand:
 
 @dataclass(frozen=True)
 class TasksCommand:
-    """Print the evaluation suite: the unseen floorplans, their tasks and skill libraries."""
+    """Print the evaluation suite: the unseen floorplans (or the Jaco kitchen's held-out
+    arrangement), their tasks and skill libraries."""
 
-    env: Env
+    env: Annotated[Literal["household", "jaco"], tyro.conf.Positional]
     json: bool = False
     """Print JSON instead of a table."""
     floorplan: str | None = None
     """Only this unseen floorplan (e.g. unseen-0)."""
 
     def run_command(self) -> int:
+        if self.env == "jaco":
+            if self.floorplan is not None:
+                raise UserError("--floorplan is for the household; the kitchen has one suite")
+            from boss.envs.jaco.suite import suite_description, suite_text
+
+            print(json.dumps(suite_description(), indent=2) if self.json else suite_text())
+            return 0
         suite = evaluation_suite()
         if self.floorplan is not None:
             try:
@@ -209,7 +217,8 @@ class EvalSkillsCommand:
 
 @dataclass(frozen=True)
 class EvalCommand:
-    """Zero-shot evaluation: a floorplan's evaluation tasks from their instructions only."""
+    """Zero-shot evaluation: a floorplan's (or, with --floorplan jaco, the Jaco kitchen's)
+    evaluation tasks from their instructions only."""
 
     checkpoint: Path
     """A checkpoint written by `boss pretrain` or `boss bootstrap`."""

@@ -15,8 +15,8 @@ from typing import Literal
 NEXT_SKILL_MODES = ("llm", "random", "oracle")
 JACO_SCENE = "jaco"  # the scene id of the Jaco kitchen (household scenes are floorplan ids)
 FIRST_SKILL_RULES = ("proportional", "softmax")
-PlannerName = Literal["none", "saycan", "saycan-p"]
-PLANNERS: tuple[str, ...] = ("none", "saycan", "saycan-p")
+PlannerName = Literal["none", "saycan", "saycan-p", "progprompt"]
+PLANNERS: tuple[str, ...] = ("none", "saycan", "saycan-p", "progprompt")
 
 
 @dataclass(frozen=True)
@@ -291,13 +291,15 @@ class TaskEvalConfig:
     """How to evaluate zero-shot execution of a floorplan's evaluation tasks."""
 
     floorplan: str = "unseen-0"
-    """Held-out floorplan whose 10 evaluation tasks are run (unseen-0 ... unseen-3)."""
+    """Held-out floorplan whose 10 evaluation tasks are run (unseen-0 ... unseen-3), or jaco
+    (the kitchen's 4 tasks in its held-out arrangement)."""
     episodes_per_task: int = 5
     """Episodes per task (sampled actions differ between them)."""
     seed: int = 0
     """Seed of action sampling."""
-    max_steps_per_primitive: int = 40
-    """Step budget per primitive the task needs (the paper's 40)."""
+    max_steps_per_primitive: int | None = None
+    """Step budget per primitive the task needs (default: the paper's 40 in the household, 100
+    in the Jaco kitchen)."""
     greedy: bool = False
     """Take the most likely action instead of sampling from the policy."""
     oracle: Path | None = None
@@ -306,7 +308,10 @@ class TaskEvalConfig:
     planner: PlannerName = "none"
     """none: the policy follows the instruction; saycan: the LLM scores every primitive of the
     floorplan's library, the policy executes argmax p_LLM * clamp(V, 0, 1); saycan-p: the LLM
-    generates next steps (BOSS's proposal mechanism) instead of scoring them."""
+    generates next steps (BOSS's proposal mechanism) instead of scoring them; progprompt: the
+    LLM writes the task once as a program whose calls, mapped to library skills, the policy
+    executes in order (a call ends when its primitive is done or after
+    max_steps_per_primitive steps)."""
     saycan_score: Literal["mean", "sum"] = "mean"
     """SayCan's p_LLM: softmax of the mean token log-probability, or of the sum (the
     original SayCan)."""
@@ -315,12 +320,18 @@ class TaskEvalConfig:
     plan_cache: Path | None = None
     """JSON-lines file of the LLM's answers, shared by evaluations (planner runs only)."""
 
-    def validate(self) -> None:
-        if self.episodes_per_task < 1 or self.max_steps_per_primitive < 1:
-            raise ValueError("episodes_per_task and max_steps_per_primitive must be positive")
-        from boss.envs.household.tasks import suite_floorplan
+    @property
+    def steps_per_primitive(self) -> int:
+        """``max_steps_per_primitive``, or the scene's default."""
+        return self.max_steps_per_primitive or (100 if self.floorplan == JACO_SCENE else 40)
 
-        suite_floorplan(self.floorplan)  # raises for a floorplan without evaluation tasks
+    def validate(self) -> None:
+        if self.episodes_per_task < 1 or (self.max_steps_per_primitive or 1) < 1:
+            raise ValueError("episodes_per_task and max_steps_per_primitive must be positive")
+        if self.floorplan != JACO_SCENE:
+            from boss.envs.household.tasks import suite_floorplan
+
+            suite_floorplan(self.floorplan)  # raises for a floorplan without evaluation tasks
         if self.planner not in PLANNERS:
             raise ValueError(f"planner must be one of {', '.join(PLANNERS)}, got "
                              f"{self.planner!r}")

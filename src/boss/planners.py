@@ -9,9 +9,14 @@ the policy on that skill's annotation. Two ways to get ``p_LLM``:
 - ``saycan-p``: BOSS's skill **p**roposal mechanism: the LLM *generates* N next steps, each is
   mapped to its nearest library skill (verb-prefixed embeddings), unmatched skills get 0.
 
-The LLM's distribution depends only on (planner, instruction, executed steps, library), so it
-is cached, in memory and optionally in a JSON-lines file shared by every evaluation of a
-report; V is computed fresh from the current state each time.
+ProgPrompt (Singh et al., 2022; the paper's real-robot baseline) writes the task once as a
+program whose calls are mapped to library skills (:class:`ProgramPlanner`); the policy executes
+them in order, open-loop: the next call starts when the environment reports the current
+primitive done or the call's step budget runs out.
+
+The LLM's answers depend only on (planner, instruction, executed steps, library), so they are
+cached, in memory and optionally in a JSON-lines file shared by every evaluation of a report;
+V is computed fresh from the current state each time.
 """
 
 from __future__ import annotations
@@ -164,3 +169,46 @@ def llm_distribution(llm, name: PlannerName, library: list[str],
     if name == "saycan-p":
         return proposals
     raise ValueError(f"no LLM distribution for planner {name!r}")
+
+
+@dataclass
+class ProgramPlanner:
+    """ProgPrompt over ``library`` (annotations). ``write_program(instruction) -> (library
+    indices in call order, fallback or None)`` is the LLM part, asked once per instruction."""
+
+    library: list[str]
+    write_program: Callable[[str], tuple[list[int], str | None]]
+    cache: PlanCache = field(default_factory=PlanCache)
+    cache_tag: str = ""
+    name: PlannerName = "progprompt"
+    llm_calls: int = 0  # uncached
+    plans: int = 0
+
+    def __post_init__(self):
+        if not self.library:
+            raise ValueError("the planner's skill library is empty")
+
+    def program(self, instruction: str) -> tuple[list[int], bool, str | None]:
+        """(library indices, cache hit, fallback) of ``instruction``'s program."""
+        key = PlanCache.key(self.name, self.cache_tag, instruction, self.library)
+        hit = self.cache.get(key)
+        if hit is None:
+            indices, fallback = self.write_program(instruction)
+            indices = [int(i) for i in indices]
+            self.llm_calls += 1
+            self.cache.put(key, {"planner": self.name, "instruction": instruction,
+                                 "program": indices, "fallback": fallback})
+        else:
+            indices, fallback = [int(i) for i in hit["program"]], hit.get("fallback")
+        self.plans += 1
+        return indices, hit is not None, fallback
+
+
+def program_writer(llm, library: list[str], objects: list[str]) -> Callable:
+    """The LLM part of :class:`ProgramPlanner` on an ``LLMService`` (its ``program``)."""
+
+    def write(instruction: str):
+        answer = llm.program(instruction, library, objects)
+        return list(answer.value), answer.transcript.get("fallback")
+
+    return write

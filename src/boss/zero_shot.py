@@ -2,9 +2,10 @@
 
 Every method (No Bootstrap, BOSS-Rand, BOSS, ...) is scored by this one function: the policy
 gets a task's high-level instruction only ("Put a heated mug on the table"), starts from the
-task's fixed arrangement and pose, and has ``max_steps_per_primitive`` steps for each primitive
-the task needs, spent as it likes. The environment's detectors track the task's primitives in
-order; the return is the number completed, success is completing all of them.
+task's fixed arrangement and pose (the Jaco kitchen: its held-out table arrangement), and has
+``max_steps_per_primitive`` steps for each primitive the task needs, spent as it likes. The
+environment's detectors track the task's primitives in order; the return is the number
+completed, success is completing all of them.
 """
 
 from __future__ import annotations
@@ -16,17 +17,20 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from boss.config import TaskEvalConfig
+from boss.config import JACO_SCENE, TaskEvalConfig
 from boss.envs.household import floorplan as F
 from boss.envs.household.tasks import suite_floorplan
 from boss.envs.household.world import HouseholdWorld
-from boss.evaluation import LanguagePolicy, choose_actions
-from boss.planners import SkillPlanner
-from boss.trajectory import OBS_KEYS, FrameHistory, repeated
+from boss.evaluation import LanguagePolicy, choose_actions, choose_hybrid_actions
+from boss.planners import ProgramPlanner, SkillPlanner
+from boss.trajectory import FrameHistory, repeated
+
+JACO_OBS_KEYS = ("ee", "objects", "grasped")
 
 
 def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, history: int = 1,
-                   observation: dict | None = None, planner: SkillPlanner | None = None) -> dict:
+                   observation: dict | None = None,
+                   planner: SkillPlanner | ProgramPlanner | None = None) -> dict:
     """Return and success per evaluation task of ``config.floorplan``, batched over all
     episodes. ``embed(list[str]) -> [N, 384]``; ``observation`` holds the view settings the
     policy was trained with.
@@ -34,7 +38,9 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
     Without a planner the policy is conditioned on the task's instruction throughout. With
     one (``policy`` must then also answer ``values``), the planner picks a library skill at
     the start and after every completed primitive (the environment's progress signal), the
-    policy is conditioned on that skill and its frame history restarts."""
+    policy is conditioned on that skill and its frame history restarts. ProgPrompt's planner
+    writes each task's program once; its calls run in order, each until its primitive is done
+    or ``max_steps_per_primitive`` steps, and the episode ends with the program."""
     config.validate()
     given = "none" if planner is None else planner.name
     if given != config.planner:
@@ -42,45 +48,108 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
                          f"{given!r}")
     oracle = _load_oracle(config.oracle) if config.oracle else None
     started = time.perf_counter()
-    entry = suite_floorplan(config.floorplan)
-    plan = F.get_floorplan(config.floorplan)
+    entry = task_suite(config.floorplan)
     tasks = [task for task in entry.tasks for _ in range(config.episodes_per_task)]
     n = len(tasks)
-    world = HouseholdWorld(n, max_steps_per_skill=10**9, **(observation or {}))
-    for env, task in enumerate(tasks):
-        world.load(env, plan, task.arrangement, task.start, skills=task.skills, refresh=False)
-    world.refresh(np.arange(n))
+    world = _task_world(config.floorplan, tasks, observation, config.seed)
 
     torch_rng = torch.Generator().manual_seed(config.seed)
-    planning = _Planning(planner, policy, embed, tasks, history, config.plan_log) \
-        if planner is not None else None
     texts = [task.instruction for task in tasks]
-    if planning is not None:
-        texts = planning.choose(world, np.arange(n), texts)
-    language = embed(texts).clone()
-    budget = np.array([config.max_steps_per_primitive * task.length for task in tasks])
-    steps = np.zeros(n, np.int64)
     active = np.ones(n, bool)
+    if isinstance(planner, ProgramPlanner):
+        planning = _Programs(planner, tasks, config.plan_log)
+        texts, ended = planning.advance(np.arange(n), texts)
+        active[ended] = False
+    elif planner is not None:
+        planning = _Planning(planner, policy, embed, tasks, history, config.plan_log)
+        texts = planning.choose(world, np.arange(n), texts)
+    else:
+        planning = None
+    language = embed(texts).clone()
+    budget = np.array([config.steps_per_primitive * task.length for task in tasks])
+    steps = np.zeros(n, np.int64)
+    call_steps = np.zeros(n, np.int64)  # on the current program call (ProgPrompt)
     frames = FrameHistory(world.obs, history)
     while active.any():
-        obs = frames.stacked()
-        with torch.no_grad():
-            logits = policy.action_logits(obs["view"], obs["held"], obs["direction"], language)
-        actions = choose_actions(logits, world.action_mask, config.greedy, torch_rng)
+        actions = _act(policy, world, frames.stacked(), language, config.greedy, torch_rng)
         outcome = world.step(actions, active)
         frames.push(world.obs)
         steps += active
+        call_steps += active
         active &= ~(outcome.chain_completed | (steps >= budget))
-        replan = np.flatnonzero(active & outcome.skill_completed)
+        if isinstance(planning, _Programs):  # open loop: the next call, done or not
+            replan = np.flatnonzero(active & (outcome.skill_completed
+                                              | (call_steps >= config.steps_per_primitive)))
+            texts, ended = planning.advance(replan, texts)
+            active[ended] = False
+            call_steps[replan] = 0
+        else:
+            replan = np.flatnonzero(active & outcome.skill_completed)
+            if planning is not None and len(replan):
+                texts = planning.choose(world, replan, texts)
         if planning is not None and len(replan):
-            texts = planning.choose(world, replan, texts)
             language[replan] = embed([texts[e] for e in replan])
             frames.restart(replan, world.obs)  # the new skill starts with a fresh history
-    completed = world.chain_pos.copy()
+    completed = np.array(world.chain_pos)
     report = _report(entry, config, completed, steps, oracle, time.perf_counter() - started)
     report["planner"] = (planning.summary(completed) if planning is not None
                          else {"name": "none"})
     return report
+
+
+def task_suite(scene: str):
+    """The evaluation tasks of ``scene`` (a household floorplan or the Jaco kitchen)."""
+    if scene == JACO_SCENE:
+        from boss.envs.jaco.tasks import JacoSuite
+
+        return JacoSuite()
+    return suite_floorplan(scene)
+
+
+def _task_world(scene: str, tasks, observation: dict | None, seed: int):
+    """A batch of ``scene`` posed at ``tasks`` (one env each) with no per-primitive limit:
+    ``obs``, ``action_mask`` (None: continuous actions), ``chain_pos`` and ``step(actions,
+    active)``."""
+    if scene == JACO_SCENE:
+        return _KitchenTasks(tasks, seed)
+    plan = F.get_floorplan(scene)
+    world = HouseholdWorld(len(tasks), max_steps_per_skill=10**9, **(observation or {}))
+    for env, task in enumerate(tasks):
+        world.load(env, plan, task.arrangement, task.start, skills=task.skills, refresh=False)
+    world.refresh(np.arange(len(tasks)))
+    return world
+
+
+class _KitchenTasks:
+    """The Jaco kitchen's tasks in the held-out arrangement, one kitchen per episode."""
+
+    action_mask = None
+
+    def __init__(self, tasks, seed: int):
+        from boss.envs.jaco.batch import JacoBatch
+        from boss.envs.jaco.tasks import ARRANGEMENT
+
+        self.batch = JacoBatch(len(tasks), ARRANGEMENT, max_steps_per_primitive=10**9)
+        rng = np.random.default_rng(seed)
+        for env, task in enumerate(tasks):
+            self.batch.reset(env, task.skills, ARRANGEMENT, seed=int(rng.integers(2**31)))
+        self.obs = self.batch.obs
+
+    @property
+    def chain_pos(self) -> list[int]:
+        return [env.completed for env in self.batch.envs]
+
+    def step(self, actions, active):
+        return self.batch.step(actions, active)
+
+
+def _act(policy, world, obs: dict, language, greedy: bool, generator) -> np.ndarray:
+    with torch.no_grad():
+        if world.action_mask is None:  # the Jaco kitchen's hybrid actions
+            outputs = policy.policy_outputs(*(obs[k] for k in JACO_OBS_KEYS), language)
+            return choose_hybrid_actions(outputs, greedy, generator)
+        logits = policy.action_logits(obs["view"], obs["held"], obs["direction"], language)
+    return choose_actions(logits, world.action_mask, greedy, generator)
 
 
 class _Planning:
@@ -106,10 +175,10 @@ class _Planning:
         self.log = Path(log_path).open("a") if log_path else None
         self.fallbacks = 0
 
-    def choose(self, world: HouseholdWorld, envs: np.ndarray, texts: list[str]) -> list[str]:
+    def choose(self, world, envs: np.ndarray, texts: list[str]) -> list[str]:
         texts = list(texts)
         k = len(self.planner.library)
-        obs = repeated({key: world.obs[key][envs] for key in OBS_KEYS}, k, self.history)
+        obs = repeated({key: value[envs] for key, value in world.obs.items()}, k, self.history)
         language = self.library_language.repeat(len(envs), 1)
         values = self.values(obs, language).double().numpy().reshape(len(envs), k)
         for row, env in enumerate(envs):
@@ -163,6 +232,75 @@ class _Planning:
                 "execution_failure_rate": round(execution / failures, 4) if failures else None}
 
 
+class _Programs:
+    """ProgPrompt's programs in one batched evaluation: each episode runs its task's program,
+    one call after another; the JSON-lines plan log gets each program once."""
+
+    def __init__(self, planner: ProgramPlanner, tasks, log_path: Path | None):
+        from boss.bootstrap import SkillLibrary
+
+        self.planner, self.tasks = planner, tasks
+        library = SkillLibrary.initial(tasks[0].floorplan)
+        by_text = {s.text: s.primitives[0] for s in library.skills}
+        self.skill_of = [by_text.get(t) for t in planner.library]
+        self.programs: dict[str, list[int]] = {}
+        self.fallbacks = 0
+        for task in tasks:
+            if task.instruction not in self.programs:
+                indices, hit, fallback = planner.program(task.instruction)
+                self.programs[task.instruction] = indices
+                self.fallbacks += fallback is not None
+                if log_path:
+                    with Path(log_path).open("a") as log:
+                        log.write(json.dumps({
+                            "instruction": task.instruction, "primitives": list(task.primitives),
+                            "program": [planner.library[i] for i in indices],
+                            "correct": self.correct(task, indices), "cache_hit": hit,
+                            "fallback": fallback}) + "\n")
+        self.position = np.full(len(tasks), -1)
+
+    def correct(self, task, indices: list[int]) -> bool:
+        """The program is the task's primitives in order (by text or by skill)."""
+        return len(indices) == task.length and all(
+            self.planner.library[i] == text or self.skill_of[i] == skill
+            for i, text, skill in zip(indices, task.primitives, task.skills, strict=True))
+
+    def advance(self, envs: np.ndarray, texts: list[str]) -> tuple[list[str], np.ndarray]:
+        """Start the next call of each of ``envs``; returns the texts and the envs whose
+        program has ended."""
+        texts = list(texts)
+        ended = []
+        for env in envs:
+            self.position[env] += 1
+            program = self.programs[self.tasks[env].instruction]
+            if self.position[env] >= len(program):
+                ended.append(env)
+            else:
+                texts[env] = self.planner.library[program[self.position[env]]]
+        return texts, np.array(ended, np.int64)
+
+    def summary(self, completed: np.ndarray) -> dict:
+        """A failed episode is a planning failure when its program is not the task's
+        primitives in order, else an execution failure."""
+        planning = execution = 0
+        for env, task in enumerate(self.tasks):
+            if completed[env] >= task.length:
+                continue
+            if self.correct(task, self.programs[task.instruction]):
+                execution += 1
+            else:
+                planning += 1
+        failures = planning + execution
+        return {"name": self.planner.name, "plans": self.planner.plans,
+                "llm_calls": self.planner.llm_calls, "fallbacks": self.fallbacks,
+                "programs": {k: [self.planner.library[i] for i in v]
+                             for k, v in self.programs.items()},
+                "failures": failures, "planning_failures": planning,
+                "execution_failures": execution,
+                "planning_failure_rate": round(planning / failures, 4) if failures else None,
+                "execution_failure_rate": round(execution / failures, 4) if failures else None}
+
+
 def _load_oracle(path: Path) -> dict[str, float]:
     try:
         report = json.loads(Path(path).read_text())
@@ -195,7 +333,7 @@ def _report(entry, config: TaskEvalConfig, completed, steps, oracle, seconds: fl
             "success_rate": round(float(np.mean([r["success_rate"] for r in same])), 4)}
     report = {
         "floorplan": config.floorplan, "episodes_per_task": k, "seed": config.seed,
-        "greedy": config.greedy, "max_steps_per_primitive": config.max_steps_per_primitive,
+        "greedy": config.greedy, "max_steps_per_primitive": config.steps_per_primitive,
         "mean_return": round(float(np.mean([r["mean_return"] for r in rows])), 4),
         "success_rate": round(float(np.mean([r["success_rate"] for r in rows])), 4),
         "by_length": by_length, "tasks": rows, "seconds": round(seconds, 1),

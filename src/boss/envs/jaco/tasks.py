@@ -30,6 +30,11 @@ class JacoTask:
     def length(self) -> int:
         return len(self.skills)
 
+    @property
+    def floorplan(self) -> str:
+        """The scene the task is posed in (household tasks name their floorplan)."""
+        return SCENE
+
 
 TASKS = (
     JacoTask("clean the black bowl", (PICK, TO_SINK)),
@@ -52,3 +57,15 @@ def skill_library() -> list[tuple[str, JacoSkill]]:
         for skill in task.skills:
             seen.setdefault(library_text(skill), skill)
     return list(seen.items())
+
+
+@dataclass(frozen=True)
+class JacoSuite:
+    """The kitchen's evaluation suite, shaped like a household floorplan's entry."""
+
+    floorplan: str = SCENE
+    tasks: tuple[JacoTask, ...] = TASKS
+
+    @property
+    def skill_library(self) -> list[str]:
+        return [text for text, _ in skill_library()]

@@ -1,0 +1,53 @@
+"""``boss tasks jaco``: the kitchen's evaluation suite in the JSON shape of the household's."""
+
+from __future__ import annotations
+
+from boss.envs.jaco import scene as S
+from boss.envs.jaco.tasks import ARRANGEMENT, SCENE, TASKS, JacoTask, skill_library
+
+
+def expert_steps(task: JacoTask) -> list[int]:
+    """Steps the noise-free expert takes per primitive of ``task`` from its start state."""
+    from boss.envs.jaco.env import JacoKitchenEnv
+
+    env = JacoKitchenEnv(ARRANGEMENT, 0.0, max_steps_per_primitive=200)
+    env.reset(seed=0, options={"skills": list(task.skills)})
+    steps, count = [], 0
+    while True:
+        _, _, terminated, truncated, info = env.step(env.expert_action())
+        count += 1
+        if info["skill_completed"]:
+            steps.append(count)
+            count = 0
+        if terminated or truncated:
+            env.close()
+            return steps
+
+
+def suite_description() -> dict:
+    arrangement = S.arrangement(ARRANGEMENT)
+    objects = [{"type": name, "receptacle": "table", "x": xy[0], "y": xy[1]}
+               for name, xy in (("black bowl", arrangement.bowl_xy),
+                                ("gray plate", arrangement.plate_xy),
+                                ("sink", arrangement.sink_xy),
+                                ("dish rack", arrangement.rack_xy))]
+    return {"floorplans": [{
+        "id": SCENE, "rooms": ["kitchen table"],
+        "skill_library": [text for text, _ in skill_library()], "objects": objects,
+        "tasks": [{"instruction": t.instruction, "primitives": list(t.primitives),
+                   "length": t.length, "skills": [str(s) for s in t.skills],
+                   "start": {"arrangement": ARRANGEMENT}, "expert_steps": expert_steps(t)}
+                  for t in TASKS]}]}
+
+
+def suite_text() -> str:
+    (entry,) = suite_description()["floorplans"]
+    lines = [f"{entry['id']}  (the Jaco kitchen's held-out arrangement "
+             f"{ARRANGEMENT!r}): {len(entry['tasks'])} tasks, "
+             f"{len(entry['skill_library'])} primitive skills in its initial library"]
+    lines += [f"  [{t['length']}] {t['instruction']}  (expert: {sum(t['expert_steps'])} steps)"
+              for t in entry["tasks"]]
+    lines.append("objects: " + ", ".join(f"{o['type']} at ({o['x']:.2f}, {o['y']:.2f}) m"
+                                         for o in entry["objects"]))
+    lines.append("skill library: " + "; ".join(entry["skill_library"]))
+    return "\n".join(lines)

@@ -1,0 +1,144 @@
+"""ProgPrompt: parsing a generated program, mapping its calls to library skills, and running
+programs open-loop in the Jaco kitchen, with the scripted expert standing in for the policy
+(the real LLM writes programs in test_llm_integration.py)."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from test_llm_service import ExactMatchEmbedder, ScriptedLLM
+
+import boss.zero_shot as zero_shot
+from boss.config import LLMConfig, TaskEvalConfig
+from boss.envs.jaco.expert import JacoExpert
+from boss.envs.jaco.tasks import TASKS, skill_library
+from boss.planners import PlanCache, ProgramPlanner
+from boss.zero_shot import evaluate_tasks
+from llm_service.prompts import function_name, progprompt_prompt
+from llm_service.service import LLMService, call_commands, program_calls
+
+LIBRARY = [text for text, _ in skill_library()]
+PICK, SINK, RACK, PLATE = LIBRARY
+
+
+def test_a_program_body_is_read_call_by_call_and_run_on_calls_split_into_commands():
+    body = ("    pick_up_the_black_bowl()\n    # then\n    put_the_black_bowl_in_the_sink()\n"
+            "\ndef next_task():\n    pick_up_the_mug()")
+    assert program_calls(body) == ["pick_up_the_black_bowl", "put_the_black_bowl_in_the_sink"]
+    assert program_calls("    grab_the_bowl()\n    put_it_in_the_si") == [
+        "grab_the_bowl", "put_it_in_the_si"]  # the token limit cut the last call
+    assert call_commands("grab_the_bowl_and_put_it_in_the_sink") == [
+        "grab the bowl", "put it in the sink"]
+    assert function_name("Pick up the mug.") == "pick_up_the_mug"
+    prompt = progprompt_prompt("clean the black bowl", LIBRARY, ["black bowl", "sink"])
+    assert prompt.endswith("def clean_the_black_bowl():\n    ")
+    assert "from actions import pick_up_the_black_bowl, put_the_black_bowl_in_the_sink" in prompt
+    assert "clean the black bowl" not in prompt.split("from actions import")[0]  # no leak
+
+
+def test_the_service_maps_each_command_of_the_program_to_a_library_skill():
+    llm = ScriptedLLM([("pick_up_the_black_bowl()\n    put_the_black_bowl_in_the_sink()\n\n"
+                        "def x():", 0.9)])
+    service = LLMService(LLMConfig(), backend=llm, embedder=ExactMatchEmbedder())
+    answer = service.program("clean the black bowl", LIBRARY, ["black bowl"])
+    assert [LIBRARY[i] for i in answer.value] == [PICK, SINK]
+    assert answer.transcript["operation"] == "program" and answer.transcript["fallback"] is None
+    assert [c["command"] for c in answer.transcript["calls"]] == [
+        "pick up the black bowl", "put the black bowl in the sink"]
+    again = service.program("clean the black bowl", LIBRARY, ["black bowl"])
+    assert again.transcript["cache_hit"] and llm.sample_calls == 1
+    empty = LLMService(LLMConfig(), backend=ScriptedLLM([("\n", 0.5)]),
+                       embedder=ExactMatchEmbedder()).program("clean", LIBRARY, [])
+    assert empty.value == [] and empty.transcript["fallback"]
+
+
+class _KitchenHarness:
+    """The scripted expert as a policy: each kitchen executes whatever skill its language
+    names (one-hot language, so the text can be read back)."""
+
+    def __init__(self):
+        self.texts: list[str] = []
+        self.skill_of = dict(skill_library())
+        self.world = None
+        self.experts: dict[int, tuple[str, JacoExpert]] = {}
+
+    def embed(self, texts):
+        rows = torch.zeros(len(texts), 64)
+        for i, t in enumerate(texts):
+            if t not in self.texts:
+                self.texts.append(t)
+            rows[i, self.texts.index(t)] = 1.0
+        return rows
+
+    def policy_outputs(self, ee, objects, grasped, language):
+        n = len(language)
+        loc, logits = torch.zeros(n, 3), torch.full((n, 3), -30.0)
+        for env, row in enumerate(language):
+            text = self.texts[int(row.argmax())]
+            if text not in self.skill_of:  # an episode that is over still gets a row
+                continue
+            kitchen = self.world.batch.envs[env]
+            if self.experts.get(env, ("",))[0] != text:
+                self.experts[env] = (text, JacoExpert(self.skill_of[text]))
+            action = self.experts[env][1].act(kitchen.world, kitchen.contacts)
+            loc[env] = torch.from_numpy(action["delta"])
+            logits[env, action["gripper"]] = 30.0
+        return loc, torch.full_like(loc, 1e-4), logits
+
+
+@pytest.fixture
+def kitchen(monkeypatch):
+    harness = _KitchenHarness()
+
+    class Captured(zero_shot._KitchenTasks):
+        def __init__(self, *args):
+            super().__init__(*args)
+            harness.world = self
+
+    monkeypatch.setattr(zero_shot, "_KitchenTasks", Captured)
+    return harness
+
+
+def test_right_programs_solve_every_task_and_each_is_written_once(kitchen, tmp_path):
+    truth = {t.instruction: [LIBRARY.index(p) for p in t.primitives] for t in TASKS}
+    asked = []
+
+    def write(instruction):
+        asked.append(instruction)
+        return truth[instruction], None
+
+    planner = ProgramPlanner(LIBRARY, write, PlanCache(tmp_path / "cache.jsonl"))
+    config = TaskEvalConfig(floorplan="jaco", episodes_per_task=2, greedy=True,
+                            planner="progprompt", plan_log=tmp_path / "plans.jsonl")
+    report = evaluate_tasks(kitchen, kitchen.embed, config, planner=planner)
+    assert report["success_rate"] == 1.0 and report["by_length"]["4"]["success_rate"] == 1.0
+    assert sorted(asked) == sorted(truth) and planner.llm_calls == 4
+    assert report["planner"]["name"] == "progprompt" and report["planner"]["failures"] == 0
+    plans = [json.loads(line) for line in (tmp_path / "plans.jsonl").read_text().splitlines()]
+    assert len(plans) == 4 and all(p["correct"] for p in plans)
+    again = ProgramPlanner(LIBRARY, write, PlanCache(tmp_path / "cache.jsonl"))
+    assert again.program(TASKS[0].instruction)[:2] == (truth[TASKS[0].instruction], True)
+
+
+def test_programs_run_open_loop_and_end_with_their_last_call(kitchen):
+    """A wrong first call burns its whole step budget before the right ones run; a program
+    shorter than the task ends the episode when it runs out."""
+    programs = {TASKS[0].instruction: [LIBRARY.index(RACK), LIBRARY.index(PICK),
+                                       LIBRARY.index(SINK)],
+                TASKS[1].instruction: [LIBRARY.index(PICK)],
+                TASKS[2].instruction: [LIBRARY.index(PLATE)],
+                TASKS[3].instruction: []}
+    planner = ProgramPlanner(LIBRARY, lambda instruction: (programs[instruction], None))
+    config = TaskEvalConfig(floorplan="jaco", episodes_per_task=1, greedy=True,
+                            planner="progprompt", max_steps_per_primitive=60)
+    rows = {r["instruction"]: r for r in evaluate_tasks(kitchen, kitchen.embed, config,
+                                                        planner=planner)["tasks"]}
+    clean = rows[TASKS[0].instruction]  # 60 steps on the rack, then 60 left for the task
+    assert clean["mean_steps"] == 120 and clean["mean_return"] >= 1
+    rack = rows[TASKS[1].instruction]
+    assert rack["mean_return"] == 1 and rack["mean_steps"] < 60  # the pick, then nothing
+    assert rows[TASKS[2].instruction]["mean_steps"] == 60
+    assert rows[TASKS[2].instruction]["mean_return"] == 0
+    assert rows[TASKS[3].instruction]["mean_steps"] == 0  # an empty program does nothing
+    assert np.isfinite(clean["mean_return"])
