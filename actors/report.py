@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Literal
 
-from boss.config import LLMConfig, PretrainConfig
+from boss.config import JACO_SCENE, LLMConfig, PretrainConfig
 from boss.methods import DEFAULT_METHODS, Method, resolve_methods
 
 # what a resumed report must share with the one that started it
@@ -50,7 +50,7 @@ class ReportConfig:
     methods: str = ",".join(DEFAULT_METHODS)
     """Comma-separated methods (see the README's table); methods they build on are added."""
     floorplans: str = "unseen-0"
-    """Comma-separated unseen floorplans."""
+    """Comma-separated unseen floorplans (or jaco, the kitchen)."""
     seeds: str = "0,1,2,3,4"
     """Comma-separated seeds (training and evaluation)."""
     num_env_steps: int = 4000
@@ -65,7 +65,7 @@ class ReportConfig:
     num_workers: int = 2
     """Rollout workers per bootstrapping run."""
     envs_per_worker: int = 4
-    """Households per rollout worker."""
+    """Environments (households, kitchens) per rollout worker."""
     frame_every: int = 0
     """Render a picture into the episode logs every this many steps (0: none, faster)."""
     aggregate_only: bool = False
@@ -79,11 +79,11 @@ class ReportConfig:
         return resolve_methods(_split(self.methods, "methods"))
 
     def floorplan_list(self) -> list[str]:
-        from boss.envs.household.tasks import suite_floorplan
+        from boss.zero_shot import task_suite
 
         floorplans = _split(self.floorplans, "floorplans")
         for floorplan in floorplans:
-            suite_floorplan(floorplan)  # raises for a floorplan without evaluation tasks
+            task_suite(floorplan)  # raises for a floorplan without evaluation tasks
         return floorplans
 
     def seed_list(self) -> list[int]:
@@ -337,7 +337,8 @@ class _Cells:
             floorplan=floorplan, episodes_per_task=self.config.episodes_per_task, seed=seed,
             planner=method.planner,
             plan_log=plan_log if method.planner != "none" else None,
-            plan_cache=self.out / "plan_cache.jsonl")
+            plan_cache=self.out / "plan_cache.jsonl",
+            gif_dir=cell / "gifs" if floorplan == JACO_SCENE else None)
         planner = (make_planner(eval_config, self.llm, self.service())
                    if method.planner != "none" else None)
         return evaluate_checkpoint(checkpoint, evaluate_tasks, eval_config, self.embed,
@@ -349,7 +350,7 @@ def bootstrap_method(method: Method, checkpoint: Path, run_dir: Path, floorplan:
     """`boss bootstrap` with ``method``'s recipe; ``run``: further `BootstrapRunConfig`
     fields (budget, workers, ...)."""
     from actors.launch import BootstrapRunConfig, bootstrap
-    from boss.config import BootstrapConfig
+    from boss.config import BootstrapConfig, default_steps_per_primitive
 
     if method.training != "bootstrap":
         raise ValueError(f"{method.name} is not trained by bootstrapping")
@@ -359,7 +360,8 @@ def bootstrap_method(method: Method, checkpoint: Path, run_dir: Path, floorplan:
     return bootstrap(
         BootstrapRunConfig(checkpoint=checkpoint, out=run_dir, no_llm=method.no_llm, **run),
         BootstrapConfig(floorplan=floorplan, next_skill=method.next_skill,
-                        max_chain_skills=method.max_chain_skills, seed=seed),
+                        max_chain_skills=method.max_chain_skills, seed=seed,
+                        max_steps_per_primitive=default_steps_per_primitive(floorplan)),
         replace(llm, model=method.llm_model or llm.model), progress=progress)
 
 

@@ -10,7 +10,6 @@ valid).
 from __future__ import annotations
 
 import functools
-import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,6 +28,7 @@ from boss.envs.household.tasks import (
     sample_family_task,
 )
 from boss.envs.household.world import HouseholdWorld
+from boss.planners import function_name
 
 EXAMPLE_FAMILIES = ("pick_place", "pick_heat_place", "look_in_light", "pick_clean_place",
                     "slice_place", "pick_two_place", "pick_cool_place")
@@ -150,13 +150,6 @@ def saycan_prompt(instruction: str, executed: list[str], examples=None) -> str:
         + (f"{_numbered(executed)}\n" if executed else "")
         + f"{len(executed) + 1}."
     )
-
-
-def function_name(text: str) -> str:
-    """A skill's annotation as a Python function name, as ProgPrompt writes actions ("Pick up
-    the mug." -> ``pick_up_the_mug``)."""
-    name = re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_")
-    return name if name and not name[0].isdigit() else f"do_{name}"
 
 
 def function_text(name: str) -> str:

@@ -202,3 +202,30 @@ def test_pretrain_bootstrap_eval_end_to_end_through_the_cli(tmp_path):
         assert set(report["by_length"]) == {"2", "4"}
         assert report["planner"]["name"] == planner
     assert len(report["planner"]["programs"]) == 4
+
+
+def test_boss_report_jaco_compares_methods_with_success_by_task_length(jaco_checkpoint,
+                                                                        tmp_path):
+    from test_cli import boss
+
+    out = tmp_path / "report"
+    result = boss("report", "jaco", "--out", str(out), "--checkpoint", str(jaco_checkpoint),
+                  "--methods", "no-bootstrap,boss-rand,progprompt", "--seeds", "0",
+                  "--num-env-steps", "100", "--warmup-episodes", "0", "--episodes-per-task",
+                  "1", "--num-workers", "1", "--envs-per-worker", "2", "--bootstrap-reps",
+                  "100", timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["methods"]) == {"no-bootstrap", "boss-rand", "progprompt"}
+    assert results["success_columns"] == ["success-2", "success-4"]
+    for method in results["methods"]:
+        cell = json.loads((out / "cells" / method / "jaco" / "seed-0" / "eval.json").read_text())
+        assert cell["floorplan"] == "jaco" and len(cell["tasks"]) == 4
+    rand = json.loads((out / "cells" / "boss-rand" / "jaco" / "seed-0" / "train" /
+                       "config.json").read_text())
+    assert rand["loop"]["floorplan"] == "jaco" and rand["loop"]["max_steps_per_primitive"] == 100
+    table = (out / "table.md").read_text()
+    assert "Success len 2" in table and "| ProgPrompt |" in table
+    wrong = boss("report", "jaco", "--out", str(tmp_path / "w"), "--checkpoint",
+                 str(jaco_checkpoint), "--floorplans", "unseen-0")
+    assert wrong.returncode == 1 and "--floorplans jaco" in wrong.stderr

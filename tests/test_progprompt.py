@@ -13,9 +13,9 @@ import boss.zero_shot as zero_shot
 from boss.config import LLMConfig, TaskEvalConfig
 from boss.envs.jaco.expert import JacoExpert
 from boss.envs.jaco.tasks import TASKS, skill_library
-from boss.planners import PlanCache, ProgramPlanner
+from boss.planners import PlanCache, ProgramPlanner, function_name
 from boss.zero_shot import evaluate_tasks
-from llm_service.prompts import function_name, progprompt_prompt
+from llm_service.prompts import progprompt_prompt
 from llm_service.service import LLMService, call_commands, program_calls
 
 LIBRARY = [text for text, _ in skill_library()]
@@ -110,8 +110,12 @@ def test_right_programs_solve_every_task_and_each_is_written_once(kitchen, tmp_p
 
     planner = ProgramPlanner(LIBRARY, write, PlanCache(tmp_path / "cache.jsonl"))
     config = TaskEvalConfig(floorplan="jaco", episodes_per_task=2, greedy=True,
-                            planner="progprompt", plan_log=tmp_path / "plans.jsonl")
+                            planner="progprompt", plan_log=tmp_path / "plans.jsonl",
+                            gif_dir=tmp_path / "gifs")
     report = evaluate_tasks(kitchen, kitchen.embed, config, planner=planner)
+    gifs = sorted(p.name for p in (tmp_path / "gifs").iterdir())
+    assert gifs == sorted(report["gifs"][i].rsplit("/", 1)[1] for i in range(4))
+    assert "clean_the_black_bowl-2of2.gif" in gifs  # one per task: its first episode
     assert report["success_rate"] == 1.0 and report["by_length"]["4"]["success_rate"] == 1.0
     assert sorted(asked) == sorted(truth) and planner.llm_calls == 4
     assert report["planner"]["name"] == "progprompt" and report["planner"]["failures"] == 0

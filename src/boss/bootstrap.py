@@ -470,9 +470,8 @@ def learner_callables(learner) -> tuple[Callable, Callable]:
     """(policy, values) of an :class:`~learner.iql.IQLLearner` for the Bootstrapper."""
     from tensordict import TensorDict
 
-    obs_keys = learner.critic_in_keys[:-1]  # then the language
-
     def policy(obs, language):
+        obs_keys = learner.critic_in_keys[:-1]  # then the language
         return learner.policy_outputs(*(obs[k] for k in obs_keys), language)
 
     def values(obs, language):

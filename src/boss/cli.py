@@ -376,29 +376,62 @@ class BootstrapCommand:
         return self.command.run_command()
 
 
+def _report(report: ReportConfig, llm: LLMConfig) -> int:
+    from actors.report import run_report
+    from boss.results import report_markdown
+
+    results = run_report(report, llm)
+    if report.json:
+        print(json.dumps(results, indent=2))
+    else:
+        print(report_markdown(results, results.get("plan")))
+        counts = results["cells_this_invocation"]
+        print(f"cells: {counts['run']} run, {counts['skipped']} already done "
+              f"({counts['seconds']} s); {report.out / 'results.json'}, "
+              f"{report.out / 'table.md'}, plots in {report.out / 'plots'}")
+    return 0
+
+
+@dataclass(frozen=True)
+class HouseholdReportCommand:
+    """The household's methods x unseen floorplans x seeds."""
+
+    report: Annotated[ReportConfig, tyro.conf.OmitArgPrefixes] = ReportConfig()
+    llm: LLMConfig = LLMConfig()
+
+    def run_command(self) -> int:
+        if JACO_SCENE in self.report.floorplan_list():
+            raise UserError("the kitchen has its own report: `boss report jaco`")
+        return _report(self.report, self.llm)
+
+
+@dataclass(frozen=True)
+class JacoReportCommand:
+    """The paper's real-robot comparison in the Jaco kitchen: BOSS, No Bootstrap and
+    ProgPrompt x seeds, 15,000 bootstrapping steps in the held-out arrangement, the four tasks
+    (success by task length beside the returns)."""
+
+    report: Annotated[ReportConfig, tyro.conf.OmitArgPrefixes] = ReportConfig(
+        out=Path("runs/report-jaco"), methods="no-bootstrap,boss,progprompt",
+        floorplans=JACO_SCENE, num_env_steps=15_000, episodes_per_task=20)
+    llm: LLMConfig = LLMConfig()
+
+    def run_command(self) -> int:
+        if self.report.floorplan_list() != [JACO_SCENE]:
+            raise UserError(f"the kitchen's report has one scene, --floorplans {JACO_SCENE}")
+        return _report(self.report, self.llm)
+
+
 @dataclass(frozen=True)
 class ReportCommand:
     """Every method x floorplan x seed trained and evaluated zero-shot, then the paper's table
     with IQMs and 95 % CIs, the orderings and plots. Resumable: finished cells are skipped."""
 
-    env: Env
-    report: Annotated[ReportConfig, tyro.conf.OmitArgPrefixes] = ReportConfig()
-    llm: LLMConfig = LLMConfig()
+    command: (Annotated[HouseholdReportCommand, tyro.conf.subcommand("household")]
+              | Annotated[JacoReportCommand, tyro.conf.subcommand("jaco")])
 
     def run_command(self) -> int:
-        from actors.report import run_report
-        from boss.results import report_markdown
-
-        results = run_report(self.report, self.llm)
-        if self.report.json:
-            print(json.dumps(results, indent=2))
-        else:
-            print(report_markdown(results, results.get("plan")))
-            counts = results["cells_this_invocation"]
-            print(f"cells: {counts['run']} run, {counts['skipped']} already done "
-                  f"({counts['seconds']} s); {self.report.out / 'results.json'}, "
-                  f"{self.report.out / 'table.md'}, plots in {self.report.out / 'plots'}")
-        return 0
+        return self.command.run_command()
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,13 @@ from typing import Literal
 
 NEXT_SKILL_MODES = ("llm", "random", "oracle")
 JACO_SCENE = "jaco"  # the scene id of the Jaco kitchen (household scenes are floorplan ids)
+
+
+def default_steps_per_primitive(scene: str) -> int:
+    """The step budget of a primitive: the paper's T = 40 in the household; 100 in the
+    kitchen, whose expert takes 35-45 steps at 10 Hz."""
+    return 100 if scene == JACO_SCENE else 40
+
 FIRST_SKILL_RULES = ("proportional", "softmax")
 PlannerName = Literal["none", "saycan", "saycan-p", "progprompt"]
 PLANNERS: tuple[str, ...] = ("none", "saycan", "saycan-p", "progprompt")
@@ -319,11 +326,14 @@ class TaskEvalConfig:
     """Append every planning decision to this JSON-lines file (planner runs only)."""
     plan_cache: Path | None = None
     """JSON-lines file of the LLM's answers, shared by evaluations (planner runs only)."""
+    gif_dir: Path | None = None
+    """Jaco kitchen: write each task's first episode here as an animated GIF (front and wrist
+    camera, every other step)."""
 
     @property
     def steps_per_primitive(self) -> int:
         """``max_steps_per_primitive``, or the scene's default."""
-        return self.max_steps_per_primitive or (100 if self.floorplan == JACO_SCENE else 40)
+        return self.max_steps_per_primitive or default_steps_per_primitive(self.floorplan)
 
     def validate(self) -> None:
         if self.episodes_per_task < 1 or (self.max_steps_per_primitive or 1) < 1:

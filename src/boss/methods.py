@@ -70,6 +70,11 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("saycan-boss", "SayCan+BOSS", "reuse",
            "SayCan+P on the same seed's BOSS checkpoint", planner="saycan-p",
            checkpoint_of="boss"),
+    Method("progprompt", "ProgPrompt", "none",
+           "ProgPrompt: the LLM writes each task once as a program over the library's skills "
+           "(example tasks as functions), its calls mapped to skills and executed in order, "
+           "open-loop, on the pretrained policy (the paper's real-robot baseline)",
+           planner="progprompt"),
     Method("oracle", "Oracle", "bootstrap",
            "bootstrapping on the floorplan's evaluation tasks themselves (true primitive "
            "order, also labelled with the instruction; no LLM): the upper bound and the "

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -202,6 +203,13 @@ class ProgramPlanner:
             indices, fallback = [int(i) for i in hit["program"]], hit.get("fallback")
         self.plans += 1
         return indices, hit is not None, fallback
+
+
+def function_name(text: str) -> str:
+    """A skill's annotation as a Python function name, as ProgPrompt writes actions ("Pick up
+    the mug." -> ``pick_up_the_mug``)."""
+    name = re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_")
+    return name if name and not name[0].isdigit() else f"do_{name}"
 
 
 def program_writer(llm, library: list[str], objects: list[str]) -> Callable:

@@ -25,7 +25,7 @@ NEAR_ZERO = {"return": 0.05, "success": 0.02}
 CLAIMS = (("boss", "boss-rand"), ("boss", "no-bootstrap"), ("boss", "no-bootstrap-matched"),
           ("boss", "saycan"), ("boss", "saycan-p"), ("boss", "saycan-pf"),
           ("saycan-p", "saycan"), ("saycan-pf", "saycan-p"), ("saycan-boss", "saycan-pf"),
-          ("boss", "boss-weak"), ("oracle", "boss"))
+          ("boss", "boss-weak"), ("oracle", "boss"), ("boss", "progprompt"))
 
 
 def load_cells(out: Path) -> list[dict]:
@@ -41,13 +41,24 @@ def _column_value(report: dict, column: str) -> float | None:
         return report["mean_return"]
     if column == "success":
         return report["success_rate"]
+    if column.startswith("success-"):  # success rate on tasks of one length
+        row = report["by_length"].get(column.removeprefix("success-"))
+        return None if row is None else row.get("success_rate")
     row = report["by_length"].get(column)
     return None if row is None else row["mean_return"]
 
 
+def _lengths(cells: list[dict]) -> list[str]:
+    return sorted({n for c in cells for n in c["by_length"]}, key=int)
+
+
 def columns_of(cells: list[dict]) -> list[str]:
-    lengths = sorted({n for c in cells for n in c["by_length"]}, key=int)
-    return [*lengths, "return", "success"]
+    return [*_lengths(cells), "return", "success"]
+
+
+def success_columns_of(cells: list[dict]) -> list[str]:
+    """Success by task length, as the paper's real-robot table reports it."""
+    return [f"success-{n}" for n in _lengths(cells)]
 
 
 def score_matrix(cells: list[dict], method: str, column: str) -> tuple[np.ndarray, list, list]:
@@ -101,10 +112,15 @@ def aggregate(cells: list[dict], reps: int = 2000, seed: int = 0) -> dict:
                         "normalised": True}
                 else:
                     entry["normalised"][column] = {**entry["raw"][column], "normalised": False}
+        for column in success_columns_of(cells):  # raw only: the paper normalises returns
+            matrix, _, _ = score_matrix(cells, method, column)
+            if matrix.size:
+                entry["raw"][column] = interval_estimate(matrix, reps=reps, seed=seed).to_json()
         entry["planner"] = _failures(cells, method)
         entry["training"] = _training(cells, method)
         methods[method] = entry
-    return {"columns": columns, "methods": methods, "orderings": orderings(methods),
+    return {"columns": columns, "success_columns": success_columns_of(cells),
+            "methods": methods, "orderings": orderings(methods),
             "reps": reps, "ci": 0.95, "estimator": "IQM, stratified bootstrap (percentile)"}
 
 
@@ -177,14 +193,18 @@ def verdict(a: Interval, b: Interval) -> str:
 
 
 def _label(column: str) -> str:
+    if column.startswith("success-"):
+        return f"Success len {column.removeprefix('success-')}"
     return {"return": "Return", "success": "Success"}.get(column, f"Len {column}")
 
 
-def table(results: dict, kind: str = "normalised", style: str = "iqm") -> str:
+def table(results: dict, kind: str = "normalised", style: str = "iqm",
+          columns: list[str] | None = None) -> str:
     """A markdown table in the paper's layout: one row per method, returns by task length,
-    then average return and success. ``kind``: normalised or raw; ``style``: iqm (with CI)
-    or mean (± sd). Normalised entries the oracle could not normalise carry a dagger."""
-    columns = results["columns"]
+    then average return and success (or ``columns``). ``kind``: normalised or raw; ``style``:
+    iqm (with CI) or mean (± sd). Normalised entries the oracle could not normalise carry a
+    dagger."""
+    columns = results["columns"] if columns is None else columns
     header = "| Method | " + " | ".join(_label(c) for c in columns) + " |"
     lines = [header, "|" + "---|" * (len(columns) + 1)]
     for entry in results["methods"].values():
@@ -244,6 +264,10 @@ def report_markdown(results: dict, plan: dict | None = None) -> str:
               "### Raw: return = primitives completed in order (IQM [95 % CI])",
               table(results, "raw"),
               "### Raw, mean ± sd over seeds (as the paper prints)", table(results, "raw", "mean"),
+              "### Success rate by task length (the paper's real-robot table; IQM [95 % CI], "
+              "then mean ± sd)",
+              table(results, "raw", columns=results.get("success_columns", [])),
+              table(results, "raw", "mean", columns=results.get("success_columns", [])),
               "### The paper's orderings (average return and success, raw)",
               orderings_text(results) or "(no pair of compared methods present)"]
     failures = failures_table(results)

@@ -22,7 +22,7 @@ from boss.envs.household import floorplan as F
 from boss.envs.household.tasks import suite_floorplan
 from boss.envs.household.world import HouseholdWorld
 from boss.evaluation import LanguagePolicy, choose_actions, choose_hybrid_actions
-from boss.planners import ProgramPlanner, SkillPlanner
+from boss.planners import ProgramPlanner, SkillPlanner, function_name
 from boss.trajectory import FrameHistory, repeated
 
 JACO_OBS_KEYS = ("ee", "objects", "grasped")
@@ -51,7 +51,9 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
     entry = task_suite(config.floorplan)
     tasks = [task for task in entry.tasks for _ in range(config.episodes_per_task)]
     n = len(tasks)
-    world = _task_world(config.floorplan, tasks, observation, config.seed)
+    if config.gif_dir and config.floorplan != JACO_SCENE:
+        raise ValueError("--gif-dir records the Jaco kitchen's episodes only")
+    world = _task_world(config.floorplan, tasks, observation, config.seed, config.gif_dir)
 
     torch_rng = torch.Generator().manual_seed(config.seed)
     texts = [task.instruction for task in tasks]
@@ -91,9 +93,12 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
             language[replan] = embed([texts[e] for e in replan])
             frames.restart(replan, world.obs)  # the new skill starts with a fresh history
     completed = np.array(world.chain_pos)
+    films = world.write_films(completed) if config.gif_dir else []
     report = _report(entry, config, completed, steps, oracle, time.perf_counter() - started)
     report["planner"] = (planning.summary(completed) if planning is not None
                          else {"name": "none"})
+    if films:
+        report["gifs"] = [str(path) for path in films]
     return report
 
 
@@ -106,12 +111,13 @@ def task_suite(scene: str):
     return suite_floorplan(scene)
 
 
-def _task_world(scene: str, tasks, observation: dict | None, seed: int):
+def _task_world(scene: str, tasks, observation: dict | None, seed: int,
+                gif_dir: Path | None = None):
     """A batch of ``scene`` posed at ``tasks`` (one env each) with no per-primitive limit:
     ``obs``, ``action_mask`` (None: continuous actions), ``chain_pos`` and ``step(actions,
     active)``."""
     if scene == JACO_SCENE:
-        return _KitchenTasks(tasks, seed)
+        return _KitchenTasks(tasks, seed, gif_dir)
     plan = F.get_floorplan(scene)
     world = HouseholdWorld(len(tasks), max_steps_per_skill=10**9, **(observation or {}))
     for env, task in enumerate(tasks):
@@ -121,11 +127,13 @@ def _task_world(scene: str, tasks, observation: dict | None, seed: int):
 
 
 class _KitchenTasks:
-    """The Jaco kitchen's tasks in the held-out arrangement, one kitchen per episode."""
+    """The Jaco kitchen's tasks in the held-out arrangement, one kitchen per episode; with
+    ``gif_dir``, each task's first episode is filmed."""
 
     action_mask = None
+    FILM_EVERY = 2
 
-    def __init__(self, tasks, seed: int):
+    def __init__(self, tasks, seed: int, gif_dir: Path | None = None):
         from boss.envs.jaco.batch import JacoBatch
         from boss.envs.jaco.tasks import ARRANGEMENT
 
@@ -134,13 +142,45 @@ class _KitchenTasks:
         for env, task in enumerate(tasks):
             self.batch.reset(env, task.skills, ARRANGEMENT, seed=int(rng.integers(2**31)))
         self.obs = self.batch.obs
+        self.gif_dir, self.tasks, self.t = gif_dir, tasks, 0
+        firsts = {}
+        for env, task in enumerate(tasks):
+            firsts.setdefault(task.instruction, env)
+        self.films = {env: [] for env in firsts.values()} if gif_dir else {}
+        self._film(np.ones(len(tasks), bool))
 
     @property
     def chain_pos(self) -> list[int]:
         return [env.completed for env in self.batch.envs]
 
     def step(self, actions, active):
-        return self.batch.step(actions, active)
+        outcome = self.batch.step(actions, active)
+        self.t += 1
+        if self.t % self.FILM_EVERY == 0:
+            self._film(active)
+        return outcome
+
+    def _film(self, active) -> None:
+        for env, frames in self.films.items():
+            if active[env]:
+                kitchen = self.batch.envs[env]
+                frames.append(np.concatenate([kitchen.render_camera("front", 160),
+                                              kitchen.render_camera("wrist", 160)], axis=1))
+
+    def write_films(self, completed) -> list[Path]:
+        """One GIF per task (its first episode), named after the instruction and outcome."""
+        from PIL import Image
+
+        paths = []
+        for env, frames in self.films.items():
+            task = self.tasks[env]
+            path = Path(self.gif_dir) / (f"{function_name(task.instruction)}-"
+                                         f"{completed[env]}of{task.length}.gif")
+            path.parent.mkdir(parents=True, exist_ok=True)
+            images = [Image.fromarray(f) for f in frames]
+            images[0].save(path, save_all=True, append_images=images[1:], duration=100, loop=0)
+            paths.append(path)
+        return paths
 
 
 def _act(policy, world, obs: dict, language, greedy: bool, generator) -> np.ndarray:

@@ -5,8 +5,8 @@ Each skill is a small phase machine over targets recomputed from the current sta
 
 * ``pick bowl``: above the bowl's rim (the hand's finger groups oppose along world x, so the
   pinch point goes to the rim's +x side and the fingers straddle the wall), down to the rim,
-  close, lift. If the bowl is not held once lifted, open and start over (at most
-  ``MAX_RETRIES`` times).
+  close, lift; a hand already over the rim goes straight down. If the bowl is not held once
+  lifted, open and go down again (at most ``MAX_RETRIES`` times).
 * ``put bowl in/on X``: up to carrying height, above the region (keeping the grasp's offset
   from the bowl's centre, so the bowl's centre lands on the region's), down to just above its
   floor, open, back up. In the sink and the rack the bowl goes 4 cm off the centre, away from
@@ -28,6 +28,7 @@ CARRY_Z_M = 0.18
 ABOVE_BOWL_M = 0.12
 GRASP_ABOVE_BASE_M = 0.02  # the pinch point this far above the bowl's base
 REACHED_M = 0.01
+ALIGNED_M = 0.015  # over the rim closely enough to go straight down
 CLOSE_STEPS = 6
 OPEN_STEPS = 5
 MAX_RETRIES = 2
@@ -63,8 +64,19 @@ class JacoExpert:
         """The displacement toward ``target`` and whether the hand is there."""
         return target - world.target_m, bool(np.linalg.norm(world.pinch_m - target) < REACHED_M)
 
+    @staticmethod
+    def _over(world, rim: np.ndarray) -> bool:
+        """The hand is above the rim (within ``ALIGNED_M`` horizontally), higher than the grasp."""
+        return bool(np.linalg.norm((world.pinch_m - rim)[:2]) < ALIGNED_M
+                    and world.pinch_m[2] > rim[2] + GRASP_ABOVE_BASE_M)
+
     def _pick(self, world, contacts) -> tuple[np.ndarray, int]:
         rim = world.bowl_pos_m + np.array([S.BOWL_WALL_RADIUS_M, 0.0, 0.0])
+        if self.phase == "above" and self._over(world, rim):
+            # already over the rim (a put just let go here, or a grasp is retried): straight
+            # down. Rising to the approach height first would make the data bimodal: the
+            # same state, open hand low over the rim, would go up here and down elsewhere.
+            self.phase = "down"
         if self.phase == "above":
             delta, there = self._toward(world, rim + [0, 0, ABOVE_BOWL_M])
             if there:
