@@ -11,6 +11,8 @@ Prints one JSON object:
   raw_mujoco_steps_per_s         the same model's physics alone: the 20 mj_step calls of one
                                  10 Hz control step, no controller (goal: jaco >= 50 % of it)
   jaco_image_steps_per_s         the kitchen with both 128x128 cameras rendered each step
+  jaco_image_feature_steps_per_s the same, each frame also encoded by the frozen
+                                 EfficientNet-lite0 (one torch thread; goal >= 25)
 All take uniformly random actions and reset when an episode ends. The three are measured
 in interleaved rounds and each figure is the median over rounds, so that a burst of load on the
 machine hits all of them alike.
@@ -121,6 +123,9 @@ def main() -> None:
     started = time.perf_counter()
 
     import minigrid  # noqa: F401  (registers the MiniGrid and BabyAI ids)
+    import torch
+
+    torch.set_num_threads(1)  # per core, like every other figure here
 
     steppers = {
         "household_steps_per_s": single_env_stepper("boss/Household-v0"),
@@ -129,6 +134,8 @@ def main() -> None:
         "jaco_steps_per_s": jaco_stepper(),
         "raw_mujoco_steps_per_s": raw_mujoco_stepper(),
         "jaco_image_steps_per_s": jaco_stepper(cameras=("front", "wrist"), image_size=128),
+        "jaco_image_feature_steps_per_s": jaco_stepper(cameras=("front", "wrist"),
+                                                       image_size=128, image_features=True),
     }
     for step in steppers.values():
         step(1)  # warm-up: first floorplans, caches

@@ -207,3 +207,19 @@ def test_the_scripted_expert_solves_each_skill_in_every_arrangement(chain):
                 _, _, terminated, truncated, _ = env.step(env.expert_action())
             solved += terminated
     assert solved >= 9, solved
+
+
+def test_frozen_image_features_encode_each_camera():
+    env = gym.make("boss/JacoKitchen-v0", cameras=("front", "wrist"), image_size=96,
+                   image_features=True).unwrapped
+    obs, _ = env.reset(seed=0)
+    front, wrist = obs["front_features"], obs["wrist_features"]
+    assert front.shape == wrist.shape == (1280,) and np.isfinite(front).all()
+    assert not np.allclose(front, wrist)
+    moved, *_ = env.step({"delta": np.array([0, 0, -1.0], np.float32), "gripper": 0})
+    assert not np.allclose(moved["wrist_features"], wrist)  # the hand went down: a new view
+    again, _ = env.reset(seed=0)
+    np.testing.assert_allclose(again["front_features"], front, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="name cameras"):
+        gym.make("boss/JacoKitchen-v0", image_features=True)
+    env.close()

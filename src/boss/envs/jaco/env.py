@@ -4,7 +4,9 @@ Action: a dict of ``delta`` (3 floats in [-1, 1]: the pinch point's displacement
 ``MAX_DELTA_M`` = 2 cm) and ``gripper`` (0 open, 1 stay, 2 close; latched). Observation
 (low-dimensional): ``ee`` (pinch position and velocity, gripper command one-hot), ``objects``
 (bowl position, how upright it is, its velocity; plate, sink and rack positions) and
-``grasped``; with ``cameras`` also ``front_rgb`` / ``wrist_rgb`` (uint8, rendered off-screen).
+``grasped``; with ``cameras`` also ``front_rgb`` / ``wrist_rgb`` (uint8, rendered off-screen)
+and, with ``image_features``, ``front_features`` / ``wrist_features`` (frozen EfficientNet-lite0,
+1280-d).
 The env rewards a chain of primitive skills (``options={"skills": [...]}`` at reset, default
 ``pick bowl``): 1 when the current one's detector fires, then the next one is current; the
 episode ends when the chain is done, or is truncated when one primitive takes more than
@@ -25,6 +27,7 @@ from boss.envs.jaco.expert import JacoExpert
 from boss.envs.jaco.language import annotate
 from boss.envs.jaco.skills import Contacts, JacoSkill, bowl_state, detect, grasped
 from boss.envs.jaco.world import MAX_DELTA_M, JacoWorld
+from boss.models.image_features import FEATURE_DIM, shared_image_features
 
 CAMERAS = tuple(S.CAMERAS)
 
@@ -38,10 +41,14 @@ class JacoKitchenEnv(gym.Env):
 
     def __init__(self, arrangement: str = "train-0", jitter_m: float | None = None,
                  max_steps_per_primitive: int = 80, cameras: Sequence[str] = (),
-                 image_size: int = 128, render_mode: str | None = None):
+                 image_size: int = 128, render_mode: str | None = None,
+                 image_features: bool = False):
         unknown = set(cameras) - set(CAMERAS)
         if unknown:
             raise ValueError(f"unknown cameras {sorted(unknown)}; expected {CAMERAS}")
+        if image_features and not cameras:
+            raise ValueError("image_features encodes the cameras' frames: name cameras too")
+        self.image_features = image_features
         self.arrangement = S.arrangement(arrangement)
         # training arrangements move by up to 2 cm each episode; the held-out one stays put
         self.jitter_m = (0.0 if self.arrangement.held_out else 0.02) if jitter_m is None \
@@ -58,6 +65,9 @@ class JacoKitchenEnv(gym.Env):
                "grasped": spaces.Discrete(2)}
         for camera in self.cameras:
             obs[f"{camera}_rgb"] = spaces.Box(0, 255, (image_size, image_size, 3), np.uint8)
+            if image_features:
+                obs[f"{camera}_features"] = spaces.Box(-np.inf, np.inf, (FEATURE_DIM,),
+                                                       np.float32)
         self.observation_space = spaces.Dict(obs)
         self.action_space = spaces.Dict({"delta": spaces.Box(-1.0, 1.0, (3,), np.float32),
                                          "gripper": spaces.Discrete(3)})
@@ -169,6 +179,10 @@ class JacoKitchenEnv(gym.Env):
                "grasped": int(grasped(state))}
         for camera in self.cameras:
             obs[f"{camera}_rgb"] = self.render_camera(camera)
+        if self.image_features:  # both cameras in one pass of the encoder
+            features = shared_image_features()(np.stack([obs[f"{c}_rgb"] for c in self.cameras]))
+            for camera, row in zip(self.cameras, features, strict=True):
+                obs[f"{camera}_features"] = row
         return obs
 
     def _info(self, state, skill_completed: bool) -> dict:
