@@ -328,7 +328,7 @@ class TaskEvalConfig:
     """JSON-lines file of the LLM's answers, shared by evaluations (planner runs only)."""
     gif_dir: Path | None = None
     """Jaco kitchen: write each task's first episode here as an animated GIF (front and wrist
-    camera, every other step)."""
+    camera, every third step)."""
 
     @property
     def steps_per_primitive(self) -> int:

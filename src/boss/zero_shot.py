@@ -131,7 +131,7 @@ class _KitchenTasks:
     ``gif_dir``, each task's first episode is filmed."""
 
     action_mask = None
-    FILM_EVERY = 2
+    FILM_EVERY = 3
 
     def __init__(self, tasks, seed: int, gif_dir: Path | None = None):
         from boss.envs.jaco.batch import JacoBatch
@@ -164,8 +164,8 @@ class _KitchenTasks:
         for env, frames in self.films.items():
             if active[env]:
                 kitchen = self.batch.envs[env]
-                frames.append(np.concatenate([kitchen.render_camera("front", 160),
-                                              kitchen.render_camera("wrist", 160)], axis=1))
+                frames.append(np.concatenate([kitchen.render_camera("front", 112),
+                                              kitchen.render_camera("wrist", 112)], axis=1))
 
     def write_films(self, completed) -> list[Path]:
         """One GIF per task (its first episode), named after the instruction and outcome."""
