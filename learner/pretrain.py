@@ -46,7 +46,9 @@ RESUME_MUST_MATCH = ("view_size", "history", "hidden", "channels", "language_hid
 def run_config(dataset: SkillDataset, network: NetworkConfig, iql: IQLConfig,
                pretrain: PretrainConfig) -> TrainedConfig:
     data = dataset.manifest["config"]
-    ref = DatasetRef(str(dataset.path), dataset.manifest["num_trajectories"], data["seed"])
+    # absolute: runs started from another directory (a report, a worktree) find it too
+    ref = DatasetRef(str(Path(dataset.path).resolve()), dataset.manifest["num_trajectories"],
+                     data["seed"])
     if dataset.scene == "jaco":
         weights = inverse_frequency_weights(dataset.manifest["action"]["gripper_counts"])
         return TrainedConfig(network, iql, pretrain, ref, ObservationConfig(), scene="jaco",

@@ -1,6 +1,7 @@
 """`boss pretrain` and `boss eval-skills` through the real CLI, with the real sentence model."""
 
 import json
+from pathlib import Path
 
 import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -104,6 +105,8 @@ def test_jaco_pretrain_resume_and_evaluate_skills(jaco_dataset, dataset, tmp_pat
     config = json.loads((run / "config.json").read_text())
     counts = json.loads((jaco_dataset / "manifest.json").read_text())["action"]["gripper_counts"]
     assert config["scene"] == "jaco"
+    # absolute, so that runs started elsewhere (a report in another directory) find the data
+    assert Path(config["dataset"]["path"]) == jaco_dataset.resolve()
     assert tuple(config["gripper_weights"]) == inverse_frequency_weights(counts)
     assert config["gripper_weights"][2] > config["gripper_weights"][1]  # close is the rarest
     resumed = pretrain(jaco_dataset, run, "--num-updates", "40", "--resume")
