@@ -25,7 +25,7 @@ def test_import_layers_hold():
 
 def test_help_and_tasks_load_neither_torch_nor_ray():
     probe = ("import sys; from boss.cli import main\n"
-             "for argv in (['--help'], ['tasks', 'household']):\n"
+             "for argv in (['--help'], ['tasks', 'household'], ['tasks', 'jaco']):\n"
              "    sys.argv = ['boss', *argv]\n"
              "    try: main()\n"
              "    except SystemExit: pass\n"
@@ -35,3 +35,4 @@ def test_help_and_tasks_load_neither_torch_nor_ray():
                             text=True, timeout=120)
     assert result.returncode == 0, result.stderr[-2000:]
     assert "HEAVY []" in result.stdout and "unseen-0" in result.stdout, result.stdout[-500:]
+    assert "clean the black bowl" in result.stdout
