@@ -151,6 +151,7 @@ def test_the_online_learner_stores_and_trains_on_kitchen_episodes(jaco_checkpoin
     assert len(again.replay.online) == len(online.replay.online)
 
 
+@pytest.mark.slow  # the end-to-end test below runs `boss bootstrap jaco` on Ray in CI
 def test_boss_bootstrap_jaco_runs_on_ray_and_its_logs_verify(jaco_checkpoint, tmp_path):
     from test_cli import boss
 
@@ -191,6 +192,8 @@ def test_pretrain_bootstrap_eval_end_to_end_through_the_cli(tmp_path):
         assert result.returncode == 0, (command[0], result.stderr[-2000:])
     summary = json.loads((run / "summary.json").read_text())
     assert summary["llm"] is not None and summary["llm_failures"] == 0
+    verify = boss("episodes", "verify", str(run))
+    assert verify.returncode == 0, verify.stdout + verify.stderr
     checkpoint = str(run / "checkpoints" / "latest.pt")
     for planner in ("none", "progprompt"):
         result = boss("eval", "--checkpoint", checkpoint, "--floorplan", "jaco", "--planner",
