@@ -95,20 +95,47 @@ def evaluate_skills(policy: LanguagePolicy, embed, config: SkillEvalConfig,
             ep.language = annotate(ep.chain[ep.target], HouseState.of(world, env), ep.expert, rng)
     world.max_steps_per_skill = config.max_steps_per_skill or HOUSEHOLD_STEPS_PER_SKILL
     language = embed([ep.language or "-" for ep in episodes])
-    active = np.array([ep.valid for ep in episodes])
-    frames = FrameHistory(world.obs, history)
-    while active.any():
-        obs = frames.stacked()
+
+    def act(obs):
         logits = policy.action_logits(obs["view"], obs["held"], obs["direction"], language)
-        actions = choose_actions(logits, world.action_mask, config.greedy, torch_rng)
-        outcome = world.step(actions, active)
-        frames.push(world.obs)
+        return choose_actions(logits, world.action_mask, config.greedy, torch_rng)
+
+    run_skill_episodes(episodes, act, world.step, lambda: world.obs, history)
+    return _report(episodes, kinds, config, time.perf_counter() - started)
+
+
+def run_skill_episodes(episodes, act, step, observations, history: int) -> None:
+    """Step every valid episode's env until its skill completes or times out, recording
+    ``steps`` and ``success``. ``act(stacked obs) -> actions``, ``step(actions, active) ->
+    outcome`` (``skill_completed``, ``timed_out``), ``observations()``: the batch's obs."""
+    active = np.array([ep.valid for ep in episodes])
+    frames = FrameHistory(observations(), history)
+    while active.any():
+        outcome = step(act(frames.stacked()), active)
+        frames.push(observations())
         for env in np.flatnonzero(active):
             episodes[env].steps += 1
             if outcome.skill_completed[env] or outcome.timed_out[env]:
                 episodes[env].success = bool(outcome.skill_completed[env])
                 active[env] = False
-    return _report(episodes, kinds, config, time.perf_counter() - started)
+
+
+def skill_type_row(episodes) -> dict:
+    """Success of one skill type's valid ``episodes``."""
+    wins = [ep for ep in episodes if ep.success]
+    return {"episodes": len(episodes), "successes": len(wins),
+            "success_rate": round(len(wins) / len(episodes), 4) if episodes else None,
+            "mean_steps_when_successful": (round(float(np.mean([e.steps for e in wins])), 1)
+                                           if wins else None)}
+
+
+def success_means(by_type: dict, episodes) -> dict:
+    """The mean success over skill types and over all valid episodes."""
+    rates = [row["success_rate"] for row in by_type.values() if row["success_rate"] is not None]
+    valid = [ep for ep in episodes if ep.valid]
+    return {"success_rate_mean_over_types": round(float(np.mean(rates)), 4) if rates else None,
+            "success_rate_overall": round(sum(ep.success for ep in valid) / len(valid), 4)
+            if valid else None}
 
 
 def choose_actions(logits: torch.Tensor, mask: np.ndarray, greedy: bool,
@@ -154,24 +181,12 @@ def _play_setup(world: HouseholdWorld, episodes: list[_Episode]) -> None:
 
 
 def _report(episodes: list[_Episode], kinds, config: SkillEvalConfig, seconds: float) -> dict:
-    by_kind = {}
-    for kind in SkillKind:
-        eps = [ep for ep, k in zip(episodes, kinds, strict=True) if k == kind and ep.valid]
-        wins = [ep for ep in eps if ep.success]
-        by_kind[ALFRED_NAMES[kind]] = {
-            "episodes": len(eps), "successes": len(wins),
-            "success_rate": round(len(wins) / len(eps), 4) if eps else None,
-            "mean_steps_when_successful": (round(float(np.mean([e.steps for e in wins])), 1)
-                                           if wins else None),
-        }
-    rates = [row["success_rate"] for row in by_kind.values() if row["success_rate"] is not None]
-    valid = [ep for ep in episodes if ep.valid]
+    by_kind = {ALFRED_NAMES[kind]: skill_type_row(
+        [ep for ep, k in zip(episodes, kinds, strict=True) if k == kind and ep.valid])
+        for kind in SkillKind}
     return {
         "floorplans": config.floorplans, "episodes_per_type": config.episodes,
-        "greedy": config.greedy, "seed": config.seed,
-        "success_rate_mean_over_types": round(float(np.mean(rates)), 4) if rates else None,
-        "success_rate_overall": round(sum(ep.success for ep in valid) / len(valid), 4)
-        if valid else None,
+        "greedy": config.greedy, "seed": config.seed, **success_means(by_kind, episodes),
         "skill_types": by_kind,
         "setup_failures": sum(not ep.valid for ep in episodes),
         "seconds": round(seconds, 1),

@@ -19,8 +19,12 @@ from boss.config import SkillEvalConfig
 from boss.envs.jaco import scene as S
 from boss.envs.jaco.batch import OBS_KEYS, JacoBatch
 from boss.envs.jaco.skills import PRIMITIVES, JacoSkill
-from boss.evaluation import choose_hybrid_actions
-from boss.trajectory import FrameHistory
+from boss.evaluation import (
+    choose_hybrid_actions,
+    run_skill_episodes,
+    skill_type_row,
+    success_means,
+)
 
 JACO_STEPS_PER_SKILL = 100
 SETUP_STEPS = 150
@@ -59,19 +63,12 @@ def evaluate_jaco_skills(policy, embed, config: SkillEvalConfig, history: int = 
         batch.envs[env].steps_on_skill = 0
         ep.language = batch.info[env]["language"]
     language = embed([ep.language for ep in episodes])
-    active = np.array([ep.valid for ep in episodes])
-    frames = FrameHistory(batch.obs, history)
-    while active.any():
-        obs = frames.stacked()
+
+    def act(obs):
         outputs = policy.policy_outputs(*(obs[k] for k in OBS_KEYS), language)
-        actions = choose_hybrid_actions(outputs, config.greedy, torch_rng)
-        outcome = batch.step(actions, active)
-        frames.push(batch.obs)
-        for env in np.flatnonzero(active):
-            episodes[env].steps += 1
-            if outcome.skill_completed[env] or outcome.timed_out[env]:
-                episodes[env].success = bool(outcome.skill_completed[env])
-                active[env] = False
+        return choose_hybrid_actions(outputs, config.greedy, torch_rng)
+
+    run_skill_episodes(episodes, act, batch.step, lambda: batch.obs, history)
     batch.close()
     return _report(episodes, config, arrangements, max_steps, time.perf_counter() - started)
 
@@ -88,24 +85,13 @@ def _play_setup(batch: JacoBatch, episodes: list[_Episode]) -> None:
 
 def _report(episodes: list[_Episode], config: SkillEvalConfig, arrangements: list[str],
             max_steps: int, seconds: float) -> dict:
-    by_skill = {}
-    for skill in PRIMITIVES:
-        eps = [ep for ep in episodes if ep.skill == skill and ep.valid]
-        wins = [ep for ep in eps if ep.success]
-        by_skill[str(skill)] = {
-            "episodes": len(eps), "successes": len(wins),
-            "success_rate": round(len(wins) / len(eps), 4) if eps else None,
-            "mean_steps_when_successful": (round(float(np.mean([e.steps for e in wins])), 1)
-                                           if wins else None)}
-    rates = [row["success_rate"] for row in by_skill.values() if row["success_rate"] is not None]
-    valid = [ep for ep in episodes if ep.valid]
+    by_skill = {str(skill): skill_type_row([ep for ep in episodes
+                                            if ep.skill == skill and ep.valid])
+                for skill in PRIMITIVES}
     return {
         "scene": "jaco", "floorplans": config.floorplans, "arrangements": arrangements,
         "episodes_per_type": config.episodes, "greedy": config.greedy, "seed": config.seed,
-        "max_steps_per_skill": max_steps,
-        "success_rate_mean_over_types": round(float(np.mean(rates)), 4) if rates else None,
-        "success_rate_overall": round(sum(ep.success for ep in valid) / len(valid), 4)
-        if valid else None,
+        "max_steps_per_skill": max_steps, **success_means(by_skill, episodes),
         "skill_types": by_skill,
         "setup_failures": sum(not ep.valid for ep in episodes),
         "seconds": round(seconds, 1),

@@ -263,13 +263,7 @@ class _Planning:
                 execution += 1
             else:
                 planning += 1
-        failures = planning + execution
-        return {"name": self.planner.name, "plans": self.planner.plans,
-                "llm_calls": self.planner.llm_calls, "fallbacks": self.fallbacks,
-                "failures": failures, "planning_failures": planning,
-                "execution_failures": execution,
-                "planning_failure_rate": round(planning / failures, 4) if failures else None,
-                "execution_failure_rate": round(execution / failures, 4) if failures else None}
+        return _failure_summary(self.planner, self.fallbacks, planning, execution)
 
 
 class _Programs:
@@ -330,15 +324,19 @@ class _Programs:
                 execution += 1
             else:
                 planning += 1
-        failures = planning + execution
-        return {"name": self.planner.name, "plans": self.planner.plans,
-                "llm_calls": self.planner.llm_calls, "fallbacks": self.fallbacks,
-                "programs": {k: [self.planner.library[i] for i in v]
-                             for k, v in self.programs.items()},
-                "failures": failures, "planning_failures": planning,
-                "execution_failures": execution,
-                "planning_failure_rate": round(planning / failures, 4) if failures else None,
-                "execution_failure_rate": round(execution / failures, 4) if failures else None}
+        programs = {k: [self.planner.library[i] for i in v] for k, v in self.programs.items()}
+        return {**_failure_summary(self.planner, self.fallbacks, planning, execution),
+                "programs": programs}
+
+
+def _failure_summary(planner, fallbacks: int, planning: int, execution: int) -> dict:
+    """A planner's counters and its failed episodes split into planning and execution."""
+    failures = planning + execution
+    return {"name": planner.name, "plans": planner.plans, "llm_calls": planner.llm_calls,
+            "fallbacks": fallbacks, "failures": failures, "planning_failures": planning,
+            "execution_failures": execution,
+            "planning_failure_rate": round(planning / failures, 4) if failures else None,
+            "execution_failure_rate": round(execution / failures, 4) if failures else None}
 
 
 def _load_oracle(path: Path) -> dict[str, float]:

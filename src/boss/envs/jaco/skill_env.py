@@ -63,14 +63,6 @@ class JacoSkillEnv:
         return self._completable(tuple(primitives))
 
     def _expert_completes(self, primitives: tuple[JacoSkill, ...]) -> bool:
-        """Whether the noise-free expert completes ``primitives`` from the start state (the
-        held-out arrangement does not move, so one run decides)."""
-        from boss.envs.jaco.env import JacoKitchenEnv
+        from boss.envs.jaco.suite import expert_run
 
-        env = JacoKitchenEnv(ARRANGEMENT, 0.0, self.max_steps_per_primitive)
-        env.reset(seed=0, options={"skills": list(primitives)})
-        while True:
-            _, _, terminated, truncated, _ = env.step(env.expert_action())
-            if terminated or truncated:
-                env.close()
-                return terminated
+        return expert_run(primitives, self.max_steps_per_primitive)[1]

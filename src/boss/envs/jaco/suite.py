@@ -6,12 +6,14 @@ from boss.envs.jaco import scene as S
 from boss.envs.jaco.tasks import ARRANGEMENT, SCENE, TASKS, JacoTask, skill_library
 
 
-def expert_steps(task: JacoTask) -> list[int]:
-    """Steps the noise-free expert takes per primitive of ``task`` from its start state."""
+def expert_run(skills, max_steps_per_primitive: int = 200) -> tuple[list[int], bool]:
+    """The noise-free expert through ``skills`` from the held-out arrangement's start state
+    (it does not move, so one run decides): steps per completed primitive, and whether it
+    completed them all."""
     from boss.envs.jaco.env import JacoKitchenEnv
 
-    env = JacoKitchenEnv(ARRANGEMENT, 0.0, max_steps_per_primitive=200)
-    env.reset(seed=0, options={"skills": list(task.skills)})
+    env = JacoKitchenEnv(ARRANGEMENT, 0.0, max_steps_per_primitive)
+    env.reset(seed=0, options={"skills": list(skills)})
     steps, count = [], 0
     while True:
         _, _, terminated, truncated, info = env.step(env.expert_action())
@@ -21,7 +23,12 @@ def expert_steps(task: JacoTask) -> list[int]:
             count = 0
         if terminated or truncated:
             env.close()
-            return steps
+            return steps, terminated
+
+
+def expert_steps(task: JacoTask) -> list[int]:
+    """Steps the noise-free expert takes per primitive of ``task`` from its start state."""
+    return expert_run(task.skills)[0]
 
 
 def suite_description() -> dict:
