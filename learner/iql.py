@@ -30,6 +30,7 @@ from torchrl.objectives import DiscreteIQLLoss, IQLLoss, SoftUpdate
 from boss.config import IQLConfig, NetworkConfig
 from boss.envs.household.world import NUM_ACTIONS
 from boss.models.networks import HouseholdEncoder, HouseholdPolicy, JacoEncoder, critic_head
+from boss.trajectory import JACO_OBS_KEYS
 
 OBS_KEYS = ("view", "held", "direction")
 POLICY_IN_KEYS = (*OBS_KEYS, "language")
@@ -72,7 +73,7 @@ def _household_parts(network: NetworkConfig, iql: IQLConfig) -> _Parts:
     return _Parts(policy, trunk, loss, POLICY_IN_KEYS)
 
 
-JACO_POLICY_IN_KEYS = ("ee", "objects", "grasped", "language")
+JACO_POLICY_IN_KEYS = (*JACO_OBS_KEYS, "language")
 GRIPPER_COMMANDS = 3
 
 

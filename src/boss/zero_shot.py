@@ -23,9 +23,7 @@ from boss.envs.household.tasks import suite_floorplan
 from boss.envs.household.world import HouseholdWorld
 from boss.evaluation import LanguagePolicy, choose_actions, choose_hybrid_actions
 from boss.planners import ProgramPlanner, SkillPlanner, function_name
-from boss.trajectory import FrameHistory, repeated
-
-JACO_OBS_KEYS = ("ee", "objects", "grasped")
+from boss.trajectory import JACO_OBS_KEYS, FrameHistory, repeated
 
 
 def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, history: int = 1,

@@ -30,8 +30,9 @@ from boss.data.dataset import refuse_to_overwrite, versions, write_dataset
 from boss.envs.jaco import scene as S
 from boss.envs.jaco.env import JacoKitchenEnv
 from boss.envs.jaco.skills import PRIMITIVES, JacoSkill
+from boss.trajectory import JACO_OBS_KEYS
 
-OBS_KEYS = ("ee", "objects", "grasped")
+OBS_KEYS = JACO_OBS_KEYS
 ACTION_LAYOUT = ("delta_x", "delta_y", "delta_z", "gripper")
 SKILL_NAMES = tuple(str(s) for s in PRIMITIVES)
 PUTS = tuple(s for s in PRIMITIVES if s.verb == "put")

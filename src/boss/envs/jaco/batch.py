@@ -8,8 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from boss.envs.jaco.env import JacoKitchenEnv
+from boss.trajectory import JACO_OBS_KEYS
 
-OBS_KEYS = ("ee", "objects", "grasped")
+OBS_KEYS = JACO_OBS_KEYS
 
 
 def action_dict(row: np.ndarray) -> dict:
