@@ -39,6 +39,7 @@ def pretrained(tmp_path_factory):
     return root / "pre" / "checkpoints" / "latest.pt"
 
 
+@pytest.mark.slow  # ~2 min; CI runs Ray bootstrapping in the quickstart and the kitchen e2e test
 def test_two_workers_through_the_cli_then_resume_and_evaluate(pretrained, tmp_path):
     run = tmp_path / "run"
     result = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
@@ -131,6 +132,7 @@ def _stop_cluster(temp_dir: Path) -> None:
             pass
 
 
+@pytest.mark.slow  # ~1 min (a local Ray cluster)
 def test_ray_job_submit_against_a_local_cluster(pretrained, tmp_path):
     ray = str(VENV_BIN / "ray")
     # the job's entry point runs in the head node's environment, which must find `boss`

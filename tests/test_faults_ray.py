@@ -118,6 +118,7 @@ def _hashes(run: Path) -> dict[str, str]:
             and "checkpoints" not in p.parts}
 
 
+@pytest.mark.slow  # ~1 min
 def test_a_rollout_worker_killed_mid_run_is_restarted_and_the_run_completes(
         pretrained, tmp_path):  # noqa: F811
     run = tmp_path / "run"
@@ -138,7 +139,7 @@ def test_a_rollout_worker_killed_mid_run_is_restarted_and_the_run_completes(
     assert result["episodes_stored"] == summary["episodes"] == result["episodes_logged"]
 
 
-@pytest.mark.slow  # ~1 min; the default run keeps the worker-kill, resume and SIGTERM tests
+@pytest.mark.slow  # ~1 min
 def test_a_worker_failing_again_and_again_stops_the_run_with_one_line_and_a_checkpoint(
         pretrained, tmp_path):  # noqa: F811
     run = tmp_path / "run"
@@ -164,7 +165,7 @@ def test_a_worker_failing_again_and_again_stops_the_run_with_one_line_and_a_chec
     assert (run / "checkpoints" / "latest.pt").exists()
 
 
-@pytest.mark.slow  # ~1 min; the default run keeps the worker-kill, resume and SIGTERM tests
+@pytest.mark.slow  # ~1 min
 def test_a_hung_worker_is_killed_by_the_watchdog_and_restarted(pretrained, tmp_path):  # noqa: F811
     run = tmp_path / "run"
     # SIGSTOP: alive, but never stores another episode
@@ -177,7 +178,7 @@ def test_a_hung_worker_is_killed_by_the_watchdog_and_restarted(pretrained, tmp_p
     _verify(run)
 
 
-@pytest.mark.slow  # ~1 min; the default run keeps the worker-kill, resume and SIGTERM tests
+@pytest.mark.slow  # ~1 min
 def test_a_learner_killed_mid_run_comes_back_from_its_checkpoint_and_the_run_completes(
         pretrained, tmp_path):  # noqa: F811
     run = tmp_path / "run"
@@ -192,6 +193,7 @@ def test_a_learner_killed_mid_run_comes_back_from_its_checkpoint_and_the_run_com
     assert result["episodes_stored"] == result["episodes_logged"] == summary["episodes"]
 
 
+@pytest.mark.slow  # ~1.5 min
 def test_a_killed_driver_resumes_to_the_total_budget_without_changing_earlier_files(
         pretrained, tmp_path):  # noqa: F811
     run = tmp_path / "run"
@@ -227,6 +229,7 @@ def test_a_killed_driver_resumes_to_the_total_budget_without_changing_earlier_fi
     assert json.loads((run / "summary.json").read_text())["env_steps"] == 0
 
 
+@pytest.mark.slow  # ~1 min
 def test_sigterm_stops_gracefully_and_the_run_resumes(pretrained, tmp_path):  # noqa: F811
     run = tmp_path / "run"
     proc = _start(pretrained, run, 4000)
@@ -253,7 +256,7 @@ def test_sigterm_stops_gracefully_and_the_run_resumes(pretrained, tmp_path):  # 
     _verify(run)
 
 
-@pytest.mark.slow  # ~1 min; the default run keeps the worker-kill, resume and SIGTERM tests
+@pytest.mark.slow  # ~1 min
 def test_a_dead_llm_stops_the_run_with_one_line_instead_of_random_chaining(
         pretrained, tmp_path):  # noqa: F811
     run = tmp_path / "run"
@@ -348,6 +351,7 @@ def _loopback(ip) -> bool:
     return ip.is_loopback or bool(getattr(ip, "ipv4_mapped", None) and ip.ipv4_mapped.is_loopback)
 
 
+@pytest.mark.slow  # ~35 s
 def test_a_local_run_listens_on_loopback_only(pretrained, tmp_path):  # noqa: F811
     run = tmp_path / "run"
     proc = _start(pretrained, run, 4000)

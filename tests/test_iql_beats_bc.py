@@ -7,6 +7,7 @@ fetches tomatoes; IQL's advantage weighting prefers the actions that lead to rew
 """
 
 import numpy as np
+import pytest
 import torch
 from tensordict import TensorDict
 
@@ -104,6 +105,7 @@ def success_rate(learner, plan, rng, episodes=40):
     return wins / episodes
 
 
+@pytest.mark.slow  # ~2 min of training
 def test_iql_beats_behaviour_cloning_on_mostly_bad_data():
     plan = F.parse_floorplan("one-room", ROOM)
     data = collect(plan, num_episodes=160, good_fraction=0.4, rng=np.random.default_rng(0))

@@ -73,6 +73,7 @@ def test_answers_pass_through_the_replicas():
     p.shutdown()
 
 
+@pytest.mark.slow  # ~20 s
 def test_a_failing_model_gives_logged_fallbacks(caplog):
     p = pool(fail=True)
     answer = p.propose(LIBRARY, ["Pick up the knife."])
@@ -102,6 +103,7 @@ def test_replica_count_is_validated():
         LLMPool(LLMConfig(), max_consecutive_failures=0)
 
 
+@pytest.mark.slow  # ~25 s
 def test_the_circuit_breaker_opens_after_failures_in_a_row():
     p = pool(fail=True, max_consecutive_failures=3)
     for _ in range(2):
@@ -116,6 +118,7 @@ def test_the_circuit_breaker_opens_after_failures_in_a_row():
     working.shutdown()
 
 
+@pytest.mark.slow  # ~20 s
 def test_a_replica_killed_during_a_request_restarts_and_the_request_is_answered():
     p = pool(num_replicas=1, delay_s=2.0)
     pid = ray.get(p.replicas[0].pid.remote())
@@ -154,6 +157,7 @@ def test_a_replica_serves_the_real_model():
     p.shutdown()
 
 
+@pytest.mark.slow  # ~40 s
 def test_a_gemma_replica_told_the_skill_texts_samples_from_the_cut_vocabulary():
     """The default bootstrapping path: the driver names the skill texts, the replica builds
     (or reuses) the cut-vocabulary copy and its proposals and summaries come from it."""

@@ -117,6 +117,7 @@ def local_smollm():
     return LlamaCppBackend("smollm2-135m")
 
 
+@pytest.mark.slow  # ~15 s
 def test_openai_compatible_backend_samples_like_the_local_model(server, local_smollm):
     remote = OpenAIBackend(server)
     sample = remote.sample(PROMPT, max_tokens=16, temperature=0.0)
@@ -245,6 +246,7 @@ def test_the_kv_prefix_scorer_matches_naive_scoring(local_smollm):
         assert n == len(tokens) and loglik == pytest.approx(naive, abs=0.02), text
 
 
+@pytest.mark.slow  # ~20 s
 def test_parallel_sampling_draws_what_sequential_sampling_draws(gemma):
     """The N proposal samples decoded together (one llama.cpp batch per token over a shared
     prompt) against one generation after another with the same seeds. Tokens are drawn by
@@ -276,6 +278,7 @@ def test_parallel_sampling_draws_what_sequential_sampling_draws(gemma):
     assert greedy[0].text == greedy[1].text == backend.sample(PROMPT, 16, 0.0).text != ""
 
 
+@pytest.mark.slow  # ~40 s
 def test_the_cut_vocabulary_copy_computes_the_same_logits_for_the_tokens_it_keeps(tmp_path,
                                                                                   monkeypatch):
     """The copy keeps the transformer and cuts the tied output layer to the kept rows: the

@@ -24,6 +24,7 @@ def pretrain(dataset, run, *extra):
                 "--checkpoint-every", "20", "--log-every", "10", *extra)
 
 
+@pytest.mark.slow  # ~1.5 min
 def test_pretrain_resume_and_evaluate(dataset, tmp_path):
     run = tmp_path / "run"
     first = pretrain(dataset, run, "--num-updates", "40", "--expectile", "0.7")
@@ -93,6 +94,7 @@ def jaco_dataset(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow  # ~1 min; the kitchen's end-to-end test pretrains and evaluates in CI
 def test_jaco_pretrain_resume_and_evaluate_skills(jaco_dataset, dataset, tmp_path):
     """The hybrid-action path: the checkpoint records its scene and the gripper weights from
     the dataset's command counts, resumes, and `boss eval-skills` evaluates every primitive

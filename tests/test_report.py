@@ -42,6 +42,7 @@ def _check_report(out: Path, methods: set[str], seeds=(0, 1)):
     return results
 
 
+@pytest.mark.slow  # ~5 min; in CI the quickstart runs the main job's comparison
 def test_tiny_report_writes_every_artefact_and_a_rerun_skips_every_cell(pretrained, tmp_path):  # noqa: F811
     out = tmp_path / "report"
     args = ["report", "household", "--out", str(out), "--checkpoint", str(pretrained),
@@ -150,6 +151,7 @@ def test_no_llm_with_llm_proposals_is_refused(pretrained, tmp_path):  # noqa: F8
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow  # ~30 s of Ray start-up
 def test_no_llm_starts_no_llm_actor(pretrained, tmp_path, monkeypatch):  # noqa: F811
     import llm_service.actor
     from actors.launch import BootstrapRunConfig, bootstrap
