@@ -32,7 +32,14 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from boss.config import JACO_SCENE, BootstrapConfig, LLMConfig, TrainedConfig
+from boss.config import (
+    JACO_SCENE,
+    BootstrapConfig,
+    ImitateRows,
+    LLMConfig,
+    TrainedConfig,
+    default_imitate,
+)
 
 if TYPE_CHECKING:  # torch and Ray load when a run starts, not when the CLI parses
     from boss.bootstrap import SkillLibrary
@@ -69,6 +76,10 @@ class BootstrapRunConfig:
     rate_tolerance_updates: float = 30.0
     """Async: how many updates the learner may run ahead of or behind that ratio before
     sampling or storing waits (Reverb's error_buffer, counted in updates)."""
+    imitate: ImitateRows | None = None
+    """Online rows the policy imitates: all (the paper's) or successful (rows of labels that
+    succeeded; the critics learn from all). Default: successful in the kitchen, all in the
+    household (boss.config.default_imitate)."""
     llm_replicas: int = 1
     """LLM actors (one llama context each)."""
     llm_timeout_s: float = 120.0
@@ -286,6 +297,7 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
     import ray.exceptions
 
     loop, llm = loop or BootstrapConfig(), llm or LLMConfig()
+    run = replace(run, imitate=run.imitate or default_imitate(loop.floorplan))  # as recorded
     dataset, pretrained = _validated(run, loop, llm)
     previous = _previous_attempt(run)
     use_llm = not run.no_llm and loop.next_skill != "oracle"
@@ -422,7 +434,7 @@ def _start_learner_and_llm(actors: _Actors, run: BootstrapRunConfig, loop: Boots
         resume_from=checkpoint if resume else None, warmup_episodes=run.warmup_episodes,
         mode=run.learner_mode, samples_per_insert=run.samples_per_insert,
         rate_tolerance_updates=run.rate_tolerance_updates, publish=ray.put,
-        restart_from=checkpoint)
+        restart_from=checkpoint, imitate=run.imitate)
     if use_llm:
         skill_texts = [*SkillLibrary.initial(loop.floorplan).texts,
                        *json.loads((dataset / "strings.json").read_text())["annotations"]]

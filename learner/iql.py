@@ -8,7 +8,8 @@ end-effector displacement and a categorical gripper command, :class:`HybridActio
 1. critic trunk features for s (with gradient) and s' (without);
 2. the three TorchRL loss terms: Q regression to r + γ·V_target(s'), expectile regression of V
    towards min(Q_target), and advantage-weighted log-likelihood of the data action (the policy
-   sees the critic features detached, so the actor loss never trains the critic);
+   sees the critic features detached, so the actor loss never trains the critic; with
+   ``imitate = "successful"`` only rows of labels that succeeded count in it);
 3. one AdamW step over all parameters, then Polyak averaging of the target heads.
 
 The interface is Acme-like: ``update(batch) -> metrics``, ``state_dict()``,
@@ -188,6 +189,9 @@ class IQLLearner:
         self.optimizer = torch.optim.AdamW(params, lr=iql.lr, weight_decay=iql.weight_decay,
                                            fused=True)
         self.step = 0
+        # "successful": the actor loss skips rows whose label failed (``label_success`` 0);
+        # the critics still learn from them. Bootstrapping sets it (config.default_imitate).
+        self.imitate = "all"
 
     @classmethod
     def household(cls, network: NetworkConfig, iql: IQLConfig) -> IQLLearner:
@@ -222,6 +226,9 @@ class IQLLearner:
         v_loss, _ = self.loss.value_loss(td)
         actor_td = td.clone(recurse=False)
         actor_td["critic_features"] = td["critic_features"].detach()
+        if self.imitate == "successful" and "label_success" in td.keys():
+            # TorchRL's weighted mean: sum(w * loss) / sum(w); offline rows always weigh 1
+            actor_td["priority_weight"] = td["label_success"].float()
         actor_loss, _ = self.loss.actor_loss(actor_td)
         return {"loss_qvalue": q_loss, "loss_value": v_loss, "loss_actor": actor_loss}
 

@@ -44,6 +44,7 @@ import torch
 from tensordict import TensorDict
 
 from boss.bootstrap import Episode, LibrarySkill, SkillLibrary, labelled_transitions
+from boss.config import IMITATE_ROWS
 from boss.data.dataset import SkillDataset
 from boss.envs.skill_env import parse_primitive
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
@@ -100,13 +101,16 @@ class OnlineLearner:
                  resume_from: Path | None = None, warmup_episodes: int = 0,
                  mode: LearnerMode = "sync", samples_per_insert: float | None = None,
                  rate_tolerance_updates: float = 30.0, publish=None,
-                 restart_from: Path | None = None):
+                 restart_from: Path | None = None, imitate: str = "all"):
         if mode not in ("async", "sync"):
             raise ValueError(f"learner mode must be async or sync, not {mode!r}")
         if rate_tolerance_updates < 1:  # below half a batch, neither side could ever proceed
             raise ValueError("rate_tolerance_updates must be at least 1")
         torch.set_num_threads(num_threads)
+        if imitate not in IMITATE_ROWS:
+            raise ValueError(f"imitate must be one of {', '.join(IMITATE_ROWS)}, not {imitate!r}")
         self.learner, self.config = load_learner(checkpoint)
+        self.learner.imitate = imitate
         self.library = library
         self.history = self.config.network.history
         self.table = LanguageTable(LanguageEmbedder(default_cache_dir()))

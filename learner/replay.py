@@ -30,7 +30,7 @@ class MixedReplay:
         self.history = history
         self.obs_keys = dataset.observation_keys
         # the row layout of boss.trajectory, for this scene's observations and actions
-        self.transition_keys = (*self.obs_keys, "action", "language_id",
+        self.transition_keys = (*self.obs_keys, "action", "language_id", "label_success",
                                 *(("action_mask",) if dataset.discrete_actions else ()))
         self.next_keys = (*self.obs_keys, "reward", "done", "terminated")
         # dataset annotation id -> row of the language table
@@ -43,14 +43,19 @@ class MixedReplay:
     def extend_online(self, transitions: TensorDict) -> None:
         """Add online transitions: the transition keys and ("next", next keys), observations
         with their history axis already stacked by the actor that collected them."""
-        self.online.extend(transitions.select(*self.transition_keys,
-                                              *(("next", k) for k in self.next_keys)))
+        keys = self.transition_keys
+        if len(self.online) and "label_success" not in self.online.storage[0].keys():
+            keys = tuple(k for k in keys if k != "label_success")  # resumed from before it
+        self.online.extend(transitions.select(*keys, *(("next", k) for k in self.next_keys)))
 
     def sample(self) -> TensorDict:
         online_n = self.batch_size // 2 if len(self.online) else 0
         parts = [self._offline_batch(self.batch_size - online_n)]
         if online_n:
-            parts.append(self.online.sample(online_n))
+            online = self.online.sample(online_n)
+            if "label_success" not in online.keys():  # a replay saved before the key existed
+                online["label_success"] = torch.ones(online_n)
+            parts.append(online)
         batch = torch.cat(parts) if len(parts) > 1 else parts[0]
         return self._with_language(batch)
 
@@ -60,6 +65,7 @@ class MixedReplay:
         out = TensorDict({
             "action": rows["action"],
             "language_id": self.offline_language[rows["annotation_id"].long()],
+            "label_success": torch.ones(n),  # the offline data is imitated whole
             "next": {"reward": rows["next", "reward"], "done": rows["next", "done"],
                      "terminated": rows["next", "terminated"]},
         }, batch_size=[n])

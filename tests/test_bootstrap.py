@@ -280,6 +280,9 @@ def test_labelled_transitions_match_the_replay_layout():
     assert torch.equal(rows["next"]["view"][0, 1], rows["view"][1, 1])
     assert (rows["language_id"] == 7).all() and rows["action_mask"][
         torch.arange(n), rows["action"]].all()
+    assert (rows["label_success"] == 1).all()
+    failed = Label(label.language, label.start, label.end, label.reward_steps, label.kind, False)
+    assert (labelled_transitions(episode, failed, 7)["label_success"] == 0).all()
 
 
 def test_config_is_validated():

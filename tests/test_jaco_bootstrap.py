@@ -151,6 +151,44 @@ def test_the_online_learner_stores_and_trains_on_kitchen_episodes(jaco_checkpoin
     assert len(again.replay.online) == len(online.replay.online)
 
 
+def test_imitating_successful_rows_leaves_failed_labels_out_of_the_actor_loss(jaco_checkpoint):
+    from learner.online import OnlineLearner
+
+    env = make_skill_env("jaco", 1, 100)
+    (episode,) = _episodes(_expert_loop(env), 1)
+    online = OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env), updates_per_episode=0,
+                           imitate="successful")
+    online.ingest(episode)
+    batch = online.replay.sample()  # 8 offline rows (always imitated), then 8 online rows
+    assert (batch["label_success"] == 1).all()
+    batch["label_success"][-3:] = 0.0  # as if those rows belonged to a failed attempt
+    learner = online.learner
+    learner._mode(training=False)  # no dropout: the same loss twice
+    filtered = learner.losses(batch)["loss_actor"]
+    learner.imitate = "all"
+    kept = batch[batch["label_success"] > 0]
+    assert torch.allclose(filtered, learner.losses(kept)["loss_actor"])
+    assert not torch.allclose(filtered, learner.losses(batch)["loss_actor"])
+    with pytest.raises(ValueError, match="imitate must be one of all, successful"):
+        OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env), imitate="most")
+
+
+def test_a_replay_saved_before_label_success_existed_still_samples_and_grows(jaco_checkpoint):
+    from tensordict import TensorDict
+
+    from learner.online import OnlineLearner
+
+    env = make_skill_env("jaco", 1, 100)
+    (episode,) = _episodes(_expert_loop(env), 1)
+    replay = OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env)).replay
+    label = episode.labels[0]
+    rows = TensorDict(labelled_transitions(episode, label, 0), batch_size=[label.end - label.start])
+    replay.online.extend(rows.exclude("label_success"))  # what an older run stored
+    assert (replay.sample()["label_success"] == 1).all()
+    replay.extend_online(rows)
+    assert len(replay.online) == 2 * (label.end - label.start)
+
+
 @pytest.mark.slow  # the end-to-end test below runs `boss bootstrap jaco` on Ray in CI
 def test_boss_bootstrap_jaco_runs_on_ray_and_its_logs_verify(jaco_checkpoint, tmp_path):
     from test_cli import boss
@@ -192,6 +230,8 @@ def test_pretrain_bootstrap_eval_end_to_end_through_the_cli(tmp_path):
         assert result.returncode == 0, (command[0], result.stderr[-2000:])
     summary = json.loads((run / "summary.json").read_text())
     assert summary["llm"] is not None and summary["llm_failures"] == 0
+    # the kitchen's default: the policy imitates only the rows of labels that succeeded
+    assert json.loads((run / "config.json").read_text())["bootstrap"]["imitate"] == "successful"
     verify = boss("episodes", "verify", str(run))
     assert verify.returncode == 0, verify.stdout + verify.stderr
     checkpoint = str(run / "checkpoints" / "latest.pt")
@@ -207,6 +247,7 @@ def test_pretrain_bootstrap_eval_end_to_end_through_the_cli(tmp_path):
     assert len(report["planner"]["programs"]) == 4
 
 
+@pytest.mark.slow  # ~1.5 min
 def test_boss_report_jaco_compares_methods_with_success_by_task_length(jaco_checkpoint,
                                                                         tmp_path):
     from test_cli import boss

@@ -447,13 +447,15 @@ class Bootstrapper:
 def labelled_transitions(episode: Episode, label: Label, language_id: int,
                          history: int = 1) -> dict[str, torch.Tensor]:
     """The steps of ``label`` as replay rows (``boss.trajectory``'s layout): observations
-    with a history axis that starts at the label's first step, as the offline data does."""
+    with a history axis that starts at the label's first step, as the offline data does, and
+    ``label_success`` (1.0 on every row of a label that succeeded)."""
     steps = torch.arange(label.start, label.end)
     rows = history_index(steps, steps - label.start, history)  # [T, K]
     reward = torch.from_numpy(np.isin(steps.numpy(), label.reward_steps).astype(np.float32))
     last = steps == label.end - 1
     out = {"action": torch.from_numpy(np.array([episode.actions[t] for t in steps])),
-           "language_id": torch.full((len(steps),), language_id, dtype=torch.int64)}
+           "language_id": torch.full((len(steps),), language_id, dtype=torch.int64),
+           "label_success": torch.full((len(steps),), float(label.success))}
     if episode.masks[0] is not None:  # discrete actions
         out["action_mask"] = torch.from_numpy(np.stack([episode.masks[t] for t in steps]))
     nxt = {"reward": reward[:, None], "done": last[:, None],

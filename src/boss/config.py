@@ -21,6 +21,18 @@ def default_steps_per_primitive(scene: str) -> int:
     kitchen, whose expert takes 35-45 steps at 10 Hz."""
     return 100 if scene == JACO_SCENE else 40
 
+ImitateRows = Literal["all", "successful"]
+IMITATE_ROWS: tuple[str, ...] = ("all", "successful")
+
+
+def default_imitate(scene: str) -> str:
+    """Which online rows the policy imitates during practice: in the kitchen only those of
+    labels that succeeded. At 10 Hz a step's advantage is ~0 for a failed grasp's actions
+    as for a successful one's (weights 0.98 vs 0.97), so imitating every row teaches the
+    policy its own failed picks; the household was measured with all rows (the paper's)."""
+    return "successful" if scene == JACO_SCENE else "all"
+
+
 FIRST_SKILL_RULES = ("proportional", "softmax")
 PlannerName = Literal["none", "saycan", "saycan-p", "progprompt"]
 PLANNERS: tuple[str, ...] = ("none", "saycan", "saycan-p", "progprompt")
