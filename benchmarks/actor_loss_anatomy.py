@@ -1,0 +1,90 @@
+"""What the policy learns from during practice: a bootstrapping run's batches split into
+offline rows and online rows of labels that succeeded or failed.
+
+Prints one JSON object, per group: rows (over all batches), the mean advantage A = min Q - V,
+the mean weight exp(beta * A) (clipped at 100, as TorchRL does), the share of weights at the
+clip, V, the policy's mean log-likelihood of the row's action, and the group's share of the
+advantage-weighted actor loss as the paper's rule (every row imitated) computes it.
+Usage: python benchmarks/actor_loss_anatomy.py PRETRAINED.pt RUN/checkpoints/latest.pt
+       [--batches N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+
+from boss.bootstrap import SkillLibrary
+from learner.online import OnlineLearner
+
+
+@torch.no_grad()
+def batch_rows(learner, batch) -> dict[str, torch.Tensor]:
+    """Per-row advantage, weight, V and log-likelihood of one batch (evaluation mode)."""
+    loss = learner.loss
+    learner._mode(training=False)
+    td = learner._with_features(batch)
+    with loss.actor_network_params.to_module(loss.actor_network):
+        log_prob = loss.actor_network.get_dist(td).log_prob(td["action"])
+    q = loss._vmap_qvalue_networkN0(td.select(*loss.qvalue_network.in_keys, strict=False),
+                                    loss.target_qvalue_network_params)
+    min_q = q["state_action_value"].min(0)[0].squeeze(-1)
+    values = td.select(*loss.value_network.in_keys, strict=False)
+    with loss.value_network_params.to_module(loss.value_network):
+        loss.value_network(values)
+    value = values["state_value"].squeeze(-1)
+    advantage = min_q - value
+    weight = torch.exp(advantage * loss.temperature).clamp_max(100)
+    return {"advantage": advantage, "weight": weight, "value": value, "log_prob": log_prob}
+
+
+def anatomy(pretrained: Path, run_checkpoint: Path, batches: int) -> dict:
+    online = OnlineLearner(pretrained, None, SkillLibrary([], 0), resume_from=run_checkpoint,
+                           num_threads=2)
+    if not len(online.replay.online):
+        raise SystemExit(f"{run_checkpoint} holds no online rows")
+    torch.manual_seed(0)
+    sums: dict[str, dict[str, float]] = {}
+    for _ in range(batches):
+        batch = online.replay.sample()
+        rows = batch_rows(online.learner, batch)
+        n = batch.batch_size[0]
+        is_online = torch.arange(n) >= n - n // 2  # MixedReplay: offline rows first
+        succeeded = batch["label_success"] > 0.5
+        loss_terms = -(rows["weight"] * rows["log_prob"])
+        for group, mask in (("offline", ~is_online), ("online_successful", is_online & succeeded),
+                            ("online_failed", is_online & ~succeeded)):
+            s = sums.setdefault(group, dict.fromkeys(
+                ("rows", "advantage", "weight", "clipped", "value", "log_prob", "loss_share"), 0.0))
+            s["rows"] += int(mask.sum())
+            for key in ("advantage", "weight", "value", "log_prob"):
+                s[key] += rows[key][mask].sum().item()
+            s["clipped"] += (rows["weight"][mask] >= 100).sum().item()
+            s["loss_share"] += (loss_terms[mask].sum() / loss_terms.sum()).item() / batches
+    out = {}
+    for group, s in sums.items():
+        n = max(s["rows"], 1)
+        out[group] = {"rows": int(s["rows"]), "advantage_mean": round(s["advantage"] / n, 4),
+                      "weight_mean": round(s["weight"] / n, 3),
+                      "weight_clipped_share": round(s["clipped"] / n, 3),
+                      "value_mean": round(s["value"] / n, 3),
+                      "log_prob_mean": round(s["log_prob"] / n, 3),
+                      "actor_loss_share": round(s["loss_share"], 3)}
+    return {"online_rows_stored": len(online.replay.online), "batches": batches,
+            "batch_size": online.config.iql.batch_size, "groups": out}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("pretrained", type=Path)
+    parser.add_argument("run_checkpoint", type=Path)
+    parser.add_argument("--batches", type=int, default=20)
+    args = parser.parse_args()
+    print(json.dumps(anatomy(args.pretrained, args.run_checkpoint, args.batches), indent=2))
+
+
+if __name__ == "__main__":
+    main()
