@@ -21,26 +21,6 @@ from boss.bootstrap import SkillLibrary
 from learner.online import OnlineLearner
 
 
-@torch.no_grad()
-def batch_rows(learner, batch) -> dict[str, torch.Tensor]:
-    """Per-row advantage, weight, V and log-likelihood of one batch (evaluation mode)."""
-    loss = learner.loss
-    learner._mode(training=False)
-    td = learner._with_features(batch)
-    with loss.actor_network_params.to_module(loss.actor_network):
-        log_prob = loss.actor_network.get_dist(td).log_prob(td["action"])
-    q = loss._vmap_qvalue_networkN0(td.select(*loss.qvalue_network.in_keys, strict=False),
-                                    loss.target_qvalue_network_params)
-    min_q = q["state_action_value"].min(0)[0].squeeze(-1)
-    values = td.select(*loss.value_network.in_keys, strict=False)
-    with loss.value_network_params.to_module(loss.value_network):
-        loss.value_network(values)
-    value = values["state_value"].squeeze(-1)
-    advantage = min_q - value
-    weight = torch.exp(advantage * loss.temperature).clamp_max(100)
-    return {"advantage": advantage, "weight": weight, "value": value, "log_prob": log_prob}
-
-
 def anatomy(pretrained: Path, run_checkpoint: Path, batches: int) -> dict:
     online = OnlineLearner(pretrained, None, SkillLibrary([], 0), resume_from=run_checkpoint,
                            num_threads=2)
@@ -50,7 +30,7 @@ def anatomy(pretrained: Path, run_checkpoint: Path, batches: int) -> dict:
     sums: dict[str, dict[str, float]] = {}
     for _ in range(batches):
         batch = online.replay.sample()
-        rows = batch_rows(online.learner, batch)
+        rows = online.learner.actor_row_terms(batch)
         n = batch.batch_size[0]
         is_online = torch.arange(n) >= n - n // 2  # MixedReplay: offline rows first
         succeeded = batch["label_success"] > 0.5

@@ -271,6 +271,23 @@ class IQLLearner:
                 "advantage_std": advantage.std().item(),
                 "advantage_positive_fraction": (advantage > 0).float().mean().item()}
 
+    @torch.no_grad()
+    def actor_row_terms(self, batch: TensorDict) -> dict[str, torch.Tensor]:
+        """Per row of ``batch``, what the actor loss weighs: the advantage min Q_target - V,
+        its weight exp(β·A) clipped at 100 (TorchRL's), V, and log π(a|s,z) of the data
+        action; evaluation mode (``benchmarks/actor_loss_anatomy.py``)."""
+        self._mode(training=False)
+        td = self._with_features(batch)
+        loss = self.loss
+        with loss.actor_network_params.to_module(loss.actor_network):
+            log_prob = loss.actor_network.get_dist(td).log_prob(td["action"])
+        with loss.value_network_params.to_module(loss.value_network):
+            value = loss.value_network(td.clone(False))["state_value"].squeeze(-1)
+        advantage = torch.stack([self._q(td, params) for params in
+                                 loss.target_qvalue_network_params]).min(0).values - value
+        return {"advantage": advantage, "value": value, "log_prob": log_prob,
+                "weight": torch.exp(advantage * loss.temperature).clamp_max(100)}
+
     def _q(self, td: TensorDict, params) -> torch.Tensor:
         with params.to_module(self.loss.qvalue_network):
             out = self.loss.qvalue_network(td.clone(False))["state_action_value"]

@@ -44,7 +44,7 @@ import torch
 from tensordict import TensorDict
 
 from boss.bootstrap import Episode, LibrarySkill, SkillLibrary, labelled_transitions
-from boss.config import IMITATE_ROWS
+from boss.config import IMITATE_ROWS, ImitateRows
 from boss.data.dataset import SkillDataset
 from boss.envs.skill_env import parse_primitive
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
@@ -101,7 +101,7 @@ class OnlineLearner:
                  resume_from: Path | None = None, warmup_episodes: int = 0,
                  mode: LearnerMode = "sync", samples_per_insert: float | None = None,
                  rate_tolerance_updates: float = 30.0, publish=None,
-                 restart_from: Path | None = None, imitate: str = "all"):
+                 restart_from: Path | None = None, imitate: ImitateRows = "all"):
         if mode not in ("async", "sync"):
             raise ValueError(f"learner mode must be async or sync, not {mode!r}")
         if rate_tolerance_updates < 1:  # below half a batch, neither side could ever proceed

@@ -10,7 +10,7 @@ import dataclasses
 import typing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Literal, get_args
 
 NEXT_SKILL_MODES = ("llm", "random", "oracle")
 JACO_SCENE = "jaco"  # the scene id of the Jaco kitchen (household scenes are floorplan ids)
@@ -22,7 +22,7 @@ def default_steps_per_primitive(scene: str) -> int:
     return 100 if scene == JACO_SCENE else 40
 
 ImitateRows = Literal["all", "successful"]
-IMITATE_ROWS: tuple[str, ...] = ("all", "successful")
+IMITATE_ROWS: tuple[str, ...] = get_args(ImitateRows)
 
 
 def default_imitate(scene: str) -> str:

@@ -17,7 +17,7 @@ import torch
 
 from boss.config import SkillEvalConfig
 from boss.envs.jaco import scene as S
-from boss.envs.jaco.batch import OBS_KEYS, JacoBatch
+from boss.envs.jaco.batch import JacoBatch
 from boss.envs.jaco.skills import PRIMITIVES, JacoSkill
 from boss.evaluation import (
     choose_hybrid_actions,
@@ -25,6 +25,7 @@ from boss.evaluation import (
     skill_type_row,
     success_means,
 )
+from boss.trajectory import JACO_OBS_KEYS
 
 JACO_STEPS_PER_SKILL = 100
 SETUP_STEPS = 150
@@ -65,7 +66,7 @@ def evaluate_jaco_skills(policy, embed, config: SkillEvalConfig, history: int = 
     language = embed([ep.language for ep in episodes])
 
     def act(obs):
-        outputs = policy.policy_outputs(*(obs[k] for k in OBS_KEYS), language)
+        outputs = policy.policy_outputs(*(obs[k] for k in JACO_OBS_KEYS), language)
         return choose_hybrid_actions(outputs, config.greedy, torch_rng)
 
     run_skill_episodes(episodes, act, batch.step, lambda: batch.obs, history)

@@ -10,8 +10,6 @@ import numpy as np
 from boss.envs.jaco.env import JacoKitchenEnv
 from boss.trajectory import JACO_OBS_KEYS
 
-OBS_KEYS = JACO_OBS_KEYS
-
 
 def action_dict(row: np.ndarray) -> dict:
     """One ``[dx, dy, dz, gripper]`` row as the env's dict action."""
@@ -45,7 +43,7 @@ class JacoBatch:
         self._store(env, obs, info)
 
     def _store(self, env: int, obs: dict, info: dict) -> None:
-        for key in OBS_KEYS:
+        for key in JACO_OBS_KEYS:
             self.obs[key][env] = obs[key]
         self.info[env] = info
 
