@@ -1,14 +1,16 @@
 """The main job (``boss quickstart``): the whole BOSS pipeline on one machine, small budget.
 
-1. generate a household dataset of primitive skills;
-2. pretrain the language-conditioned policy with IQL (the No Bootstrap agent);
+1. generate the household dataset of primitive skills the shipped policy was pretrained on
+   (its content hash is checked against the shipped record);
+2. take the shipped 60,000-update IQL policy (``boss.pretrained``; the No Bootstrap agent),
+   or with ``--pretrain`` train one on the dataset;
 3. with the results instrument (``boss report``), for each of ``seeds``: bootstrap it on an
    unseen floorplan with BOSS (LLM-guided chaining, the packaged LLM) and BOSS-Rand (next
    skill at random, chains named by concatenation, no LLM) on a local Ray, train the matched
    No Bootstrap control offline for as many updates as BOSS made, and evaluate all four
    zero-shot on the floorplan's 10 tasks;
-4. print the report's table: IQM with 95 % bootstrap CIs over seeds, mean ± sd, and whether
-   each of the paper's orderings holds (CIs separated) or not.
+4. print the report's table: IQM with 95 % bootstrap CIs over seeds x tasks, mean ± sd, and
+   whether each of the paper's orderings holds (CIs separated) or not.
 """
 
 from __future__ import annotations
@@ -19,23 +21,28 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from boss.config import DatasetConfig, IQLConfig, LLMConfig, NetworkConfig, PretrainConfig
+from boss.pretrained import SHIPPED
 
 METHODS = "no-bootstrap,no-bootstrap-matched,boss-rand,boss"
 
 
 @dataclass(frozen=True)
 class MainJobConfig:
-    """Budgets of the main job (defaults: about 25 minutes on 2 cores)."""
+    """Budgets of the main job (defaults: under 30 minutes on 2 cores)."""
 
     out: Path = Path("runs/quickstart")
-    """Run directory (dataset/, pretrain/, report/, results.json)."""
-    num_trajectories: int = 10_000
-    """Size of the primitive-skill dataset."""
-    num_updates: int = 15_000
-    """IQL pretraining updates (the full-size run in the README uses 60,000)."""
+    """Run directory (dataset/, pretrain/ with --pretrain, report/, results.json)."""
+    pretrain: bool = False
+    """Pretrain the policy on the dataset (--num-updates, --seed, --num-trajectories) instead
+    of starting from the shipped 60,000-update checkpoint (about 41 minutes more on 2 cores
+    at the default size)."""
+    num_trajectories: int = SHIPPED.num_trajectories
+    """Size of the primitive-skill dataset (without --pretrain: the shipped policy's)."""
+    num_updates: int = SHIPPED.updates
+    """IQL pretraining updates, with --pretrain."""
     floorplan: str = "unseen-0"
     """Unseen floorplan to bootstrap in and evaluate on."""
-    num_env_steps: int = 3000
+    num_env_steps: int = 6000
     """Bootstrapping budget per method and seed, environment steps over all workers."""
     num_workers: int = 2
     """Rollout workers per bootstrapping run."""
@@ -45,22 +52,31 @@ class MainJobConfig:
     """Zero-shot evaluation episodes per task."""
     seeds: str = "0,1,2"
     """Comma-separated seeds of the bootstrapping runs and evaluations (the CIs are over
-    these)."""
-    seed: int = 0
-    """Seed of the dataset and the pretraining."""
+    these x the floorplan's tasks)."""
+    seed: int = SHIPPED.seed
+    """Seed of the dataset and, with --pretrain, of the pretraining (without --pretrain: the
+    shipped policy's)."""
 
 
 def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
                  llm: LLMConfig | None = None, progress: bool = True) -> dict:
     from actors.report import ReportConfig, run_report
+    from boss.data.dataset import dataset_fingerprint
     from boss.data.household_dataset import generate_dataset
     from learner.pretrain import pretrain
 
+    if not job.pretrain:
+        SHIPPED.check_dataset_settings(job.num_trajectories, job.seed)
+        if network is not None and network != NetworkConfig():
+            raise ValueError("network sizes are the shipped checkpoint's; pass --pretrain to "
+                             "train other networks")
     started = time.perf_counter()
     out = Path(job.out)
     timings = {}
+    checkpoint = (out / "pretrain" / "checkpoints" / "latest.pt" if job.pretrain
+                  else SHIPPED.verify())
     report_config = ReportConfig(
-        out=out / "report", checkpoint=out / "pretrain" / "checkpoints" / "latest.pt",
+        out=out / "report", checkpoint=checkpoint, dataset=(out / "dataset").resolve(),
         methods=METHODS, floorplans=job.floorplan, seeds=job.seeds,
         num_env_steps=job.num_env_steps, warmup_episodes=job.warmup_episodes,
         episodes_per_task=job.episodes_per_task, num_workers=job.num_workers)
@@ -71,10 +87,12 @@ def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
     if not (out / "dataset" / "manifest.json").exists():
         generate_dataset(out / "dataset", DatasetConfig(num_trajectories=job.num_trajectories,
                                                         seed=job.seed))
+    if not job.pretrain:  # the shipped policy's offline data, or a clear refusal
+        SHIPPED.check_dataset(dataset_fingerprint(out / "dataset"), out / "dataset")
     timings["dataset_s"] = round(time.perf_counter() - t, 1)
 
     t = time.perf_counter()
-    if not report_config.checkpoint.exists():
+    if job.pretrain and not checkpoint.exists():
         pretrain(out / "dataset", out / "pretrain", network or NetworkConfig(), IQLConfig(),
                  PretrainConfig(num_updates=job.num_updates, seed=job.seed), progress=progress)
     timings["pretrain_s"] = round(time.perf_counter() - t, 1)
@@ -84,7 +102,7 @@ def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
     timings["report_s"] = round(time.perf_counter() - t, 1)
     timings["total_s"] = round(time.perf_counter() - started, 1)
     results = {"config": json.loads(json.dumps(asdict(job), default=str)), "report": report,
-               "timings": timings}
+               "checkpoint": str(checkpoint), "timings": timings}
     (out / "results.json").write_text(json.dumps(results, indent=2))
     return results
 
@@ -98,9 +116,11 @@ def comparison_table(results: dict) -> str:
     lines = [f"zero-shot on {', '.join(plan.get('floorplans', []))}: "
              f"{plan.get('episodes_per_task')} episodes per task, seeds "
              f"{', '.join(map(str, seeds))}, {plan.get('num_env_steps')} steps of practice per "
-             f"run; return = primitives completed in order",
-             "IQM over seeds and tasks [95 % stratified-bootstrap CI]:",
-             table(report, "raw"), "mean ± sd over seeds:", table(report, "raw", "mean"),
+             f"run from the policy at update {plan.get('checkpoint_updates')} "
+             f"({results.get('checkpoint')}); return = primitives completed in order",
+             f"{report['interval_over']}:",
+             table(report, "raw"), "mean ± sd over seeds (each seed's mean over the tasks):",
+             table(report, "raw", "mean"),
              "the paper's orderings (holds = CIs separated):",
              orderings_text(report) or "(none)"]
     for entry in report["methods"].values():

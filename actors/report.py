@@ -16,6 +16,7 @@ Aggregation (``boss.results``) writes ``results.json``, ``table.md`` and ``plots
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -28,9 +29,17 @@ from typing import Literal
 from boss.config import JACO_SCENE, LLMConfig, PretrainConfig
 from boss.methods import DEFAULT_METHODS, Method, resolve_methods
 
-# what a resumed report must share with the one that started it
-PLAN_MUST_MATCH = ("checkpoint", "dataset", "num_env_steps", "warmup_episodes", "learner_mode",
-                   "episodes_per_task", "num_workers", "envs_per_worker", "llm")
+# what a resumed report must share with the one that started it (the checkpoint and dataset by
+# content, so a report continues from another checkout or machine)
+PLAN_MUST_MATCH = ("checkpoint_sha256", "dataset_sha256", "num_env_steps", "warmup_episodes",
+                   "learner_mode", "episodes_per_task", "num_workers", "envs_per_worker", "llm")
+# a training run's summary as its cell records it (LLM counters: `proposals`, failures)
+TRAINING_KEYS = ("updates", "env_steps", "episodes", "seconds", "library_size",
+                 "env_steps_per_s", "updates_this_run", "updates_per_s_learner",
+                 "llm_ms_per_episode", "llm_failures", "proposals", "worker_restarts",
+                 "learner_restarts")
+# plans written before content hashes existed are matched by path
+PLAN_MATCHED_BY_PATH = {"checkpoint_sha256": "checkpoint", "dataset_sha256": "dataset"}
 # what plans written before a setting existed did
 PLANNED_BEFORE_SETTING = {"learner_mode": "sync"}
 LLM_PLANNED_BEFORE_SETTING = {"sample_vocab_frequent": -1}
@@ -149,7 +158,9 @@ def run_report(config: ReportConfig, llm: LLMConfig | None = None, progress: boo
 # --- the plan ----------------------------------------------------------------------------------
 
 
-def _git_commit() -> str | None:
+def git_state() -> dict:
+    """The code a report ran: ``{"commit", "clean"}`` (clean: no tracked file differs from
+    the commit; None where git is unavailable)."""
     root = Path(__file__).resolve().parents[1]
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
@@ -157,11 +168,92 @@ def _git_commit() -> str | None:
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
                                cwd=root, capture_output=True, text=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
-        return None
-    return commit + ("-dirty" if dirty else "")
+        return {"commit": None, "clean": None}
+    return {"commit": commit, "clean": not dirty}
+
+
+def sha256_of(path: Path) -> str:
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def method_settings(method: Method, config: ReportConfig, llm: LLMConfig, saved) -> dict:
+    """Every setting that shapes ``method``'s cells: its recipe, and the bootstrapping run,
+    loop and LLM configurations, the matched control's offline run, or the planner's
+    evaluation, as the report passes them (paths and the seed, which vary per cell, left
+    out)."""
+    from boss.config import PretrainConfig, TaskEvalConfig
+
+    scene = config.floorplan_list()[0]
+    settings = {"recipe": asdict(method)}
+    if method.training == "bootstrap":
+        run, loop, model = method_run_configs(
+            method, Path("CHECKPOINT"), Path("RUN"), scene, 0, llm,
+            **_bootstrap_budget(config))
+        settings["run"] = _jsonable({k: v for k, v in asdict(run).items()
+                                     if k not in ("checkpoint", "out")})
+        settings["loop"] = _jsonable({k: v for k, v in asdict(loop).items()
+                                      if k not in ("seed", "floorplan")})
+        settings["llm"] = None if method.no_llm else _jsonable(asdict(model))
+    elif method.training == "offline-matched":  # as _offline_matched runs it
+        settings["offline"] = _jsonable({
+            "num_updates": f"the checkpoint's + the same seed's {method.matched_to} run's",
+            "seed": "the cell's", "iql": asdict(saved.iql), "network": asdict(saved.network),
+            **{k: v for k, v in asdict(PretrainConfig(checkpoint_every=10**9)).items()
+               if k not in ("num_updates", "seed")}})
+    evaluation = TaskEvalConfig(floorplan=scene, episodes_per_task=config.episodes_per_task,
+                                planner=method.planner)
+    settings["evaluation"] = _jsonable({k: v for k, v in asdict(evaluation).items()
+                                        if k not in ("floorplan", "seed", "plan_log",
+                                                     "plan_cache", "gif_dir", "oracle")})
+    settings["evaluation"]["steps_per_primitive"] = evaluation.steps_per_primitive
+    return settings
+
+
+def check_plan_matches(old: dict, plan: dict, where: Path) -> None:
+    """Raise ValueError naming the first setting ``plan`` does not share with ``old``."""
+    if isinstance(old.get("llm"), dict):
+        old = {**old, "llm": {**LLM_PLANNED_BEFORE_SETTING, **old["llm"]}}
+    if isinstance(plan.get("llm"), dict):
+        plan = {**plan, "llm": {**LLM_PLANNED_BEFORE_SETTING, **plan["llm"]}}
+    for key in PLAN_MUST_MATCH:
+        if key in PLAN_MATCHED_BY_PATH and (key not in old or key not in plan):
+            key = PLAN_MATCHED_BY_PATH[key]
+        planned = old.get(key, PLANNED_BEFORE_SETTING.get(key))
+        asked = plan.get(key, PLANNED_BEFORE_SETTING.get(key))
+        if planned != asked:
+            if isinstance(planned, dict) and isinstance(asked, dict):  # name what differs
+                differ = sorted(k for k in {*planned, *asked} if planned.get(k) != asked.get(k))
+                planned = {k: planned.get(k) for k in differ}
+                asked = {k: asked.get(k) for k in differ}
+            raise ValueError(f"{where} was planned with {key}={planned}, this run asks for "
+                             f"{key}={asked}; use another --out")
+    # a method run again must be the same method (code that changed a default changes it)
+    for name, settings in plan.get("method_settings", {}).items():
+        before = old.get("method_settings", {}).get(name)
+        if before is not None and before != settings:
+            differ = sorted(k for k in {*before, *settings} if before.get(k) != settings.get(k))
+            raise ValueError(f"{where} ran {name} with other settings ({', '.join(differ)} "
+                             "differ); use another --out")
+
+
+def _invocations_of(plan: dict) -> list[dict]:
+    """Every invocation a plan records, also from plans that kept only ``commits``."""
+    legacy = [{"commit": c.removesuffix("-dirty") if c else None,
+               "clean": None if c is None else not c.endswith("-dirty")}
+              for c in plan.get("commits", [])]
+    return [*legacy, *plan.get("invocations", [])]
+
+
+def _jsonable(d: dict) -> dict:
+    return json.loads(json.dumps(d, default=str))
 
 
 def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
+    from boss.data.dataset import dataset_fingerprint
     from learner.checkpoint import load_checkpoint
     from learner.pretrain import trained_config
 
@@ -169,9 +261,15 @@ def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
     pretrained = load_checkpoint(config.checkpoint)
     saved = trained_config(pretrained, config.checkpoint)
     dataset = Path(config.dataset or saved.dataset.path).resolve()
+    if not (dataset / "manifest.json").is_file():
+        raise FileNotFoundError(f"the offline dataset {dataset} is not here (the checkpoint "
+                                "names the one it was trained on); pass --dataset")
+    methods = config.method_list()
     plan = {"checkpoint": str(Path(config.checkpoint).resolve()),
+            "checkpoint_sha256": sha256_of(config.checkpoint),
             "checkpoint_updates": int(pretrained["learner"]["step"]),
-            "dataset": str(dataset),
+            "checkpoint_config": pretrained["config"],
+            "dataset": str(dataset), "dataset_sha256": dataset_fingerprint(dataset),
             "num_env_steps": config.num_env_steps,
             "warmup_episodes": config.warmup_episodes, "learner_mode": config.learner_mode,
             "episodes_per_task": config.episodes_per_task, "num_workers": config.num_workers,
@@ -180,34 +278,26 @@ def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
             # too: pooled draws vs a fresh draw per call)
             "llm": {k: v for k, v in asdict(llm).items()
                     if k not in ("n_threads", "parallel_samples")},  # same draws either way
-            "methods": [m.name for m in config.method_list()],
+            "methods": [m.name for m in methods],
+            "method_settings": {m.name: method_settings(m, config, llm, saved)
+                                for m in methods},
             "floorplans": config.floorplan_list(), "seeds": config.seed_list()}
     path = out / "plan.json"
+    git = {**git_state(), "at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     if path.exists():
         try:
             old = json.loads(path.read_text())
         except ValueError:
             raise ValueError(f"{path} is not a report plan (invalid JSON)") from None
-        if isinstance(old.get("llm"), dict):
-            old["llm"] = {**LLM_PLANNED_BEFORE_SETTING, **old["llm"]}
-        for key in PLAN_MUST_MATCH:
-            planned = old.get(key, PLANNED_BEFORE_SETTING.get(key))
-            if planned != plan[key]:
-                if isinstance(planned, dict) and isinstance(plan[key], dict):  # name what differs
-                    differ = sorted(k for k in {*planned, *plan[key]}
-                                    if planned.get(k) != plan[key].get(k))
-                    planned = {k: planned.get(k) for k in differ}
-                    asked = {k: plan[key].get(k) for k in differ}
-                else:
-                    asked = plan[key]
-                raise ValueError(f"{out} was planned with {key}={planned}, this run asks for "
-                                 f"{key}={asked}; use another --out")
+        check_plan_matches(old, plan, out)
         for key in ("methods", "floorplans", "seeds"):  # a report may grow
             plan[key] = list(dict.fromkeys([*old.get(key, []), *plan[key]]))
-        plan["commits"] = list(dict.fromkeys([*old.get("commits", []), _git_commit()]))
+        plan["method_settings"] = {**old.get("method_settings", {}), **plan["method_settings"]}
+        # every invocation's code, in order; a cell names the one that ran it
+        plan["invocations"] = [*_invocations_of(old), git]
         plan["created"] = old.get("created")
     else:
-        plan["commits"] = [_git_commit()]
+        plan["invocations"] = [git]
         plan["created"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     out.mkdir(parents=True, exist_ok=True)
     _write_json(path, plan)
@@ -218,6 +308,72 @@ def _write_json(path: Path, payload: dict) -> None:
     tmp = path.with_suffix(f".tmp-{os.getpid()}")
     tmp.write_text(json.dumps(payload, indent=2))
     tmp.replace(path)
+
+
+# --- published results -------------------------------------------------------------------------
+
+
+def publish_report(out: Path, dest: Path, reps: int = 2000) -> dict:
+    """Copy a report's small files into ``dest`` (results to commit): its plan, every
+    finished cell's ``eval.json`` (evaluation, training summary, episode-log statistics,
+    verify verdict) and the figures drawn from its logs (named after its floorplans); no
+    checkpoint, no log. A ``dest`` that holds earlier stages (other floorplans or seeds of
+    the same plan: checkpoint, dataset, budgets, LLM) is merged into; then every cell in
+    ``dest`` is aggregated there (results.json, table.md, the results' figures)."""
+    from boss.results import aggregate_report
+
+    out, dest = Path(out), Path(dest)
+    if not (out / "plan.json").exists():
+        raise FileNotFoundError(f"{out} holds no report (plan.json is missing)")
+    plan = json.loads((out / "plan.json").read_text())
+    sources = sorted((out / "cells").glob("*/*/seed-*/eval.json"))
+    if not sources:
+        raise FileNotFoundError(f"{out} has no finished cells (cells/*/*/seed-*/eval.json)")
+    merged = dict(plan)
+    mine = [str(s.relative_to(out)) for s in sources]
+    if (dest / "plan.json").exists():
+        old = json.loads((dest / "plan.json").read_text())
+        if "legacy" in old:
+            raise ValueError(f"{dest} holds a report from before plans recorded hashes; "
+                             "publish into another folder")
+        check_plan_matches(old, plan, dest)
+        for key in ("methods", "floorplans", "seeds"):
+            merged[key] = list(dict.fromkeys([*old.get(key, []), *plan.get(key, [])]))
+        merged["method_settings"] = {**old.get("method_settings", {}),
+                                     **plan.get("method_settings", {})}
+        merged["invocations"] = [*old.get("invocations", []),
+                                 *(i for i in plan.get("invocations", [])
+                                   if i not in old.get("invocations", []))]
+        merged["created"] = old.get("created")
+        stages = [s for s in old.get("stages", []) if s["report"] != str(out.resolve())]
+    else:
+        stages = []
+    # a cell another stage published may be replaced only by the same bytes
+    others = {c for s in stages for c in s.get("cells", [])}
+    copies = []
+    for source, name in zip(sources, mine, strict=True):
+        target = dest / name
+        if name in others and target.read_bytes() != source.read_bytes():
+            raise FileExistsError(f"{target} holds another report's cell; publish into "
+                                  "another folder")
+        copies.append((source, target))
+    for source, target in copies:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(source, target)
+    floorplans = sorted({p.parts[-3] for p in (s.relative_to(out) for s in sources)})
+    tag = "-".join(floorplans)
+    for name in ("library_growth", "primitives_per_episode"):
+        figure = out / "plots" / f"{name}.png"
+        if figure.exists():
+            (dest / "plots").mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(figure, dest / "plots" / f"{name}-{tag}.png")
+    stages.append({"report": str(out.resolve()), "floorplans": floorplans, "cells": mine,
+                   "invocations": plan.get("invocations", [])})
+    merged["stages"] = stages
+    _write_json(dest / "plan.json", merged)
+    results = aggregate_report(dest, reps=reps, logs=False)
+    _write_json(dest / "results.json", results)
+    return results
 
 
 # --- cells -------------------------------------------------------------------------------------
@@ -251,7 +407,7 @@ class _Cells:
         checkpoint, training = self._train(method, floorplan, seed, cell)
         report = self._evaluate(method, floorplan, seed, cell, checkpoint)
         report.update({"method": method.name, "floorplan": floorplan, "seed": seed,
-                       "training": training,
+                       "training": training, "code": git_state(),
                        "cell_seconds": round(time.perf_counter() - started, 1)})
         _write_json(cell / "eval.json", report)
         return True
@@ -280,20 +436,15 @@ class _Cells:
         elif summary is None:
             shutil.rmtree(run_dir, ignore_errors=True)  # an interrupted earlier attempt
             summary = self._offline_matched(method, floorplan, seed, run_dir)
-        return run_dir / "checkpoints" / "latest.pt", {
-            "kind": method.training, "run_dir": str(run_dir),
-            **{k: summary.get(k) for k in ("updates", "env_steps", "episodes", "seconds",
-                                           "library_size", "env_steps_per_s",
-                                           "updates_this_run")}}
+        training = {"kind": method.training, "run_dir": str(run_dir),
+                    **{k: summary.get(k) for k in TRAINING_KEYS}}
+        if method.training == "bootstrap":
+            training.update(practice_record(run_dir))
+        return run_dir / "checkpoints" / "latest.pt", training
 
     def _bootstrap(self, method: Method, floorplan: str, seed: int, run_dir: Path) -> dict:
-        c = self.config
-        return bootstrap_method(method, Path(c.checkpoint), run_dir, floorplan, seed, self.llm,
-                                self.progress, dataset=c.dataset, num_workers=c.num_workers,
-                                envs_per_worker=c.envs_per_worker,
-                                num_env_steps=c.num_env_steps, frame_every=c.frame_every,
-                                warmup_episodes=c.warmup_episodes,
-                                learner_mode=c.learner_mode, resume_auto=True)
+        return bootstrap_method(method, Path(self.config.checkpoint), run_dir, floorplan, seed,
+                                self.llm, self.progress, **_bootstrap_budget(self.config))
 
     def _offline_matched(self, method: Method, floorplan: str, seed: int, run_dir: Path
                          ) -> dict:
@@ -345,24 +496,53 @@ class _Cells:
                                    planner=planner)
 
 
-def bootstrap_method(method: Method, checkpoint: Path, run_dir: Path, floorplan: str, seed: int,
-                     llm: LLMConfig, progress: bool = True, **run) -> dict:
-    """`boss bootstrap` with ``method``'s recipe; ``run``: further `BootstrapRunConfig`
-    fields (budget, workers, ...)."""
-    from actors.launch import BootstrapRunConfig, bootstrap
+def method_run_configs(method: Method, checkpoint: Path, run_dir: Path, floorplan: str,
+                       seed: int, llm: LLMConfig, **run):
+    """(BootstrapRunConfig, BootstrapConfig, LLMConfig) of `boss bootstrap` with ``method``'s
+    recipe; ``run``: further `BootstrapRunConfig` fields (budget, workers, ...)."""
+    from actors.launch import BootstrapRunConfig
     from boss.config import BootstrapConfig, default_steps_per_primitive
 
     if method.training != "bootstrap":
         raise ValueError(f"{method.name} is not trained by bootstrapping")
+    return (BootstrapRunConfig(checkpoint=checkpoint, out=run_dir, no_llm=method.no_llm, **run),
+            BootstrapConfig(floorplan=floorplan, next_skill=method.next_skill,
+                            max_chain_skills=method.max_chain_skills, seed=seed,
+                            max_steps_per_primitive=default_steps_per_primitive(floorplan)),
+            replace(llm, model=method.llm_model or llm.model))
+
+
+def bootstrap_method(method: Method, checkpoint: Path, run_dir: Path, floorplan: str, seed: int,
+                     llm: LLMConfig, progress: bool = True, **run) -> dict:
+    """`boss bootstrap` with ``method``'s recipe; ``run``: further `BootstrapRunConfig`
+    fields (budget, workers, ...)."""
+    from actors.launch import bootstrap
+
     if method.llm_model and llm.server_url:
         raise ValueError(f"{method.name} runs {method.llm_model} in-process; it cannot use "
                          f"the LLM server at {llm.server_url}")
-    return bootstrap(
-        BootstrapRunConfig(checkpoint=checkpoint, out=run_dir, no_llm=method.no_llm, **run),
-        BootstrapConfig(floorplan=floorplan, next_skill=method.next_skill,
-                        max_chain_skills=method.max_chain_skills, seed=seed,
-                        max_steps_per_primitive=default_steps_per_primitive(floorplan)),
-        replace(llm, model=method.llm_model or llm.model), progress=progress)
+    return bootstrap(*method_run_configs(method, checkpoint, run_dir, floorplan, seed, llm,
+                                         **run), progress=progress)
+
+
+def _bootstrap_budget(config: ReportConfig) -> dict:
+    """The `BootstrapRunConfig` fields a report sets for every bootstrapping cell."""
+    return {"dataset": config.dataset, "num_workers": config.num_workers,
+            "envs_per_worker": config.envs_per_worker, "num_env_steps": config.num_env_steps,
+            "frame_every": config.frame_every, "warmup_episodes": config.warmup_episodes,
+            "learner_mode": config.learner_mode, "resume_auto": True}
+
+
+def practice_record(run_dir: Path) -> dict:
+    """What a finished bootstrapping run's episode logs say (`boss episodes stats`) and
+    whether they agree with its checkpoint and summary (`boss episodes verify`)."""
+    from actors.verify import verify_run
+    from boss.episode_log import episode_stats
+
+    verdict = verify_run(run_dir)
+    return {"practice": episode_stats(run_dir),
+            "verify": {"ok": verdict["ok"],
+                       "failed": [c["name"] for c in verdict["checks"] if not c["ok"]]}}
 
 
 def _finished_training(run_dir: Path) -> dict | None:

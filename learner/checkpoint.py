@@ -54,6 +54,22 @@ def save_checkpoint(path: Path, learner_state: dict, config: dict, extra: dict |
         tmp.unlink(missing_ok=True)
 
 
+def slim_checkpoint(source: Path, dest: Path) -> dict:
+    """Write ``source`` without its optimiser state into ``dest`` (networks, target networks,
+    update count, configuration, RNG states): the form a checkpoint is shipped in. A learner
+    loading it starts AdamW afresh (zero moments). Returns the update count and the size."""
+    payload = load_checkpoint(source)
+    learner = dict(payload["learner"])
+    dropped = learner.pop("optimizer", None)
+    if dropped is None:
+        raise CheckpointError(f"checkpoint {source} holds no optimiser state to drop")
+    extra = {k: v for k, v in payload.items()
+             if k not in ("format", "format_version", "config", "learner")}
+    # the source's RNG states (in extra), not this process's
+    save_checkpoint(dest, learner, payload["config"], {**extra, "optimizer_dropped": True})
+    return {"updates": int(learner["step"]), "bytes": Path(dest).stat().st_size}
+
+
 def load_checkpoint(path: Path) -> dict:
     """The checkpoint's payload with ``config`` decoded; CheckpointError when unusable."""
     path = Path(path)

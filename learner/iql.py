@@ -328,7 +328,8 @@ class IQLLearner:
     def load_state_dict(self, state: dict) -> None:
         self.loss.load_state_dict(state["loss"])
         self.critic_trunk.load_state_dict(state["critic_trunk"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        if "optimizer" in state:  # a slim checkpoint (the shipped one) has none: fresh AdamW
+            self.optimizer.load_state_dict(state["optimizer"])
         for group in self.optimizer.param_groups:  # this run's settings, not the saved ones
             group["lr"], group["weight_decay"] = self.iql.lr, self.iql.weight_decay
         self.step = int(state["step"])

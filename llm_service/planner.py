@@ -67,7 +67,7 @@ def make_planner(config: TaskEvalConfig, llm: LLMConfig, service=None
                               PlanCache(config.plan_cache), cache_tag=tag)
     if config.planner == "saycan":
         shaping["saycan_score"] = config.saycan_score
-    shaping["prompt"] = prompt_hash(saycan_prompt("", []))
+    shaping["prompt"] = prompt_hash(saycan_prompt("", [], library))
     tag = json.dumps(shaping, sort_keys=True, default=str)
     return SkillPlanner(config.planner, library,
                         llm_distribution(service, config.planner, library, config.saycan_score),

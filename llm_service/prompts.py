@@ -135,17 +135,21 @@ def summary_prompt(chain: list[str], examples=None) -> str:
     )
 
 
-def saycan_prompt(instruction: str, executed: list[str], examples=None) -> str:
+def saycan_prompt(instruction: str, executed: list[str], library: list[str],
+                  examples=None) -> str:
     """SayCan's dialogue prompt: how would the robot do ``instruction``, given the steps it
-    has already done. The continuation to score is the next step."""
+    has already done; the skills it may choose from are listed before the question, as in
+    the paper's SayCan prompt. The continuation to score is the next step."""
     examples = training_examples() if examples is None else examples
     dialogue = "\n\n".join(
         f"Human: How would you do this: {e.task}\nRobot:\n{_numbered(e.steps)}"
         for e in examples)
+    skills = "\n".join(f"- {s}" for s in library)
     return (
         "Robot: I am a household robot. Ask me for a task and I will list the steps I would "
         "take.\n\n"
         f"{dialogue}\n\n"
+        f"Robot: my next step is one of these skills:\n{skills}\n\n"
         f"Human: How would you do this: {instruction}\nRobot:\n"
         + (f"{_numbered(executed)}\n" if executed else "")
         + f"{len(executed) + 1}."

@@ -291,7 +291,7 @@ class LLMService:
         """Log-likelihood of each candidate as the next step of ``instruction``."""
         if not candidates:
             raise ValueError("score needs at least one candidate")
-        prompt = saycan_prompt(instruction, executed)
+        prompt = saycan_prompt(instruction, executed, candidates)
 
         def compute():
             scores = self.backend.score(prompt, [f" {c}\n" for c in candidates])
@@ -310,7 +310,7 @@ class LLMService:
         its nearest library skill); ``value`` aligns with ``library``."""
         if not library:
             raise ValueError("the skill library is empty")
-        prompt = saycan_prompt(instruction, executed)
+        prompt = saycan_prompt(instruction, executed, library)
 
         def compute():
             probs, details = self._sampled(prompt, library)

@@ -81,12 +81,22 @@ def test_floorplans_command_lists_and_draws():
     assert "fridge" in drawing.stdout and drawing.stdout.count("\n") > 20
 
 
+def test_quickstart_refuses_data_the_shipped_policy_was_not_trained_on(tmp_path):
+    result = boss("quickstart", "--out", str(tmp_path / "run"), "--num-trajectories", "80")
+    assert result.returncode != 0 and "--pretrain" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    result = boss("quickstart", "--out", str(tmp_path / "run"), "--hidden", "32")
+    assert result.returncode != 0 and "shipped checkpoint" in result.stderr
+    assert not (tmp_path / "run").exists()  # refused before anything ran
+
+
 def test_quickstart_end_to_end(tmp_path):
-    """The README's first command on a tiny budget: dataset, pretraining, then the report over
-    two seeds (BOSS-Rand and BOSS bootstrapping on local Ray with a real LLM, the matched
-    No Bootstrap control, zero-shot evaluation), printed with its CIs and orderings."""
+    """The README's first command on a tiny budget (--pretrain, so that a tiny policy can
+    stand in for the shipped one): dataset, pretraining, then the report over two seeds
+    (BOSS-Rand and BOSS bootstrapping on local Ray with a real LLM, the matched No Bootstrap
+    control, zero-shot evaluation), printed with its CIs and orderings."""
     run = tmp_path / "run"
-    result = boss("quickstart", "--out", str(run), "--num-trajectories", "80",
+    result = boss("quickstart", "--pretrain", "--out", str(run), "--num-trajectories", "80",
                   "--num-updates", "20", "--num-env-steps", "160", "--num-workers", "1",
                   "--warmup-episodes", "1", "--seeds", "0,1",
                   "--episodes-per-task", "1", "--hidden", "32", "--channels", "8",
@@ -97,6 +107,7 @@ def test_quickstart_end_to_end(tmp_path):
     for method in ("No Bootstrap", "No Bootstrap (matched)", "BOSS-Rand", "BOSS"):
         assert sum(line.startswith(f"| {method} |") for line in rows) == 2, method  # IQM, mean
     assert "- BOSS > BOSS-Rand: return:" in result.stdout  # an ordering verdict, 2 seeds
+    assert "IQM over 2 seeds x 10 tasks (1 floorplan: unseen-0" in result.stdout
     report = json.loads((run / "results.json").read_text())["report"]
     assert set(report["methods"]) == {"no-bootstrap", "no-bootstrap-matched", "boss-rand",
                                       "boss"}

@@ -149,17 +149,19 @@ def test_planner_with_a_perfect_llm_solves_every_task_one_plan_per_primitive(har
     assert report["success_rate"] == 1.0
     assert all(row["mean_return"] == row["length"] for row in report["tasks"])
     total = sum(t.length for t in tasks)
-    # called at the start and after each completed primitive but the last: once per position
+    # called at the start and after each skill but the last: once per primitive
     assert planner.plans == 2 * total and planner.llm_calls == total  # episode 2: cached
     assert report["planner"]["failures"] == 0 and report["planner"]["fallbacks"] == 0
+    assert report["planner"]["skills_succeeded"] == 2 * total
     plans = [json.loads(line) for line in (tmp_path / "plans.jsonl").read_text().splitlines()]
-    assert len(plans) == 2 * total and all(p["correct"] for p in plans)
+    assert len(plans) == 2 * total
+    assert all(p["correct"] and p["succeeded"] and p["progressed"] for p in plans)
     for episode in range(len(tasks) * 2):
-        positions = [p["position"] for p in plans if p["episode"] == episode]
-        assert positions == list(range(tasks[episode // 2].length))
+        progress = [p["progress"] for p in plans if p["episode"] == episode]
+        assert progress == list(range(tasks[episode // 2].length))
     first = plans[0]
     assert first["chosen"] == first["primitives"][0] and len(first["top5"]) == 5
-    for plan in (p for p in plans if p["position"] == 0):  # V at each task's start pose
+    for plan in (p for p in plans if p["decision"] == 0):  # V at each task's start pose
         facing = tasks[plan["episode"] // 2].start[2]
         for entry in plan["top5"]:
             assert entry["value"] == pytest.approx(
@@ -167,14 +169,89 @@ def test_planner_with_a_perfect_llm_solves_every_task_one_plan_per_primitive(har
         assert plan["top5"][0]["p_llm"] == 1.0 and plan["top5"][0]["skill"] == plan["chosen"]
 
 
+def _executed_llm(library, script):
+    """An LLM that answers from the executed steps alone (all a planner is told): the
+    ``script(instruction, executed)`` names the skill it puts all its mass on."""
+    calls = []
+
+    def distribution(instruction, executed):
+        calls.append((instruction, list(executed)))
+        wanted = script(instruction, list(executed))
+        return np.array([float(s == wanted) for s in library]), None
+
+    return distribution, calls
+
+
+def _harmless_detour(task, library, skill_of):
+    """A library skill the expert can do from the task's start that neither touches the
+    task's objects and receptacles nor is one of its primitives: switching on a lamp."""
+    touched = {s.object for s in task.skills} | {s.receptacle_parameter for s in task.skills}
+    return next((t for t in library if skill_of[t].kind.name == "TOGGLE"
+                 and skill_of[t] not in task.skills and skill_of[t].object not in touched),
+                None)
+
+
+def test_a_wrong_feasible_first_choice_is_executed_and_then_the_task_completed(harness,
+                                                                             tmp_path):
+    """The planner chooses again once its own skill is done (not when the task progresses):
+    a detour first, then the task's primitives, completes the task; the planner is told the
+    detour as executed, never the task's chain."""
+    lib = SkillLibrary.initial("unseen-0")
+    library, skill_of = lib.texts, {s.text: s.primitives[0] for s in lib.skills}
+    tasks = [t for t in suite_floorplan("unseen-0").tasks
+             if _harmless_detour(t, library, skill_of) and t.length <= 3]
+    assert tasks, "unseen-0 has a task a lamp detour does not disturb"
+    by_instruction = {t.instruction: t for t in tasks}
+
+    def script(instruction, executed):
+        task = by_instruction.get(instruction)
+        if task is None:  # a task this test does not drive: a wrong skill, forever
+            return library[0]
+        if not executed:
+            return _harmless_detour(task, library, skill_of)
+        return task.primitives[len(executed) - 1]
+
+    distribution, calls = _executed_llm(library, script)
+    planner = SkillPlanner("saycan-p", library, distribution)
+    config = TaskEvalConfig(floorplan="unseen-0", episodes_per_task=1, greedy=True,
+                            planner="saycan-p", plan_log=tmp_path / "plans.jsonl")
+    report = evaluate_tasks(harness, harness.embed, config, planner=planner)
+    rows = {row["instruction"]: row for row in report["tasks"]}
+    for task in tasks:
+        assert rows[task.instruction]["success_rate"] == 1.0, task.instruction
+    plans = [json.loads(line) for line in (tmp_path / "plans.jsonl").read_text().splitlines()]
+    for task in tasks:
+        mine = [p for p in plans if p["instruction"] == task.instruction]
+        assert [p["chosen"] for p in mine] == [_harmless_detour(task, library, skill_of),
+                                               *task.primitives]
+        assert not mine[0]["correct"] and mine[0]["succeeded"] and not mine[0]["progressed"]
+        assert all(p["correct"] and p["progressed"] for p in mine[1:])
+    # what the LLM was told is the executed skills, the detour first, never the task's chain
+    for instruction, executed in calls:
+        if instruction in by_instruction and executed:
+            task = by_instruction[instruction]
+            assert executed[0] == _harmless_detour(task, library, skill_of)
+            assert executed[1:] == list(task.primitives[:len(executed) - 1])
+
+
 def test_a_right_plan_badly_executed_is_an_execution_failure(harness):
     harness.act = False  # the policy ignores its instruction
     library = SkillLibrary.initial("unseen-0").texts
-    planner = SkillPlanner("saycan-p", library, _ground_truth_llm(library))
+    tasks = {t.instruction: t for t in suite_floorplan("unseen-0").tasks}
+    # the right first step, then (told it was executed) whatever follows it
+    distribution, calls = _executed_llm(
+        library, lambda i, executed: tasks[i].primitives[min(len(executed),
+                                                             tasks[i].length - 1)])
+    planner = SkillPlanner("saycan-p", library, distribution)
     config = TaskEvalConfig(floorplan="unseen-0", episodes_per_task=1, planner="saycan-p")
     report = evaluate_tasks(harness, harness.embed, config, planner=planner)
-    n = len(suite_floorplan("unseen-0").tasks)
-    assert report["mean_return"] == 0 and planner.plans == n
+    n = len(tasks)
+    assert report["mean_return"] == 0
+    # each skill runs out its 40 steps, then the planner chooses again: one decision per
+    # primitive's worth of the episode's budget
+    assert planner.plans == sum(t.length for t in tasks.values())
+    assert report["planner"]["skills_succeeded"] == 0
+    # the first decision that did not advance the task named the right primitive
     assert report["planner"]["execution_failures"] == n
     assert report["planner"]["planning_failures"] == 0
 
@@ -207,9 +284,12 @@ def test_a_wrong_plan_never_progresses_and_counts_as_a_planning_failure(harness)
     config = TaskEvalConfig(floorplan="unseen-0", episodes_per_task=1, greedy=True,
                             planner="saycan")
     report = evaluate_tasks(harness, harness.embed, config, planner=planner)
-    # a plan is only revised after progress; the wrong skill completes none of the tasks'
-    # first primitives, so each episode plans exactly once
-    assert report["mean_return"] == 0 and planner.plans == len(tasks)
+    assert report["mean_return"] == 0
+    # the planner chooses again whenever its skill ends (done, or 40 steps spent), and is
+    # told the wrong skill as executed each time
+    # (each decision lasts at most 40 steps of the episode's 40 per primitive)
+    assert planner.plans >= sum(t.length for t in tasks)
+    assert any(len(executed) >= 1 and set(executed) == {wrong} for executed in calls)
     assert report["planner"]["planning_failures"] == len(tasks)
     assert report["planner"]["execution_failures"] == 0
     assert report["planner"]["planning_failure_rate"] == 1.0

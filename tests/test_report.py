@@ -38,7 +38,8 @@ def _check_report(out: Path, methods: set[str], seeds=(0, 1)):
         assert results["methods"][method]["raw"]["return"]["runs"] == len(seeds)
     table = (out / "table.md").read_text()
     assert "Oracle-normalised" in table and "IQM [95 % CI]" in table
-    assert "The paper's orderings" in table and "| BOSS |" in table
+    assert "The orderings" in table and "| BOSS |" in table
+    assert "Intervals: IQM over" in table
     return results
 
 
@@ -65,7 +66,13 @@ def test_tiny_report_writes_every_artefact_and_a_rerun_skips_every_cell(pretrain
         assert len(plans.read_text().splitlines()) == saycan["planner"]["plans"]
     plan = json.loads((out / "plan.json").read_text())
     assert plan["num_env_steps"] == 240 and plan["llm"]["model"] == "smollm2-135m"
-    assert plan["commits"] and plan["checkpoint_updates"] == 20
+    assert plan["invocations"][0]["commit"] and plan["checkpoint_updates"] == 20
+    assert len(plan["checkpoint_sha256"]) == 64 and len(plan["dataset_sha256"]) == 64
+    assert plan["method_settings"]["boss"]["run"]["num_env_steps"] == 240
+    assert plan["method_settings"]["saycan"]["evaluation"]["planner"] == "saycan"
+    boss_cell = cell("boss", 0)
+    assert boss_cell["training"]["verify"] == {"ok": True, "failed": []}
+    assert boss_cell["training"]["practice"]["episodes"] == boss_cell["training"]["episodes"]
     for seed in (0, 1):
         saycan = cell("saycan", seed)
         failed = sum(round((1 - t["success_rate"]) * saycan["episodes_per_task"])
@@ -212,3 +219,11 @@ def test_a_plan_from_before_the_cut_vocabulary_resumes_only_with_the_whole_vocab
         _write_plan(config, LLMConfig())
     assert _write_plan(config, LLMConfig(sample_vocab_frequent=-1))["llm"][
         "sample_vocab_frequent"] == -1
+
+
+def test_bad_publish_input_is_one_line(tmp_path):
+    result = boss("report", "publish", str(tmp_path / "nothing"), str(tmp_path / "dest"))
+    assert result.returncode == 1
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "holds no report" in lines[0], result.stderr
+    assert not (tmp_path / "dest").exists()

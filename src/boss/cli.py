@@ -194,6 +194,65 @@ class PretrainCommand:
 
 
 @dataclass(frozen=True)
+class CheckpointSlimCommand:
+    """Write a checkpoint without its optimiser state (networks, target networks, update
+    count, configuration, RNG states): how the shipped policy was made small enough to
+    commit. A learner loading it starts AdamW afresh."""
+
+    source: Annotated[Path, tyro.conf.Positional]
+    """A `boss pretrain` checkpoint (checkpoints/latest.pt)."""
+    dest: Annotated[Path, tyro.conf.Positional]
+    """Where to write the slim checkpoint."""
+
+    def run_command(self) -> int:
+        from actors.report import sha256_of
+        from learner.checkpoint import slim_checkpoint
+
+        if Path(self.dest).resolve() == Path(self.source).resolve():
+            raise UserError("write the slim checkpoint beside the source, not over it")
+        written = slim_checkpoint(self.source, self.dest)
+        print(json.dumps({"dest": str(self.dest), **written,
+                          "sha256": sha256_of(self.dest)}))
+        return 0
+
+
+@dataclass(frozen=True)
+class CheckpointInfoCommand:
+    """What a checkpoint holds: scene, update count, whether the optimiser state is in it,
+    its dataset, size and sha256."""
+
+    path: Annotated[Path, tyro.conf.Positional]
+    """A checkpoint (`boss pretrain`, `boss bootstrap`, or the shipped
+    src/boss/pretrained/household-60k.pt)."""
+
+    def run_command(self) -> int:
+        from actors.report import sha256_of
+        from learner.checkpoint import load_checkpoint
+
+        payload = load_checkpoint(self.path)
+        config = payload["config"]
+        print(json.dumps({
+            "path": str(self.path), "scene": config.get("scene", "household"),
+            "updates": int(payload["learner"]["step"]),
+            "optimizer": "optimizer" in payload["learner"],
+            "bootstrap": "bootstrap" in payload, "dataset": config.get("dataset"),
+            "bytes": Path(self.path).stat().st_size, "sha256": sha256_of(self.path)},
+            indent=2))
+        return 0
+
+
+@dataclass(frozen=True)
+class CheckpointCommand:
+    """Checkpoint tools: inspect one, or write it without its optimiser state."""
+
+    command: (Annotated[CheckpointInfoCommand, tyro.conf.subcommand("info")]
+              | Annotated[CheckpointSlimCommand, tyro.conf.subcommand("slim")])
+
+    def run_command(self) -> int:
+        return self.command.run_command()
+
+
+@dataclass(frozen=True)
 class EvalSkillsCommand:
     """Success rate of a checkpoint's policy on primitive skills, per skill type (household or
     Jaco kitchen, as the checkpoint was trained)."""
@@ -423,12 +482,38 @@ class JacoReportCommand:
 
 
 @dataclass(frozen=True)
+class PublishReportCommand:
+    """Copy a report's small files (plan, per-cell evaluations with training summaries,
+    episode-log statistics and verify verdicts, figures; no checkpoint, no log) into a results
+    folder to commit, merging with the stages it already holds, and aggregate them there."""
+
+    report_dir: Annotated[Path, tyro.conf.Positional]
+    """A `boss report` output directory."""
+    dest: Annotated[Path, tyro.conf.Positional]
+    """The results folder, e.g. docs/results/household-10k."""
+    bootstrap_reps: int = 2000
+    """Bootstrap replicates per confidence interval."""
+
+    def run_command(self) -> int:
+        from actors.report import publish_report
+        from boss.results import report_markdown
+
+        results = publish_report(self.report_dir, self.dest, reps=self.bootstrap_reps)
+        print(report_markdown(results, results.get("plan")))
+        print(f"published {results['cells']} cells into {self.dest} (results.json, table.md, "
+              "plan.json, cells/, plots/)")
+        return 0
+
+
+@dataclass(frozen=True)
 class ReportCommand:
     """Every method x floorplan x seed trained and evaluated zero-shot, then the paper's table
-    with IQMs and 95 % CIs, the orderings and plots. Resumable: finished cells are skipped."""
+    with IQMs and 95 % CIs, the orderings and plots. Resumable: finished cells are skipped.
+    `publish` copies a report's small files into a results folder to commit."""
 
     command: (Annotated[HouseholdReportCommand, tyro.conf.subcommand("household")]
-              | Annotated[JacoReportCommand, tyro.conf.subcommand("jaco")])
+              | Annotated[JacoReportCommand, tyro.conf.subcommand("jaco")]
+              | Annotated[PublishReportCommand, tyro.conf.subcommand("publish")])
 
     def run_command(self) -> int:
         return self.command.run_command()
@@ -584,6 +669,7 @@ Command = (
     | Annotated[TasksCommand, tyro.conf.subcommand("tasks")]
     | Annotated[FloorplansCommand, tyro.conf.subcommand("floorplans")]
     | Annotated[PretrainCommand, tyro.conf.subcommand("pretrain")]
+    | Annotated[CheckpointCommand, tyro.conf.subcommand("checkpoint")]
     | Annotated[EvalSkillsCommand, tyro.conf.subcommand("eval-skills")]
     | Annotated[EvalCommand, tyro.conf.subcommand("eval")]
     | Annotated[BootstrapCommand, tyro.conf.subcommand("bootstrap")]

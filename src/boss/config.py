@@ -359,6 +359,10 @@ class TaskEvalConfig:
                              f"{self.planner!r}")
         if self.saycan_score not in ("mean", "sum"):
             raise ValueError(f"saycan_score must be mean or sum, got {self.saycan_score!r}")
+        if self.floorplan == JACO_SCENE and self.planner in ("saycan", "saycan-p"):
+            raise ValueError("the SayCan-family planners run in the household (its world "
+                             "detects the planner's own skill); the kitchen's planner is "
+                             "progprompt")
 
 
 @dataclass(frozen=True)

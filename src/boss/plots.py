@@ -30,11 +30,13 @@ def _pyplot():
     return plt
 
 
-def write_plots(out: Path, cells: list[dict], results: dict) -> list[Path]:
+def write_plots(out: Path, cells: list[dict], results: dict, logs: bool = True) -> list[Path]:
+    """Every figure into ``out/plots``; ``logs=False``: only those drawn from the results
+    (published results have no run directories to read logs from)."""
     plots = Path(out) / "plots"
     plots.mkdir(parents=True, exist_ok=True)
     written = [_returns_by_length(plots, results), _aggregate(plots, results)]
-    runs = _bootstrap_runs(cells)
+    runs = _bootstrap_runs(cells) if logs else []
     if runs:
         written += [_library_growth(plots, runs), _primitives_per_episode(plots, runs)]
     if any(e["planner"] for e in results["methods"].values()):
@@ -89,7 +91,8 @@ def _bootstrap_runs(cells: list[dict]) -> list[tuple[str, int, Path]]:
     runs = []
     for c in cells:
         training = c.get("training", {})
-        if training.get("kind") == "bootstrap":
+        # a published report has the cells but not the runs' logs
+        if training.get("kind") == "bootstrap" and Path(training["run_dir"]).is_dir():
             runs.append((c["method"], c["seed"], Path(training["run_dir"])))
     return sorted(runs)
 

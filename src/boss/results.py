@@ -1,11 +1,14 @@
 """Aggregation of a ``boss report``: score matrices, intervals, the paper's table, orderings.
 
-Each method gets one ``[seeds, floorplans]`` matrix per column of the paper's table: the
-return on tasks of each length, the average return and the success rate. Oracle-normalised
-matrices divide every entry by the oracle's mean (over its seeds) on the same floorplan and
-column, as the paper's Table 1 does; a column where the oracle's mean is about zero on some
-floorplan cannot be normalised and is shown raw, marked. Estimates are IQMs with 95 %
-stratified-bootstrap CIs (``boss.stats``), next to mean ± sd.
+Each method gets one score matrix per column of the paper's table, rliable's runs × tasks
+design: one row per seed, one column per (floorplan, evaluation task) that the column covers
+(the tasks of one length, or every task for the average return and the success rate), each
+entry that task's mean over its evaluation episodes. Oracle-normalised matrices divide every
+entry by the oracle's mean (over its seeds and the floorplan's tasks in the column) on the same
+floorplan, as the paper's Table 1 does; a column where that mean is about zero on some
+floorplan cannot be normalised and is shown raw, marked. Estimates are IQMs over all entries
+with 95 % stratified-bootstrap CIs (seeds resampled within each task, ``boss.stats``), next to
+mean ± sd over seeds. Per floorplan, the same over that floorplan's tasks alone.
 """
 
 from __future__ import annotations
@@ -21,11 +24,15 @@ from boss.stats import Interval, interval_estimate, separated
 ORACLE = "oracle"
 # an oracle mean below this (primitives completed, or success rate) normalises nothing
 NEAR_ZERO = {"return": 0.05, "success": 0.02}
-# the paper's orderings, as (better, worse): checked on the data, never assumed
-CLAIMS = (("boss", "boss-rand"), ("boss", "no-bootstrap"), ("boss", "no-bootstrap-matched"),
+# the orderings checked on the data, never assumed, as (better, worse): the paper's, the
+# confound of BOSS-Rand (next skill vs naming), and the oracle above every method
+CLAIMS = (("boss", "boss-rand"), ("boss", "boss-rand-llm-names"),
+          ("boss-rand-llm-names", "boss-rand"), ("boss", "no-bootstrap"),
+          ("boss", "no-bootstrap-matched"),
           ("boss", "saycan"), ("boss", "saycan-p"), ("boss", "saycan-pf"),
           ("saycan-p", "saycan"), ("saycan-pf", "saycan-p"), ("saycan-boss", "saycan-pf"),
-          ("boss", "boss-weak"), ("oracle", "boss"), ("boss", "progprompt"))
+          ("boss", "boss-weak"), ("boss", "progprompt"),
+          *(("oracle", m) for m in METHODS if m != "oracle"))
 
 
 def load_cells(out: Path) -> list[dict]:
@@ -36,16 +43,17 @@ def load_cells(out: Path) -> list[dict]:
     return cells
 
 
-def _column_value(report: dict, column: str) -> float | None:
+def _task_values(report: dict, column: str) -> list[float]:
+    """The per-task values of ``column`` in one cell's evaluation, in suite order."""
+    rows = report["tasks"]
     if column == "return":
-        return report["mean_return"]
+        return [r["mean_return"] for r in rows]
     if column == "success":
-        return report["success_rate"]
+        return [r["success_rate"] for r in rows]
     if column.startswith("success-"):  # success rate on tasks of one length
-        row = report["by_length"].get(column.removeprefix("success-"))
-        return None if row is None else row.get("success_rate")
-    row = report["by_length"].get(column)
-    return None if row is None else row["mean_return"]
+        n = int(column.removeprefix("success-"))
+        return [r["success_rate"] for r in rows if r["length"] == n]
+    return [r["mean_return"] for r in rows if r["length"] == int(column)]
 
 
 def _lengths(cells: list[dict]) -> list[str]:
@@ -61,67 +69,112 @@ def success_columns_of(cells: list[dict]) -> list[str]:
     return [f"success-{n}" for n in _lengths(cells)]
 
 
-def score_matrix(cells: list[dict], method: str, column: str) -> tuple[np.ndarray, list, list]:
-    """``[seeds, floorplans]`` of ``column`` for ``method``, over the seeds that have every
-    floorplan; returns (matrix, seeds, floorplans)."""
-    by_seed: dict[int, dict[str, float]] = {}
+def score_matrix(cells: list[dict], method: str, column: str,
+                 floorplans: list[str] | None = None) -> tuple[np.ndarray, list, list]:
+    """``[seeds, tasks]`` of ``column`` for ``method``: one column per (floorplan, evaluation
+    task) the column covers, over the seeds that have every floorplan (of ``floorplans``, if
+    given); returns (matrix, seeds, task ids "FLOORPLAN/k")."""
+    by_seed: dict[int, dict[str, list[float]]] = {}
     for c in cells:
-        value = _column_value(c, column) if c["method"] == method else None
-        if value is not None:
-            by_seed.setdefault(c["seed"], {})[c["floorplan"]] = value
-    # floorplans without tasks of this length do not count (unseen-1 has no length 8)
-    floorplans = sorted({f for row in by_seed.values() for f in row})
-    seeds = sorted(s for s, row in by_seed.items() if set(row) == set(floorplans))
-    matrix = np.array([[by_seed[s][f] for f in floorplans] for s in seeds], dtype=np.float64)
-    return matrix.reshape(len(seeds), len(floorplans)), seeds, floorplans
+        if c["method"] != method or (floorplans is not None and c["floorplan"] not in floorplans):
+            continue
+        values = _task_values(c, column)
+        if values:  # floorplans without tasks of this length do not count
+            by_seed.setdefault(c["seed"], {})[c["floorplan"]] = values
+    present = sorted({f for row in by_seed.values() for f in row})
+    seeds = sorted(s for s, row in by_seed.items() if set(row) == set(present))
+    tasks = [f"{f}/{k}" for f in present for k in range(len(by_seed[seeds[0]][f]))] \
+        if seeds else []
+    matrix = np.array([[v for f in present for v in by_seed[s][f]] for s in seeds],
+                      dtype=np.float64)
+    return matrix.reshape(len(seeds), len(tasks)), seeds, tasks
+
+
+def _floorplan(task_id: str) -> str:
+    return task_id.rsplit("/", 1)[0]
 
 
 def oracle_reference(cells: list[dict], column: str) -> dict[str, float]:
-    """The oracle's mean of ``column`` per floorplan, over its seeds."""
-    matrix, _, floorplans = score_matrix(cells, ORACLE, column)
+    """The oracle's mean of ``column`` per floorplan, over its seeds and the tasks."""
+    matrix, _, tasks = score_matrix(cells, ORACLE, column)
     if matrix.size == 0:
         return {}
-    return {f: float(matrix[:, j].mean()) for j, f in enumerate(floorplans)}
+    floorplans = [_floorplan(t) for t in tasks]
+    return {f: float(matrix[:, [j for j, g in enumerate(floorplans) if g == f]].mean())
+            for f in dict.fromkeys(floorplans)}
 
 
 def _near_zero(column: str) -> float:
     return NEAR_ZERO["success" if column == "success" else "return"]
 
 
+def _intervals(cells: list[dict], method: str, columns: list[str], reps: int, seed: int,
+               floorplans: list[str] | None = None) -> dict:
+    """Raw and oracle-normalised intervals of ``method`` per column (over ``floorplans``)."""
+    out = {"raw": {}, "normalised": {}, "seeds": [], "tasks": 0}
+    for column in columns:
+        matrix, seeds, tasks = score_matrix(cells, method, column, floorplans)
+        if matrix.size == 0:
+            continue
+        if column in ("return", "success"):
+            out["seeds"], out["tasks"] = seeds, len(tasks)
+        out["raw"][column] = interval_estimate(matrix, reps=reps, seed=seed).to_json()
+        if column.startswith("success-"):  # raw only: the paper normalises returns
+            continue
+        reference = oracle_reference(cells, column)
+        where = [_floorplan(t) for t in tasks]
+        if reference and all(f in reference for f in where):
+            scale = np.array([reference[f] for f in where])
+            if (scale >= _near_zero(column)).all():
+                out["normalised"][column] = {
+                    **interval_estimate(matrix / scale, reps=reps, seed=seed).to_json(),
+                    "normalised": True}
+            else:
+                out["normalised"][column] = {**out["raw"][column], "normalised": False}
+    return out
+
+
 def aggregate(cells: list[dict], reps: int = 2000, seed: int = 0) -> dict:
-    """Intervals per method and column, raw and oracle-normalised; failure analysis of the
-    planners; the paper's orderings."""
+    """Intervals per method and column, raw and oracle-normalised, over every floorplan and
+    per floorplan; failure analysis of the planners; the orderings."""
     present = [m for m in METHODS if any(c["method"] == m for c in cells)]
     columns = columns_of(cells)
+    floorplans = sorted({c["floorplan"] for c in cells})
     methods = {}
     for method in present:
+        both = _intervals(cells, method, [*columns, *success_columns_of(cells)], reps, seed)
         entry = {"title": METHODS[method].title, "recipe": METHODS[method].recipe,
-                 "raw": {}, "normalised": {}}
-        for column in columns:
-            matrix, seeds, floorplans = score_matrix(cells, method, column)
-            if matrix.size == 0:
-                continue
-            entry["seeds"], entry["floorplans"] = seeds, floorplans
-            entry["raw"][column] = interval_estimate(matrix, reps=reps, seed=seed).to_json()
-            reference = oracle_reference(cells, column)
-            if reference and all(f in reference for f in floorplans):
-                scale = np.array([reference[f] for f in floorplans])
-                if (scale >= _near_zero(column)).all():
-                    entry["normalised"][column] = {
-                        **interval_estimate(matrix / scale, reps=reps, seed=seed).to_json(),
-                        "normalised": True}
-                else:
-                    entry["normalised"][column] = {**entry["raw"][column], "normalised": False}
-        for column in success_columns_of(cells):  # raw only: the paper normalises returns
-            matrix, _, _ = score_matrix(cells, method, column)
-            if matrix.size:
-                entry["raw"][column] = interval_estimate(matrix, reps=reps, seed=seed).to_json()
+                 "raw": both["raw"], "normalised": both["normalised"],
+                 "seeds": both["seeds"], "tasks": both["tasks"],
+                 "floorplans": sorted({c["floorplan"] for c in cells if c["method"] == method})}
+        entry["by_floorplan"] = {}
+        for floorplan in floorplans:
+            one = _intervals(cells, method, ["return", "success"], reps, seed, [floorplan])
+            if one["raw"]:
+                entry["by_floorplan"][floorplan] = one
         entry["planner"] = _failures(cells, method)
         entry["training"] = _training(cells, method)
         methods[method] = entry
     return {"columns": columns, "success_columns": success_columns_of(cells),
-            "methods": methods, "orderings": orderings(methods),
-            "reps": reps, "ci": 0.95, "estimator": "IQM, stratified bootstrap (percentile)"}
+            "floorplans": floorplans, "methods": methods, "orderings": orderings(methods),
+            "orderings_by_floorplan": {
+                f: orderings({m: e["by_floorplan"][f] for m, e in methods.items()
+                              if f in e["by_floorplan"]}) for f in floorplans},
+            "reps": reps, "ci": 0.95,
+            "estimator": "IQM over seeds x (floorplan, task) entries, stratified bootstrap "
+                         "over seeds within each task (percentile)",
+            "interval_over": interval_text({"methods": methods, "floorplans": floorplans})}
+
+
+def interval_text(results: dict) -> str:
+    """What every interval of ``results`` is over, in words (for tables and the README)."""
+    seeds = sorted({len(e["seeds"]) for e in results["methods"].values()})
+    tasks = sorted({e["tasks"] for e in results["methods"].values()})
+    floorplans = results["floorplans"]
+    return (f"IQM over {'/'.join(map(str, seeds))} seeds x {'/'.join(map(str, tasks))} "
+            f"tasks ({len(floorplans)} floorplan{'s' if len(floorplans) != 1 else ''}: "
+            f"{', '.join(floorplans)}; each entry one task's mean over its episodes), "
+            "95 % CI by stratified bootstrap over seeds within each task")
 
 
 def _failures(cells: list[dict], method: str) -> dict | None:
@@ -145,10 +198,55 @@ def _training(cells: list[dict], method: str) -> dict | None:
     if not runs:
         return None
     out = {"runs": len(runs)}
-    for key in ("updates", "env_steps", "episodes", "seconds", "library_size"):
+    for key in ("updates", "env_steps", "episodes", "seconds", "library_size",
+                "env_steps_per_s"):
         values = [r[key] for r in runs if r.get(key) is not None]
         out[f"{key}_mean"] = round(float(np.mean(values)), 1) if values else None
+    logs = [r["practice"] for r in runs if r.get("practice")]
+    if logs:  # what the episode logs say, mean over runs
+        reached = [p["chains_reached"] / p["episodes"] for p in logs if p["episodes"]]
+        completed = [p["chains_completed"] / p["chains_reached"] for p in logs
+                     if p["chains_reached"]]
+        out["practice"] = {
+            "episodes": _mean_or_none([p["episodes"] for p in logs]),
+            "chains_reached_share": _mean_or_none(reached),
+            "chains_completed_share": _mean_or_none(completed),
+            "first_skill_feasible_mass": _mean_or_none(
+                [p["first_skill_feasible_mass_mean"] for p in logs
+                 if p["first_skill_feasible_mass_mean"] is not None]),
+            "return_mean": _mean_or_none([p["return_mean"] for p in logs
+                                          if p["return_mean"] is not None]),
+            "skills_added": _mean_or_none([p["skills_added"] for p in logs])}
+    verdicts = [r["verify"]["ok"] for r in runs if r.get("verify")]
+    if verdicts:
+        out["verify_passed"] = f"{sum(verdicts)}/{len(verdicts)}"
     return out
+
+
+def _mean_or_none(values: list) -> float | None:
+    return round(float(np.mean(values)), 4) if values else None
+
+
+def practice_table(results: dict) -> str:
+    """What the bootstrapping runs' episode logs say, mean over each method's runs."""
+    rows = [(e["title"], e["training"]) for e in results["methods"].values()
+            if (e.get("training") or {}).get("practice")]
+    if not rows:
+        return ""
+    pct = lambda v: "–" if v is None else f"{100 * v:.0f} %"  # noqa: E731
+    num = lambda v, d=1: "–" if v is None else f"{v:.{d}f}"  # noqa: E731
+    lines = ["| Method | episodes | first skill succeeded (a second chosen) | of those, chain "
+             "completed | first-skill mass on feasible skills | practice return | skills added "
+             "| library at the end | env steps/s | runs passing verify |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for title, t in rows:
+        p = t["practice"]
+        lines.append(f"| {title} | {num(p['episodes'], 0)} | {pct(p['chains_reached_share'])} | "
+                     f"{pct(p['chains_completed_share'])} | "
+                     f"{num(p['first_skill_feasible_mass'], 3)} | {num(p['return_mean'], 2)} | "
+                     f"{num(p['skills_added'])} | {num(t['library_size_mean'])} | "
+                     f"{num(t['env_steps_per_s_mean'])} | {t.get('verify_passed', '–')} |")
+    return "\n".join(lines)
 
 
 def orderings(methods: dict) -> list[dict]:
@@ -247,6 +345,44 @@ def failures_table(results: dict) -> str:
     return "\n".join(lines)
 
 
+def floorplan_table(results: dict, kind: str = "raw",
+                    columns: tuple[str, ...] = ("return", "success")) -> str:
+    """One row per method, one column per floorplan and measure: IQM [95 % CI] over the
+    seeds x that floorplan's tasks."""
+    floorplans = results.get("floorplans", [])
+    header = [f"{f} {_label(c).lower()}" for f in floorplans for c in columns]
+    lines = ["| Method | " + " | ".join(header) + " |", "|" + "---|" * (len(header) + 1)]
+    for entry in results["methods"].values():
+        cells = []
+        for f in floorplans:
+            for c in columns:
+                d = entry.get("by_floorplan", {}).get(f, {}).get(kind, {}).get(c)
+                cells.append("–" if d is None else
+                             f"{d['estimate']:.2f} [{d['low']:.2f}, {d['high']:.2f}]"
+                             + (" †" if kind == "normalised" and not d.get("normalised", True)
+                                else ""))
+        lines.append(f"| {entry['title']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def orderings_by_floorplan_text(results: dict) -> str:
+    """Each ordering's verdict on every floorplan alone, and whether it holds on all."""
+    per = results.get("orderings_by_floorplan", {})
+    if len(per) < 2:
+        return ""
+    lines = []
+    for row in results["orderings"]:
+        parts = []
+        for column in ("return", "success"):
+            verdicts = {f: next((r.get(column) for r in rows if r["claim"] == row["claim"]),
+                                None) for f, rows in per.items()}
+            held = sum(v == "holds" for v in verdicts.values())
+            parts.append(f"{column} holds on {held}/{len(verdicts)} ("
+                         + ", ".join(f"{f}: {v or '–'}" for f, v in verdicts.items()) + ")")
+        lines.append(f"- {row['claim']}: " + "; ".join(parts))
+    return "\n".join(lines)
+
+
 def report_markdown(results: dict, plan: dict | None = None) -> str:
     """Everything ``table.md`` holds."""
     parts = []
@@ -259,6 +395,7 @@ def report_markdown(results: dict, plan: dict | None = None) -> str:
                      f"{plan.get('llm', {}).get('model')}.")
     seeds = {e["title"]: len(e.get("seeds", [])) for e in results["methods"].values()}
     parts.append("Seeds per method: " + ", ".join(f"{t} {n}" for t, n in seeds.items()) + ".")
+    parts.append(f"Intervals: {results.get('interval_over') or interval_text(results)}.")
     parts += ["### Oracle-normalised (IQM [95 % CI])", table(results, "normalised"),
               "† the oracle's return is about 0 here: raw values, not normalised.",
               "### Raw: return = primitives completed in order (IQM [95 % CI])",
@@ -268,17 +405,26 @@ def report_markdown(results: dict, plan: dict | None = None) -> str:
               "then mean ± sd)",
               table(results, "raw", columns=results.get("success_columns", [])),
               table(results, "raw", "mean", columns=results.get("success_columns", [])),
-              "### The paper's orderings (average return and success, raw)",
+              "### Per floorplan (raw; IQM [95 % CI] over the seeds x that floorplan's tasks)",
+              floorplan_table(results, "raw"),
+              "### The orderings (average return and success, raw)",
               orderings_text(results) or "(no pair of compared methods present)"]
+    by_floorplan = orderings_by_floorplan_text(results)
+    if by_floorplan:
+        parts += ["### The orderings on each floorplan alone", by_floorplan]
+    practice = practice_table(results)
+    if practice:
+        parts += ["### What the practice runs' episode logs say (mean over runs)", practice]
     failures = failures_table(results)
     if failures:
-        parts += ["### SayCan family: why episodes failed", failures]
+        parts += ["### SayCan family: why episodes failed (cause: the first decision that did "
+                  "not advance the task)", failures]
     return "\n\n".join(parts) + "\n"
 
 
-def aggregate_report(out: Path, reps: int = 2000) -> dict:
+def aggregate_report(out: Path, reps: int = 2000, logs: bool = True) -> dict:
     """Aggregate the finished cells of the report in ``out``; writes results.json's content
-    (returned), table.md and the plots."""
+    (returned), table.md and the plots (``logs=False``: only those the results alone draw)."""
     from boss.plots import write_plots
 
     out = Path(out)
@@ -291,5 +437,6 @@ def aggregate_report(out: Path, reps: int = 2000) -> dict:
     results["plan"] = plan
     results["cells"] = len(cells)
     (out / "table.md").write_text(report_markdown(results, plan))
-    results["plots"] = [str(p) for p in write_plots(out, cells, results)]
+    results["plots"] = [str(Path(p).relative_to(out)) for p in
+                        write_plots(out, cells, results, logs=logs)]
     return results

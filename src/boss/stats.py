@@ -1,11 +1,11 @@
 """Aggregate statistics over runs, as rliable (Agarwal et al., 2021) defines them.
 
 A score matrix is ``[num_runs, num_tasks]``: for ``boss report`` one row per seed and one
-column per floorplan. The point estimate is the interquartile mean (IQM, the mean of the
-middle 50 % of all entries, scipy's ``trim_mean(x, 0.25)``); its 95 % confidence interval
-comes from a stratified bootstrap: each replicate resamples the runs of every task column
-independently, with replacement, and the interval is the replicates' percentiles. The
-generator is seeded, so a report prints the same interval every time.
+column per (floorplan, evaluation task). The point estimate is the interquartile mean (IQM,
+the mean of the middle 50 % of all entries, scipy's ``trim_mean(x, 0.25)``); its 95 %
+confidence interval comes from a stratified bootstrap: each replicate resamples the runs of
+every task column independently, with replacement, and the interval is the replicates'
+percentiles. The generator is seeded, so a report prints the same interval every time.
 
 rliable draws from numpy's global random state and needs arch, pandas and seaborn; this is
 the same estimator in plain numpy (a test cross-checks it against rliable where it imports).
@@ -42,6 +42,10 @@ def stratified_bootstrap(scores: np.ndarray, statistic=iqm, reps: int = 2000,
     rng = np.random.default_rng(seed)
     rows = rng.integers(0, runs, size=(reps, runs, tasks))
     resampled = scores[rows, np.arange(tasks)[None, None, :]]  # [reps, runs, tasks]
+    if statistic is iqm:  # the same trimmed mean, all replicates at once
+        flat = np.sort(resampled.reshape(reps, -1), axis=1)
+        cut = int(0.25 * flat.shape[1])
+        return flat[:, cut:flat.shape[1] - cut].mean(axis=1)
     return np.array([statistic(r) for r in resampled])
 
 

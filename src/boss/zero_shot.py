@@ -33,12 +33,15 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
     episodes. ``embed(list[str]) -> [N, 384]``; ``observation`` holds the view settings the
     policy was trained with.
 
-    Without a planner the policy is conditioned on the task's instruction throughout. With
-    one (``policy`` must then also answer ``values``), the planner picks a library skill at
-    the start and after every completed primitive (the environment's progress signal), the
-    policy is conditioned on that skill and its frame history restarts. ProgPrompt's planner
-    writes each task's program once; its calls run in order, each until its primitive is done
-    or ``max_steps_per_primitive`` steps, and the episode ends with the program."""
+    Without a planner the policy is conditioned on the task's instruction throughout. With a
+    SayCan-family one (``policy`` must then also answer ``values``), the planner picks a
+    library skill at the start; the policy, conditioned on that skill with a fresh frame
+    history, runs it until the skill's *own* success detector fires or its
+    ``max_steps_per_primitive`` steps are spent, and then the planner picks again, given the
+    skills executed so far (a failed one too), as the paper's SayCan does. The task's
+    progress is scored, never shown to the planner. ProgPrompt's planner writes each task's
+    program once; its calls run in order, each until its primitive is done or
+    ``max_steps_per_primitive`` steps, and the episode ends with the program."""
     config.validate()
     given = "none" if planner is None else planner.name
     if given != config.planner:
@@ -68,7 +71,7 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
     language = embed(texts).clone()
     budget = np.array([config.steps_per_primitive * task.length for task in tasks])
     steps = np.zeros(n, np.int64)
-    call_steps = np.zeros(n, np.int64)  # on the current program call (ProgPrompt)
+    call_steps = np.zeros(n, np.int64)  # on the current skill or program call (planners)
     frames = FrameHistory(world.obs, history)
     while active.any():
         actions = _act(policy, world, frames.stacked(), language, config.greedy, torch_rng)
@@ -83,10 +86,14 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
             texts, ended = planning.advance(replan, texts)
             active[ended] = False
             call_steps[replan] = 0
+        elif planning is not None:
+            planning.mark_done(np.flatnonzero(outcome.executing_completed))
+            replan = np.flatnonzero(active & (outcome.executing_completed
+                                              | (call_steps >= config.steps_per_primitive)))
+            texts = planning.choose(world, replan, texts)
+            call_steps[replan] = 0
         else:
-            replan = np.flatnonzero(active & outcome.skill_completed)
-            if planning is not None and len(replan):
-                texts = planning.choose(world, replan, texts)
+            replan = np.zeros(0, np.int64)
         if planning is not None and len(replan):
             language[replan] = embed([texts[e] for e in replan])
             frames.restart(replan, world.obs)  # the new skill starts with a fresh history
@@ -191,8 +198,10 @@ def _act(policy, world, obs: dict, language, greedy: bool, generator) -> np.ndar
 
 
 class _Planning:
-    """A planner's decisions in one batched evaluation: which skill each episode executes,
-    the JSON-lines plan log, and the planning- vs execution-failure split."""
+    """A SayCan-family planner's decisions in one batched evaluation: which skill each
+    episode executes (detected by the world apart from the task, ``set_executing``), what
+    became of each decision, the JSON-lines plan log, and the planning- vs execution-failure
+    split."""
 
     def __init__(self, planner: SkillPlanner, policy, embed, tasks, history: int,
                  log_path: Path | None):
@@ -208,60 +217,91 @@ class _Planning:
             raise ValueError(f"planner skill {missing[0]!r} is not a primitive of "
                              f"{tasks[0].floorplan}")
         self.skill_of = [by_text[t] for t in planner.library]
-        self.executed: list[list[str]] = [[] for _ in tasks]
-        self.chosen: list[list[int]] = [[] for _ in tasks]
-        self.log = Path(log_path).open("a") if log_path else None
+        self.executed: list[list[str]] = [[] for _ in tasks]  # what the planner is told
+        self.decisions: list[list[dict]] = [[] for _ in tasks]
+        self.log_path = Path(log_path) if log_path else None
         self.fallbacks = 0
 
+    def mark_done(self, envs: np.ndarray) -> None:
+        """The skill ``envs`` execute just fired its own success detector."""
+        for env in envs:
+            if self.decisions[env]:
+                self.decisions[env][-1]["succeeded"] = True
+
     def choose(self, world, envs: np.ndarray, texts: list[str]) -> list[str]:
+        """The next skill of each of ``envs`` (their previous one, if any, has ended)."""
         texts = list(texts)
+        if not len(envs):
+            return texts
+        if not hasattr(world, "set_executing"):
+            raise ValueError("SayCan-family planners need a world that detects the chosen "
+                             "skill (the household); the kitchen has ProgPrompt")
         k = len(self.planner.library)
         obs = repeated({key: value[envs] for key, value in world.obs.items()}, k, self.history)
         language = self.library_language.repeat(len(envs), 1)
         values = self.values(obs, language).double().numpy().reshape(len(envs), k)
         for row, env in enumerate(envs):
             task = self.tasks[env]
-            if self.chosen[env]:  # the previous choice completed a primitive
-                self.executed[env].append(self.planner.library[self.chosen[env][-1]])
+            progress = int(world.chain_pos[env])
+            if self.decisions[env]:  # the previous skill ended, done or out of steps
+                self._close(env, progress)
+                self.executed[env].append(self.decisions[env][-1]["chosen"])
             decision = self.planner.plan(task.instruction, self.executed[env], values[row])
-            self.chosen[env].append(decision.index)
             self.fallbacks += decision.fallback is not None
+            self.decisions[env].append({
+                "index": decision.index, "chosen": decision.skill, "progress": progress,
+                "correct": self._correct(task, progress, decision.index),
+                "executed": list(self.executed[env]), "succeeded": False,
+                "cache_hit": decision.cache_hit, "fallback": decision.fallback,
+                "top5": [{**t, "skill": self.planner.library[t["index"]]}
+                         for t in decision.top(5)]})
+            world.set_executing(env, self.skill_of[decision.index])
             texts[env] = decision.skill
-            if self.log is not None:
-                position = len(self.chosen[env]) - 1
-                self.log.write(json.dumps({
-                    "episode": int(env), "instruction": task.instruction,
-                    "primitives": list(task.primitives), "position": position,
-                    "executed": self.executed[env][:position], "chosen": decision.skill,
-                    "correct": self._correct(task, position, decision.index),
-                    "cache_hit": decision.cache_hit, "fallback": decision.fallback,
-                    "top5": [{**t, "skill": self.planner.library[t["index"]]}
-                             for t in decision.top(5)]}) + "\n")
         return texts
 
-    def _correct(self, task, position: int, index: int) -> bool:
-        """The chosen skill is the task's primitive at ``position`` (same text, or the same
-        skill under another annotation)."""
-        return (self.planner.library[index] == task.primitives[position]
-                or self.skill_of[index] == task.skills[position])
+    def _close(self, env: int, progress: int) -> None:
+        last = self.decisions[env][-1]
+        last["progressed"] = progress > last["progress"]
+
+    def _correct(self, task, progress: int, index: int) -> bool:
+        """The chosen skill is the task's next primitive (same text, or the same skill under
+        another annotation)."""
+        if progress >= task.length:
+            return False
+        return (self.planner.library[index] == task.primitives[progress]
+                or self.skill_of[index] == task.skills[progress])
 
     def summary(self, completed: np.ndarray) -> dict:
-        """Counts of the evaluation's plans; a failed episode is a planning failure when the
-        skill chosen for the primitive it stopped at is not that primitive, else an execution
-        failure (the paper's SayCan analysis)."""
-        if self.log is not None:
-            self.log.close()
+        """Counts of the evaluation's plans and the failure split of the paper's appendix: a
+        failed episode's cause is its first decision that did not advance the task: a
+        planning failure if that skill was not the task's next primitive, an execution
+        failure if it was (the policy failed the right instruction)."""
         planning = execution = 0
         for env, task in enumerate(self.tasks):
-            position = int(completed[env])
-            if position >= task.length:
+            if self.decisions[env]:
+                self._close(env, int(completed[env]))
+            if completed[env] >= task.length:
                 continue
-            last = self.chosen[env][position] if position < len(self.chosen[env]) else None
-            if last is not None and self._correct(task, position, last):
-                execution += 1
+            first_miss = next((d for d in self.decisions[env] if not d["progressed"]), None)
+            if first_miss is None or first_miss["correct"]:  # None: every choice advanced it,
+                execution += 1  # but the policy was too slow for the episode's budget
             else:
                 planning += 1
-        return _failure_summary(self.planner, self.fallbacks, planning, execution)
+        if self.log_path is not None:
+            with self.log_path.open("a") as log:
+                for env, task in enumerate(self.tasks):
+                    for i, d in enumerate(self.decisions[env]):
+                        log.write(json.dumps({
+                            "episode": int(env), "instruction": task.instruction,
+                            "primitives": list(task.primitives), "decision": i,
+                            **{key: d[key] for key in (
+                                "progress", "executed", "chosen", "correct", "succeeded",
+                                "progressed", "cache_hit", "fallback", "top5")}}) + "\n")
+        decisions = [d for ds in self.decisions for d in ds]
+        return {**_failure_summary(self.planner, self.fallbacks, planning, execution),
+                "decisions": len(decisions),
+                "wrong_decisions": sum(not d["correct"] for d in decisions),
+                "skills_succeeded": sum(d["succeeded"] for d in decisions)}
 
 
 class _Programs:

@@ -60,7 +60,8 @@ def write_dataset(out: Path, transitions: TensorDict, trajectories: TensorDict, 
         trajectories.memmap_(staging / "trajectories")
         (staging / "strings.json").write_text(json.dumps(strings, indent=1))
         size = sum(f.stat().st_size for f in staging.rglob("*") if f.is_file())
-        written = {"format_version": FORMAT_VERSION, **manifest(size)}
+        written = {"format_version": FORMAT_VERSION, **manifest(size),
+                   "content_sha256": content_sha256(staging)}
         if written.get("format") not in FORMATS:
             raise ValueError(f"unknown dataset format {written.get('format')!r}")
         (staging / "manifest.json").write_text(json.dumps(written, indent=2))
@@ -69,6 +70,31 @@ def write_dataset(out: Path, transitions: TensorDict, trajectories: TensorDict, 
         shutil.rmtree(staging, ignore_errors=True)
         raise
     return written
+
+
+def content_sha256(path: Path) -> str:
+    """sha256 over a dataset's data (its tensors and strings, by relative path), not its
+    manifest, which also holds timings: two generations with the same settings and code
+    have the same content hash."""
+    import hashlib
+
+    path = Path(path)
+    digest = hashlib.sha256()
+    files = sorted(f for f in path.rglob("*")
+                   if f.is_file() and (f.suffix == ".memmap" or f.name == "strings.json"))
+    for f in files:
+        digest.update(str(f.relative_to(path)).encode() + b"\0")
+        with f.open("rb") as handle:
+            for block in iter(lambda: handle.read(1 << 22), b""):
+                digest.update(block)
+    return digest.hexdigest()
+
+
+def dataset_fingerprint(path: Path) -> str:
+    """The dataset's content hash: recorded in its manifest when written, computed for
+    datasets written before that."""
+    manifest = json.loads((Path(path) / "manifest.json").read_text())
+    return manifest.get("content_sha256") or content_sha256(path)
 
 
 def _replace_dir(staging: Path, out: Path) -> None:

@@ -138,10 +138,12 @@ def _none_of(world, states, rtype) -> np.ndarray:
     return ~(states & (world.rec_type == rtype)).any(1)
 
 
-def detect_completion(prev: Snapshot, world) -> np.ndarray:
-    """[B] bool: did this step complete each env's current skill? (world is after the step.)"""
+def detect_completion(prev: Snapshot, world, skills=None) -> np.ndarray:
+    """[B] bool: did this step complete each env's current skill? (world is after the step.)
+    ``skills``: (kind, object type, receptacle type) arrays of other skills to detect instead
+    of the chains' current ones (kind -1: none)."""
     b = np.arange(world.num_envs)
-    kind, obj, rec = world.current_skill_arrays()
+    kind, obj, rec = world.current_skill_arrays() if skills is None else skills
     held = world.held
     held_type = world.obj_type[b, held]
     held_flags = world.obj_flags[b, held]

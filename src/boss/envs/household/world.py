@@ -35,6 +35,12 @@ NUM_CHANNELS = 2 + 2 * CAP
 MAX_CHAIN = 32
 
 
+def _skill_codes(skill: Skill) -> tuple[int, int, int]:
+    """(kind, object type, receptacle type or -1) as the detector arrays hold a skill."""
+    rec = skill.receptacle_parameter
+    return int(skill.kind), C.type_id(skill.object), C.type_id(rec) if rec else -1
+
+
 def action_id(verb: str, type_name: str) -> int:
     """The discrete action for ``verb`` applied to things of ``type_name``."""
     return len(NAV_ACTIONS) + VERBS.index(verb) * T + C.type_id(type_name)
@@ -157,6 +163,11 @@ class HouseholdWorld:
         self.chain_len = np.zeros(B, np.int64)
         self.chain_pos = np.zeros(B, np.int64)
         self.steps_since_progress = np.zeros(B, np.int64)
+        # a skill some caller executes, detected apart from the chain: a planner's choice
+        # (kind -1: none), so that the planner learns when *its* skill is done, not the task's
+        self.exec_kind = np.full(B, -1, np.int64)
+        self.exec_obj = np.full(B, -1, np.int64)
+        self.exec_rec = np.full(B, -1, np.int64)
 
         k = view_size
         self.obs: dict[str, np.ndarray] = {
@@ -239,6 +250,7 @@ class HouseholdWorld:
         self.obj_flags[env, :n] = np.where(rtype == C.FRIDGE, C.COOLED, 0)  # fridge food is cold
         self.rec_contents[env, recs, slot] = np.arange(n)
         self.set_skills(env, skills)
+        self.set_executing(env, None)
         self._refresh_receptacles(np.full(NO_REC, env), np.arange(NO_REC))
         if refresh:
             self.refresh(np.array([env]))
@@ -260,13 +272,17 @@ class HouseholdWorld:
         n = self.chain_len[env]
         if n >= MAX_CHAIN:
             raise ValueError(f"a chain holds at most {MAX_CHAIN} skills")
-        self.chain_kind[env, n] = skill.kind
-        self.chain_obj[env, n] = C.type_id(skill.object)
-        rec = skill.receptacle_parameter
-        self.chain_rec[env, n] = C.type_id(rec) if rec else -1
+        (self.chain_kind[env, n], self.chain_obj[env, n],
+         self.chain_rec[env, n]) = _skill_codes(skill)
         self.chain_len[env] = n + 1
         if self.chain_pos[env] == n:
             self.steps_since_progress[env] = 0
+
+    def set_executing(self, env: int, skill: Skill | None) -> None:
+        """Detect ``skill`` in env from now on, apart from its chain
+        (:attr:`StepOutcome.executing_completed`); None stops."""
+        codes = (-1, -1, -1) if skill is None else _skill_codes(skill)
+        self.exec_kind[env], self.exec_obj[env], self.exec_rec[env] = codes
 
     # ------------------------------------------------------------------------------------------
     # stepping
@@ -307,6 +323,8 @@ class HouseholdWorld:
             self._refresh_receptacles(envs, recs)
 
         completed = detect_completion(prev, self) & acting
+        executing = (detect_completion(prev, self, (self.exec_kind, self.exec_obj, self.exec_rec))
+                     & acting if (self.exec_kind >= 0).any() else np.zeros(self.num_envs, bool))
         self.chain_pos += completed
         self.steps_since_progress = np.where(completed, 0, self.steps_since_progress + acting)
         chain_done = acting & (self.chain_len > 0) & (self.chain_pos >= self.chain_len)
@@ -314,7 +332,7 @@ class HouseholdWorld:
                      & (self.steps_since_progress >= self.max_steps_per_skill))
         self._refresh_derived()
         return StepOutcome(completed.astype(np.float32), completed, chain_done, timed_out,
-                           feasible)
+                           feasible, executing)
 
     def current_skill_arrays(self):
         """(kind, object type, receptacle type) of each env's current skill; kind -1 if none."""
@@ -468,4 +486,5 @@ class StepOutcome:
     chain_completed: np.ndarray  # [B] bool: every skill of the chain is done
     timed_out: np.ndarray  # [B] bool: the current skill ran out of steps
     action_feasible: np.ndarray  # [B] bool: the action was unmasked (and so took effect)
+    executing_completed: np.ndarray | None = None  # [B] bool: the set_executing skill is done
 

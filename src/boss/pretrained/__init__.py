@@ -1,0 +1,80 @@
+"""The household policy shipped with boss: the main job (``boss quickstart``) and the committed
+reports start from it, so nobody has to spend 41 minutes pretraining to reproduce them.
+
+``household-60k.pt`` is a ``boss pretrain`` checkpoint after 60,000 IQL updates on the default
+25,000-trajectory dataset (seed 0), slimmed by ``boss checkpoint slim``: networks, target
+networks, update count, configuration and RNG states, without the AdamW moments (13 MiB of the
+21 MiB); a learner loading it starts AdamW afresh. ``household-60k.json`` records how it was
+made, its sha256 and the content hash of the dataset it was trained on; the dataset is not
+shipped (439 MB) but regenerated, bit for bit, by ``boss dataset household`` with the same
+settings, which the main job checks.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+@dataclass(frozen=True)
+class ShippedCheckpoint:
+    """A shipped checkpoint and its record (``NAME.json`` beside ``NAME.pt``)."""
+
+    name: str
+
+    @property
+    def checkpoint(self) -> Path:
+        return HERE / f"{self.name}.pt"
+
+    @property
+    def record(self) -> dict:
+        return json.loads((HERE / f"{self.name}.json").read_text())
+
+    @property
+    def num_trajectories(self) -> int:
+        return int(self.record["dataset"]["num_trajectories"])
+
+    @property
+    def seed(self) -> int:
+        return int(self.record["dataset"]["seed"])
+
+    @property
+    def updates(self) -> int:
+        return int(self.record["updates"])
+
+    def verify(self) -> Path:
+        """The checkpoint's path, once its bytes are the recorded ones."""
+        import hashlib
+
+        if not self.checkpoint.is_file():
+            raise FileNotFoundError(f"the shipped checkpoint {self.checkpoint} is missing; "
+                                    "pass --pretrain to train one")
+        digest = hashlib.sha256(self.checkpoint.read_bytes()).hexdigest()
+        if digest != self.record["sha256"]:
+            raise ValueError(f"{self.checkpoint} is not the shipped checkpoint (sha256 "
+                             f"{digest[:12]}, recorded {str(self.record['sha256'])[:12]}); "
+                             "restore it from git or pass --pretrain")
+        return self.checkpoint
+
+    def check_dataset_settings(self, num_trajectories: int, seed: int) -> None:
+        """Refuse dataset settings the shipped policy was not trained with."""
+        want = (self.num_trajectories, self.seed)
+        if (num_trajectories, seed) != want:
+            raise ValueError(f"the shipped policy was pretrained on {want[0]} trajectories with "
+                             f"seed {want[1]}, not {num_trajectories} with seed {seed}; pass "
+                             "--pretrain to pretrain on other data")
+
+    def check_dataset(self, content_sha256: str, where: Path) -> None:
+        """Refuse a dataset whose content is not the shipped policy's offline data."""
+        want = self.record["dataset"]["content_sha256"]
+        if content_sha256 != want:
+            raise ValueError(f"{where} is not the dataset the shipped policy was trained on "
+                             f"(content {content_sha256[:12]}, expected {want[:12]}: the "
+                             "generator changed since); pass --pretrain, or regenerate "
+                             "the shipped checkpoint (README)")
+
+
+SHIPPED = ShippedCheckpoint("household-60k")

@@ -1,0 +1,117 @@
+"""Every results table the README quotes is rebuilt from the committed files under
+docs/results/ (per-cell evaluations, plan) and must match, as must each folder's table.md:
+no number in the README is typed by hand.
+
+A quoted table is marked in the README by a comment line naming its folder and kind, e.g.
+``<!-- results: docs/results/quickstart raw -->``, followed by the table (or bullet list)."""
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from boss.results import (
+    aggregate,
+    failures_table,
+    floorplan_table,
+    load_cells,
+    orderings_by_floorplan_text,
+    orderings_text,
+    practice_table,
+    report_markdown,
+    table,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+RESULTS = ROOT / "docs" / "results"
+MARKER = re.compile(r"^<!-- results: (\S+) (\S+) -->$")
+
+RENDER = {
+    "raw": lambda r: table(r, "raw"),
+    "normalised": lambda r: table(r, "normalised"),
+    "mean": lambda r: table(r, "raw", "mean"),
+    "success": lambda r: table(r, "raw", columns=r["success_columns"]),
+    "success-mean": lambda r: table(r, "raw", "mean", columns=r["success_columns"]),
+    "floorplans": lambda r: floorplan_table(r, "raw"),
+    "orderings": orderings_text,
+    "orderings-by-floorplan": orderings_by_floorplan_text,
+    "failures": failures_table,
+    "practice": practice_table,
+    "interval": lambda r: r["interval_over"],
+}
+
+
+def quoted_tables() -> list[tuple[str, str, str]]:
+    """(folder, kind, the quoted text) for every marker in the README."""
+    lines = README.read_text().splitlines()
+    quoted = []
+    for i, line in enumerate(lines):
+        match = MARKER.match(line.strip())
+        if not match:
+            continue
+        block = []
+        for following in lines[i + 1:]:
+            if not following.strip():
+                break
+            block.append(following)
+        quoted.append((match.group(1), match.group(2), "\n".join(block)))
+    return quoted
+
+
+_AGGREGATED: dict[str, dict] = {}
+
+
+def rebuilt(folder: str) -> dict:
+    if folder not in _AGGREGATED:
+        path = ROOT / folder
+        committed = json.loads((path / "results.json").read_text())
+        _AGGREGATED[folder] = aggregate(load_cells(path), reps=committed["reps"])
+    return _AGGREGATED[folder]
+
+
+def test_the_readme_quotes_tables_of_committed_results():
+    quoted = quoted_tables()
+    assert quoted, "the README marks no results table"
+    for folder, kind, text in quoted:
+        assert kind in RENDER, f"unknown table kind {kind!r} for {folder}"
+        assert (ROOT / folder / "plan.json").is_file(), f"{folder} has no plan.json"
+        assert text.strip(), f"the marker for {folder} {kind} is followed by nothing"
+
+
+@pytest.mark.parametrize("folder,kind,text", quoted_tables(),
+                         ids=[f"{f.split('/')[-1]}-{k}" for f, k, _ in quoted_tables()])
+def test_each_quoted_table_is_rebuilt_from_the_cells(folder, kind, text):
+    results = rebuilt(folder)
+    assert RENDER[kind](results).strip() == text.strip(), \
+        f"README's {kind} table of {folder} differs from what its cells give"
+
+
+@pytest.mark.parametrize("folder", sorted({f for f, _, _ in quoted_tables()}))
+def test_each_results_folder_is_complete_and_its_table_md_rebuilt(folder):
+    path = ROOT / folder
+    plan = json.loads((path / "plan.json").read_text())
+    results = rebuilt(folder)
+    assert (path / "table.md").read_text() == report_markdown(results, plan)
+    if "legacy" in plan:  # a report from before plans recorded hashes: it says so, and what
+        assert plan["legacy"] and plan.get("commits")  # it lacks; its tables still rebuild
+        return
+    # what the plan must say for anyone to check the run
+    for key in ("checkpoint_sha256", "checkpoint_config", "dataset_sha256", "method_settings",
+                "num_env_steps", "episodes_per_task", "llm", "invocations"):
+        assert key in plan, f"{folder}/plan.json lacks {key}"
+    assert all({"commit", "clean"} <= set(i) for i in plan["invocations"])
+    for cell in load_cells(path):
+        training = cell["training"]
+        if training["kind"] == "bootstrap":
+            assert training["verify"]["ok"], f"{cell['method']} seed {cell['seed']}: verify"
+            assert training["practice"]["episodes"] == training["episodes"]
+        assert "code" in cell and cell["code"]["commit"]
+
+
+def test_every_results_folder_is_small_and_holds_no_checkpoint_or_log():
+    for path in RESULTS.rglob("*"):
+        if path.is_file():
+            assert path.suffix in (".json", ".md", ".png"), path
+            assert path.stat().st_size < 1_000_000, path
