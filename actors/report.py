@@ -16,7 +16,6 @@ Aggregation (``boss.results``) writes ``results.json``, ``table.md`` and ``plots
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -28,6 +27,7 @@ from typing import Literal
 
 from boss.config import JACO_SCENE, LLMConfig, PretrainConfig
 from boss.methods import DEFAULT_METHODS, Method, resolve_methods
+from boss.pretrained import file_sha256
 
 # what a resumed report must share with the one that started it (the checkpoint and dataset by
 # content, so a report continues from another checkout or machine)
@@ -172,14 +172,6 @@ def git_state() -> dict:
     return {"commit": commit, "clean": not dirty}
 
 
-def sha256_of(path: Path) -> str:
-    digest = hashlib.sha256()
-    with Path(path).open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def method_settings(method: Method, config: ReportConfig, llm: LLMConfig, saved) -> dict:
     """Every setting that shapes ``method``'s cells: its recipe, and the bootstrapping run,
     loop and LLM configurations, the matched control's offline run, or the planner's
@@ -266,7 +258,7 @@ def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
                                 "names the one it was trained on); pass --dataset")
     methods = config.method_list()
     plan = {"checkpoint": str(Path(config.checkpoint).resolve()),
-            "checkpoint_sha256": sha256_of(config.checkpoint),
+            "checkpoint_sha256": file_sha256(config.checkpoint),
             "checkpoint_updates": int(pretrained["learner"]["step"]),
             "checkpoint_config": pretrained["config"],
             "dataset": str(dataset), "dataset_sha256": dataset_fingerprint(dataset),

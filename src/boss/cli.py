@@ -205,14 +205,14 @@ class CheckpointSlimCommand:
     """Where to write the slim checkpoint."""
 
     def run_command(self) -> int:
-        from actors.report import sha256_of
+        from boss.pretrained import file_sha256
         from learner.checkpoint import slim_checkpoint
 
         if Path(self.dest).resolve() == Path(self.source).resolve():
             raise UserError("write the slim checkpoint beside the source, not over it")
         written = slim_checkpoint(self.source, self.dest)
         print(json.dumps({"dest": str(self.dest), **written,
-                          "sha256": sha256_of(self.dest)}))
+                          "sha256": file_sha256(self.dest)}))
         return 0
 
 
@@ -226,7 +226,7 @@ class CheckpointInfoCommand:
     src/boss/pretrained/household-60k.pt)."""
 
     def run_command(self) -> int:
-        from actors.report import sha256_of
+        from boss.pretrained import file_sha256
         from learner.checkpoint import load_checkpoint
 
         payload = load_checkpoint(self.path)
@@ -236,7 +236,7 @@ class CheckpointInfoCommand:
             "updates": int(payload["learner"]["step"]),
             "optimizer": "optimizer" in payload["learner"],
             "bootstrap": "bootstrap" in payload, "dataset": config.get("dataset"),
-            "bytes": Path(self.path).stat().st_size, "sha256": sha256_of(self.path)},
+            "bytes": Path(self.path).stat().st_size, "sha256": file_sha256(self.path)},
             indent=2))
         return 0
 

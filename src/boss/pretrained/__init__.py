@@ -19,6 +19,17 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 
+def file_sha256(path: Path) -> str:
+    """sha256 of a file's bytes, read in blocks (checkpoints, report inputs)."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 @dataclass(frozen=True)
 class ShippedCheckpoint:
     """A shipped checkpoint and its record (``NAME.json`` beside ``NAME.pt``)."""
@@ -47,12 +58,10 @@ class ShippedCheckpoint:
 
     def verify(self) -> Path:
         """The checkpoint's path, once its bytes are the recorded ones."""
-        import hashlib
-
         if not self.checkpoint.is_file():
             raise FileNotFoundError(f"the shipped checkpoint {self.checkpoint} is missing; "
                                     "pass --pretrain to train one")
-        digest = hashlib.sha256(self.checkpoint.read_bytes()).hexdigest()
+        digest = file_sha256(self.checkpoint)
         if digest != self.record["sha256"]:
             raise ValueError(f"{self.checkpoint} is not the shipped checkpoint (sha256 "
                              f"{digest[:12]}, recorded {str(self.record['sha256'])[:12]}); "
