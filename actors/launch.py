@@ -32,14 +32,8 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from boss.config import (
-    JACO_SCENE,
-    BootstrapConfig,
-    ImitateRows,
-    LLMConfig,
-    TrainedConfig,
-    default_imitate,
-)
+from boss.config import BootstrapConfig, ImitateRows, LLMConfig, TrainedConfig
+from boss.envs.scene import scene_of
 
 if TYPE_CHECKING:  # torch and Ray load when a run starts, not when the CLI parses
     from boss.bootstrap import SkillLibrary
@@ -79,7 +73,7 @@ class BootstrapRunConfig:
     imitate: ImitateRows | None = None
     """Online rows the policy imitates: all (the paper's) or successful (rows of labels that
     succeeded; the critics learn from all). Default: successful in the kitchen, all in the
-    household (boss.config.default_imitate)."""
+    household (the scene's ``imitate``)."""
     llm_replicas: int = 1
     """LLM actors (one llama context each)."""
     llm_timeout_s: float = 120.0
@@ -297,7 +291,7 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
     import ray.exceptions
 
     loop, llm = loop or BootstrapConfig(), llm or LLMConfig()
-    run = replace(run, imitate=run.imitate or default_imitate(loop.floorplan))  # as recorded
+    run = replace(run, imitate=run.imitate or scene_of(loop.floorplan).imitate)  # as recorded
     dataset, pretrained = _validated(run, loop, llm)
     previous = _previous_attempt(run)
     use_llm = not run.no_llm and loop.next_skill != "oracle"
@@ -387,7 +381,7 @@ def _validated(run: BootstrapRunConfig, loop: BootstrapConfig,
 
     # fails early, with one line, if unusable
     pretrained = trained_config(load_checkpoint(run.checkpoint), run.checkpoint)
-    scene = "jaco" if loop.floorplan == JACO_SCENE else "household"
+    scene = scene_of(loop.floorplan).name
     if pretrained.scene != scene:
         raise ValueError(f"checkpoint {run.checkpoint} holds a {pretrained.scene} policy; "
                          f"{loop.floorplan} needs a {scene} one")

@@ -25,7 +25,8 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Literal
 
-from boss.config import JACO_SCENE, LLMConfig, PretrainConfig
+from boss.config import LLMConfig, PretrainConfig
+from boss.envs.scene import scene_of
 from boss.methods import DEFAULT_METHODS, Method, resolve_methods
 from boss.pretrained import file_sha256
 
@@ -88,11 +89,9 @@ class ReportConfig:
         return resolve_methods(_split(self.methods, "methods"))
 
     def floorplan_list(self) -> list[str]:
-        from boss.zero_shot import task_suite
-
         floorplans = _split(self.floorplans, "floorplans")
         for floorplan in floorplans:
-            task_suite(floorplan)  # raises for a floorplan without evaluation tasks
+            scene_of(floorplan).task_suite(floorplan)  # raises for a layout without tasks
         return floorplans
 
     def seed_list(self) -> list[int]:
@@ -481,7 +480,7 @@ class _Cells:
             planner=method.planner,
             plan_log=plan_log if method.planner != "none" else None,
             plan_cache=self.out / "plan_cache.jsonl",
-            gif_dir=cell / "gifs" if floorplan == JACO_SCENE else None)
+            gif_dir=cell / "gifs" if scene_of(floorplan).films_tasks else None)
         planner = (make_planner(eval_config, self.llm, self.service())
                    if method.planner != "none" else None)
         return evaluate_checkpoint(checkpoint, evaluate_tasks, eval_config, self.embed,
@@ -493,14 +492,14 @@ def method_run_configs(method: Method, checkpoint: Path, run_dir: Path, floorpla
     """(BootstrapRunConfig, BootstrapConfig, LLMConfig) of `boss bootstrap` with ``method``'s
     recipe; ``run``: further `BootstrapRunConfig` fields (budget, workers, ...)."""
     from actors.launch import BootstrapRunConfig
-    from boss.config import BootstrapConfig, default_steps_per_primitive
+    from boss.config import BootstrapConfig
 
     if method.training != "bootstrap":
         raise ValueError(f"{method.name} is not trained by bootstrapping")
     return (BootstrapRunConfig(checkpoint=checkpoint, out=run_dir, no_llm=method.no_llm, **run),
             BootstrapConfig(floorplan=floorplan, next_skill=method.next_skill,
                             max_chain_skills=method.max_chain_skills, seed=seed,
-                            max_steps_per_primitive=default_steps_per_primitive(floorplan)),
+                            max_steps_per_primitive=scene_of(floorplan).steps_per_skill),
             replace(llm, model=method.llm_model or llm.model))
 
 

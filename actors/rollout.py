@@ -30,7 +30,7 @@ from boss.bootstrap import (
     llm_callables,
     no_llm_callables,
 )
-from boss.envs.skill_env import make_skill_env
+from boss.envs.scene import scene_of
 from boss.episode_log import EpisodeLogWriter, episode_id
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.pretrain import load_learner
@@ -116,8 +116,9 @@ class RolloutWorker:
         policy, values = learner_callables(self.policy)
         # no LLM: BOSS-Rand as the paper states it, single-skill practice, the oracle
         propose, summarize = llm_callables(llm) if llm is not None else no_llm_callables()
-        env = make_skill_env(config.floorplan, num_envs, config.max_steps_per_primitive,
-                             asdict(checkpoint_config.observation), seed=config.seed)
+        env = scene_of(config.floorplan).skill_env(
+            config.floorplan, num_envs, config.max_steps_per_primitive,
+            asdict(checkpoint_config.observation), seed=config.seed)
         loop = Bootstrapper(config, env, learner.library_snapshot(), policy, values,
                             table.lookup, propose, summarize,
                             history=checkpoint_config.network.history,

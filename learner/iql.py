@@ -29,11 +29,11 @@ from torchrl.modules import MaskedCategorical, ProbabilisticActor
 from torchrl.objectives import DiscreteIQLLoss, IQLLoss, SoftUpdate
 
 from boss.config import IQLConfig, NetworkConfig
+from boss.envs.household.plugin import OBS_KEYS
 from boss.envs.household.world import NUM_ACTIONS
+from boss.envs.jaco.plugin import OBS_KEYS as JACO_OBS_KEYS
 from boss.models.networks import HouseholdEncoder, HouseholdPolicy, JacoEncoder, critic_head
-from boss.trajectory import JACO_OBS_KEYS
 
-OBS_KEYS = ("view", "held", "direction")
 POLICY_IN_KEYS = (*OBS_KEYS, "language")
 
 
@@ -190,7 +190,7 @@ class IQLLearner:
                                            fused=True)
         self.step = 0
         # "successful": the actor loss skips rows whose label failed (``label_success`` 0);
-        # the critics still learn from them. Bootstrapping sets it (config.default_imitate).
+        # the critics still learn from them. Bootstrapping sets it (the scene's ``imitate``).
         self.imitate = "all"
 
     @classmethod

@@ -46,7 +46,7 @@ from tensordict import TensorDict
 from boss.bootstrap import Episode, LibrarySkill, SkillLibrary, labelled_transitions
 from boss.config import IMITATE_ROWS, ImitateRows
 from boss.data.dataset import SkillDataset
-from boss.envs.skill_env import parse_primitive
+from boss.envs.scene import get_scene
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.checkpoint import (
     CheckpointError,
@@ -414,8 +414,9 @@ class OnlineLearner:
         payload = load_checkpoint(path)
         self.learner.load_state_dict(payload["learner"])
         state = payload["bootstrap"]
+        scene = get_scene(self.config.scene)
         self.library = SkillLibrary(
-            [LibrarySkill(s["text"], tuple(parse_primitive(self.config.scene, p)
+            [LibrarySkill(s["text"], tuple(scene.parse_primitive(p)
                                             for p in s["primitives"]),
                           tuple(s["annotations"])) for s in state["library"]["skills"]],
             state["library"]["version"])

@@ -89,20 +89,18 @@ def load_learner(checkpoint: Path) -> tuple[IQLLearner, TrainedConfig]:
 
 
 def evaluate_checkpoint(checkpoint: Path, evaluate, eval_config, embed=None, **extra) -> dict:
-    """``evaluate(policy, embed, eval_config, history, observation, **extra)`` on a
-    checkpoint's policy, with the view settings it was trained with; the report names the
-    checkpoint. ``evaluate`` may be a dict of evaluators by scene (household, jaco).
-    ``embed`` defaults to the packaged sentence model."""
+    """``evaluate(policy, embed, eval_config, scene=, history=, observation=, **extra)`` on a
+    checkpoint's policy, in the scene it was trained in, with the view settings it was
+    trained with; the report names the checkpoint. ``embed`` defaults to the packaged
+    sentence model."""
+    from boss.envs.scene import get_scene
+
     torch.set_num_threads(2)
     learner, config = load_learner(checkpoint)
-    if isinstance(evaluate, dict):
-        if config.scene not in evaluate:
-            raise ValueError(f"{checkpoint} holds a {config.scene} policy, which this command "
-                             f"does not evaluate (it evaluates {', '.join(evaluate)})")
-        evaluate = evaluate[config.scene]
     embed = embed or LanguageEmbedder(default_cache_dir()).embed
-    report = evaluate(learner, embed, eval_config, history=config.network.history,
-                      observation=asdict(config.observation), **extra)
+    report = evaluate(learner, embed, eval_config, scene=get_scene(config.scene),
+                      history=config.network.history, observation=asdict(config.observation),
+                      **extra)
     report["checkpoint"] = str(checkpoint)
     report["updates"] = learner.step
     return report

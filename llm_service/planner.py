@@ -11,7 +11,8 @@ import json
 from dataclasses import asdict
 
 from boss.bootstrap import SkillLibrary
-from boss.config import JACO_SCENE, SERVER_SCORES_UNTRUSTED, LLMConfig, TaskEvalConfig
+from boss.config import SERVER_SCORES_UNTRUSTED, LLMConfig, TaskEvalConfig
+from boss.envs.scene import scene_of
 from boss.planners import (
     PlanCache,
     ProgramPlanner,
@@ -25,22 +26,6 @@ from llm_service.prompts import progprompt_prompt, saycan_prompt
 # the planners' service names no skill texts, so its samples never use the cut vocabulary
 LLM_SETTINGS_NOT_SHAPING = ("n_threads", "answer_cache", "proposal_pool", "parallel_samples",
                             "sample_vocab_frequent")
-
-
-def scene_objects(scene: str) -> list[str]:
-    """The objects a ProgPrompt program is told about: the kitchen's, or the floorplan's
-    furniture and objects."""
-    if scene == JACO_SCENE:
-        from boss.envs.jaco.suite import suite_description
-
-        return [o["type"] for o in suite_description()["floorplans"][0]["objects"]]
-    from boss.envs.household import floorplan as F
-    from boss.envs.household.catalog import TYPES
-
-    plan = F.get_floorplan(scene)
-    names = [r.type.name for r in plan.receptacles] + [TYPES[p.type_id].name
-                                                        for p in plan.arrangement]
-    return sorted(set(n.replace("_", " ").lower() for n in names))
 
 
 def make_planner(config: TaskEvalConfig, llm: LLMConfig, service=None
@@ -60,7 +45,7 @@ def make_planner(config: TaskEvalConfig, llm: LLMConfig, service=None
     # answers for another setting or an edited prompt
     shaping = {k: v for k, v in asdict(llm).items() if k not in LLM_SETTINGS_NOT_SHAPING}
     if config.planner == "progprompt":
-        objects = scene_objects(config.floorplan)
+        objects = scene_of(config.floorplan).objects(config.floorplan)
         shaping["prompt"] = prompt_hash(progprompt_prompt("", library, objects))
         tag = json.dumps(shaping, sort_keys=True, default=str)
         return ProgramPlanner(library, program_writer(service, library, objects),

@@ -19,7 +19,7 @@ from boss.config import BootstrapConfig
 from boss.envs.household.expert import Expert, SkillInfeasible
 from boss.envs.household.state import HouseState
 from boss.envs.household.world import NUM_ACTIONS, ROTATE_LEFT
-from boss.envs.skill_env import make_skill_env
+from boss.envs.scene import scene_of
 
 PICK_MUG = "Pick up the mug on the counter next to the sink."
 HEAT_MUG = "Microwave the mug and take it back out."
@@ -85,7 +85,8 @@ class Scripted:
 
 def bootstrapper(script: Scripted, library=None, num_envs=1, **config):
     config = BootstrapConfig(**{"floorplan": "unseen-0", "epsilon": 0.0, **config})
-    env = make_skill_env(config.floorplan, num_envs, config.max_steps_per_primitive)
+    env = scene_of(config.floorplan).skill_env(config.floorplan, num_envs,
+                                              config.max_steps_per_primitive)
     boss = Bootstrapper(config, env, library or SkillLibrary.initial(config.floorplan),
                         script.policy_logits, script.values, script.embed, script.propose,
                         script.summarize)
@@ -363,9 +364,10 @@ def _random_chaining_with(online) -> Bootstrapper:
     table = LanguageTable(LanguageEmbedder(default_cache_dir()))
     policy_logits, values = learner_callables(online.learner)
     propose, summarize = no_llm_callables()
-    return Bootstrapper(BootstrapConfig(floorplan="unseen-0", next_skill="random"),
-                        make_skill_env("unseen-0", 2, 40), online.library_snapshot(),
-                        policy_logits, values, table.lookup, propose, summarize)
+    env = scene_of("unseen-0").skill_env("unseen-0", 2, 40)
+    return Bootstrapper(BootstrapConfig(floorplan="unseen-0", next_skill="random"), env,
+                        online.library_snapshot(), policy_logits, values, table.lookup, propose,
+                        summarize)
 
 
 def test_practise_in_one_process_stores_relabelled_data_and_trains_after_the_warmup(
@@ -561,6 +563,7 @@ def test_view_settings_flow_from_the_dataset_to_the_checkpoint_bootstrapping_and
         TaskEvalConfig,
     )
     from boss.data.household_dataset import generate_dataset
+    from boss.envs.household import plugin as household_plugin
     from learner.online import OnlineLearner
     from learner.pretrain import evaluate_checkpoint, load_learner, pretrain
 
@@ -585,12 +588,12 @@ def test_view_settings_flow_from_the_dataset_to_the_checkpoint_bootstrapping_and
     assert worker.practice.loop.env.observation(0)["view"].shape[:2] == (5, 5)
     seen = []
 
-    class CapturedWorld(zero_shot.HouseholdWorld):
+    class CapturedWorld(household_plugin.HouseholdWorld):
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             seen.append((self.view_size, self.view_centered))
 
-    monkeypatch.setattr(zero_shot, "HouseholdWorld", CapturedWorld)
+    monkeypatch.setattr(household_plugin, "HouseholdWorld", CapturedWorld)
     evaluate_checkpoint(checkpoint, zero_shot.evaluate_tasks,
                         TaskEvalConfig(episodes_per_task=1), embed=lambda t: torch.zeros(
                             len(t), 384))

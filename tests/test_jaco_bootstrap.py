@@ -10,7 +10,9 @@ import torch
 from boss.bootstrap import Bootstrapper, SkillLibrary, labelled_transitions, no_llm_callables
 from boss.config import BootstrapConfig
 from boss.envs.jaco.tasks import PICK, TASKS, TO_RACK, TO_SINK, library_text
-from boss.envs.skill_env import make_skill_env, parse_primitive
+from boss.envs.scene import get_scene
+
+KITCHEN = get_scene("jaco")
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +31,7 @@ def jaco_checkpoint(tmp_path_factory):
 
 
 def test_the_kitchen_skill_env_has_the_papers_tasks_and_primitives():
-    env = make_skill_env("jaco", 2, 100)
+    env = KITCHEN.skill_env("jaco", 2, 100)
     texts = [text for text, _ in env.initial_library()]
     assert texts == [library_text(s) for s in (PICK, TO_SINK, TO_RACK)] + [
         "put the black bowl on the gray plate"]
@@ -40,7 +42,7 @@ def test_the_kitchen_skill_env_has_the_papers_tasks_and_primitives():
     for task in TASKS:  # the noise-free expert solves every task from the start state
         assert env.completable(0, task.skills), task.instruction
     assert not env.completable(0, (TO_SINK,))  # nothing in the hand to put down
-    assert parse_primitive("jaco", str(TO_RACK)) == TO_RACK
+    assert KITCHEN.parse_primitive(str(TO_RACK)) == TO_RACK
     env.reset(0, 0)
     assert env.observation(0)["ee"].shape == (9,) and env.observations()["objects"].shape == (2, 13)
     picture = env.render(0)
@@ -88,7 +90,7 @@ def _episodes(loop, n):
 def test_the_loop_practises_a_chain_in_the_kitchen_and_adds_it_to_the_library(tmp_path):
     from boss.episode_log import EpisodeLogWriter, iter_logged_episodes, read_episodes
 
-    env = make_skill_env("jaco", 2, 100)
+    env = KITCHEN.skill_env("jaco", 2, 100)
     loop = _expert_loop(env, frame_every=10)
     episodes = _episodes(loop, 2)
     for episode in episodes:
@@ -134,7 +136,7 @@ def test_the_loop_practises_a_chain_in_the_kitchen_and_adds_it_to_the_library(tm
 def test_the_online_learner_stores_and_trains_on_kitchen_episodes(jaco_checkpoint, tmp_path):
     from learner.online import OnlineLearner
 
-    env = make_skill_env("jaco", 1, 100)
+    env = KITCHEN.skill_env("jaco", 1, 100)
     (episode,) = _episodes(_expert_loop(env), 1)
     online = OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env), updates_per_episode=3)
     stats = online.ingest(episode)
@@ -154,7 +156,7 @@ def test_the_online_learner_stores_and_trains_on_kitchen_episodes(jaco_checkpoin
 def test_imitating_successful_rows_leaves_failed_labels_out_of_the_actor_loss(jaco_checkpoint):
     from learner.online import OnlineLearner
 
-    env = make_skill_env("jaco", 1, 100)
+    env = KITCHEN.skill_env("jaco", 1, 100)
     (episode,) = _episodes(_expert_loop(env), 1)
     online = OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env), updates_per_episode=0,
                            imitate="successful")
@@ -178,7 +180,7 @@ def test_a_replay_saved_before_label_success_existed_still_samples_and_grows(jac
 
     from learner.online import OnlineLearner
 
-    env = make_skill_env("jaco", 1, 100)
+    env = KITCHEN.skill_env("jaco", 1, 100)
     (episode,) = _episodes(_expert_loop(env), 1)
     replay = OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env)).replay
     label = episode.labels[0]

@@ -110,7 +110,7 @@ def _jaco_batch(n: int, generator: torch.Generator) -> TensorDict:
 
 
 def test_jaco_hybrid_policy_learns_displacement_and_a_rare_gripper_command():
-    from boss.evaluation import choose_hybrid_actions
+    from boss.envs.scene import get_scene
     from learner.iql import HybridAction, inverse_frequency_weights
 
     torch.manual_seed(0)
@@ -126,8 +126,9 @@ def test_jaco_hybrid_policy_learns_displacement_and_a_rare_gripper_command():
     assert last["loss_actor"] < first["loss_actor"]
     test = _jaco_batch(200, generator)
     inputs = [test[k] for k in ("ee", "objects", "grasped", "language")]
-    greedy = choose_hybrid_actions(learner.policy_outputs(*inputs), greedy=True)
-    sampled = choose_hybrid_actions(learner.policy_outputs(*inputs), False, generator)
+    actions = get_scene("jaco").actions
+    greedy = actions.choose(learner.policy_outputs(*inputs), None, greedy=True)
+    sampled = actions.choose(learner.policy_outputs(*inputs), None, False, generator)
     assert greedy.shape == sampled.shape == (200, 4)
     assert np.abs(sampled[:, :3]).max() <= 1.0 and set(np.unique(sampled[:, 3])) <= {0, 1, 2}
     target = test["action"].numpy()

@@ -350,10 +350,10 @@ def test_smollm2_keeps_its_whole_vocabulary(local_smollm):
 
 def test_progprompt_programs_from_the_packaged_model_map_to_kitchen_skills(gemma):
     from boss.envs.jaco.tasks import TASKS, skill_library
-    from llm_service.planner import scene_objects
+    from boss.envs.scene import get_scene
 
     library = [text for text, _ in skill_library()]
-    answer = gemma.program(TASKS[2].instruction, library, scene_objects("jaco"))
+    answer = gemma.program(TASKS[2].instruction, library, get_scene("jaco").objects("jaco"))
     transcript = answer.transcript
     assert transcript["operation"] == "program" and transcript["program"]
     assert answer.value and all(0 <= i < len(library) for i in answer.value)

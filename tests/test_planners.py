@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-import boss.zero_shot as zero_shot
+import boss.envs.household.plugin as household_plugin
 from boss.bootstrap import SkillLibrary
 from boss.config import TaskEvalConfig
 from boss.envs.household.expert import Expert, SkillInfeasible
@@ -94,7 +94,7 @@ class _Harness:
     def _text(self, row) -> str:
         return self.texts[int(row.argmax())]
 
-    def action_logits(self, view, held, direction, language):
+    def policy_outputs(self, view, held, direction, language):
         logits = torch.full((len(language), NUM_ACTIONS), -10.0)
         self.expert = self.expert or Expert(self.world.plans[0])
         for env, row in enumerate(language):
@@ -125,7 +125,7 @@ def harness(monkeypatch):
             super().__init__(*args, **kwargs)
             h.world = self
 
-    monkeypatch.setattr(zero_shot, "HouseholdWorld", CapturedWorld)
+    monkeypatch.setattr(household_plugin, "HouseholdWorld", CapturedWorld)
     return h
 
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 from test_llm_service import ExactMatchEmbedder, ScriptedLLM
 
-import boss.zero_shot as zero_shot
+import boss.envs.jaco.plugin as plugin
 from boss.config import LLMConfig, TaskEvalConfig
 from boss.envs.jaco.expert import JacoExpert
 from boss.envs.jaco.tasks import TASKS, skill_library
@@ -91,12 +91,12 @@ class _KitchenHarness:
 def kitchen(monkeypatch):
     harness = _KitchenHarness()
 
-    class Captured(zero_shot._KitchenTasks):
+    class Captured(plugin._KitchenTasks):
         def __init__(self, *args):
             super().__init__(*args)
             harness.world = self
 
-    monkeypatch.setattr(zero_shot, "_KitchenTasks", Captured)
+    monkeypatch.setattr(plugin, "_KitchenTasks", Captured)
     return harness
 
 

@@ -13,7 +13,7 @@ from boss.zero_shot import evaluate_tasks, tasks_table
 class Spinner:
     """Turns on the spot: completes nothing."""
 
-    def action_logits(self, view, held, direction, language):
+    def policy_outputs(self, view, held, direction, language):
         logits = torch.full((len(view), NUM_ACTIONS), -10.0)
         logits[:, ROTATE_LEFT] = 10.0
         return logits
@@ -29,7 +29,7 @@ class Expert:
     after that."""
 
     def __init__(self, monkeypatch, config: TaskEvalConfig, primitives: int = 99):
-        from boss import zero_shot
+        from boss.envs.household import plugin
         from boss.envs.household.tasks import suite_floorplan
 
         self.tasks = [t for t in suite_floorplan(config.floorplan).tasks
@@ -38,14 +38,14 @@ class Expert:
         self.world = None
         expert = self
 
-        class CapturedWorld(zero_shot.HouseholdWorld):
+        class CapturedWorld(plugin.HouseholdWorld):
             def __init__(self, *args, **kwargs):
                 super().__init__(*args, **kwargs)
                 expert.world = self
 
-        monkeypatch.setattr(zero_shot, "HouseholdWorld", CapturedWorld)
+        monkeypatch.setattr(plugin, "HouseholdWorld", CapturedWorld)
 
-    def action_logits(self, view, held, direction, language):
+    def policy_outputs(self, view, held, direction, language):
         from boss.envs.household.expert import Expert as Scripted
         from boss.envs.household.expert import SkillInfeasible
         from boss.envs.household.state import HouseState

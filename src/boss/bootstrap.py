@@ -31,8 +31,8 @@ import numpy as np
 import torch
 
 from boss.config import BootstrapConfig
+from boss.envs.scene import scene_of
 from boss.envs.skill_env import SkillEnv
-from boss.evaluation import choose_actions, choose_hybrid_actions
 from boss.trajectory import FrameHistory, history_index, next_history, repeated
 
 # the rules whose mass on feasible first skills every episode records, for comparison
@@ -79,10 +79,10 @@ class SkillLibrary:
         return cls([LibrarySkill(text, (p,), (text,)) for text, p in env.initial_library()])
 
     @classmethod
-    def initial(cls, scene: str) -> SkillLibrary:
-        from boss.envs.skill_env import make_skill_env
-
-        return cls.of(make_skill_env(scene, 1, 1))
+    def initial(cls, layout: str) -> SkillLibrary:
+        """The primitive skills of ``layout`` (no simulator is built)."""
+        return cls([LibrarySkill(text, (p,), (text,))
+                    for text, p in scene_of(layout).initial_library(layout)])
 
     @property
     def texts(self) -> list[str]:
@@ -380,16 +380,11 @@ class Bootstrapper:
 
     def _act(self) -> tuple[np.ndarray, np.ndarray | None]:
         outputs = self.policy(self._frames.stacked(), self.embed(self._language))
-        mask = self.env.action_mask()
+        mask = self.env.action_mask()  # None where actions are continuous
         explore = self.rng.random(self.env.num_envs) < self.config.epsilon
-        if mask is None:  # [dx, dy, dz, gripper] rows: sampled, or uniformly random
-            actions = choose_hybrid_actions(outputs, greedy=False, generator=self.torch_rng)
-            for env in np.flatnonzero(explore):
-                actions[env] = [*self.rng.uniform(-1, 1, 3), self.rng.integers(3)]
-            return actions, None
-        actions = choose_actions(outputs, mask, greedy=False, generator=self.torch_rng)
-        for env in np.flatnonzero(explore):
-            actions[env] = self.rng.choice(np.flatnonzero(mask[env]))
+        actions = self.env.actions.choose(outputs, mask, greedy=False, generator=self.torch_rng)
+        for env in np.flatnonzero(explore):  # epsilon-greedy: a uniformly random action
+            actions[env] = self.env.actions.random(self.rng, None if mask is None else mask[env])
         return actions, mask
 
     def _end_segment(self, env: int, success: bool) -> None:

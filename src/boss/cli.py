@@ -25,7 +25,6 @@ from actors.launch import BootstrapRunConfig, RunError
 from actors.main_job import MainJobConfig
 from actors.report import ReportConfig
 from boss.config import (
-    JACO_SCENE,
     BootstrapConfig,
     DatasetConfig,
     IQLConfig,
@@ -39,6 +38,7 @@ from boss.config import (
 from boss.envs.household import floorplan as F
 from boss.envs.household.catalog import TYPES
 from boss.envs.household.tasks import evaluation_suite, suite_floorplan
+from boss.envs.jaco.plugin import LAYOUT as JACO_SCENE
 
 Env = Annotated[Literal["household"], tyro.conf.Positional]
 
@@ -265,11 +265,9 @@ class EvalSkillsCommand:
 
     def run_command(self) -> int:
         from boss.evaluation import evaluate_skills
-        from boss.jaco_evaluation import evaluate_jaco_skills
         from learner.pretrain import evaluate_checkpoint
 
-        report = evaluate_checkpoint(self.checkpoint, {"household": evaluate_skills,
-                                                       "jaco": evaluate_jaco_skills}, self.eval)
+        report = evaluate_checkpoint(self.checkpoint, evaluate_skills, self.eval)
         print(json.dumps(report, indent=2) if self.json else skills_table(report))
         return 0
 
@@ -722,8 +720,8 @@ def _dataset_header(path: Path, manifest: dict) -> list[str]:
 
 
 def skills_table(report: dict) -> str:
-    where = (f"the Jaco kitchen's {', '.join(report['arrangements'])} arrangements"
-             if report.get("scene") == "jaco" else f"{report['floorplans']} floorplans")
+    where = (f"the {report['scene']}'s {', '.join(report['arrangements'])} arrangements"
+             if "arrangements" in report else f"{report['floorplans']} floorplans")
     width = max(14, *(len(name) + 2 for name in report["skill_types"]))
     lines = [f"primitive skills in {where}, checkpoint at update "
              f"{report['updates']} ({'greedy' if report['greedy'] else 'sampled'} actions, "

@@ -13,24 +13,9 @@ from pathlib import Path
 from typing import Literal, get_args
 
 NEXT_SKILL_MODES = ("llm", "random", "oracle")
-JACO_SCENE = "jaco"  # the scene id of the Jaco kitchen (household scenes are floorplan ids)
-
-
-def default_steps_per_primitive(scene: str) -> int:
-    """The step budget of a primitive: the paper's T = 40 in the household; 100 in the
-    kitchen, whose expert takes 35-45 steps at 10 Hz."""
-    return 100 if scene == JACO_SCENE else 40
 
 ImitateRows = Literal["all", "successful"]
 IMITATE_ROWS: tuple[str, ...] = get_args(ImitateRows)
-
-
-def default_imitate(scene: str) -> str:
-    """Which online rows the policy imitates during practice: in the kitchen only those of
-    labels that succeeded. At 10 Hz a step's advantage is ~0 for a failed grasp's actions
-    as for a successful one's (weights 0.98 vs 0.97), so imitating every row teaches the
-    policy its own failed picks; the household was measured with all rows (the paper's)."""
-    return "successful" if scene == JACO_SCENE else "all"
 
 
 FIRST_SKILL_RULES = ("proportional", "softmax")
@@ -345,24 +330,25 @@ class TaskEvalConfig:
     @property
     def steps_per_primitive(self) -> int:
         """``max_steps_per_primitive``, or the scene's default."""
-        return self.max_steps_per_primitive or default_steps_per_primitive(self.floorplan)
+        from boss.envs.scene import scene_of
+
+        return self.max_steps_per_primitive or scene_of(self.floorplan).steps_per_skill
 
     def validate(self) -> None:
         if self.episodes_per_task < 1 or (self.max_steps_per_primitive or 1) < 1:
             raise ValueError("episodes_per_task and max_steps_per_primitive must be positive")
-        if self.floorplan != JACO_SCENE:
-            from boss.envs.household.tasks import suite_floorplan
+        from boss.envs.scene import scene_of
 
-            suite_floorplan(self.floorplan)  # raises for a floorplan without evaluation tasks
+        scene = scene_of(self.floorplan)
+        scene.task_suite(self.floorplan)  # raises for a layout without evaluation tasks
         if self.planner not in PLANNERS:
             raise ValueError(f"planner must be one of {', '.join(PLANNERS)}, got "
                              f"{self.planner!r}")
         if self.saycan_score not in ("mean", "sum"):
             raise ValueError(f"saycan_score must be mean or sum, got {self.saycan_score!r}")
-        if self.floorplan == JACO_SCENE and self.planner in ("saycan", "saycan-p"):
-            raise ValueError("the SayCan-family planners run in the household (its world "
-                             "detects the planner's own skill); the kitchen's planner is "
-                             "progprompt")
+        if self.planner in ("saycan", "saycan-p") and not scene.detects_chosen_skill:
+            raise ValueError(f"the SayCan-family planners need a scene that detects the "
+                             f"planner's own skill; {scene.name}'s planner is progprompt")
 
 
 @dataclass(frozen=True)

@@ -36,8 +36,21 @@ from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
 from mcap.writer import CompressionType, Writer
 
-from boss.envs.household.world import NUM_ACTIONS as _NUM_ACTIONS
-from boss.envs.household.world import action_name
+from boss.envs.scene import get_scene, scene_names, scene_of
+
+
+def _step_fields() -> dict:
+    """Every registered scene's observation fields and action, as /step schema properties
+    (a field's description names its scene)."""
+    fields: dict = {}
+    actions = []
+    for scene in map(get_scene, scene_names()):
+        for key, field in scene.obs_fields.items():
+            fields[key] = {"type": "integer" if field.scalar else "array",
+                           "description": f"{scene.title}: {field.description}"}
+        actions.append(f"{scene.title}: {scene.actions.describe}")
+    return {**fields, "action": {"type": ["integer", "array"],
+                                 "description": "; ".join(actions)}}
 
 SCHEMAS = {
     "/episode": {"type": "object", "title": "boss.Episode", "properties": {
@@ -67,19 +80,9 @@ SCHEMAS = {
                         "state, and the first-skill distribution's mass on those"}}},
     "/step": {"type": "object", "title": "boss.Step", "properties": {
         "episode_id": {"type": "string"}, "t": {"type": "integer"},
-        "view": {"type": "array", "description": "household: [k][k][channels] uint8 symbolic "
-                 "view"},
-        "held": {"type": "array", "description": "household: held object (type, state)"},
-        "direction": {"type": "integer", "description": "household: facing"},
-        "ee": {"type": "array", "description": "Jaco kitchen: pinch point position (m), "
-               "velocity (m/s), gripper command one-hot (open, stay, close)"},
-        "objects": {"type": "array", "description": "Jaco kitchen: bowl position (m), "
-                    "uprightness, velocity (m/s); plate, sink, rack positions (m)"},
-        "grasped": {"type": "integer", "description": "Jaco kitchen: the hand holds the bowl"},
-        "allowed_actions": {"type": "array", "description": "household: the action mask's true "
-                            "indices"},
-        "action": {"type": ["integer", "array"], "description": "household: action id; Jaco "
-                   "kitchen: [dx, dy, dz] in units of 2 cm, gripper 0 open / 1 stay / 2 close"},
+        **_step_fields(),
+        "allowed_actions": {"type": "array", "description": "discrete actions: the action "
+                            "mask's true indices"},
         "action_name": {"type": "string"},
         "reward": {"type": "number"}, "language": {"type": "string"}}},
     "/skill": {"type": "object", "title": "boss.SkillEvent", "properties": {
@@ -185,6 +188,7 @@ class EpisodeLogWriter:
         for segment in episode.segments:
             starts.setdefault(segment.start, segment.annotation)
         language = self._language_per_step(episode)
+        actions = scene_of(episode.floorplan).actions
         for t in range(episode.length):
             frame = episode.frames[t]
             if t in starts:
@@ -192,7 +196,7 @@ class EpisodeLogWriter:
                                      "annotation": starts[t]}, base + t)
             step = {"episode_id": episode_id, "t": t, **_observation_json(frame),
                     "action": _action_json(episode.actions[t]),
-                    "action_name": _action_name(episode.actions[t]),
+                    "action_name": actions.name(episode.actions[t]),
                     "reward": episode.rewards[t], "language": language[t]}
             if episode.masks[t] is not None:
                 step["allowed_actions"] = np.flatnonzero(episode.masks[t]).tolist()
@@ -269,7 +273,6 @@ def iter_logged_episodes(path: Path) -> Iterator:
     the learner stored it (frames, allowed actions, rewards, labels, transcripts, versions);
     pictures are not rebuilt."""
     from boss.bootstrap import Episode, FirstSkillDiagnostics, Label, Segment
-    from boss.envs.skill_env import parse_primitive
 
     steps: dict[str, list[dict]] = {}
     transcripts: dict[str, list[dict]] = {}
@@ -284,12 +287,14 @@ def iter_logged_episodes(path: Path) -> Iterator:
         rows = sorted(steps.pop(owner, []), key=lambda r: r["t"])
         if len(rows) != payload["length"] or "final_observation" not in payload:
             continue  # written before logs held whole episodes, or cut
-        frames = [_observation(r) for r in rows] + [_observation(payload["final_observation"])]
-        masks = [_mask(row) for row in rows]
+        scene = scene_of(payload["floorplan"])
+        frames = [_observation(r, scene) for r in rows] + [
+            _observation(payload["final_observation"], scene)]
+        masks = [scene.actions.mask_of(r["allowed_actions"]) if "allowed_actions" in r
+                 else None for r in rows]
         first = payload.get("first_skill")
-        scene = payload["floorplan"]
         yield Episode(
-            scene, list(payload["chain"]),
+            payload["floorplan"], list(payload["chain"]),
             [Segment(**s) for s in payload["segments"]], frames,
             [_action(r["action"]) for r in rows], masks, [float(r["reward"]) for r in rows],
             labels=[Label(**{**label, "reward_steps": tuple(label["reward_steps"])})
@@ -301,13 +306,8 @@ def iter_logged_episodes(path: Path) -> Iterator:
             policy_version=payload.get("policy_version", 0),
             library_version=payload.get("library_version", 0),
             llm_ms=payload.get("llm_ms", 0.0), task=payload.get("task"), episode_id=owner,
-            added_primitives=tuple(parse_primitive(scene, p)
+            added_primitives=tuple(scene.parse_primitive(p)
                                    for p in payload["added_primitives"]))
-
-
-# observation keys of either scene, with the dtype the simulators give them
-OBSERVATION_DTYPES = {"view": np.uint8, "held": np.uint8, "direction": np.int64,
-                      "ee": np.float32, "objects": np.float32, "grasped": np.uint8}
 
 
 def _observation_json(frame: dict[str, np.ndarray]) -> dict:
@@ -315,12 +315,15 @@ def _observation_json(frame: dict[str, np.ndarray]) -> dict:
     return {k: np.asarray(v).tolist() for k, v in frame.items()}
 
 
-def _observation(record: dict) -> dict[str, np.ndarray]:
+def _observation(record: dict, scene) -> dict[str, np.ndarray]:
+    """The scene's observation keys of a logged record, with the dtypes its simulator
+    gives them."""
     obs = {}
-    for key, dtype in OBSERVATION_DTYPES.items():
+    for key, field in scene.obs_fields.items():
         if key in record:
             value = record[key]
-            obs[key] = np.asarray(value, dtype) if isinstance(value, list) else dtype(value)
+            obs[key] = (np.asarray(value, field.dtype) if isinstance(value, list)
+                        else field.dtype(value))
     return obs
 
 
@@ -330,22 +333,6 @@ def _action_json(action) -> int | list[float]:
 
 def _action(value) -> int | np.ndarray:
     return np.asarray(value, np.float32) if isinstance(value, list) else int(value)
-
-
-def _action_name(action) -> str:
-    if np.ndim(action) == 0:
-        return action_name(int(action))
-    dx, dy, dz, gripper = (float(v) for v in action)
-    return (f"move ({dx:+.2f}, {dy:+.2f}, {dz:+.2f}) x 2 cm, gripper "
-            f"{('open', 'stay', 'close')[int(round(gripper))]}")
-
-
-def _mask(row: dict) -> np.ndarray | None:
-    if "allowed_actions" not in row:  # continuous actions
-        return None
-    mask = np.zeros(_NUM_ACTIONS, bool)
-    mask[row["allowed_actions"]] = True
-    return mask
 
 
 def log_files(run_dir: Path) -> list[Path]:

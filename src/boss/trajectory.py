@@ -1,23 +1,20 @@
-"""The one trajectory layout: observation keys, history stacking, replay rows.
+"""The one trajectory layout: history stacking, replay rows.
 
 A policy input holds the last ``history`` observations, oldest first (``view: [B, K, k, k,
 C]``); at the start of a trajectory the first observation is repeated. Replay rows (offline
-and online alike) carry the scene's observation keys (``OBS_KEYS`` in the household,
-``JACO_OBS_KEYS`` in the kitchen), ``action`` (and ``action_mask`` where actions are
-discrete), ``language_id``, ``label_success`` (1 unless the row's online label failed) and
-``("next", ·)`` with reward, done and terminated (``learner.replay`` builds the list per
-dataset), the next observation's history being the current one with its oldest frame dropped
-and s' appended. Acting (:class:`FrameHistory`), offline sampling (``learner.replay``) and
-online rows (``boss.bootstrap.labelled_transitions``) all stack through this module.
+and online alike) carry the scene's observation keys (its ``Scene.obs_keys``), ``action``
+(and ``action_mask`` where actions are discrete), ``language_id``, ``label_success`` (1
+unless the row's online label failed) and ``("next", ·)`` with reward, done and terminated
+(``learner.replay`` builds the list per dataset), the next observation's history being the
+current one with its oldest frame dropped and s' appended. Acting (:class:`FrameHistory`),
+offline sampling (``learner.replay``) and online rows (``boss.bootstrap.labelled_transitions``)
+all stack through this module.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import torch
-
-OBS_KEYS = ("view", "held", "direction")
-JACO_OBS_KEYS = ("ee", "objects", "grasped")
 
 
 def history_index(index: torch.Tensor, step: torch.Tensor, history: int) -> torch.Tensor:

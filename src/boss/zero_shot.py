@@ -17,21 +17,20 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from boss.config import JACO_SCENE, TaskEvalConfig
-from boss.envs.household import floorplan as F
-from boss.envs.household.tasks import suite_floorplan
-from boss.envs.household.world import HouseholdWorld
-from boss.evaluation import LanguagePolicy, choose_actions, choose_hybrid_actions
+from boss.config import TaskEvalConfig
+from boss.envs.scene import Scene, scene_of
+from boss.evaluation import LanguagePolicy, policy_actions
 from boss.planners import ProgramPlanner, SkillPlanner, function_name
-from boss.trajectory import JACO_OBS_KEYS, FrameHistory, repeated
+from boss.trajectory import FrameHistory, repeated
 
 
 def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, history: int = 1,
                    observation: dict | None = None,
-                   planner: SkillPlanner | ProgramPlanner | None = None) -> dict:
+                   planner: SkillPlanner | ProgramPlanner | None = None,
+                   scene: Scene | None = None) -> dict:
     """Return and success per evaluation task of ``config.floorplan``, batched over all
     episodes. ``embed(list[str]) -> [N, 384]``; ``observation`` holds the view settings the
-    policy was trained with.
+    policy was trained with; ``scene``, where given, is the one the policy was trained in.
 
     Without a planner the policy is conditioned on the task's instruction throughout. With a
     SayCan-family one (``policy`` must then also answer ``values``), the planner picks a
@@ -49,22 +48,26 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
                          f"{given!r}")
     oracle = _load_oracle(config.oracle) if config.oracle else None
     started = time.perf_counter()
-    entry = task_suite(config.floorplan)
+    if scene is not None and scene.name != scene_of(config.floorplan).name:
+        raise ValueError(f"the policy was trained in the {scene.name} scene; "
+                         f"{config.floorplan} is {scene_of(config.floorplan).name}'s")
+    scene = scene_of(config.floorplan)
+    entry = scene.task_suite(config.floorplan)
     tasks = [task for task in entry.tasks for _ in range(config.episodes_per_task)]
     n = len(tasks)
-    if config.gif_dir and config.floorplan != JACO_SCENE:
-        raise ValueError("--gif-dir records the Jaco kitchen's episodes only")
-    world = _task_world(config.floorplan, tasks, observation, config.seed, config.gif_dir)
+    world = scene.task_batch(config.floorplan, tasks, observation, config.seed, config.gif_dir)
 
     torch_rng = torch.Generator().manual_seed(config.seed)
     texts = [task.instruction for task in tasks]
     active = np.ones(n, bool)
     if isinstance(planner, ProgramPlanner):
-        planning = _Programs(planner, tasks, config.plan_log)
+        planning = _Programs(planner, tasks, config.plan_log,
+                             scene.initial_library(config.floorplan))
         texts, ended = planning.advance(np.arange(n), texts)
         active[ended] = False
     elif planner is not None:
-        planning = _Planning(planner, policy, embed, tasks, history, config.plan_log)
+        planning = _Planning(planner, policy, embed, tasks, history, config.plan_log,
+                             scene.initial_library(config.floorplan))
         texts = planning.choose(world, np.arange(n), texts)
     else:
         planning = None
@@ -74,7 +77,8 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
     call_steps = np.zeros(n, np.int64)  # on the current skill or program call (planners)
     frames = FrameHistory(world.obs, history)
     while active.any():
-        actions = _act(policy, world, frames.stacked(), language, config.greedy, torch_rng)
+        actions = policy_actions(policy, scene, frames.stacked(), language, world.action_mask,
+                                 config.greedy, torch_rng)
         outcome = world.step(actions, active)
         frames.push(world.obs)
         steps += active
@@ -98,103 +102,13 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
             language[replan] = embed([texts[e] for e in replan])
             frames.restart(replan, world.obs)  # the new skill starts with a fresh history
     completed = np.array(world.chain_pos)
-    films = world.write_films(completed) if config.gif_dir else []
+    films = world.write_films(completed, function_name) if config.gif_dir else []
     report = _report(entry, config, completed, steps, oracle, time.perf_counter() - started)
     report["planner"] = (planning.summary(completed) if planning is not None
                          else {"name": "none"})
     if films:
         report["gifs"] = [str(path) for path in films]
     return report
-
-
-def task_suite(scene: str):
-    """The evaluation tasks of ``scene`` (a household floorplan or the Jaco kitchen)."""
-    if scene == JACO_SCENE:
-        from boss.envs.jaco.tasks import JacoSuite
-
-        return JacoSuite()
-    return suite_floorplan(scene)
-
-
-def _task_world(scene: str, tasks, observation: dict | None, seed: int,
-                gif_dir: Path | None = None):
-    """A batch of ``scene`` posed at ``tasks`` (one env each) with no per-primitive limit:
-    ``obs``, ``action_mask`` (None: continuous actions), ``chain_pos`` and ``step(actions,
-    active)``."""
-    if scene == JACO_SCENE:
-        return _KitchenTasks(tasks, seed, gif_dir)
-    plan = F.get_floorplan(scene)
-    world = HouseholdWorld(len(tasks), max_steps_per_skill=10**9, **(observation or {}))
-    for env, task in enumerate(tasks):
-        world.load(env, plan, task.arrangement, task.start, skills=task.skills, refresh=False)
-    world.refresh(np.arange(len(tasks)))
-    return world
-
-
-class _KitchenTasks:
-    """The Jaco kitchen's tasks in the held-out arrangement, one kitchen per episode; with
-    ``gif_dir``, each task's first episode is filmed."""
-
-    action_mask = None
-    FILM_EVERY = 3
-
-    def __init__(self, tasks, seed: int, gif_dir: Path | None = None):
-        from boss.envs.jaco.batch import JacoBatch
-        from boss.envs.jaco.tasks import ARRANGEMENT
-
-        self.batch = JacoBatch(len(tasks), ARRANGEMENT, max_steps_per_primitive=10**9)
-        rng = np.random.default_rng(seed)
-        for env, task in enumerate(tasks):
-            self.batch.reset(env, task.skills, ARRANGEMENT, seed=int(rng.integers(2**31)))
-        self.obs = self.batch.obs
-        self.gif_dir, self.tasks, self.t = gif_dir, tasks, 0
-        firsts = {}
-        for env, task in enumerate(tasks):
-            firsts.setdefault(task.instruction, env)
-        self.films = {env: [] for env in firsts.values()} if gif_dir else {}
-        self._film(np.ones(len(tasks), bool))
-
-    @property
-    def chain_pos(self) -> list[int]:
-        return [env.completed for env in self.batch.envs]
-
-    def step(self, actions, active):
-        outcome = self.batch.step(actions, active)
-        self.t += 1
-        if self.t % self.FILM_EVERY == 0:
-            self._film(active)
-        return outcome
-
-    def _film(self, active) -> None:
-        for env, frames in self.films.items():
-            if active[env]:
-                kitchen = self.batch.envs[env]
-                frames.append(np.concatenate([kitchen.render_camera("front", 112),
-                                              kitchen.render_camera("wrist", 112)], axis=1))
-
-    def write_films(self, completed) -> list[Path]:
-        """One GIF per task (its first episode), named after the instruction and outcome."""
-        from PIL import Image
-
-        paths = []
-        for env, frames in self.films.items():
-            task = self.tasks[env]
-            path = Path(self.gif_dir) / (f"{function_name(task.instruction)}-"
-                                         f"{completed[env]}of{task.length}.gif")
-            path.parent.mkdir(parents=True, exist_ok=True)
-            images = [Image.fromarray(f) for f in frames]
-            images[0].save(path, save_all=True, append_images=images[1:], duration=100, loop=0)
-            paths.append(path)
-        return paths
-
-
-def _act(policy, world, obs: dict, language, greedy: bool, generator) -> np.ndarray:
-    with torch.no_grad():
-        if world.action_mask is None:  # the Jaco kitchen's hybrid actions
-            outputs = policy.policy_outputs(*(obs[k] for k in JACO_OBS_KEYS), language)
-            return choose_hybrid_actions(outputs, greedy, generator)
-        logits = policy.action_logits(obs["view"], obs["held"], obs["direction"], language)
-    return choose_actions(logits, world.action_mask, greedy, generator)
 
 
 class _Planning:
@@ -204,14 +118,13 @@ class _Planning:
     split."""
 
     def __init__(self, planner: SkillPlanner, policy, embed, tasks, history: int,
-                 log_path: Path | None):
-        from boss.bootstrap import SkillLibrary, learner_callables
+                 log_path: Path | None, primitives: list[tuple[str, object]]):
+        from boss.bootstrap import learner_callables
 
         self.planner, self.tasks, self.history = planner, tasks, history
         self.library_language = embed(planner.library)  # [k, 384], the same at every decision
         _, self.values = learner_callables(policy)
-        library = SkillLibrary.initial(tasks[0].floorplan)
-        by_text = {s.text: s.primitives[0] for s in library.skills}
+        by_text = dict(primitives)
         missing = [t for t in planner.library if t not in by_text]
         if missing:
             raise ValueError(f"planner skill {missing[0]!r} is not a primitive of "
@@ -308,12 +221,10 @@ class _Programs:
     """ProgPrompt's programs in one batched evaluation: each episode runs its task's program,
     one call after another; the JSON-lines plan log gets each program once."""
 
-    def __init__(self, planner: ProgramPlanner, tasks, log_path: Path | None):
-        from boss.bootstrap import SkillLibrary
-
+    def __init__(self, planner: ProgramPlanner, tasks, log_path: Path | None,
+                 primitives: list[tuple[str, object]]):
         self.planner, self.tasks = planner, tasks
-        library = SkillLibrary.initial(tasks[0].floorplan)
-        by_text = {s.text: s.primitives[0] for s in library.skills}
+        by_text = dict(primitives)
         self.skill_of = [by_text.get(t) for t in planner.library]
         self.programs: dict[str, list[int]] = {}
         self.fallbacks = 0

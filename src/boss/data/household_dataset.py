@@ -29,6 +29,7 @@ from boss.data.dataset import refuse_to_overwrite, versions, write_dataset
 from boss.envs.household import floorplan as F
 from boss.envs.household.expert import Expert, SkillInfeasible
 from boss.envs.household.language import annotate
+from boss.envs.household.plugin import OBS_KEYS
 from boss.envs.household.skills import ALFRED_NAMES, Skill, SkillKind
 from boss.envs.household.state import HouseState
 from boss.envs.household.tasks import (
@@ -38,7 +39,6 @@ from boss.envs.household.tasks import (
     sample_family_task,
 )
 from boss.envs.household.world import NUM_ACTIONS, HouseholdWorld
-from boss.trajectory import OBS_KEYS
 
 
 @dataclass

@@ -29,8 +29,8 @@ from boss.config import JacoDatasetConfig
 from boss.data.dataset import refuse_to_overwrite, versions, write_dataset
 from boss.envs.jaco import scene as S
 from boss.envs.jaco.env import JacoKitchenEnv
+from boss.envs.jaco.plugin import OBS_KEYS
 from boss.envs.jaco.skills import PRIMITIVES, JacoSkill
-from boss.trajectory import JACO_OBS_KEYS
 
 ACTION_LAYOUT = ("delta_x", "delta_y", "delta_z", "gripper")
 SKILL_NAMES = tuple(str(s) for s in PRIMITIVES)
@@ -61,7 +61,7 @@ class _Recorder:
         self.env = JacoKitchenEnv(max_steps_per_primitive=config.max_steps_per_skill)
         self.rng = np.random.default_rng(config.seed)
         self.columns: dict[str, list] = {k: [] for k in (
-            *(f"obs/{k}" for k in JACO_OBS_KEYS), *(f"next/{k}" for k in JACO_OBS_KEYS), "action",
+            *(f"obs/{k}" for k in OBS_KEYS), *(f"next/{k}" for k in OBS_KEYS), "action",
             "reward", "terminated", "truncated", "episode", "step")}
         self.meta: list[dict] = []
         self.annotations: dict[str, int] = {}
@@ -136,7 +136,7 @@ def _transitions(columns: dict[str, np.ndarray], meta: list[dict]) -> TensorDict
     t = torch.from_numpy
     done = columns["terminated"] | columns["truncated"]
     return TensorDict({
-        **{k: t(columns[f"obs/{k}"]) for k in JACO_OBS_KEYS},
+        **{k: t(columns[f"obs/{k}"]) for k in OBS_KEYS},
         "action": t(columns["action"]),
         "episode": t(traj.astype(np.int64)),
         "step": t(columns["step"].astype(np.int32)),
@@ -145,7 +145,7 @@ def _transitions(columns: dict[str, np.ndarray], meta: list[dict]) -> TensorDict
         "arrangement_id": t(per["arrangement_id"][traj].astype(np.int8)),
         "noise": t(per["noise"][traj].astype(np.float32)),
         "next": {
-            **{k: t(columns[f"next/{k}"]) for k in JACO_OBS_KEYS},
+            **{k: t(columns[f"next/{k}"]) for k in OBS_KEYS},
             "reward": t(columns["reward"][:, None]),
             "done": t(done[:, None]),
             "terminated": t(columns["terminated"][:, None]),
@@ -218,7 +218,7 @@ def generate_jaco_dataset(out: Path, config: JacoDatasetConfig, overwrite: bool 
             "num_annotations": len(strings["annotations"]),
             "skill_types": _summary(meta),
             "observation": {k: {"shape": list(transitions[k].shape[1:]),
-                                "dtype": str(transitions[k].dtype)} for k in JACO_OBS_KEYS},
+                                "dtype": str(transitions[k].dtype)} for k in OBS_KEYS},
             "action": {"layout": list(ACTION_LAYOUT), "delta_unit_m": 0.02,
                        "gripper": ["open", "stay", "close"],
                        "gripper_counts": np.bincount(columns["action"][:, 3].astype(int),

@@ -1,6 +1,7 @@
 """What the BOSS loop needs from a simulator: :class:`SkillEnv`.
 
-The loop (``boss.bootstrap``) practises in one target scene (a household floorplan, a kitchen
+A scene builds one with :meth:`~boss.envs.scene.Scene.skill_env`. The loop
+(``boss.bootstrap``) practises in one target scene (a household floorplan, a kitchen
 table) with a batch of environments stepped together. It sees observations, action masks and
 one reward per completed primitive skill; it never sees which primitive a sentence stands for,
 only the opaque ``primitive`` objects the scene's library hands out, which it appends to an
@@ -17,6 +18,8 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+
+from boss.envs.actions import ActionSpace
 
 
 @dataclass(frozen=True)
@@ -38,6 +41,7 @@ class StepResult:
 
 class SkillEnv(Protocol):
     num_envs: int
+    actions: ActionSpace  # the scene's (``boss.envs.actions``)
 
     def initial_library(self) -> list[tuple[str, Hashable]]:
         """(annotation, primitive) of every primitive skill of the scene's library."""
@@ -73,32 +77,3 @@ class SkillEnv(Protocol):
     def completable(self, start: int, primitives: Sequence[Hashable]) -> bool:
         """Whether the scripted expert completes ``primitives`` in order from start state
         ``start`` (privileged; for diagnostics only)."""
-
-
-def make_skill_env(scene: str, num_envs: int, max_steps_per_primitive: int,
-                   observation: dict | None = None, seed: int = 0) -> SkillEnv:
-    """The :class:`SkillEnv` of ``scene``: a household floorplan id such as ``unseen-0``, or
-    ``jaco`` (the kitchen's held-out arrangement)."""
-    from boss.envs.jaco.tasks import SCENE as JACO
-
-    if scene == JACO:
-        from boss.envs.jaco.skill_env import JacoSkillEnv
-
-        return JacoSkillEnv(num_envs, max_steps_per_primitive, seed)
-    from boss.envs.household.skill_env import HouseholdSkillEnv
-
-    return HouseholdSkillEnv(scene, num_envs, max_steps_per_primitive, **(observation or {}))
-
-
-def parse_primitive(scene: str, saved) -> Hashable:
-    """A library primitive as checkpoints and episode logs hold it (its ``str``; household
-    checkpoints before that: its fields)."""
-    from boss.envs.jaco.tasks import SCENE as JACO
-
-    if scene == JACO:
-        from boss.envs.jaco.skills import JacoSkill
-
-        return JacoSkill.parse(saved)
-    from boss.envs.household.skills import Skill
-
-    return Skill.parse(saved) if isinstance(saved, str) else Skill(**saved)

@@ -8,17 +8,19 @@ from collections.abc import Sequence
 import numpy as np
 
 from boss.envs.household import floorplan as F
+from boss.envs.household.plugin import OBS_KEYS, SCENE, library_of
 from boss.envs.household.render import render_world
 from boss.envs.household.skills import Skill
 from boss.envs.household.tasks import run_expert, suite_floorplan
 from boss.envs.household.world import HouseholdWorld
 from boss.envs.skill_env import PractiseTask, StepResult
-from boss.trajectory import OBS_KEYS
 
 
 class HouseholdSkillEnv:
     """``num_envs`` households of one unseen floorplan; episodes start where its evaluation
     tasks start (their arrangement and the agent's pose)."""
+
+    actions = SCENE.actions
 
     def __init__(self, floorplan: str, num_envs: int, max_steps_per_primitive: int = 40,
                  **observation):
@@ -32,10 +34,7 @@ class HouseholdSkillEnv:
         self._completable = functools.lru_cache(maxsize=None)(self._expert_completes)
 
     def initial_library(self) -> list[tuple[str, Skill]]:
-        by_text: dict[str, Skill] = {}
-        for task in self.entry.tasks:
-            by_text.update(zip(task.primitives, task.skills, strict=True))
-        return [(text, by_text[text]) for text in self.entry.skill_library]
+        return library_of(self.entry)
 
     def tasks(self) -> list[PractiseTask]:
         return [PractiseTask(t.instruction, t.skills, t.primitives, i)

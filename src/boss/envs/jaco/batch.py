@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from boss.envs.jaco.env import JacoKitchenEnv
-from boss.trajectory import JACO_OBS_KEYS
+from boss.envs.jaco.plugin import OBS_KEYS
 
 
 def action_dict(row: np.ndarray) -> dict:
@@ -43,7 +43,7 @@ class JacoBatch:
         self._store(env, obs, info)
 
     def _store(self, env: int, obs: dict, info: dict) -> None:
-        for key in JACO_OBS_KEYS:
+        for key in OBS_KEYS:
             self.obs[key][env] = obs[key]
         self.info[env] = info
 

@@ -10,13 +10,15 @@ from collections.abc import Sequence
 import numpy as np
 
 from boss.envs.jaco.batch import JacoBatch
+from boss.envs.jaco.plugin import OBS_KEYS, SCENE
 from boss.envs.jaco.skills import JacoSkill
 from boss.envs.jaco.tasks import ARRANGEMENT, TASKS, skill_library
 from boss.envs.skill_env import PractiseTask, StepResult
-from boss.trajectory import JACO_OBS_KEYS
 
 
 class JacoSkillEnv:
+    actions = SCENE.actions
+
     def __init__(self, num_envs: int, max_steps_per_primitive: int = 100, seed: int = 0,
                  image_size: int = 96):
         self.num_envs = num_envs
@@ -36,7 +38,7 @@ class JacoSkillEnv:
         self.batch.reset(env, [], ARRANGEMENT, seed=int(self.rng.integers(2**31)))
 
     def observation(self, env: int) -> dict[str, np.ndarray]:
-        return {k: self.batch.obs[k][env].copy() for k in JACO_OBS_KEYS}
+        return {k: self.batch.obs[k][env].copy() for k in OBS_KEYS}
 
     def observations(self) -> dict[str, np.ndarray]:
         return self.batch.obs

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from boss.envs.jaco import scene as S
-from boss.envs.jaco.tasks import ARRANGEMENT, SCENE, TASKS, JacoTask, skill_library
+from boss.envs.jaco.plugin import LAYOUT
+from boss.envs.jaco.tasks import ARRANGEMENT, TASKS, JacoTask, skill_library
 
 
 def expert_run(skills, max_steps_per_primitive: int = 200) -> tuple[list[int], bool]:
@@ -39,7 +40,7 @@ def suite_description() -> dict:
                                 ("sink", arrangement.sink_xy),
                                 ("dish rack", arrangement.rack_xy))]
     return {"floorplans": [{
-        "id": SCENE, "rooms": ["kitchen table"],
+        "id": LAYOUT, "rooms": ["kitchen table"],
         "skill_library": [text for text, _ in skill_library()], "objects": objects,
         "tasks": [{"instruction": t.instruction, "primitives": list(t.primitives),
                    "length": t.length, "skills": [str(s) for s in t.skills],

@@ -5,11 +5,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from boss.config import JACO_SCENE
 from boss.envs.jaco.language import PHRASES
+from boss.envs.jaco.plugin import LAYOUT
 from boss.envs.jaco.skills import JacoSkill
 
-SCENE = JACO_SCENE  # the scene id the BOSS loop, the report and the CLI use for the kitchen
 ARRANGEMENT = "eval"
 
 PICK = JacoSkill("pick")
@@ -33,7 +32,7 @@ class JacoTask:
     @property
     def floorplan(self) -> str:
         """The scene the task is posed in (household tasks name their floorplan)."""
-        return SCENE
+        return LAYOUT
 
 
 TASKS = (
@@ -63,7 +62,7 @@ def skill_library() -> list[tuple[str, JacoSkill]]:
 class JacoSuite:
     """The kitchen's evaluation suite, shaped like a household floorplan's entry."""
 
-    floorplan: str = SCENE
+    floorplan: str = LAYOUT
     tasks: tuple[JacoTask, ...] = TASKS
 
     @property

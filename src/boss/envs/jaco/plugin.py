@@ -1,0 +1,216 @@
+"""The MuJoCo Jaco kitchen as a :class:`~boss.envs.scene.Scene`: one layout, ``jaco`` (the
+held-out table arrangement, where the paper practises and evaluates).
+
+Nothing here imports MuJoCo at module level: the registry loads this module to ask whether a
+layout is the kitchen's, and that must stay cheap.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from boss.envs.actions import DeltaGripper
+from boss.envs.scene import ObsField
+
+LAYOUT = "jaco"  # the scene id the loop, the report and the CLI use for the kitchen
+OBS_FIELDS = {
+    "ee": ObsField(np.float32, "pinch point position (m), velocity (m/s), gripper command "
+                   "one-hot (open, stay, close)"),
+    "objects": ObsField(np.float32, "bowl position (m), uprightness, velocity (m/s); plate, "
+                        "sink, rack positions (m)"),
+    "grasped": ObsField(np.uint8, "the hand holds the bowl", scalar=True)}
+OBS_KEYS = tuple(OBS_FIELDS)
+STEPS_PER_SKILL = 100  # the expert takes 35-45 steps at 10 Hz
+SETUP_STEPS = 150  # the expert's budget for a put's pick before a skill test
+FILM_IMAGE_SIZE = 112
+
+
+class KitchenScene:
+    name = "jaco"
+    title = "Jaco kitchen"
+    obs_keys, obs_fields = OBS_KEYS, OBS_FIELDS
+    steps_per_skill = STEPS_PER_SKILL
+    actions = DeltaGripper("2 cm")
+    # At 10 Hz a step's advantage is ~0 for a failed grasp's actions as for a successful
+    # one's (weights 0.98 vs 0.97), so imitating every online row teaches the policy its own
+    # failed picks; practice imitates only the rows of labels that succeeded.
+    imitate = "successful"
+    detects_chosen_skill = False  # its planner is ProgPrompt
+    films_tasks = True
+
+    def owns(self, layout: str) -> bool:
+        return layout == LAYOUT
+
+    def layouts(self) -> tuple[str, ...]:
+        return (LAYOUT,)
+
+    def skill_env(self, layout: str, num_envs: int, max_steps_per_primitive: int,
+                  observation: dict | None = None, seed: int = 0):
+        from boss.envs.jaco.skill_env import JacoSkillEnv
+
+        self._check(layout)
+        return JacoSkillEnv(num_envs, max_steps_per_primitive, seed)
+
+    def initial_library(self, layout: str) -> list[tuple[str, Hashable]]:
+        from boss.envs.jaco.tasks import skill_library
+
+        self._check(layout)
+        return skill_library()
+
+    def parse_primitive(self, saved) -> Hashable:
+        from boss.envs.jaco.skills import JacoSkill
+
+        return JacoSkill.parse(saved)
+
+    def task_suite(self, layout: str):
+        from boss.envs.jaco.tasks import JacoSuite
+
+        self._check(layout)
+        return JacoSuite()
+
+    def task_batch(self, layout: str, tasks: Sequence, observation: dict | None, seed: int,
+                   gif_dir: Path | None = None):
+        self._check(layout)
+        return _KitchenTasks(tasks, seed, gif_dir)
+
+    def objects(self, layout: str) -> list[str]:
+        from boss.envs.jaco.suite import suite_description
+
+        self._check(layout)
+        return [o["type"] for o in suite_description()["floorplans"][0]["objects"]]
+
+    def skill_eval_batch(self, config, rng: np.random.Generator, observation: dict | None):
+        return _SkillTests(config, rng)
+
+    @staticmethod
+    def _check(layout: str) -> None:
+        if layout != LAYOUT:
+            raise ValueError(f"the kitchen's one layout is {LAYOUT!r}, not {layout!r}")
+
+
+class _KitchenTasks:
+    """The kitchen's tasks in the held-out arrangement, one kitchen per episode; with
+    ``gif_dir``, each task's first episode is filmed (front and wrist camera)."""
+
+    action_mask = None
+    FILM_EVERY = 3
+
+    def __init__(self, tasks, seed: int, gif_dir: Path | None = None):
+        from boss.envs.jaco.batch import JacoBatch
+        from boss.envs.jaco.tasks import ARRANGEMENT
+
+        self.batch = JacoBatch(len(tasks), ARRANGEMENT, max_steps_per_primitive=10**9)
+        rng = np.random.default_rng(seed)
+        for env, task in enumerate(tasks):
+            self.batch.reset(env, task.skills, ARRANGEMENT, seed=int(rng.integers(2**31)))
+        self.obs = self.batch.obs
+        self.gif_dir, self.tasks, self.t = gif_dir, tasks, 0
+        firsts = {}
+        for env, task in enumerate(tasks):
+            firsts.setdefault(task.instruction, env)
+        self.films = {env: [] for env in firsts.values()} if gif_dir else {}
+        self._film(np.ones(len(tasks), bool))
+
+    @property
+    def chain_pos(self) -> list[int]:
+        return [env.completed for env in self.batch.envs]
+
+    def step(self, actions, active):
+        outcome = self.batch.step(actions, active)
+        self.t += 1
+        if self.t % self.FILM_EVERY == 0:
+            self._film(active)
+        return outcome
+
+    def _film(self, active) -> None:
+        for env, frames in self.films.items():
+            if active[env]:
+                kitchen = self.batch.envs[env]
+                frames.append(np.concatenate([kitchen.render_camera("front", FILM_IMAGE_SIZE),
+                                              kitchen.render_camera("wrist", FILM_IMAGE_SIZE)],
+                                             axis=1))
+
+    def write_films(self, completed, name_of) -> list[Path]:
+        """One GIF per task (its first episode), named ``name_of(instruction)`` and the
+        primitives it completed."""
+        from PIL import Image
+
+        paths = []
+        for env, frames in self.films.items():
+            task = self.tasks[env]
+            path = Path(self.gif_dir) / (f"{name_of(task.instruction)}-"
+                                         f"{completed[env]}of{task.length}.gif")
+            path.parent.mkdir(parents=True, exist_ok=True)
+            images = [Image.fromarray(f) for f in frames]
+            images[0].save(path, save_all=True, append_images=images[1:], duration=100, loop=0)
+            paths.append(path)
+        return paths
+
+
+@dataclass
+class _SkillTests:
+    """Each episode poses one primitive the way the dataset does: in a training arrangement
+    (``config.floorplans`` ``train``, jittered) or the held-out one (``unseen``); the expert
+    first plays what comes before it (a put starts with the bowl picked up), then the policy
+    gets the primitive's annotation."""
+
+    config: object
+    rng: np.random.Generator
+    languages: list[str] = field(default_factory=list)
+    kinds: list[str] = field(default_factory=list)
+    kind_order: list[str] = field(default_factory=list)
+    valid: list[bool] = field(default_factory=list)
+    report_fields: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        from boss.envs.jaco import scene as S
+        from boss.envs.jaco.batch import JacoBatch
+        from boss.envs.jaco.skills import PRIMITIVES
+
+        config, rng = self.config, self.rng
+        held_out = config.floorplans == "unseen"
+        arrangements = [a.name for a in S.ARRANGEMENTS if a.held_out == held_out]
+        skills = [skill for skill in PRIMITIVES for _ in range(config.episodes)]
+        self.batch = batch = JacoBatch(len(skills), max_steps_per_primitive=SETUP_STEPS)
+        for env, skill in enumerate(skills):
+            setup = [] if skill.verb == "pick" else [PRIMITIVES[0]]
+            batch.reset(env, [*setup, skill], arrangements[int(rng.integers(len(arrangements)))],
+                        seed=int(rng.integers(2**31)))
+        self.valid = [True] * len(skills)
+        self._play_setup(np.array([s.verb == "put" for s in skills]))
+        max_steps = config.max_steps_per_skill or STEPS_PER_SKILL
+        for env in range(len(skills)):
+            batch.envs[env].max_steps_per_primitive = max_steps
+            batch.envs[env].steps_on_skill = 0
+        self.languages = [batch.info[env]["language"] for env in range(len(skills))]
+        self.kinds = [str(s) for s in skills]
+        self.kind_order = [str(s) for s in PRIMITIVES]
+        self.report_fields = {"arrangements": arrangements}
+
+    @property
+    def obs(self) -> dict[str, np.ndarray]:
+        return self.batch.obs
+
+    action_mask = None
+
+    def step(self, actions: np.ndarray, active: np.ndarray):
+        return self.batch.step(actions, active)
+
+    def close(self) -> None:
+        self.batch.close()
+
+    def _play_setup(self, setting_up: np.ndarray) -> None:
+        """The expert plays each put's pick; an episode whose set-up fails is left out."""
+        while setting_up.any():
+            outcome = self.batch.step(self.batch.expert_actions(np.flatnonzero(setting_up)),
+                                      setting_up)
+            for env in np.flatnonzero(outcome.skill_completed | outcome.timed_out):
+                self.valid[env] = bool(outcome.skill_completed[env])
+                setting_up[env] = False
+
+
+SCENE = KitchenScene()

@@ -1,0 +1,147 @@
+"""One interface per simulator: :class:`Scene`, and the registry that finds a scene.
+
+Everything outside ``boss/envs`` that depends on a simulator (the BOSS loop, zero-shot and
+skill evaluation, the episode logs, the planners, the CLI) asks a :class:`Scene` instead of
+branching on a scene's name. A scene package implements the interface once, in its
+``plugin.py``, and is listed in :data:`SCENES` by an import path, so that the registry imports
+no simulator until one is used (a MuJoCo kitchen is not loaded to parse a household's command).
+
+A *layout* is where a scene is practised and evaluated: a household floorplan id
+(``unseen-0``), or the kitchen's one held-out table (``jaco``). :func:`scene_of` finds the
+scene that owns a layout.
+
+A third simulator adds ``boss/envs/<name>/plugin.py`` (a ``SCENE`` implementing
+:class:`Scene`) and one line in :data:`SCENES`.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from boss.envs.actions import ActionSpace
+    from boss.envs.skill_env import SkillEnv
+
+# scene name -> "module:attribute" of its Scene
+SCENES: dict[str, str] = {
+    "household": "boss.envs.household.plugin:SCENE",
+    "jaco": "boss.envs.jaco.plugin:SCENE",
+}
+
+
+@dataclass(frozen=True)
+class ObsField:
+    """One observation key as the episode logs store it."""
+
+    dtype: type  # the numpy dtype the simulator gives it
+    description: str
+    scalar: bool = False  # one number per step (else an array)
+
+
+class TaskBatch(Protocol):
+    """A batch of a layout's evaluation tasks, one env each, with no per-primitive limit."""
+
+    obs: dict[str, np.ndarray]  # [B, ...] per observation key
+    action_mask: np.ndarray | None  # [B, A], None where actions are continuous
+    chain_pos: Sequence[int]  # primitives of each env's task completed so far
+
+    def step(self, actions: np.ndarray, active: np.ndarray): ...
+
+    def write_films(self, completed) -> list[Path]: ...
+
+
+class SkillEvalBatch(Protocol):
+    """Primitive-skill evaluation episodes posed in one batch (``boss eval-skills``): the
+    expert has played what comes before each episode's skill; ``languages`` are what the
+    policy is told, ``kinds`` the skill type of each episode (the report's rows, in
+    ``kind_order``), ``valid`` false where the set-up failed."""
+
+    obs: dict[str, np.ndarray]
+    action_mask: np.ndarray | None
+    languages: list[str]
+    kinds: list[str]
+    kind_order: list[str]
+    valid: list[bool]
+    report_fields: dict[str, Any]  # what the scene adds to the report (arrangements, ...)
+
+    def step(self, actions: np.ndarray, active: np.ndarray): ...
+
+    def close(self) -> None: ...
+
+
+class Scene(Protocol):
+    """What boss needs to know about one simulator."""
+
+    name: str  # the registry's key
+    title: str  # how logs and tables name it
+    obs_keys: tuple[str, ...]  # observation keys, in the order the policy takes them
+    obs_fields: dict[str, ObsField]  # per observation key
+    steps_per_skill: int  # T, the default step budget of one primitive
+    actions: ActionSpace
+    imitate: str  # which online rows practice imitates by default (config.IMITATE_ROWS)
+    # whether a task batch detects a planner's chosen skill apart from the task's chain
+    # (``set_executing``), which the SayCan-family planners need
+    detects_chosen_skill: bool
+    films_tasks: bool  # whether a task batch can film its episodes (``gif_dir``)
+
+    def owns(self, layout: str) -> bool:
+        """Whether ``layout`` is one of this scene's (checked without loading a simulator)."""
+
+    def layouts(self) -> tuple[str, ...]:
+        """The layouts that have evaluation tasks."""
+
+    def skill_env(self, layout: str, num_envs: int, max_steps_per_primitive: int,
+                  observation: dict | None = None, seed: int = 0) -> SkillEnv:
+        """The BOSS loop's batch of environments in ``layout``."""
+
+    def initial_library(self, layout: str) -> list[tuple[str, Hashable]]:
+        """(annotation, primitive) of every primitive of ``layout``'s library (those its
+        evaluation tasks use, as in the paper), without building a simulator."""
+
+    def parse_primitive(self, saved) -> Hashable:
+        """A library primitive as checkpoints and episode logs hold it."""
+
+    def task_suite(self, layout: str):
+        """``layout``'s evaluation tasks (``.tasks``: instruction, primitives, skills,
+        length); raises ValueError for a layout without them."""
+
+    def task_batch(self, layout: str, tasks: Sequence, observation: dict | None, seed: int,
+                   gif_dir: Path | None = None) -> TaskBatch:
+        """``tasks`` posed in ``layout``, one env each; ``gif_dir`` films each task's first
+        episode where the scene can render."""
+
+    def objects(self, layout: str) -> list[str]:
+        """The things at hand in ``layout`` (what a ProgPrompt program is told about)."""
+
+    def skill_eval_batch(self, config, rng: np.random.Generator,
+                         observation: dict | None) -> SkillEvalBatch:
+        """Primitive-skill evaluation episodes per ``config`` (a SkillEvalConfig)."""
+
+
+@functools.cache
+def get_scene(name: str) -> Scene:
+    """The registered scene called ``name``."""
+    if name not in SCENES:
+        raise ValueError(f"unknown scene {name!r}; scenes: {', '.join(SCENES)}")
+    module, attribute = SCENES[name].split(":")
+    return getattr(importlib.import_module(module), attribute)
+
+
+def scene_of(layout: str) -> Scene:
+    """The scene that owns ``layout`` (a household floorplan id, ``jaco``)."""
+    for name in SCENES:
+        scene = get_scene(name)
+        if scene.owns(layout):
+            return scene
+    raise ValueError(f"no scene has a layout called {layout!r}")
+
+
+def scene_names() -> tuple[str, ...]:
+    return tuple(SCENES)
