@@ -432,7 +432,8 @@ def _start_learner_and_llm(actors: _Actors, run: BootstrapRunConfig, loop: Boots
     if use_llm:
         skill_texts = [*SkillLibrary.initial(loop.floorplan).texts,
                        *json.loads((dataset / "strings.json").read_text())["annotations"]]
-        actors.pool = LLMPool(replace(llm, n_threads=cpus.threads(cpus.llm)), run.llm_replicas,
+        actors.pool = LLMPool(replace(llm, n_threads=cpus.threads(cpus.llm)),
+                              scene_of(loop.floorplan).prompt_context(), run.llm_replicas,
                               run.llm_timeout_s, num_cpus_per_replica=cpus.llm,
                               skill_texts=skill_texts)
 

@@ -383,9 +383,12 @@ class _Cells:
 
     def service(self):
         if self._service is None:
+            from boss.envs.scene import scene_of
             from llm_service.service import LLMService
 
-            self._service = LLMService(self.llm)
+            # a report is of one scene: its prompts are that scene's
+            scene = scene_of(self.config.floorplan_list()[0])
+            self._service = LLMService(self.llm, prompts=scene.prompt_context())
         return self._service
 
     def run(self, method: Method, floorplan: str, seed: int) -> bool:

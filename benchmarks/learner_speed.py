@@ -31,11 +31,15 @@ from torchrl.objectives import DiscreteIQLLoss, SoftUpdate, group_optimizers
 from boss.config import DatasetConfig, IQLConfig, NetworkConfig
 from boss.data.dataset import SkillDataset
 from boss.data.household_dataset import generate_dataset
+from boss.envs.household.networks import HouseholdEncoder, HouseholdPolicy, network_kwargs
+from boss.envs.household.plugin import OBS_KEYS
 from boss.envs.household.world import NUM_ACTIONS
 from boss.models.language import LanguageTable
-from boss.models.networks import HouseholdEncoder, HouseholdPolicy, critic_head
-from learner.iql import POLICY_IN_KEYS, IQLLearner, household_encoder_kwargs
+from boss.models.networks import critic_head
+from learner.iql import IQLLearner
 from learner.replay import MixedReplay
+
+POLICY_IN_KEYS = (*OBS_KEYS, "language")
 
 
 class _HashEmbedder:
@@ -50,7 +54,7 @@ class _HashEmbedder:
 class _EncoderHead(nn.Module):
     def __init__(self, network: NetworkConfig, out_dim: int):
         super().__init__()
-        self.encoder = HouseholdEncoder(**household_encoder_kwargs(network))
+        self.encoder = HouseholdEncoder(**network_kwargs(network))
         self.head = critic_head(self.encoder.output_dim, out_dim, network.hidden,
                                 network.dropout)
 
@@ -60,7 +64,7 @@ class _EncoderHead(nn.Module):
 
 def torchrl_reference(network: NetworkConfig, iql: IQLConfig):
     """TorchRL's IQL the plain way; returns update(batch)."""
-    kwargs = household_encoder_kwargs(network)
+    kwargs = network_kwargs(network)
     actor = ProbabilisticActor(
         TensorDictModule(HouseholdPolicy(NUM_ACTIONS, **kwargs), in_keys=list(POLICY_IN_KEYS),
                          out_keys=["logits"]),
@@ -120,8 +124,8 @@ def main() -> None:
         batches = [replay.sample() for _ in range(64)]
         sampling = rate(lambda _: replay.sample(), batches, 1.0)
 
-    boss = IQLLearner.household(network, iql)
-    boss_bf16 = IQLLearner.household(network, iql)
+    boss = IQLLearner.of("household", network, iql)
+    boss_bf16 = IQLLearner.of("household", network, iql)
     reference = torchrl_reference(network, iql)
 
     def bf16_update(batch):  # measured, not used: see the README

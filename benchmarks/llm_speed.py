@@ -33,11 +33,14 @@ import numpy as np
 
 from boss.config import LLMConfig
 from boss.envs.household.tasks import suite_floorplan
+from boss.envs.scene import get_scene
 from boss.models.language import LanguageEmbedder
 from llm_service.backends import LlamaCppBackend
 from llm_service.matching import SkillMatcher
 from llm_service.prompts import proposal_prompt
 from llm_service.service import LLMService
+
+PROMPTS = get_scene("household").prompt_context()
 
 
 def library_of_40() -> list[str]:
@@ -52,7 +55,7 @@ def library_of_40() -> list[str]:
 
 def paper_procedure(backend: LlamaCppBackend, model, library, chain, n, temperature):
     """N samples, each from a cold KV cache, each sample and skill embedded afresh."""
-    prompt = proposal_prompt(library, chain)
+    prompt = proposal_prompt(library, chain, PROMPTS)
     samples = []
     for i in range(n):
         backend.llm.reset()  # forget the KV cache: the prompt is processed again
@@ -107,7 +110,7 @@ def main() -> None:
                        parallel_samples=False, n_threads=args.threads)
     backend = LlamaCppBackend(config.model, n_threads=args.threads)
     embedder = LanguageEmbedder(None)
-    service = LLMService(config, backend=backend, embedder=embedder)
+    service = LLMService(prompts=PROMPTS, config=config, backend=backend, embedder=embedder)
     service.propose(library, [library[0]])  # load the sentence model, warm the prefix
 
     chains = [[s] for s in library[1:1 + args.agreement_chains]]
@@ -119,7 +122,8 @@ def main() -> None:
         paper_ms.append((time.perf_counter() - t) * 1000)
 
     # the same requests with the N samples decoded together (one llama.cpp batch per token)
-    parallel = LLMService(replace(config, parallel_samples=True), backend=backend,
+    parallel = LLMService(prompts=PROMPTS,
+                          config=replace(config, parallel_samples=True), backend=backend,
                           embedder=embedder)
     boss_ms, parallel_ms, exact_ms, top1, tv, same = [], [], [], [], [], []
     tv_parallel, tv_seeds = [], []  # the batched path's effect vs plain sampling noise
@@ -144,7 +148,8 @@ def main() -> None:
     distinct = [[s] for s in library[10:22]]
     weights = 1 / np.arange(1, len(distinct) + 1)
     stream = rng.choice(len(distinct), size=60, p=weights / weights.sum())
-    cached = LLMService(LLMConfig(num_samples=args.num_samples), backend=backend,
+    cached = LLMService(prompts=PROMPTS,
+                        config=LLMConfig(num_samples=args.num_samples), backend=backend,
                         embedder=embedder)
     t = time.perf_counter()
     for i in stream:
@@ -153,7 +158,8 @@ def main() -> None:
 
     # the same requests sampled by the cut-vocabulary copy (what bootstrapping runs use);
     # from here on the backend samples from the copy
-    restricted = LLMService(replace(config, parallel_samples=True), backend=backend,
+    restricted = LLMService(prompts=PROMPTS,
+                            config=replace(config, parallel_samples=True), backend=backend,
                             embedder=embedder, skill_texts=skill_texts(args.dataset))
     restricted.propose(library, [library[0]])  # its context's prefix, warm like the others'
     restricted_ms, tv_restricted, kept_mass = [], [], []
@@ -161,7 +167,7 @@ def main() -> None:
         cut = restricted.propose(library, chain, mode="sample")  # the same seeds
         restricted_ms.append(cut.transcript["latency_ms"])
         tv_restricted.append(_tv(batched, cut.value))
-        kept_mass.append(first_token_mass_kept(backend, proposal_prompt(library, chain)))
+        kept_mass.append(first_token_mass_kept(backend, proposal_prompt(library, chain, PROMPTS)))
     respelled = backend.respelled_prompts
 
     result = {

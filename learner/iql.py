@@ -1,9 +1,12 @@
 """Implicit Q-Learning on TorchRL's losses, language-conditioned (the paper's §3.1).
 
-The learner holds π(a|s,z), two Q heads and a V head on one shared critic trunk, and trains
-them with :class:`torchrl.objectives.DiscreteIQLLoss` (household) or
-:class:`torchrl.objectives.IQLLoss` (the Jaco kitchen's hybrid actions: a Gaussian over the
-end-effector displacement and a categorical gripper command, :class:`HybridAction`). One update:
+The learner holds π(a|s,z), two Q heads and a V head on one shared critic trunk. The scene
+builds the policy network and the trunk (``Scene.policy_network``, ``Scene.critic_trunk``);
+the learner adds the heads and loss of the scene's action space and knows no simulator:
+:class:`torchrl.objectives.DiscreteIQLLoss` for masked discrete actions (the household),
+:class:`torchrl.objectives.IQLLoss` for a displacement and a gripper command (the Jaco kitchen:
+a Gaussian over the end-effector displacement and a categorical command,
+:class:`HybridAction`). One update:
 
 1. critic trunk features for s (with gradient) and s' (without);
 2. the three TorchRL loss terms: Q regression to r + γ·V_target(s'), expectile regression of V
@@ -29,12 +32,9 @@ from torchrl.modules import MaskedCategorical, ProbabilisticActor
 from torchrl.objectives import DiscreteIQLLoss, IQLLoss, SoftUpdate
 
 from boss.config import IQLConfig, NetworkConfig
-from boss.envs.household.plugin import OBS_KEYS
-from boss.envs.household.world import NUM_ACTIONS
-from boss.envs.jaco.plugin import OBS_KEYS as JACO_OBS_KEYS
-from boss.models.networks import HouseholdEncoder, HouseholdPolicy, JacoEncoder, critic_head
-
-POLICY_IN_KEYS = (*OBS_KEYS, "language")
+from boss.envs.actions import DeltaGripper, MaskedDiscrete
+from boss.envs.scene import Scene, get_scene
+from boss.models.networks import critic_head
 
 
 class NonFiniteLossError(FloatingPointError):
@@ -49,41 +49,33 @@ class _Parts:
     critic_in_keys: tuple[str, ...]
 
 
-def household_encoder_kwargs(network: NetworkConfig) -> dict:
-    return dict(view_size=network.view_size, history=network.history, hidden=network.hidden,
-                channels=network.channels, language_hidden=network.language_hidden,
-                dropout=network.dropout, stride=network.stride)
-
-
-def _household_parts(network: NetworkConfig, iql: IQLConfig) -> _Parts:
-    kwargs = household_encoder_kwargs(network)
-    policy = HouseholdPolicy(NUM_ACTIONS, **kwargs)
-    trunk = HouseholdEncoder(**kwargs)
+def _discrete_parts(scene: Scene, network: NetworkConfig, iql: IQLConfig) -> _Parts:
+    """Masked categorical actions: the policy's logits, one Q value per action."""
+    in_keys = (*scene.obs_keys, "language")
+    num_actions = scene.actions.num_actions
+    policy = scene.policy_network(network)
+    trunk = scene.critic_trunk(network)
     actor = ProbabilisticActor(
-        TensorDictModule(policy, in_keys=list(POLICY_IN_KEYS), out_keys=["logits"]),
+        TensorDictModule(policy, in_keys=list(in_keys), out_keys=["logits"]),
         in_keys={"logits": "logits", "mask": "action_mask"}, out_keys=["action"],
         distribution_class=MaskedCategorical)
     h = trunk.output_dim
-    qvalue = TensorDictModule(critic_head(h, NUM_ACTIONS, network.hidden, network.dropout),
+    qvalue = TensorDictModule(critic_head(h, num_actions, network.hidden, network.dropout),
                               in_keys=["critic_features"], out_keys=["state_action_value"])
     value = TensorDictModule(critic_head(h, 1, network.hidden, network.dropout),
                              in_keys=["critic_features"], out_keys=["state_value"])
     loss = DiscreteIQLLoss(actor, qvalue, value, action_space="categorical", num_qvalue_nets=2,
                            loss_function=iql.q_loss, temperature=iql.beta,
                            expectile=iql.expectile)
-    return _Parts(policy, trunk, loss, POLICY_IN_KEYS)
-
-
-JACO_POLICY_IN_KEYS = (*JACO_OBS_KEYS, "language")
-GRIPPER_COMMANDS = 3
+    return _Parts(policy, trunk, loss, in_keys)
 
 
 class HybridAction(D.Distribution):
-    """π(a|s,z) of the Jaco kitchen: a diagonal Gaussian over the displacement and an
-    independent categorical over the gripper command. Action rows are ``[dx, dy, dz,
-    gripper]`` (the dataset's ACTION_LAYOUT). The gripper's log-likelihood is scaled per class
-    by ``gripper_weights``: the commands are imbalanced (close is rare), and the paper weights
-    the gripper loss inversely to each class's frequency."""
+    """π(a|s,z) of a :class:`~boss.envs.actions.DeltaGripper` space: a diagonal Gaussian over
+    the displacement and an independent categorical over the gripper command. Action rows are
+    ``[dx, dy, dz, gripper]`` (the dataset's ACTION_LAYOUT). The gripper's log-likelihood is
+    scaled per class by ``gripper_weights``: the commands are imbalanced (close is rare), and
+    the paper weights the gripper loss inversely to each class's frequency."""
 
     arg_constraints: dict = {}
 
@@ -114,55 +106,42 @@ class HybridAction(D.Distribution):
         return self.mode
 
 
-class _JacoPolicy(nn.Module):
-    def __init__(self, network: NetworkConfig):
-        super().__init__()
-        self.encoder = JacoEncoder(network.history, network.hidden, network.language_hidden,
-                                   network.dropout)
-        self.head = nn.Linear(self.encoder.output_dim, 3 + 3 + GRIPPER_COMMANDS)
-
-    def forward(self, ee, objects, grasped, language, critic_features=None):
-        # critic_features is ignored: it is an input key only because TorchRL's continuous
-        # qvalue_loss keeps just the actor's input keys when it evaluates the Q network
-        out = self.head(self.encoder(ee, objects, grasped, language))
-        loc, log_scale, gripper_logits = out.split([3, 3, GRIPPER_COMMANDS], dim=-1)
-        # the displacement lives in [-1, 1] and the expert often saturates it
-        return torch.tanh(loc), log_scale.clamp(-5.0, 1.0).exp(), gripper_logits
-
-
 class _HybridQ(nn.Module):
     """Q(s, a): the trunk's features with the displacement and the gripper command one-hot,
     through a LayerNorm head."""
 
-    def __init__(self, feature_dim: int, network: NetworkConfig):
+    def __init__(self, feature_dim: int, network: NetworkConfig, num_commands: int):
         super().__init__()
-        self.head = critic_head(feature_dim + 3 + GRIPPER_COMMANDS, 1, network.hidden,
+        self.num_commands = num_commands
+        self.head = critic_head(feature_dim + 3 + num_commands, 1, network.hidden,
                                 network.dropout)
 
     def forward(self, features, action):
-        command = nn.functional.one_hot(action[..., 3].long(), GRIPPER_COMMANDS)
+        command = nn.functional.one_hot(action[..., 3].long(), self.num_commands)
         return self.head(torch.cat([features, action[..., :3], command.to(features.dtype)], -1))
 
 
-def _jaco_parts(network: NetworkConfig, iql: IQLConfig,
-                gripper_weights: tuple[float, ...]) -> _Parts:
-    policy = _JacoPolicy(network)
-    trunk = JacoEncoder(network.history, network.hidden, network.language_hidden,
-                        network.dropout)
+def _delta_gripper_parts(scene: Scene, network: NetworkConfig, iql: IQLConfig,
+                         gripper_weights: tuple[float, ...]) -> _Parts:
+    """A displacement and a gripper command: Gaussian and categorical, Q(s, a) on both."""
+    in_keys = (*scene.obs_keys, "language")
+    num_commands = len(scene.actions.commands)
+    policy = scene.policy_network(network)
+    trunk = scene.critic_trunk(network)
     weights = torch.tensor(gripper_weights, dtype=torch.float32) if gripper_weights else None
     actor = ProbabilisticActor(
-        TensorDictModule(policy, in_keys=[*JACO_POLICY_IN_KEYS, "critic_features"],
+        TensorDictModule(policy, in_keys=[*in_keys, "critic_features"],
                          out_keys=["loc", "scale", "gripper_logits"]),
         in_keys=["loc", "scale", "gripper_logits"], out_keys=["action"],
         distribution_class=HybridAction, distribution_kwargs={"gripper_weights": weights})
-    qvalue = TensorDictModule(_HybridQ(trunk.output_dim, network),
+    qvalue = TensorDictModule(_HybridQ(trunk.output_dim, network, num_commands),
                               in_keys=["critic_features", "action"],
                               out_keys=["state_action_value"])
     value = TensorDictModule(critic_head(trunk.output_dim, 1, network.hidden, network.dropout),
                              in_keys=["critic_features"], out_keys=["state_value"])
     loss = IQLLoss(actor, qvalue, value, num_qvalue_nets=2, loss_function=iql.q_loss,
                    temperature=iql.beta, expectile=iql.expectile)
-    return _Parts(policy, trunk, loss, JACO_POLICY_IN_KEYS)
+    return _Parts(policy, trunk, loss, in_keys)
 
 
 def inverse_frequency_weights(counts: list[int]) -> tuple[float, ...]:
@@ -173,7 +152,7 @@ def inverse_frequency_weights(counts: list[int]) -> tuple[float, ...]:
 
 
 class IQLLearner:
-    """Language-conditioned IQL. Build with :meth:`household` or :meth:`continuous`."""
+    """Language-conditioned IQL. Build with :meth:`of`."""
 
     def __init__(self, parts: _Parts, iql: IQLConfig):
         iql.validate()
@@ -194,17 +173,18 @@ class IQLLearner:
         self.imitate = "all"
 
     @classmethod
-    def household(cls, network: NetworkConfig, iql: IQLConfig) -> IQLLearner:
+    def of(cls, scene: str | Scene, network: NetworkConfig, iql: IQLConfig,
+           gripper_weights: tuple[float, ...] = ()) -> IQLLearner:
+        """Untrained networks for ``scene`` (a name or a Scene): its policy network and critic
+        trunk under the heads and IQL loss of its action space; ``gripper_weights`` scale a
+        gripper command's log-likelihood per class (see :func:`inverse_frequency_weights`)."""
+        scene = get_scene(scene) if isinstance(scene, str) else scene
         network.validate()
-        return cls(_household_parts(network, iql), iql)
-
-    @classmethod
-    def jaco(cls, network: NetworkConfig, iql: IQLConfig,
-             gripper_weights: tuple[float, ...] = ()) -> IQLLearner:
-        """The Jaco kitchen's hybrid-action learner; ``gripper_weights`` scale the gripper
-        command's log-likelihood per class (see :func:`inverse_frequency_weights`)."""
-        network.validate()
-        return cls(_jaco_parts(network, iql, gripper_weights), iql)
+        if isinstance(scene.actions, MaskedDiscrete):
+            return cls(_discrete_parts(scene, network, iql), iql)
+        if isinstance(scene.actions, DeltaGripper):
+            return cls(_delta_gripper_parts(scene, network, iql, gripper_weights), iql)
+        raise TypeError(f"no IQL heads for the action space {type(scene.actions).__name__}")
 
     # --- training ---------------------------------------------------------------------------
 
@@ -305,14 +285,9 @@ class IQLLearner:
             return self.loss.value_network(td)["state_value"].squeeze(-1)
 
     @torch.no_grad()
-    def action_logits(self, view, held, direction, language) -> torch.Tensor:
-        """Unmasked policy logits [B, num_actions] (evaluation mode, no dropout)."""
-        return self.policy_outputs(view, held, direction, language)
-
-    @torch.no_grad()
     def policy_outputs(self, *inputs):
         """The policy network on ``inputs`` (its observation keys in order, then the
-        language), in evaluation mode: household logits, or the Jaco kitchen's (loc, scale,
+        language), in evaluation mode: discrete logits, or a DeltaGripper space's (loc, scale,
         gripper logits)."""
         self._mode(training=False)
         params = self.loss.actor_network_params

@@ -22,11 +22,11 @@ from boss.config import (
     DatasetRef,
     IQLConfig,
     NetworkConfig,
-    ObservationConfig,
     PretrainConfig,
     TrainedConfig,
 )
 from boss.data.dataset import SkillDataset
+from boss.envs.scene import get_scene
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.checkpoint import (
     CheckpointError,
@@ -49,21 +49,18 @@ def run_config(dataset: SkillDataset, network: NetworkConfig, iql: IQLConfig,
     # absolute: runs started from another directory (a report, a worktree) find it too
     ref = DatasetRef(str(Path(dataset.path).resolve()), dataset.manifest["num_trajectories"],
                      data["seed"])
-    if dataset.scene == "jaco":
+    scene = get_scene(dataset.scene)
+    observation = scene.observation_config(dataset.manifest, network)
+    weights = ()
+    if not scene.actions.discrete:  # a gripper command: weighted by its classes' frequency
         weights = inverse_frequency_weights(dataset.manifest["action"]["gripper_counts"])
-        return TrainedConfig(network, iql, pretrain, ref, ObservationConfig(), scene="jaco",
-                             gripper_weights=weights)
-    # how the policy sees the world; evaluation and actors must match it
-    return TrainedConfig(network, iql, pretrain, ref,
-                         ObservationConfig(data["view_size"], data.get("view_centered", False),
-                                           data.get("see_through_walls", False)))
+    return TrainedConfig(network, iql, pretrain, ref, observation, scene=scene.name,
+                         gripper_weights=weights)
 
 
 def new_learner(config: TrainedConfig) -> IQLLearner:
     """Untrained networks of the checkpoint's scene."""
-    if config.scene == "jaco":
-        return IQLLearner.jaco(config.network, config.iql, config.gripper_weights)
-    return IQLLearner.household(config.network, config.iql)
+    return IQLLearner.of(config.scene, config.network, config.iql, config.gripper_weights)
 
 
 def trained_config(payload: dict, checkpoint: Path) -> TrainedConfig:
@@ -93,7 +90,6 @@ def evaluate_checkpoint(checkpoint: Path, evaluate, eval_config, embed=None, **e
     checkpoint's policy, in the scene it was trained in, with the view settings it was
     trained with; the report names the checkpoint. ``embed`` defaults to the packaged
     sentence model."""
-    from boss.envs.scene import get_scene
 
     torch.set_num_threads(2)
     learner, config = load_learner(checkpoint)
@@ -132,12 +128,6 @@ def pretrain(dataset_dir: Path, out: Path, network: NetworkConfig, iql: IQLConfi
         raise ValueError("resume continues this run's own checkpoint; init_from starts a new "
                          "run from another one: pass one of them")
     dataset = SkillDataset.load(dataset_dir)
-    if dataset.scene == "household":
-        view_size = dataset.manifest["observation"]["view"]["shape"][0]
-        if view_size != network.view_size:
-            raise ValueError(f"the dataset's views are {view_size}x{view_size} but view_size "
-                             f"is {network.view_size}")
-
     torch.set_num_threads(config.num_threads)
     resolved = run_config(dataset, network, iql, config)
     learner = new_learner(resolved)

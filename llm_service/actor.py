@@ -24,6 +24,7 @@ from dataclasses import replace
 import ray
 
 from boss.config import LLMConfig
+from boss.envs.scene import PromptContext
 from llm_service.service import Answer, LLMService, concatenation
 
 log = logging.getLogger(__name__)
@@ -38,12 +39,13 @@ class LLMUnavailable(RuntimeError):
 class LLMReplica:
     """One language model. ``backend_factory`` (optional) builds the backend, for tests."""
 
-    def __init__(self, config: LLMConfig, backend_factory: Callable | None = None,
+    def __init__(self, config: LLMConfig, prompts: PromptContext,
+                 backend_factory: Callable | None = None,
                  embedder_factory: Callable | None = None, skill_texts: list[str] | None = None):
         backend = backend_factory() if backend_factory is not None else None
         embedder = embedder_factory() if embedder_factory is not None else None
         self.service = LLMService(config, backend=backend, embedder=embedder,
-                                  skill_texts=skill_texts)
+                                  skill_texts=skill_texts, prompts=prompts)
 
     def pid(self) -> int:
         return os.getpid()
@@ -59,10 +61,12 @@ class LLMReplica:
 
 
 class LLMPool:
-    """Round-robin over ``num_replicas`` replicas with a per-request timeout; ``skill_texts``
-    (the environment's skill descriptions) let replicas sample from a cut vocabulary."""
+    """Round-robin over ``num_replicas`` replicas with a per-request timeout; ``prompts`` are
+    the scene's (``Scene.prompt_context``); ``skill_texts`` (the environment's skill
+    descriptions) let replicas sample from a cut vocabulary."""
 
-    def __init__(self, config: LLMConfig, num_replicas: int = 1, timeout_s: float = 120.0,
+    def __init__(self, config: LLMConfig, prompts: PromptContext, num_replicas: int = 1,
+                 timeout_s: float = 120.0,
                  backend_factory: Callable | None = None, num_cpus_per_replica: float = 1.0,
                  embedder_factory: Callable | None = None, skill_texts: list[str] | None = None,
                  max_consecutive_failures: int = 10):
@@ -77,8 +81,8 @@ class LLMPool:
         # a seed per replica: replicas answering the same request must not repeat each
         # other's draws (replica 0 keeps the configured seed)
         self.replicas = [LLMReplica.options(num_cpus=num_cpus_per_replica).remote(
-            replace(config, seed=config.seed + 7919 * i), backend_factory, embedder_factory,
-            skill_texts)
+            replace(config, seed=config.seed + 7919 * i), prompts, backend_factory,
+            embedder_factory, skill_texts)
             for i in range(num_replicas)]
         self._next = 0
         self.failures = 0

@@ -36,23 +36,24 @@ def make_planner(config: TaskEvalConfig, llm: LLMConfig, service=None
         return None
     if config.planner == "saycan" and llm.server_url:
         raise ValueError(SERVER_SCORES_UNTRUSTED.format(what="SayCan"))
+    prompts = scene_of(config.floorplan).prompt_context()
     if service is None:
         from llm_service.service import LLMService
 
-        service = LLMService(llm)
+        service = LLMService(llm, prompts=prompts)
     library = SkillLibrary.initial(config.floorplan).texts
     # everything that shapes p_LLM (settings, the prompt's text), so that a cache file never
     # answers for another setting or an edited prompt
     shaping = {k: v for k, v in asdict(llm).items() if k not in LLM_SETTINGS_NOT_SHAPING}
     if config.planner == "progprompt":
         objects = scene_of(config.floorplan).objects(config.floorplan)
-        shaping["prompt"] = prompt_hash(progprompt_prompt("", library, objects))
+        shaping["prompt"] = prompt_hash(progprompt_prompt("", library, objects, prompts))
         tag = json.dumps(shaping, sort_keys=True, default=str)
         return ProgramPlanner(library, program_writer(service, library, objects),
                               PlanCache(config.plan_cache), cache_tag=tag)
     if config.planner == "saycan":
         shaping["saycan_score"] = config.saycan_score
-    shaping["prompt"] = prompt_hash(saycan_prompt("", [], library))
+    shaping["prompt"] = prompt_hash(saycan_prompt("", [], library, prompts))
     tag = json.dumps(shaping, sort_keys=True, default=str)
     return SkillPlanner(config.planner, library,
                         llm_distribution(service, config.planner, library, config.saycan_score),

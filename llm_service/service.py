@@ -24,6 +24,7 @@ import numpy as np
 
 from boss.bootstrap import concatenate_annotations
 from boss.config import LLMConfig
+from boss.envs.scene import PromptContext
 from boss.models.language import LanguageEmbedder, default_cache_dir
 from llm_service.backends import BackendError, LlamaCppBackend, OpenAIBackend, prompt_hash
 from llm_service.matching import SkillMatcher
@@ -115,18 +116,21 @@ class LLMService:
 
     def __init__(self, config: LLMConfig | None = None, backend=None,
                  embedder: LanguageEmbedder | None = None,
-                 skill_texts: list[str] | None = None):
-        """``skill_texts``: every skill description the environment can produce (its
-        annotations); with them, samples come from the cut-vocabulary copy of the model
-        (``LLMConfig.sample_vocab_frequent``)."""
+                 skill_texts: list[str] | None = None, *, prompts: PromptContext):
+        """``prompts``: the scene's robot and in-context examples (``Scene.prompt_context``),
+        which every prompt is written around. ``skill_texts``: every skill description the
+        environment can produce (its annotations); with them, samples come from the
+        cut-vocabulary copy of the model (``LLMConfig.sample_vocab_frequent``)."""
         config = config or LLMConfig()
         config.validate()
         self.config = config
+        self.prompts = prompts
         self.backend = backend if backend is not None else make_backend(config)
         self.sample_vocabulary = None  # size of the cut vocabulary samples come from
         if skill_texts and config.sample_vocab_frequent >= 0 and hasattr(
                 self.backend, "restrict_sampling"):
-            texts = [*prompt_texts(list(skill_texts)[:64]), *(f" {t}" for t in skill_texts)]
+            texts = [*prompt_texts(list(skill_texts)[:64], prompts),
+                     *(f" {t}" for t in skill_texts)]
             self.sample_vocabulary = self.backend.restrict_sampling(
                 texts, config.sample_vocab_frequent)
         self.embedder = embedder or LanguageEmbedder(default_cache_dir())
@@ -151,7 +155,7 @@ class LLMService:
         mode = mode or self.config.mode
         if mode not in ("sample", "exact"):
             raise ValueError(f"mode must be sample or exact, got {mode!r}")
-        prompt = proposal_prompt(library, chain)
+        prompt = proposal_prompt(library, chain, self.prompts)
 
         def compute(draw: int = 0):
             probs, details = (self._exact(prompt, library) if mode == "exact"
@@ -247,7 +251,7 @@ class LLMService:
         key = library_version(library)
         self._prior_hit = key in self._priors
         if not self._prior_hit:
-            scores = self._line_scores(proposal_prompt(library, []), library)
+            scores = self._line_scores(proposal_prompt(library, [], self.prompts), library)
             self._priors[key] = np.array([s for s, _ in scores])
         return self._priors[key]
 
@@ -262,7 +266,7 @@ class LLMService:
         if cached is not None:
             return cached
         started = time.perf_counter()
-        prompt = summary_prompt(chain)
+        prompt = summary_prompt(chain, self.prompts)
         attempts = []
         name, source = None, "fallback"
         for attempt in range(1 + self.config.summary_retries):
@@ -291,7 +295,7 @@ class LLMService:
         """Log-likelihood of each candidate as the next step of ``instruction``."""
         if not candidates:
             raise ValueError("score needs at least one candidate")
-        prompt = saycan_prompt(instruction, executed, candidates)
+        prompt = saycan_prompt(instruction, executed, candidates, self.prompts)
 
         def compute():
             scores = self.backend.score(prompt, [f" {c}\n" for c in candidates])
@@ -310,7 +314,7 @@ class LLMService:
         its nearest library skill); ``value`` aligns with ``library``."""
         if not library:
             raise ValueError("the skill library is empty")
-        prompt = saycan_prompt(instruction, executed, library)
+        prompt = saycan_prompt(instruction, executed, library, self.prompts)
 
         def compute():
             probs, details = self._sampled(prompt, library)
@@ -329,7 +333,7 @@ class LLMService:
         library indices, in program order (calls below ``match_threshold`` are dropped)."""
         if not library:
             raise ValueError("the skill library is empty")
-        prompt = progprompt_prompt(instruction, library, objects)
+        prompt = progprompt_prompt(instruction, library, objects, self.prompts)
 
         def compute():
             sample = self.backend.sample(prompt, PROGRAM_MAX_TOKENS, 0.0, seed=self.config.seed)

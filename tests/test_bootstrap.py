@@ -19,7 +19,9 @@ from boss.config import BootstrapConfig
 from boss.envs.household.expert import Expert, SkillInfeasible
 from boss.envs.household.state import HouseState
 from boss.envs.household.world import NUM_ACTIONS, ROTATE_LEFT
-from boss.envs.scene import scene_of
+from boss.envs.scene import get_scene, scene_of
+
+PROMPTS = get_scene("household").prompt_context()
 
 PICK_MUG = "Pick up the mug on the counter next to the sink."
 HEAT_MUG = "Microwave the mug and take it back out."
@@ -331,7 +333,7 @@ def test_the_real_llm_proposes_and_names_chains_in_the_loop():
 
     script = Scripted(PICK_MUG, {}, {})
     script.propose, script.summarize = llm_callables(
-        LLMService(LLMConfig(model="smollm2-135m", num_samples=3)))
+        LLMService(prompts=PROMPTS, config=LLMConfig(model="smollm2-135m", num_samples=3)))
     boss = bootstrapper(script)
     (episode,) = run_episodes(boss, 1)
     assert episode.chain[0] == PICK_MUG and len(episode.chain) == 2

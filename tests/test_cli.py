@@ -38,6 +38,10 @@ def test_malformed_arguments_exit_2_with_one_line(args, tmp_path):
     (["tasks", "household", "--floorplan", "unseen-7"], "has no evaluation tasks"),
     (["floorplans", "household", "--show", "train-99"], "unknown floorplan id"),
     (["dataset", "household", "--out", "d", "--num-trajectories", "0"], "at least 1"),
+    (["bootstrap", "household", "--checkpoint", "c.pt", "--out", "o", "--floorplan", "jaco"],
+     "--floorplan jaco is a layout of the Jaco kitchen: run `boss bootstrap jaco`"),
+    (["report", "jaco", "--floorplans", "unseen-0"],
+     "--floorplans unseen-0 is a layout of the household: run `boss report household`"),
 ])
 def test_wrong_values_exit_1_with_one_line(args, message, tmp_path):
     result = boss(*args, cwd=tmp_path)

@@ -79,7 +79,7 @@ def collect(plan, num_episodes, good_fraction, rng):
 
 def train(data, beta, updates=800, seed=0):
     torch.manual_seed(seed)
-    learner = IQLLearner.household(NETWORK, IQLConfig(beta=beta, lr=3e-3, weight_decay=0.0,
+    learner = IQLLearner.of("household", NETWORK, IQLConfig(beta=beta, lr=3e-3, weight_decay=0.0,
                                                       polyak=0.1))
     g = torch.Generator().manual_seed(seed)
     for _ in range(updates):
@@ -95,7 +95,7 @@ def success_rate(learner, plan, rng, episodes=40):
         for _ in range(20):
             obs = {k: torch.from_numpy(world.obs[k][:, None]) for k in ("view", "held",
                                                                           "direction")}
-            logits = learner.action_logits(obs["view"], obs["held"], obs["direction"],
+            logits = learner.policy_outputs(obs["view"], obs["held"], obs["direction"],
                                            LANGUAGE[None])
             logits[~torch.from_numpy(world.action_mask)] = -float("inf")
             out = world.step(logits.argmax(-1).numpy())

@@ -41,7 +41,7 @@ def test_non_default_config_values_reach_the_loss_and_optimiser():
     iql = IQLConfig(expectile=0.65, beta=2.5, gamma=0.9, polyak=0.02, lr=3e-4,
                     weight_decay=0.05, q_loss="smooth_l1")
     network = NetworkConfig(hidden=24, channels=4, language_hidden=8, dropout=0.25, history=3)
-    learner = IQLLearner.household(network, iql)
+    learner = IQLLearner.of("household", network, iql)
     loss = learner.loss
     assert loss.expectile == 0.65 and loss.temperature == 2.5
     assert loss.loss_function == "smooth_l1"
@@ -65,7 +65,7 @@ def test_paper_defaults():
 
 def test_torchrl_clips_the_advantage_weight_at_100():
     """The paper's advantage clipping [0, 100] is TorchRL's hard-coded clamp: pin it."""
-    learner = IQLLearner.household(TINY, IQLConfig(beta=1000.0))
+    learner = IQLLearner.of("household", TINY, IQLConfig(beta=1000.0))
     learner.policy.eval()  # no dropout, so both log-likelihoods below are the same
     batch = household_batch()
     td = learner._with_features(batch)
@@ -81,7 +81,7 @@ def test_torchrl_clips_the_advantage_weight_at_100():
 
 def test_discrete_updates_reduce_the_losses():
     torch.manual_seed(0)
-    learner = IQLLearner.household(TINY, IQLConfig(lr=1e-3))
+    learner = IQLLearner.of("household", TINY, IQLConfig(lr=1e-3))
     batch = household_batch(n=32)
     first = learner.update(batch)
     for _ in range(60):
@@ -116,7 +116,7 @@ def test_jaco_hybrid_policy_learns_displacement_and_a_rare_gripper_command():
     torch.manual_seed(0)
     weights = inverse_frequency_weights([85, 0, 15])
     assert weights[2] > weights[0] and abs((85 * weights[0] + 15 * weights[2]) / 100 - 1) < 1e-3
-    learner = IQLLearner.jaco(TINY, IQLConfig(lr=3e-3, weight_decay=0.0), weights)
+    learner = IQLLearner.of("jaco", TINY, IQLConfig(lr=3e-3, weight_decay=0.0), weights)
     generator = torch.Generator().manual_seed(0)
     batch = _jaco_batch(256, generator)
     first = learner.update(batch)
@@ -145,7 +145,7 @@ def test_jaco_hybrid_policy_learns_displacement_and_a_rare_gripper_command():
 
 
 def test_non_finite_loss_raises_before_any_step():
-    learner = IQLLearner.household(TINY, IQLConfig())
+    learner = IQLLearner.of("household", TINY, IQLConfig())
     batch = household_batch()
     batch["next", "reward"][0] = float("nan")
     before = [p.detach().clone() for p in learner.policy.parameters()]
@@ -157,7 +157,7 @@ def test_non_finite_loss_raises_before_any_step():
 
 
 def test_checkpoint_round_trip_restores_weights_optimiser_and_rng(tmp_path):
-    learner = IQLLearner.household(TINY, IQLConfig())
+    learner = IQLLearner.of("household", TINY, IQLConfig())
     for _ in range(3):
         learner.update(household_batch())
     path = tmp_path / "ckpt.pt"
@@ -166,7 +166,7 @@ def test_checkpoint_round_trip_restores_weights_optimiser_and_rng(tmp_path):
     expected_draw = torch.rand(3)
     torch.manual_seed(999)
     payload = load_checkpoint(path)
-    other = IQLLearner.household(TINY, IQLConfig())
+    other = IQLLearner.of("household", TINY, IQLConfig())
     other.load_state_dict(payload["learner"])
     assert other.step == 3 and payload["config"] == {"network": {"hidden": 32}}
     batch = household_batch(seed=5)
@@ -187,7 +187,7 @@ def test_broken_checkpoints_are_reported_and_never_replace_good_ones(tmp_path):
     torch.save({"format": "something-else"}, path)
     with pytest.raises(CheckpointError, match="not a boss checkpoint"):
         load_checkpoint(path)
-    learner = IQLLearner.household(TINY, IQLConfig())
+    learner = IQLLearner.of("household", TINY, IQLConfig())
     save_checkpoint(path, learner.state_dict(), {})
     good = path.read_bytes()
 

@@ -10,8 +10,11 @@ import pytest
 import ray
 
 from boss.config import LLMConfig
+from boss.envs.scene import get_scene
 from llm_service.actor import LLMPool, LLMUnavailable
 from llm_service.backends import BackendError, Sample
+
+PROMPTS = get_scene("household").prompt_context()
 
 LIBRARY = ["Pick up the knife.", "Slice the tomato.", "Turn on the lamp."]
 
@@ -57,7 +60,7 @@ def local_ray():
 
 def pool(timeout_s=30.0, num_replicas=2, max_consecutive_failures=10, **kwargs):
     config = LLMConfig(num_samples=2, verb_prefix=False)
-    return LLMPool(config, num_replicas=num_replicas, timeout_s=timeout_s,
+    return LLMPool(prompts=PROMPTS, config=config, num_replicas=num_replicas, timeout_s=timeout_s,
                    backend_factory=factory(**kwargs), num_cpus_per_replica=0.5,
                    embedder_factory=WordEmbedder,
                    max_consecutive_failures=max_consecutive_failures)
@@ -98,9 +101,9 @@ def test_a_slow_model_times_out_into_the_fallback():
 
 def test_replica_count_is_validated():
     with pytest.raises(ValueError, match="num_replicas"):
-        LLMPool(LLMConfig(), num_replicas=0)
+        LLMPool(prompts=PROMPTS, config=LLMConfig(), num_replicas=0)
     with pytest.raises(ValueError, match="max_consecutive_failures"):
-        LLMPool(LLMConfig(), max_consecutive_failures=0)
+        LLMPool(prompts=PROMPTS, config=LLMConfig(), max_consecutive_failures=0)
 
 
 @pytest.mark.slow  # ~25 s
@@ -147,7 +150,8 @@ def test_a_replica_dead_for_good_falls_back_then_opens_the_breaker():
 
 
 def test_a_replica_serves_the_real_model():
-    p = LLMPool(LLMConfig(model="smollm2-135m", num_samples=2), num_replicas=1,
+    p = LLMPool(prompts=PROMPTS,
+                config=LLMConfig(model="smollm2-135m", num_samples=2), num_replicas=1,
                 num_cpus_per_replica=0.5)
     answer = p.propose(LIBRARY, ["Pick up the knife."])
     assert p.failures == 0 and answer.transcript["model"] == "smollm2-135m"
@@ -161,7 +165,8 @@ def test_a_replica_serves_the_real_model():
 def test_a_gemma_replica_told_the_skill_texts_samples_from_the_cut_vocabulary():
     """The default bootstrapping path: the driver names the skill texts, the replica builds
     (or reuses) the cut-vocabulary copy and its proposals and summaries come from it."""
-    p = LLMPool(LLMConfig(num_samples=3), num_replicas=1, num_cpus_per_replica=0.5,
+    p = LLMPool(prompts=PROMPTS,
+                config=LLMConfig(num_samples=3), num_replicas=1, num_cpus_per_replica=0.5,
                 skill_texts=LIBRARY)
     answer = p.propose(LIBRARY, ["Pick up the knife."])
     summary = p.summarize(["Pick up the knife.", "Put the knife in the drawer."])

@@ -13,8 +13,11 @@ import pytest
 
 from boss.config import LLMConfig
 from boss.envs.household.tasks import suite_floorplan
+from boss.envs.scene import get_scene
 from llm_service.backends import LlamaCppBackend, OpenAIBackend, packaged_model_path
 from llm_service.service import LLMService
+
+PROMPTS = get_scene("household").prompt_context()
 
 LIBRARY = list(suite_floorplan("unseen-0").skill_library)
 KNIFE = "Go over to the counter next to the fridge and take the knife."
@@ -23,7 +26,7 @@ MUG_IN_MICROWAVE = "Put the mug in the microwave."
 
 @pytest.fixture(scope="module")
 def gemma():
-    return LLMService(LLMConfig(num_samples=10))
+    return LLMService(prompts=PROMPTS, config=LLMConfig(num_samples=10))
 
 
 def per_skill_vs_uniform(answer, words):
@@ -69,7 +72,8 @@ def test_summaries_mention_the_object(gemma):
 def test_prefix_cache_makes_repeat_calls_cheaper():
     backend = LlamaCppBackend("smollm2-135m")
     # greedy, so both calls generate the same tokens and only the prompt prefix can differ
-    service = LLMService(LLMConfig(model="smollm2-135m", num_samples=2, answer_cache=False,
+    service = LLMService(prompts=PROMPTS,
+                         config=LLMConfig(model="smollm2-135m", num_samples=2, answer_cache=False,
                                    temperature=0.0),
                          backend=backend)
     first = service.propose(LIBRARY, [KNIFE]).transcript["latency_ms"]
@@ -124,7 +128,8 @@ def test_openai_compatible_backend_samples_like_the_local_model(server, local_sm
     local = local_smollm.sample(PROMPT, max_tokens=16, temperature=0.0)
     assert sample.text == local.text != ""
     assert sample.token_logprobs == pytest.approx(local.token_logprobs, abs=1e-3)
-    service = LLMService(LLMConfig(server_url=server, num_samples=3), backend=remote)
+    service = LLMService(prompts=PROMPTS,
+                         config=LLMConfig(server_url=server, num_samples=3), backend=remote)
     answer = service.propose(LIBRARY, [KNIFE])
     assert abs(sum(answer.value) - 1) < 1e-6 and len(answer.transcript["samples"]) == 3
     assert all(0 < s["mean_token_prob"] <= 1 for s in answer.transcript["samples"])
@@ -262,7 +267,7 @@ def test_parallel_sampling_draws_what_sequential_sampling_draws(gemma):
     same, differences = 0, []
     for chain in ([KNIFE], ["Pick up the mug on the counter next to the sink.",
                             MUG_IN_MICROWAVE]):
-        prompt = proposal_prompt(LIBRARY, chain)
+        prompt = proposal_prompt(LIBRARY, chain, PROMPTS)
         seeds = list(range(100, 110))
         parallel = backend.sample_many(prompt, seeds, max_tokens=32, temperature=0.5)
         sequential = [backend.sample(prompt, 32, 0.5, seed=s) for s in seeds]
@@ -289,12 +294,12 @@ def test_the_cut_vocabulary_copy_computes_the_same_logits_for_the_tokens_it_keep
 
     monkeypatch.setenv("BOSS_CACHE_DIR", str(tmp_path))
     backend = LlamaCppBackend("gemma3-270m", n_threads=2)
-    texts = [*prompt_texts(LIBRARY), *(f" {s}" for s in LIBRARY)]
+    texts = [*prompt_texts(LIBRARY, PROMPTS), *(f" {s}" for s in LIBRARY)]
     size = backend.restrict_sampling(texts, 4096)
     copy = backend._restricted.path
     assert 4096 < size < 10_000 and copy.stat().st_size < 0.5 * backend.model_path.stat().st_size
 
-    prompt = proposal_prompt(LIBRARY, [KNIFE])
+    prompt = proposal_prompt(LIBRARY, [KNIFE], PROMPTS)
     tokens = backend.tokenize(prompt)
     ids = backend._restricted.to_restricted(tokens)
     assert ids is not None
@@ -311,7 +316,7 @@ def test_the_cut_vocabulary_copy_computes_the_same_logits_for_the_tokens_it_keep
     assert backend.sample(prompt, 32, 0.5, seed=3).vocabulary == size
     assert backend.respelled_prompts == 0
     # a summary (one sample) has its own context: the proposal prompt stays cached
-    summary = summary_prompt([KNIFE, MUG_IN_MICROWAVE])
+    summary = summary_prompt([KNIFE, MUG_IN_MICROWAVE], PROMPTS)
     assert backend.sample(summary, 16, 0.0).vocabulary == size
     assert backend._context(restricted=True).cached == ids
     assert backend._context(restricted=True, single=True).cached == (

@@ -7,10 +7,14 @@ import numpy as np
 import pytest
 
 from boss.config import LLMConfig
+from boss.envs.household.prompt_examples import training_examples
+from boss.envs.scene import get_scene
 from llm_service.backends import BackendError, Sample
 from llm_service.matching import main_verb, with_verb_prefix
-from llm_service.prompts import proposal_prompt, summary_prompt, training_examples
+from llm_service.prompts import proposal_prompt, summary_prompt
 from llm_service.service import LLMService, concatenation, valid_summary
+
+PROMPTS = get_scene("household").prompt_context()
 
 LIBRARY = ["Pick up the knife.", "Slice the tomato.", "Turn on the lamp.",
            "Put the knife in the drawer."]
@@ -60,7 +64,8 @@ class ExactMatchEmbedder:
 
 
 def service(backend, **config):
-    return LLMService(LLMConfig(**config), backend=backend, embedder=ExactMatchEmbedder())
+    return LLMService(prompts=PROMPTS,
+                      config=LLMConfig(**config), backend=backend, embedder=ExactMatchEmbedder())
 
 
 def test_sampled_proposals_aggregate_token_probabilities_over_matches():
@@ -269,10 +274,10 @@ def test_prompts_use_training_examples_only():
     evaluation_text = {p for entry in evaluation_suite() for t in entry.tasks
                        for p in (t.instruction, *t.primitives)}
     assert not {s for e in examples for s in (e.task, *e.steps)} & evaluation_text
-    prompt = proposal_prompt(LIBRARY, ["Pick up the knife."])
+    prompt = proposal_prompt(LIBRARY, ["Pick up the knife."], PROMPTS)
     assert prompt.endswith("Steps:\n1. Pick up the knife.\n2.")
     assert all(f"- {s}" in prompt for s in LIBRARY)
-    assert summary_prompt(["a", "b"]).endswith("Steps:\n1. a\n2. b\nSummary:")
+    assert summary_prompt(["a", "b"], PROMPTS).endswith("Steps:\n1. a\n2. b\nSummary:")
     assert training_examples() == examples  # fixed, so the prompt prefix stays cacheable
 
 
@@ -327,7 +332,7 @@ def test_skill_texts_switch_sampling_to_the_cut_vocabulary_unless_turned_off():
             return 123
 
     backend = CuttableLLM()
-    cut = LLMService(LLMConfig(sample_vocab_frequent=64), backend=backend,
+    cut = LLMService(prompts=PROMPTS, config=LLMConfig(sample_vocab_frequent=64), backend=backend,
                      embedder=ExactMatchEmbedder(), skill_texts=LIBRARY)
     texts, n_frequent = backend.restricted
     assert n_frequent == 64 and cut.sample_vocabulary == 123
@@ -335,10 +340,10 @@ def test_skill_texts_switch_sampling_to_the_cut_vocabulary_unless_turned_off():
     assert any("Steps:" in t and LIBRARY[0] in t for t in texts)
     assert f" {LIBRARY[3]}" in texts
     off = CuttableLLM()
-    LLMService(LLMConfig(sample_vocab_frequent=-1), backend=off,
+    LLMService(prompts=PROMPTS, config=LLMConfig(sample_vocab_frequent=-1), backend=off,
                embedder=ExactMatchEmbedder(), skill_texts=LIBRARY)
     untold = CuttableLLM()
-    LLMService(LLMConfig(), backend=untold, embedder=ExactMatchEmbedder())
+    LLMService(prompts=PROMPTS, config=LLMConfig(), backend=untold, embedder=ExactMatchEmbedder())
     assert off.restricted is None and untold.restricted is None
     with pytest.raises(ValueError, match="sample_vocab_frequent"):
         LLMConfig(sample_vocab_frequent=-2).validate()

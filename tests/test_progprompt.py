@@ -13,10 +13,13 @@ import boss.envs.jaco.plugin as plugin
 from boss.config import LLMConfig, TaskEvalConfig
 from boss.envs.jaco.expert import JacoExpert
 from boss.envs.jaco.tasks import TASKS, skill_library
+from boss.envs.scene import get_scene
 from boss.planners import PlanCache, ProgramPlanner, function_name
 from boss.zero_shot import evaluate_tasks
 from llm_service.prompts import progprompt_prompt
 from llm_service.service import LLMService, call_commands, program_calls
+
+PROMPTS = get_scene("jaco").prompt_context()
 
 LIBRARY = [text for text, _ in skill_library()]
 PICK, SINK, RACK, PLATE = LIBRARY
@@ -31,7 +34,7 @@ def test_a_program_body_is_read_call_by_call_and_run_on_calls_split_into_command
     assert call_commands("grab_the_bowl_and_put_it_in_the_sink") == [
         "grab the bowl", "put it in the sink"]
     assert function_name("Pick up the mug.") == "pick_up_the_mug"
-    prompt = progprompt_prompt("clean the black bowl", LIBRARY, ["black bowl", "sink"])
+    prompt = progprompt_prompt("clean the black bowl", LIBRARY, ["black bowl", "sink"], PROMPTS)
     assert prompt.endswith("def clean_the_black_bowl():\n    ")
     assert "from actions import pick_up_the_black_bowl, put_the_black_bowl_in_the_sink" in prompt
     assert "clean the black bowl" not in prompt.split("from actions import")[0]  # no leak
@@ -40,7 +43,8 @@ def test_a_program_body_is_read_call_by_call_and_run_on_calls_split_into_command
 def test_the_service_maps_each_command_of_the_program_to_a_library_skill():
     llm = ScriptedLLM([("pick_up_the_black_bowl()\n    put_the_black_bowl_in_the_sink()\n\n"
                         "def x():", 0.9)])
-    service = LLMService(LLMConfig(), backend=llm, embedder=ExactMatchEmbedder())
+    service = LLMService(prompts=PROMPTS,
+                         config=LLMConfig(), backend=llm, embedder=ExactMatchEmbedder())
     answer = service.program("clean the black bowl", LIBRARY, ["black bowl"])
     assert [LIBRARY[i] for i in answer.value] == [PICK, SINK]
     assert answer.transcript["operation"] == "program" and answer.transcript["fallback"] is None
@@ -48,7 +52,7 @@ def test_the_service_maps_each_command_of_the_program_to_a_library_skill():
         "pick up the black bowl", "put the black bowl in the sink"]
     again = service.program("clean the black bowl", LIBRARY, ["black bowl"])
     assert again.transcript["cache_hit"] and llm.sample_calls == 1
-    empty = LLMService(LLMConfig(), backend=ScriptedLLM([("\n", 0.5)]),
+    empty = LLMService(prompts=PROMPTS, config=LLMConfig(), backend=ScriptedLLM([("\n", 0.5)]),
                        embedder=ExactMatchEmbedder()).program("clean", LIBRARY, [])
     assert empty.value == [] and empty.transcript["fallback"]
 

@@ -301,6 +301,15 @@ class EvalCommand:
 
 
 
+def _prompts(scene: str):
+    from boss.envs.scene import get_scene
+
+    try:
+        return get_scene(scene).prompt_context()
+    except ValueError as err:
+        raise UserError(str(err)) from None
+
+
 @dataclass(frozen=True)
 class LLMProposeCommand:
     """Ask the LLM which library skill should follow a chain of executed skills."""
@@ -309,6 +318,8 @@ class LLMProposeCommand:
     """Text file with the skill library, one skill per line."""
     chain: tuple[str, ...]
     """The executed skills, in order (one or more)."""
+    scene: str = "household"
+    """Whose prompts: the scene's robot and in-context examples (household or jaco)."""
     llm: Annotated[LLMConfig, tyro.conf.OmitArgPrefixes] = LLMConfig()
     json: bool = False
     """Print the distribution and the transcript as JSON."""
@@ -323,7 +334,8 @@ class LLMProposeCommand:
                             ) from None
         if not library:
             raise UserError(f"{self.skills} lists no skills")
-        answer = LLMService(self.llm).propose(library, list(self.chain))
+        answer = LLMService(self.llm, prompts=_prompts(self.scene)).propose(library,
+                                                                           list(self.chain))
         ranked = sorted(zip(answer.value, library, strict=True), reverse=True)
         if self.json:
             print(json.dumps({"distribution": [{"skill": s, "p": round(p, 6)}
@@ -349,6 +361,8 @@ class LLMSummarizeCommand:
 
     steps: tuple[str, ...]
     """The chain's skills, in order."""
+    scene: str = "household"
+    """Whose prompts: the scene's robot and in-context examples (household or jaco)."""
     llm: Annotated[LLMConfig, tyro.conf.OmitArgPrefixes] = LLMConfig()
     json: bool = False
     """Print the summary and the transcript as JSON."""
@@ -356,7 +370,7 @@ class LLMSummarizeCommand:
     def run_command(self) -> int:
         from llm_service.service import LLMService
 
-        answer = LLMService(self.llm).summarize(list(self.steps))
+        answer = LLMService(self.llm, prompts=_prompts(self.scene)).summarize(list(self.steps))
         if self.json:
             print(json.dumps({"summary": answer.value, "transcript": answer.transcript},
                              indent=2))
@@ -376,6 +390,22 @@ class LLMCommand:
 
     def run_command(self) -> int:
         return self.command.run_command()
+
+
+def _check_scene(name: str, layouts: list[str], command: str, option: str) -> None:
+    """Every layout a `boss COMMAND NAME` run is given must be that scene's; one another scene
+    owns gets a line naming the right command (unknown ones are left to the config's check,
+    which lists the valid ones)."""
+    from boss.envs.scene import scene_of
+
+    for layout in layouts:
+        try:
+            owner = scene_of(layout)
+        except ValueError:
+            continue
+        if owner.name != name:
+            raise UserError(f"{option} {layout} is a layout of the {owner.title}: run "
+                            f"`boss {command} {owner.name}`")
 
 
 def _bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig) -> int:
@@ -400,8 +430,7 @@ class HouseholdBootstrapCommand:
     llm: LLMConfig = LLMConfig()
 
     def run_command(self) -> int:
-        if self.loop.floorplan == JACO_SCENE:
-            raise UserError("the kitchen is bootstrapped with `boss bootstrap jaco`")
+        _check_scene("household", [self.loop.floorplan], "bootstrap", "--floorplan")
         return _bootstrap(self.run, self.loop, self.llm)
 
 
@@ -416,9 +445,7 @@ class JacoBootstrapCommand:
     llm: LLMConfig = LLMConfig()
 
     def run_command(self) -> int:
-        if self.loop.floorplan != JACO_SCENE:
-            raise UserError(f"the kitchen's scene is {JACO_SCENE!r}; --floorplan is for "
-                            "`boss bootstrap household`")
+        _check_scene("jaco", [self.loop.floorplan], "bootstrap", "--floorplan")
         return _bootstrap(self.run, self.loop, self.llm)
 
 
@@ -457,8 +484,7 @@ class HouseholdReportCommand:
     llm: LLMConfig = LLMConfig()
 
     def run_command(self) -> int:
-        if JACO_SCENE in self.report.floorplan_list():
-            raise UserError("the kitchen has its own report: `boss report jaco`")
+        _check_scene("household", self.report.floorplan_list(), "report", "--floorplans")
         return _report(self.report, self.llm)
 
 
@@ -474,8 +500,7 @@ class JacoReportCommand:
     llm: LLMConfig = LLMConfig()
 
     def run_command(self) -> int:
-        if self.report.floorplan_list() != [JACO_SCENE]:
-            raise UserError(f"the kitchen's report has one scene, --floorplans {JACO_SCENE}")
+        _check_scene("jaco", self.report.floorplan_list(), "report", "--floorplans")
         return _report(self.report, self.llm)
 
 

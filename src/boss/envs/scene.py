@@ -25,7 +25,9 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 if TYPE_CHECKING:
     import numpy as np
+    from torch import nn
 
+    from boss.config import NetworkConfig, ObservationConfig
     from boss.envs.actions import ActionSpace
     from boss.envs.skill_env import SkillEnv
 
@@ -43,6 +45,30 @@ class ObsField:
     dtype: type  # the numpy dtype the simulator gives it
     description: str
     scalar: bool = False  # one number per step (else an array)
+
+
+@dataclass(frozen=True)
+class PromptExample:
+    """A solved task of a training layout, for the LLM's prompts: its primitives' annotations
+    in order, and the task's name."""
+
+    steps: tuple[str, ...]
+    task: str
+
+
+@dataclass(frozen=True)
+class PromptContext:
+    """What a scene tells the LLM about itself (proposals, summaries, SayCan, ProgPrompt).
+
+    ``robot`` completes "I am ..." and starts "... carries out tasks" ("a household robot");
+    ``setting`` qualifies steps ("household steps"). ``examples`` are solved tasks of the
+    scene's training layouts, never its evaluation tasks; ``summary_examples`` are the same
+    with named prefixes added (what a summary of a partial chain looks like)."""
+
+    robot: str
+    setting: str
+    examples: tuple[PromptExample, ...]
+    summary_examples: tuple[PromptExample, ...]
 
 
 class TaskBatch(Protocol):
@@ -123,6 +149,24 @@ class Scene(Protocol):
     def skill_eval_batch(self, config, rng: np.random.Generator,
                          observation: dict | None) -> SkillEvalBatch:
         """Primitive-skill evaluation episodes per ``config`` (a SkillEvalConfig)."""
+
+    def policy_network(self, network: NetworkConfig) -> nn.Module:
+        """π(a|s,z) per ``network``: takes the observation keys and the language (a
+        :class:`~boss.envs.actions.DeltaGripper` policy also the critic's features, ignored)
+        and returns what :attr:`actions` chooses from (logits, or loc, scale and gripper
+        logits)."""
+
+    def critic_trunk(self, network: NetworkConfig) -> nn.Module:
+        """The critics' shared trunk: (observation keys, language) -> features
+        [B, ``output_dim``]; the learner puts the Q and V heads on it."""
+
+    def prompt_context(self) -> PromptContext:
+        """The scene's robot, setting and in-context examples for the LLM (deterministic:
+        the prompts' shared prefix stays cacheable)."""
+
+    def observation_config(self, manifest: dict, network: NetworkConfig) -> ObservationConfig:
+        """How a policy pretrained on the dataset of ``manifest`` observes the scene (stored in
+        its checkpoint); raises ValueError where ``network`` cannot read that dataset."""
 
 
 @functools.cache

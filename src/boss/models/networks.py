@@ -1,15 +1,12 @@
-"""Language-conditioned networks for the policy π(a|s,z) and the critics Q(s,a,z), V(s,z).
+"""Network pieces every scene's networks are built from: FiLM conditioning, the critics'
+LayerNorm heads, an MLP encoder for vector observations and the policy head of a
+displacement-plus-gripper action space.
 
-Observations of the household are symbolic: every view cell holds categorical channels (what is
-there, its state, its contents). Each channel is embedded, the cell embeddings pass through two
-3×3 convolutions whose feature maps the language modulates with FiLM (so z decides what the
-network looks for), then an MLP mixes in the held object, the facing and z itself.
-
-History is a short frame stack: the last ``history`` observations are stacked along the channel
-axis (see the learner issue's note for why a frame stack rather than a recurrent net).
-
-Critics follow the paper: one shared trunk, separate heads with LayerNorm, two for Q (one Q
-value per discrete action) and one for V.
+Each scene builds its own policy network and critic trunk (``Scene.policy_network`` and
+``Scene.critic_trunk``; the household's in ``boss/envs/household/networks.py``, the kitchen's in
+``boss/envs/jaco/networks.py``); the learner puts the action space's heads and loss on top.
+Critics follow the paper: one shared trunk, separate heads with LayerNorm, two for Q and one
+for V.
 """
 
 from __future__ import annotations
@@ -17,13 +14,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from boss.envs.household.catalog import MAX_CAPACITY, NUM_TYPES
-from boss.envs.household.floorplan import FURNITURE_BASE
 from boss.models.language import EMBEDDING_DIM
-
-_TYPE_EMBED = 16
-_STATE_EMBED = 4
-_NUM_NAV = 3  # move_ahead, rotate_left, rotate_right come before the interactions
 
 
 class FiLM(nn.Module):
@@ -38,99 +29,6 @@ class FiLM(nn.Module):
     def forward(self, x: torch.Tensor, condition: torch.Tensor) -> torch.Tensor:
         gamma, beta = self.affine(condition)[:, :, None, None].chunk(2, dim=1)
         return x * (1 + gamma) + beta
-
-
-class HouseholdEncoder(nn.Module):
-    """(view, held, direction, language) -> features.
-
-    Shapes: view [B, K, k, k, C] uint8, held [B, K, 2] uint8, direction [B, K] integer,
-    language [B, 384] float; output [B, hidden]. K is the history length.
-
-    Besides FiLM, the language forms a few queries that are matched against every cell's
-    embedded furniture type and contents; the match scores are extra input channels, a map of
-    where the things the instruction talks about are. This lets the network tie "the mug" to
-    the cell holding a mug without having to learn it through FiLM alone.
-    """
-
-    def __init__(self, view_size: int = 7, history: int = 1, hidden: int = 256,
-                 channels: int = 64, language_hidden: int = 128, dropout: float = 0.1,
-                 queries: int = 4, stride: int = 1):
-        super().__init__()
-        self.view_size, self.history, self.queries = view_size, history, queries
-        self.kind = nn.Embedding(FURNITURE_BASE + NUM_TYPES, _TYPE_EMBED)
-        self.cell_state = nn.Embedding(4, _STATE_EMBED)
-        self.content_type = nn.Embedding(NUM_TYPES + 1, _TYPE_EMBED, padding_idx=0)
-        self.content_state = nn.Embedding(8, _STATE_EMBED)
-        cell_dim = 2 * (_TYPE_EMBED + _STATE_EMBED) + 2 * queries
-        self.held_type = nn.Embedding(NUM_TYPES + 1, _TYPE_EMBED)
-        self.held_state = nn.Embedding(8, _STATE_EMBED)
-        self.direction = nn.Embedding(4, _STATE_EMBED)
-        self.language = nn.Sequential(nn.Linear(EMBEDDING_DIM, language_hidden), nn.ReLU())
-        self.query = nn.Linear(language_hidden, 2 * queries * _TYPE_EMBED)
-        self.conv1 = nn.Conv2d(history * cell_dim, channels, 3, padding=1)
-        self.film1 = FiLM(language_hidden, channels)
-        self.conv2 = nn.Conv2d(channels, channels, 3, padding=1, stride=stride)
-        self.film2 = FiLM(language_hidden, channels)
-        side = (view_size - 1) // stride + 1
-        self.project = nn.Linear(channels * side * side, hidden)
-        extra = history * (_TYPE_EMBED + 2 * _STATE_EMBED + queries) + language_hidden
-        self.mix = nn.Sequential(nn.Linear(hidden + extra, hidden), nn.ReLU(), nn.Dropout(dropout))
-        self.output_dim = hidden
-
-    def embed_cells(self, view: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
-        """[B, K, k, k, C] uint8 and queries [B, 2, Q, E] -> [B, K * cell_dim, k, k] float."""
-        view = view.long()
-        cap = MAX_CAPACITY
-        kind = self.kind(view[..., 0])  # [B, K, k, k, E]
-        contents = self.content_type(view[..., 2:2 + cap])  # [B, K, k, k, cap, E]
-        content_states = self.content_state(view[..., 2 + cap:2 + 2 * cap])
-        kind_match = torch.einsum("bkyxe,bqe->bkyxq", kind, queries[:, 0])
-        content_match = torch.einsum("bkyxce,bqe->bkyxcq", contents, queries[:, 1])
-        content_match = content_match.amax(-2)  # the best-matching object in the cell
-        cells = torch.cat([kind, self.cell_state(view[..., 1]), contents.sum(-2),
-                           content_states.sum(-2), kind_match, content_match], dim=-1)
-        return cells.permute(0, 1, 4, 2, 3).reshape(len(cells), -1, self.view_size,
-                                                     self.view_size)
-
-    def forward(self, view, held, direction, language) -> torch.Tensor:
-        z = self.language(language)
-        queries = self.query(z).view(len(z), 2, self.queries, _TYPE_EMBED)
-        x = torch.relu(self.film1(self.conv1(self.embed_cells(view, queries)), z))
-        x = torch.relu(self.film2(self.conv2(x), z))
-        x = torch.relu(self.project(x.flatten(1)))
-        held = held.long()
-        held_type = self.held_type(held[..., 0])  # [B, K, E]
-        held_match = torch.einsum("bke,bqe->bkq", held_type, queries[:, 1])
-        agent = torch.cat([held_type, self.held_state(held[..., 1]),
-                           self.direction(direction.long()), held_match], dim=-1).flatten(1)
-        return self.mix(torch.cat([x, agent, z], dim=-1))
-
-
-class HouseholdPolicy(nn.Module):
-    """π(a|s,z): logits over the discrete actions (masking happens in the distribution).
-
-    Interaction logits are factorised: for each verb the network emits a query that is
-    matched against a learned embedding of every type, so "pick up the X" shares what it
-    learns across object types instead of learning one output unit per (verb, type) pair.
-    """
-
-    def __init__(self, num_actions: int, **encoder_kwargs):
-        super().__init__()
-        self.encoder = HouseholdEncoder(**encoder_kwargs)
-        h = self.encoder.output_dim
-        dropout = encoder_kwargs.get("dropout", 0.1)
-        self.num_verbs = (num_actions - _NUM_NAV) // NUM_TYPES
-        self.trunk = nn.Sequential(nn.Linear(h, h), nn.ReLU(), nn.Dropout(dropout))
-        self.navigation = nn.Linear(h, _NUM_NAV)
-        self.verb_queries = nn.Linear(h, self.num_verbs * _TYPE_EMBED)
-        self.action_types = nn.Embedding(NUM_TYPES, _TYPE_EMBED)
-        self.bias = nn.Parameter(torch.zeros(self.num_verbs, NUM_TYPES))
-
-    def forward(self, view, held, direction, language) -> torch.Tensor:
-        x = self.trunk(self.encoder(view, held, direction, language))
-        queries = self.verb_queries(x).view(len(x), self.num_verbs, _TYPE_EMBED)
-        interact = queries @ self.action_types.weight.T + self.bias  # [B, verbs, types]
-        return torch.cat([self.navigation(x), interact.flatten(1)], dim=-1)
 
 
 def critic_head(in_dim: int, out_dim: int, hidden: int, dropout: float) -> nn.Sequential:
@@ -163,18 +61,22 @@ class VectorEncoder(nn.Module):
         return self.out(torch.cat([x, z], dim=-1))
 
 
-class JacoEncoder(nn.Module):
-    """(ee, objects, grasped, language) -> features for the Jaco kitchen: the frames of the
-    history are flattened into one proprioception-and-objects vector for :class:`VectorEncoder`.
-    Shapes: ee [B, K, 9], objects [B, K, 13], grasped [B, K] -> [B, hidden]."""
+class DeltaGripperPolicy(nn.Module):
+    """π(a|s,z) of a :class:`~boss.envs.actions.DeltaGripper` action space: a scene's encoder,
+    then one linear layer to the displacement's mean and scale and the gripper's logits."""
 
-    def __init__(self, history: int = 1, hidden: int = 256, language_hidden: int = 128,
-                 dropout: float = 0.1, ee_dim: int = 9, objects_dim: int = 13):
+    def __init__(self, encoder: nn.Module, num_commands: int, num_inputs: int):
         super().__init__()
-        self.vector = VectorEncoder(history * (ee_dim + objects_dim + 1), hidden,
-                                    language_hidden, dropout)
-        self.output_dim = self.vector.output_dim
+        self.encoder = encoder
+        self.num_commands = num_commands
+        self.num_inputs = num_inputs  # what the encoder takes: observation keys, language
+        self.head = nn.Linear(encoder.output_dim, 3 + 3 + num_commands)
 
-    def forward(self, ee, objects, grasped, language) -> torch.Tensor:
-        frames = torch.cat([ee, objects, grasped.unsqueeze(-1).to(ee.dtype)], dim=-1)
-        return self.vector(frames.flatten(1), language)
+    def forward(self, *inputs) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        # inputs: the scene's observation keys, the language and, in training, the critic's
+        # features, which are ignored: they are an input key only because TorchRL's
+        # continuous qvalue_loss keeps just the actor's input keys when it evaluates Q
+        out = self.head(self.encoder(*inputs[:self.num_inputs]))
+        loc, log_scale, gripper_logits = out.split([3, 3, self.num_commands], dim=-1)
+        # the displacement lives in [-1, 1] and the expert often saturates it
+        return torch.tanh(loc), log_scale.clamp(-5.0, 1.0).exp(), gripper_logits

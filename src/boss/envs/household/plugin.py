@@ -80,6 +80,33 @@ class HouseholdScene:
     def skill_eval_batch(self, config, rng: np.random.Generator, observation: dict | None):
         return _SkillTests(config, rng, observation)
 
+    def policy_network(self, network):
+        from boss.envs.household.networks import HouseholdPolicy, network_kwargs
+
+        return HouseholdPolicy(NUM_ACTIONS, **network_kwargs(network))
+
+    def critic_trunk(self, network):
+        from boss.envs.household.networks import HouseholdEncoder, network_kwargs
+
+        return HouseholdEncoder(**network_kwargs(network))
+
+    def prompt_context(self):
+        from boss.envs.household.prompt_examples import prompt_context
+
+        return prompt_context()
+
+    def observation_config(self, manifest: dict, network):
+        from boss.config import ObservationConfig
+
+        view_size = manifest["observation"]["view"]["shape"][0]
+        if view_size != network.view_size:
+            raise ValueError(f"the dataset's views are {view_size}x{view_size} but view_size "
+                             f"is {network.view_size}")
+        data = manifest["config"]
+        # how the policy sees the world; evaluation and actors must match it
+        return ObservationConfig(data["view_size"], data.get("view_centered", False),
+                                 data.get("see_through_walls", False))
+
 
 def library_of(entry) -> list[tuple[str, Hashable]]:
     """(annotation, skill) of a suite floorplan's primitives, in its library's order."""

@@ -86,6 +86,28 @@ class KitchenScene:
     def skill_eval_batch(self, config, rng: np.random.Generator, observation: dict | None):
         return _SkillTests(config, rng)
 
+    def policy_network(self, network):
+        from boss.envs.jaco.networks import encoder
+        from boss.models.networks import DeltaGripperPolicy
+
+        return DeltaGripperPolicy(encoder(network), len(self.actions.commands),
+                                  len(self.obs_keys) + 1)
+
+    def critic_trunk(self, network):
+        from boss.envs.jaco.networks import encoder
+
+        return encoder(network)
+
+    def prompt_context(self):
+        from boss.envs.jaco.prompt_examples import prompt_context
+
+        return prompt_context()
+
+    def observation_config(self, manifest: dict, network):
+        from boss.config import ObservationConfig
+
+        return ObservationConfig()  # the household's view settings; nothing to set here
+
     @staticmethod
     def _check(layout: str) -> None:
         if layout != LAYOUT:
