@@ -115,3 +115,32 @@ def test_every_results_folder_is_small_and_holds_no_checkpoint_or_log():
         if path.is_file():
             assert path.suffix in (".json", ".md", ".png"), path
             assert path.stat().st_size < 1_000_000, path
+
+
+def write_quoted_tables() -> list[str]:
+    """Replace every quoted block in the README by what its folder's cells give now (after a
+    `boss report publish`); returns the markers whose block changed. The prose around them is
+    for a person to rewrite."""
+    lines = README.read_text().splitlines()
+    out, changed, i = [], [], 0
+    while i < len(lines):
+        out.append(lines[i])
+        match = MARKER.match(lines[i].strip())
+        i += 1
+        if not match:
+            continue
+        end = i
+        while end < len(lines) and lines[end].strip():
+            end += 1
+        fresh = RENDER[match.group(2)](rebuilt(match.group(1))).strip().splitlines()
+        if fresh != lines[i:end]:
+            changed.append(lines[i - 1].strip())
+        out.extend(fresh)
+        i = end
+    README.write_text("\n".join(out) + "\n")
+    return changed
+
+
+if __name__ == "__main__":  # python tests/test_readme_results.py: refresh the quoted blocks
+    for marker in write_quoted_tables():
+        print("rewrote", marker)
