@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from boss.config import BootstrapConfig, ImitateRows, LLMConfig, TrainedConfig
+from boss.config import BootstrapConfig, ImitateRows, LLMConfig, TrainedConfig, load_dataclass
 from boss.envs.scene import scene_of
 
 if TYPE_CHECKING:  # torch and Ray load when a run starts, not when the CLI parses
@@ -294,6 +294,8 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
     run = replace(run, imitate=run.imitate or scene_of(loop.floorplan).imitate)  # as recorded
     dataset, pretrained = _validated(run, loop, llm)
     previous = _previous_attempt(run)
+    if previous is not None:
+        check_same_loop(Path(run.out), loop)
     use_llm = not run.no_llm and loop.next_skill != "oracle"
     out = Path(run.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -355,7 +357,7 @@ def _reads_token(path: str, token: str) -> bool:
 
 def _previous_attempt(run: BootstrapRunConfig) -> dict | None:
     """The checkpoint's bootstrapping state when this invocation resumes a run, else None."""
-    from learner.checkpoint import load_checkpoint
+    from boss.checkpoint import load_checkpoint
 
     path = Path(run.out) / "checkpoints" / "latest.pt"
     if not (run.resume or (run.resume_auto and path.exists())):
@@ -376,8 +378,8 @@ def _validated(run: BootstrapRunConfig, loop: BootstrapConfig,
     if run.no_llm and loop.next_skill == "llm":
         raise ValueError("--no-llm needs --next-skill random or oracle (BOSS proposes next "
                          "skills with the LLM)")
-    from learner.checkpoint import load_checkpoint
-    from learner.pretrain import trained_config
+    from boss.checkpoint import load_checkpoint
+    from learner.checkpoint import trained_config
 
     # fails early, with one line, if unusable
     pretrained = trained_config(load_checkpoint(run.checkpoint), run.checkpoint)
@@ -389,6 +391,21 @@ def _validated(run: BootstrapRunConfig, loop: BootstrapConfig,
     if not (dataset / "manifest.json").is_file():
         raise FileNotFoundError(f"the checkpoint's dataset {dataset} is gone; pass --dataset")
     return dataset, pretrained
+
+
+def check_same_loop(out: Path, loop: BootstrapConfig) -> None:
+    """A resumed run must practise as it began: its loop settings (config.json's, loaded back
+    into :class:`BootstrapConfig`; settings added since take their defaults) must equal this
+    invocation's, else one line names each that changed."""
+    path = out / "config.json"
+    if not path.is_file():  # a run from before config.json recorded the loop: nothing to check
+        return
+    saved = load_dataclass(BootstrapConfig, json.loads(path.read_text())["loop"], str(path))
+    changed = [f"--{name.replace('_', '-')} {value!r} (the run began with {getattr(saved, name)!r})"
+               for name, value in asdict(loop).items()
+               if asdict(saved)[name] != value]
+    if changed:
+        raise ValueError(f"a resumed run keeps its loop settings; changed: {'; '.join(changed)}")
 
 
 def _write_config(out: Path, run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig,

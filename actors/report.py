@@ -244,9 +244,9 @@ def _jsonable(d: dict) -> dict:
 
 
 def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
+    from boss.checkpoint import load_checkpoint
     from boss.data.dataset import dataset_fingerprint
-    from learner.checkpoint import load_checkpoint
-    from learner.pretrain import trained_config
+    from learner.checkpoint import trained_config
 
     out = Path(config.out)
     pretrained = load_checkpoint(config.checkpoint)
@@ -442,8 +442,9 @@ class _Cells:
 
     def _offline_matched(self, method: Method, floorplan: str, seed: int, run_dir: Path
                          ) -> dict:
-        from learner.checkpoint import load_checkpoint
-        from learner.pretrain import pretrain, trained_config
+        from boss.checkpoint import load_checkpoint
+        from learner.checkpoint import trained_config
+        from learner.pretrain import pretrain
 
         source = cell_dir(self.out, method.matched_to, floorplan, seed) / "train"
         reference = _finished_training(source)
@@ -473,7 +474,7 @@ class _Cells:
                   checkpoint: Path) -> dict:
         from boss.config import TaskEvalConfig
         from boss.zero_shot import evaluate_tasks
-        from learner.pretrain import evaluate_checkpoint
+        from learner.checkpoint import evaluate_checkpoint
         from llm_service.planner import make_planner
 
         plan_log = cell / "plans.jsonl"
@@ -530,8 +531,8 @@ def _bootstrap_budget(config: ReportConfig) -> dict:
 def practice_record(run_dir: Path) -> dict:
     """What a finished bootstrapping run's episode logs say (`boss episodes stats`) and
     whether they agree with its checkpoint and summary (`boss episodes verify`)."""
-    from actors.verify import verify_run
     from boss.episode_log import episode_stats
+    from boss.episode_verify import verify_run
 
     verdict = verify_run(run_dir)
     return {"practice": episode_stats(run_dir),

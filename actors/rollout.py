@@ -33,7 +33,7 @@ from boss.bootstrap import (
 from boss.envs.scene import scene_of
 from boss.episode_log import EpisodeLogWriter, episode_id
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
-from learner.pretrain import load_learner
+from learner.checkpoint import load_learner
 
 INGEST_GROUP = "ingest"
 MAX_IN_FLIGHT = 2

@@ -135,7 +135,7 @@ def steady_state(run_dir: Path, sampler: ActorCpuSampler) -> dict:
 def payload_bytes(checkpoint: Path, run_dir: Path) -> tuple[int, int]:
     """(pickled bytes of the acting weights a worker fetches, and of an episode)."""
     from boss.episode_log import iter_logged_episodes, log_files
-    from learner.pretrain import load_learner
+    from learner.checkpoint import load_learner
 
     learner, _ = load_learner(checkpoint)
     weights = len(pickle.dumps(learner.acting_state()))

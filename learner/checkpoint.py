@@ -1,98 +1,63 @@
-"""Checkpoints: written atomically, read with ``torch.load(weights_only=True)``.
+"""A learner from a checkpoint: its typed configuration, its networks, its policy evaluated.
 
-A checkpoint holds the learner's state (networks, target networks, optimiser, update count),
-the RNG states, the resolved configuration and a format version. It is written to a temporary
-file beside the target and renamed over it, so a crash mid-write never leaves a broken file
-where a good one was.
+The file format (atomic writes, ``torch.load(weights_only=True)``, RNG states) is
+:mod:`boss.checkpoint`; this module puts an :class:`~learner.iql.IQLLearner` in it and takes
+one out.
 """
 
 from __future__ import annotations
 
-import json
-import os
-import pickle
-import zipfile
+from dataclasses import asdict
 from pathlib import Path
 
-import numpy as np
 import torch
 
-FORMAT = "boss-checkpoint"
-FORMAT_VERSION = 1
+from boss.checkpoint import CheckpointError, load_checkpoint
+from boss.config import ConfigError, TrainedConfig
+from boss.envs.scene import get_scene
+from boss.models.language import LanguageEmbedder, default_cache_dir
+from learner.iql import IQLLearner
 
 
-class CheckpointError(ValueError):
-    """A checkpoint is missing, unreadable or does not fit the requested configuration."""
+def new_learner(config: TrainedConfig) -> IQLLearner:
+    """Untrained networks of the checkpoint's scene."""
+    return IQLLearner.of(config.scene, config.network, config.iql, config.gripper_weights)
 
 
-def rng_state() -> dict:
-    state = np.random.get_state()
-    return {"torch": torch.get_rng_state(),
-            "numpy": {"keys": torch.from_numpy(state[1].astype(np.int64)), "pos": int(state[2]),
-                      "has_gauss": int(state[3]), "cached_gaussian": float(state[4])}}
-
-
-def restore_rng_state(state: dict) -> None:
-    torch.set_rng_state(state["torch"])
-    n = state["numpy"]
-    np.random.set_state(("MT19937", n["keys"].numpy().astype(np.uint32), n["pos"],
-                         n["has_gauss"], n["cached_gaussian"]))
-
-
-def save_checkpoint(path: Path, learner_state: dict, config: dict, extra: dict | None = None
-                    ) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"format": FORMAT, "format_version": FORMAT_VERSION,
-               "config_json": json.dumps(config, sort_keys=True), "learner": learner_state,
-               "rng": rng_state(), **(extra or {})}
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+def trained_config(payload: dict, checkpoint: Path) -> TrainedConfig:
+    """The typed configuration of a loaded checkpoint payload."""
     try:
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+        return TrainedConfig.from_dict(payload["config"], where=f"checkpoint {checkpoint}")
+    except ConfigError as err:
+        raise CheckpointError(str(err)) from None
 
 
-def slim_checkpoint(source: Path, dest: Path) -> dict:
-    """Write ``source`` without its optimiser state into ``dest`` (networks, target networks,
-    update count, configuration, RNG states): the form a checkpoint is shipped in. A learner
-    loading it starts AdamW afresh (zero moments). Returns the update count and the size."""
-    payload = load_checkpoint(source)
-    learner = dict(payload["learner"])
-    dropped = learner.pop("optimizer", None)
-    if dropped is None:
-        raise CheckpointError(f"checkpoint {source} holds no optimiser state to drop")
-    extra = {k: v for k, v in payload.items()
-             if k not in ("format", "format_version", "config", "learner")}
-    # the source's RNG states (in extra), not this process's
-    save_checkpoint(dest, learner, payload["config"], {**extra, "optimizer_dropped": True})
-    return {"updates": int(learner["step"]), "bytes": Path(dest).stat().st_size}
-
-
-def load_checkpoint(path: Path) -> dict:
-    """The checkpoint's payload with ``config`` decoded; CheckpointError when unusable."""
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint {path} does not exist")
+def load_learner(checkpoint: Path) -> tuple[IQLLearner, TrainedConfig]:
+    """The learner saved in ``checkpoint`` (with its configuration), ready to act."""
+    payload = load_checkpoint(checkpoint)
+    config = trained_config(payload, checkpoint)
     try:
-        payload = torch.load(path, weights_only=True, map_location="cpu")
-    except (RuntimeError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile, OSError) as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise CheckpointError(f"checkpoint {path} is corrupt or not a checkpoint ({first})"
+        learner = new_learner(config)
+        learner.load_state_dict(payload["learner"])
+    except (KeyError, TypeError, RuntimeError) as err:
+        first = str(err).strip().splitlines()[0]
+        raise CheckpointError(f"checkpoint {checkpoint} does not fit this boss ({first})"
                               ) from None
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise CheckpointError(f"{path} is not a boss checkpoint")
-    if payload.get("format_version") != FORMAT_VERSION:
-        raise CheckpointError(f"{path} has checkpoint format {payload.get('format_version')}; "
-                              f"this boss reads format {FORMAT_VERSION}")
-    payload["config"] = json.loads(payload.pop("config_json"))
-    return payload
+    return learner, config
 
 
-def check_compatible(saved: dict, wanted: dict, keys: tuple[str, ...], path: Path) -> None:
-    """Raise CheckpointError naming the first setting in ``keys`` that differs."""
-    for key in keys:
-        if saved.get(key) != wanted.get(key):
-            raise CheckpointError(f"checkpoint {path} was trained with {key}={saved.get(key)}, "
-                                  f"but this run has {key}={wanted.get(key)}")
+def evaluate_checkpoint(checkpoint: Path, evaluate, eval_config, embed=None, **extra) -> dict:
+    """``evaluate(policy, embed, eval_config, scene=, history=, observation=, **extra)`` on a
+    checkpoint's policy, in the scene it was trained in, with the view settings it was
+    trained with; the report names the checkpoint. ``embed`` defaults to the packaged
+    sentence model."""
+
+    torch.set_num_threads(2)
+    learner, config = load_learner(checkpoint)
+    embed = embed or LanguageEmbedder(default_cache_dir()).embed
+    report = evaluate(learner, embed, eval_config, scene=get_scene(config.scene),
+                      history=config.network.history, observation=asdict(config.observation),
+                      **extra)
+    report["checkpoint"] = str(checkpoint)
+    report["updates"] = learner.step
+    return report

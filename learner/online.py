@@ -44,17 +44,12 @@ import torch
 from tensordict import TensorDict
 
 from boss.bootstrap import Episode, LibrarySkill, SkillLibrary, labelled_transitions
+from boss.checkpoint import CheckpointError, load_checkpoint, restore_rng_state, save_checkpoint
 from boss.config import IMITATE_ROWS, ImitateRows
 from boss.data.dataset import SkillDataset
 from boss.envs.scene import get_scene
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
-from learner.checkpoint import (
-    CheckpointError,
-    load_checkpoint,
-    restore_rng_state,
-    save_checkpoint,
-)
-from learner.pretrain import load_learner
+from learner.checkpoint import load_learner
 from learner.rate_limiter import SampleToInsertRatio
 from learner.replay import MixedReplay
 

@@ -17,8 +17,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from boss.checkpoint import (
+    CheckpointError,
+    check_compatible,
+    load_checkpoint,
+    restore_rng_state,
+    save_checkpoint,
+)
 from boss.config import (
-    ConfigError,
     DatasetRef,
     IQLConfig,
     NetworkConfig,
@@ -28,14 +34,8 @@ from boss.config import (
 from boss.data.dataset import SkillDataset
 from boss.envs.scene import get_scene
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
-from learner.checkpoint import (
-    CheckpointError,
-    check_compatible,
-    load_checkpoint,
-    restore_rng_state,
-    save_checkpoint,
-)
-from learner.iql import IQLLearner, inverse_frequency_weights
+from learner.checkpoint import new_learner, trained_config
+from learner.iql import inverse_frequency_weights
 from learner.replay import MixedReplay
 
 CHECKPOINT = Path("checkpoints") / "latest.pt"
@@ -56,50 +56,6 @@ def run_config(dataset: SkillDataset, network: NetworkConfig, iql: IQLConfig,
         weights = inverse_frequency_weights(dataset.manifest["action"]["gripper_counts"])
     return TrainedConfig(network, iql, pretrain, ref, observation, scene=scene.name,
                          gripper_weights=weights)
-
-
-def new_learner(config: TrainedConfig) -> IQLLearner:
-    """Untrained networks of the checkpoint's scene."""
-    return IQLLearner.of(config.scene, config.network, config.iql, config.gripper_weights)
-
-
-def trained_config(payload: dict, checkpoint: Path) -> TrainedConfig:
-    """The typed configuration of a loaded checkpoint payload."""
-    try:
-        return TrainedConfig.from_dict(payload["config"], where=f"checkpoint {checkpoint}")
-    except ConfigError as err:
-        raise CheckpointError(str(err)) from None
-
-
-def load_learner(checkpoint: Path) -> tuple[IQLLearner, TrainedConfig]:
-    """The learner saved in ``checkpoint`` (with its configuration), ready to act."""
-    payload = load_checkpoint(checkpoint)
-    config = trained_config(payload, checkpoint)
-    try:
-        learner = new_learner(config)
-        learner.load_state_dict(payload["learner"])
-    except (KeyError, TypeError, RuntimeError) as err:
-        first = str(err).strip().splitlines()[0]
-        raise CheckpointError(f"checkpoint {checkpoint} does not fit this boss ({first})"
-                              ) from None
-    return learner, config
-
-
-def evaluate_checkpoint(checkpoint: Path, evaluate, eval_config, embed=None, **extra) -> dict:
-    """``evaluate(policy, embed, eval_config, scene=, history=, observation=, **extra)`` on a
-    checkpoint's policy, in the scene it was trained in, with the view settings it was
-    trained with; the report names the checkpoint. ``embed`` defaults to the packaged
-    sentence model."""
-
-    torch.set_num_threads(2)
-    learner, config = load_learner(checkpoint)
-    embed = embed or LanguageEmbedder(default_cache_dir()).embed
-    report = evaluate(learner, embed, eval_config, scene=get_scene(config.scene),
-                      history=config.network.history, observation=asdict(config.observation),
-                      **extra)
-    report["checkpoint"] = str(checkpoint)
-    report["updates"] = learner.step
-    return report
 
 
 def _check_scene(saved: TrainedConfig, wanted: TrainedConfig, checkpoint: Path) -> None:

@@ -5,3 +5,55 @@ from pathlib import Path
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")  # off-screen rendering; read when mujoco is imported
 sys.path.insert(0, str(Path(__file__).parent))  # the shared helpers next to the tests
+
+import pytest  # noqa: E402
+from tiny import HOUSEHOLD_PRETRAIN_UPDATES, TINY_NETWORK  # noqa: E402
+
+# One tiny dataset and one tiny pretrained policy per scene, built once per test session and
+# shared by every module that needs them.
+
+
+def _tiny_pretrain(dataset: Path, out: Path, num_updates: int) -> Path:
+    from boss.config import IQLConfig, NetworkConfig, PretrainConfig
+    from learner.pretrain import pretrain
+
+    pretrain(dataset, out, NetworkConfig(**TINY_NETWORK), IQLConfig(batch_size=16),
+             PretrainConfig(num_updates=num_updates, checkpoint_every=num_updates,
+                            num_threads=1), progress=False)
+    return out / "checkpoints" / "latest.pt"
+
+
+@pytest.fixture(scope="session")
+def household_dataset(tmp_path_factory) -> Path:
+    """80 expert trajectories from the training floorplans."""
+    from boss.config import DatasetConfig
+    from boss.data.household_dataset import generate_dataset
+
+    out = tmp_path_factory.mktemp("household") / "ds"
+    generate_dataset(out, DatasetConfig(num_trajectories=80, num_parallel_envs=16, seed=3),
+                     progress=False)
+    return out
+
+
+@pytest.fixture(scope="session")
+def household_checkpoint(household_dataset) -> Path:
+    """A policy pretrained for a few updates on ``household_dataset`` (untrained in effect:
+    tests of the machinery, not of skill)."""
+    return _tiny_pretrain(household_dataset, household_dataset.parent / "pre",
+                          HOUSEHOLD_PRETRAIN_UPDATES)
+
+
+@pytest.fixture(scope="session")
+def jaco_dataset(tmp_path_factory) -> Path:
+    """30 noisy-expert trajectories from the kitchen's training arrangements."""
+    from boss.config import JacoDatasetConfig
+    from boss.data.jaco_dataset import generate_jaco_dataset
+
+    out = tmp_path_factory.mktemp("jaco") / "ds"
+    generate_jaco_dataset(out, JacoDatasetConfig(num_trajectories=30, seed=4), progress=False)
+    return out
+
+
+@pytest.fixture(scope="session")
+def jaco_checkpoint(jaco_dataset) -> Path:
+    return _tiny_pretrain(jaco_dataset, jaco_dataset.parent / "pre", 2)

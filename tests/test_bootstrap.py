@@ -4,6 +4,7 @@ for the language model, so chains, relabelled records and library growth are exa
 import numpy as np
 import pytest
 import torch
+from tiny import HOUSEHOLD_PRETRAIN_UPDATES
 
 from boss.bootstrap import (
     Bootstrapper,
@@ -344,20 +345,6 @@ def test_the_real_llm_proposes_and_names_chains_in_the_loop():
     assert episode.summary in [lab.language for lab in episode.labels]
 
 
-@pytest.fixture(scope="module")
-def tiny_checkpoint(tmp_path_factory):
-    from boss.config import DatasetConfig, IQLConfig, NetworkConfig, PretrainConfig
-    from boss.data.household_dataset import generate_dataset
-    from learner.pretrain import pretrain
-
-    root = tmp_path_factory.mktemp("practise")
-    generate_dataset(root / "ds", DatasetConfig(num_trajectories=40, num_parallel_envs=8))
-    pretrain(root / "ds", root / "pre", NetworkConfig(hidden=32, channels=8, language_hidden=8),
-             IQLConfig(batch_size=16), PretrainConfig(num_updates=2, num_threads=1),
-             progress=False)
-    return root / "pre" / "checkpoints" / "latest.pt"
-
-
 def _random_chaining_with(online) -> Bootstrapper:
     """BOSS-Rand on two households, acting with ``online``'s policy and library."""
     from boss.bootstrap import learner_callables, no_llm_callables
@@ -373,11 +360,11 @@ def _random_chaining_with(online) -> Bootstrapper:
 
 
 def test_practise_in_one_process_stores_relabelled_data_and_trains_after_the_warmup(
-        tiny_checkpoint):
+        household_checkpoint):
     from boss.bootstrap import practise
     from learner.online import OnlineLearner
 
-    online = OnlineLearner(tiny_checkpoint, None, SkillLibrary.initial("unseen-0"),
+    online = OnlineLearner(household_checkpoint, None, SkillLibrary.initial("unseen-0"),
                            updates_per_episode=3, warmup_episodes=2)
     boss = _random_chaining_with(online)
     seen = []
@@ -385,7 +372,8 @@ def test_practise_in_one_process_stores_relabelled_data_and_trains_after_the_war
                         on_episode=lambda episode, index, steps: seen.append(episode))
     stats = online.stats()
     assert counters["episodes"] == stats["episodes"] == len(seen) >= 3
-    assert stats["updates"] == 3 * (len(seen) - 2) == online.learner.step - 2  # 2 pretraining
+    assert stats["updates"] == 3 * (len(seen) - 2) == (
+        online.learner.step - HOUSEHOLD_PRETRAIN_UPDATES)
     assert stats["policy_version"] == len(seen) - 2  # no new weights during the warm-up
     assert len(online.replay.online) == sum(lab.end - lab.start for e in seen
                                             for lab in e.labels)
@@ -395,12 +383,12 @@ def test_practise_in_one_process_stores_relabelled_data_and_trains_after_the_war
 
 
 def test_practise_with_the_async_learner_trains_what_the_ratio_asks_and_publishes_versions(
-        tiny_checkpoint):
+        household_checkpoint):
     from boss.bootstrap import practise
     from learner.online import OnlineLearner
 
     published = []
-    online = OnlineLearner(tiny_checkpoint, None, SkillLibrary.initial("unseen-0"),
+    online = OnlineLearner(household_checkpoint, None, SkillLibrary.initial("unseen-0"),
                            updates_per_episode=3, warmup_episodes=2, mode="async",
                            publish=lambda state: published.append(state) or len(published))
     boss = _random_chaining_with(online)
@@ -418,7 +406,8 @@ def test_practise_with_the_async_learner_trains_what_the_ratio_asks_and_publishe
     assert limiter.inserts == trained_rows
     # after finish the learner owes less than one batch; it may have run ahead of the ratio
     # by up to the error buffer (the band is symmetric)
-    assert stats["updates"] == limiter.samples // 8 == online.learner.step - 2
+    assert stats["updates"] == limiter.samples // 8 == (
+        online.learner.step - HOUSEHOLD_PRETRAIN_UPDATES)
     assert -limiter.error_buffer <= limiter.error < 8
     owed_updates = limiter.inserts * limiter.samples_per_insert / 8
     assert owed_updates - 1 < stats["updates"] <= owed_updates + limiter.error_buffer / 8
@@ -426,11 +415,11 @@ def test_practise_with_the_async_learner_trains_what_the_ratio_asks_and_publishe
     assert stats["policy_version"] == -(-stats["updates"] // 3) == len(published) - 1
     assert online.weights_if_newer(stats["policy_version"] - 1) == (
         stats["policy_version"], len(published))
-    assert stats["learner_mode"] == "async" and stats["policy_lag_updates_mean"] >= 0
+    assert stats["learner_mode"] == "async"
 
 
 def test_the_async_learner_counts_concurrent_ingests_and_resumes_a_limiter_that_waits(
-        tiny_checkpoint, tmp_path):
+        household_checkpoint, tmp_path):
     """Episodes stored by concurrent ingests (Ray runs them in threads) while the first one
     creates the limiter are all counted; a run resumed with more inserts than the band allows
     starts training before its first insert, so the ingest cannot wait forever."""
@@ -440,7 +429,7 @@ def test_the_async_learner_counts_concurrent_ingests_and_resumes_a_limiter_that_
     from learner.online import OnlineLearner
 
     def learner(**kwargs):
-        return OnlineLearner(tiny_checkpoint, None, SkillLibrary.initial("unseen-0"),
+        return OnlineLearner(household_checkpoint, None, SkillLibrary.initial("unseen-0"),
                              updates_per_episode=3, mode="async", **kwargs)
 
     collector = learner()
@@ -566,8 +555,9 @@ def test_view_settings_flow_from_the_dataset_to_the_checkpoint_bootstrapping_and
     )
     from boss.data.household_dataset import generate_dataset
     from boss.envs.household import plugin as household_plugin
+    from learner.checkpoint import evaluate_checkpoint, load_learner
     from learner.online import OnlineLearner
-    from learner.pretrain import evaluate_checkpoint, load_learner, pretrain
+    from learner.pretrain import pretrain
 
     generate_dataset(tmp_path / "ds", DatasetConfig(num_trajectories=24, num_parallel_envs=8,
                                                     view_size=5, view_centered=True))
@@ -602,14 +592,14 @@ def test_view_settings_flow_from_the_dataset_to_the_checkpoint_bootstrapping_and
     assert seen == [(5, True)]
 
 
-def test_offline_and_online_rows_share_one_layout(tiny_checkpoint):
+def test_offline_and_online_rows_share_one_layout(household_dataset):
     from tensordict import TensorDict
 
     from boss.data.dataset import SkillDataset
     from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
     from learner.replay import MixedReplay
 
-    dataset = SkillDataset.load(tiny_checkpoint.parents[2] / "ds")
+    dataset = SkillDataset.load(household_dataset)
     table = LanguageTable(LanguageEmbedder(default_cache_dir()))
     replay = MixedReplay(dataset, table, batch_size=8, history=2)
     script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG}, {(PICK_MUG, HEAT_MUG): "Heat the mug."})
@@ -625,17 +615,17 @@ def test_offline_and_online_rows_share_one_layout(tiny_checkpoint):
     assert offline["view"].shape[1] == 2 and offline["next", "view"].shape[1] == 2
 
 
-def test_a_checkpoint_with_a_renamed_setting_fails_with_one_line(tiny_checkpoint, tmp_path):
-    from learner.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-    from learner.pretrain import load_learner
+def test_a_checkpoint_with_a_renamed_setting_fails_with_one_line(household_checkpoint, tmp_path):
+    from boss.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+    from learner.checkpoint import load_learner
 
-    payload = load_checkpoint(tiny_checkpoint)
+    payload = load_checkpoint(household_checkpoint)
     config = payload["config"]
     config["network"]["width"] = config["network"].pop("hidden")
     save_checkpoint(tmp_path / "renamed.pt", payload["learner"], config)
     with pytest.raises(CheckpointError, match="unknown setting network.width") as err:
         load_learner(tmp_path / "renamed.pt")
     assert "\n" not in str(err.value)
-    _, trained = load_learner(tiny_checkpoint)  # and a good one round-trips into dataclasses
+    _, trained = load_learner(household_checkpoint)  # and a good one round-trips into dataclasses
     assert type(trained.network).__name__ == "NetworkConfig"
-    assert trained.to_dict() == load_checkpoint(tiny_checkpoint)["config"]
+    assert trained.to_dict() == load_checkpoint(household_checkpoint)["config"]

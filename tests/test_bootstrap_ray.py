@@ -19,30 +19,17 @@ from boss.episode_log import read_episodes
 
 ROOT = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
-TINY_NET = ["--hidden", "32", "--channels", "8", "--language-hidden", "8"]
 TINY_RUN = ["--num-workers", "2", "--envs-per-worker", "2", "--updates-per-episode", "2",
             "--warmup-episodes", "0", "--max-steps-per-primitive", "20",
             "--frame-every", "10", "--llm.model", "smollm2-135m", "--llm.num-samples", "2",
             "--checkpoint-every-s", "5"]
 
 
-@pytest.fixture(scope="module")
-def pretrained(tmp_path_factory):
-    root = tmp_path_factory.mktemp("bootstrap")
-    dataset = root / "ds"
-    made = boss("dataset", "household", "--out", str(dataset), "--num-trajectories", "80",
-                "--num-parallel-envs", "16", "--seed", "3")
-    assert made.returncode == 0, made.stderr
-    trained = boss("pretrain", "--dataset", str(dataset), "--out", str(root / "pre"), *TINY_NET,
-                   "--num-updates", "20", "--checkpoint-every", "20")
-    assert trained.returncode == 0, trained.stderr
-    return root / "pre" / "checkpoints" / "latest.pt"
-
-
 @pytest.mark.slow  # ~2 min; CI runs Ray bootstrapping in the quickstart and the kitchen e2e test
-def test_two_workers_through_the_cli_then_resume_and_evaluate(pretrained, tmp_path):
+def test_two_workers_through_the_cli_then_resume_and_evaluate(household_checkpoint, tmp_path):
     run = tmp_path / "run"
-    result = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
+    result = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
+                  str(run),
                   "--num-env-steps", "320", *TINY_RUN, timeout=600)
     assert result.returncode == 0, result.stderr[-2000:]
     summary = json.loads((run / "summary.json").read_text())
@@ -73,11 +60,13 @@ def test_two_workers_through_the_cli_then_resume_and_evaluate(pretrained, tmp_pa
     assert stats["proposals"]["calls"] >= stats["chains_reached"]  # one per chain step at least
     assert stats["summaries"]["calls"] >= stats["skills_added"]
 
-    again = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
+    again = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
+                 str(run),
                  "--num-env-steps", "80", *TINY_RUN)
     assert again.returncode == 1 and "--resume" in again.stderr
     # --num-env-steps is the run's total: 160 more
-    resumed = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
+    resumed = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
+                   str(run),
                    "--num-env-steps", str(summary["env_steps_in_finished_episodes"] + 160),
                    "--resume", "--learner-mode", "sync", *TINY_RUN, timeout=600)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
@@ -93,12 +82,12 @@ def test_two_workers_through_the_cli_then_resume_and_evaluate(pretrained, tmp_pa
     assert len(json.loads(evaluated.stdout)["tasks"]) == 10
 
 
-def test_bad_inputs_fail_with_one_line(pretrained, tmp_path):
+def test_bad_inputs_fail_with_one_line(household_checkpoint, tmp_path):
     missing = boss("bootstrap", "household", "--checkpoint", str(tmp_path / "nope.pt"),
                    "--out", str(tmp_path / "r"))
     assert missing.returncode == 1 and "does not exist" in missing.stderr
     assert len(missing.stderr.strip().splitlines()) == 1
-    bad = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out",
+    bad = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
                str(tmp_path / "r"), "--num-workers", "0")
     assert bad.returncode == 1 and "num_workers" in bad.stderr
 
@@ -133,7 +122,7 @@ def _stop_cluster(temp_dir: Path) -> None:
 
 
 @pytest.mark.slow  # ~1 min (a local Ray cluster)
-def test_ray_job_submit_against_a_local_cluster(pretrained, tmp_path):
+def test_ray_job_submit_against_a_local_cluster(household_checkpoint, tmp_path):
     ray = str(VENV_BIN / "ray")
     # the job's entry point runs in the head node's environment, which must find `boss`
     env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
@@ -153,7 +142,7 @@ def test_ray_job_submit_against_a_local_cluster(pretrained, tmp_path):
         # --ray-address auto and joins the cluster
         command = [ray, "job", "submit", "--address", f"http://127.0.0.1:{dashboard}",
                    "--working-dir", str(ROOT), "--", "python", "deploy/submit.py",
-                   "--checkpoint", str(pretrained), "--out", str(run), "--num-env-steps",
+                   "--checkpoint", str(household_checkpoint), "--out", str(run), "--num-env-steps",
                    "160", *TINY_RUN]
         for _ in range(30):  # the job agent comes up a little after the head node
             submitted = subprocess.run(command, env=env, capture_output=True, text=True,
@@ -171,7 +160,8 @@ def test_ray_job_submit_against_a_local_cluster(pretrained, tmp_path):
         _stop_cluster(temp_dir)
 
 
-def test_online_learner_ingests_versions_weights_and_resumes_the_library(pretrained, tmp_path):
+def test_online_learner_ingests_versions_weights_and_resumes_the_library(
+        household_checkpoint, tmp_path):
     from test_bootstrap import HEAT_MUG, PICK_MUG, Scripted, bootstrapper, run_episodes
 
     from boss.bootstrap import LibrarySkill, SkillLibrary
@@ -179,7 +169,7 @@ def test_online_learner_ingests_versions_weights_and_resumes_the_library(pretrai
 
     script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG}, {(PICK_MUG, HEAT_MUG): "Heat the mug."})
     (episode,) = run_episodes(bootstrapper(script), 1)
-    online = OnlineLearner(pretrained, None, SkillLibrary.initial("unseen-0"),
+    online = OnlineLearner(household_checkpoint, None, SkillLibrary.initial("unseen-0"),
                            updates_per_episode=3)
     assert online.weights_if_newer(0) is None
     stats = online.ingest(episode)
@@ -196,7 +186,7 @@ def test_online_learner_ingests_versions_weights_and_resumes_the_library(pretrai
         "Heat the mug.", (initial[PICK_MUG], initial[HEAT_MUG]), (PICK_MUG, HEAT_MUG)))
     assert not added and library.version == 1
     online.save(tmp_path / "ckpt.pt")
-    again = OnlineLearner(pretrained, None, SkillLibrary.initial("unseen-0"),
+    again = OnlineLearner(household_checkpoint, None, SkillLibrary.initial("unseen-0"),
                           resume_from=tmp_path / "ckpt.pt")
     assert again.library.texts == library.texts and again.library.version == 1
     assert again.library.skills[-1].primitives == library.skills[-1].primitives
@@ -204,7 +194,8 @@ def test_online_learner_ingests_versions_weights_and_resumes_the_library(pretrai
 
 
 
-def test_the_same_run_gives_identical_records_in_one_process_and_on_ray(pretrained, tmp_path):
+def test_the_same_run_gives_identical_records_in_one_process_and_on_ray(
+        household_checkpoint, tmp_path):
     """One loop: a rollout worker and the learner in this process, and the same two as Ray
     actors, write the same episodes (weights stay fixed: the warm-up outlasts the run)."""
     import ray
@@ -230,8 +221,9 @@ def test_the_same_run_gives_identical_records_in_one_process_and_on_ray(pretrain
 
     threads = torch.get_num_threads()
     try:
-        local = RolloutWorker(0, config, pretrained,
-                              OnlineLearner(pretrained, None, SkillLibrary.initial("unseen-0"),
+        local = RolloutWorker(0, config, household_checkpoint,
+                              OnlineLearner(household_checkpoint, None,
+                                            SkillLibrary.initial("unseen-0"),
                                             **learner_kwargs),
                               None, tmp_path / "local", num_envs=2, frame_every=0)
         local.run(240)
@@ -239,10 +231,10 @@ def test_the_same_run_gives_identical_records_in_one_process_and_on_ray(pretrain
         torch.set_num_threads(threads)
     _init_ray(None)
     try:
-        learner = ray.remote(OnlineLearner).remote(pretrained, None,
+        learner = ray.remote(OnlineLearner).remote(household_checkpoint, None,
                                                    SkillLibrary.initial("unseen-0"),
                                                    **learner_kwargs)
-        worker = ray.remote(RolloutWorker).remote(0, config, pretrained,
+        worker = ray.remote(RolloutWorker).remote(0, config, household_checkpoint,
                                                   RayLearnerClient(learner), None,
                                                   tmp_path / "ray", num_envs=2, frame_every=0)
         ray.get(worker.run.remote(240))
@@ -258,11 +250,11 @@ def test_the_same_run_gives_identical_records_in_one_process_and_on_ray(pretrain
                                                              (16, 8, 2, True), (2, 3, 1, False),
                                                              (3, 1, 1, True)])
 def test_a_local_runs_cpu_reservations_add_up_to_the_cores_with_a_thread_each(
-        pretrained, tmp_path, cores, workers, replicas, use_llm):
+        household_checkpoint, tmp_path, cores, workers, replicas, use_llm):
     from actors.launch import BootstrapRunConfig, CpuPlan
     from boss.config import LLMConfig
 
-    run = BootstrapRunConfig(checkpoint=pretrained, out=tmp_path, num_workers=workers,
+    run = BootstrapRunConfig(checkpoint=household_checkpoint, out=tmp_path, num_workers=workers,
                              llm_replicas=replicas)
     plan = CpuPlan.for_run(run, LLMConfig(), use_llm, local_cpus=cores)
     assert cores - 0.01 < plan.total(run, use_llm) <= cores

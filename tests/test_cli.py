@@ -82,7 +82,10 @@ def test_floorplans_command_lists_and_draws():
     assert listing.returncode == 0 and len(listing.stdout.splitlines()) == 44
     drawing = boss("floorplans", "household", "--show", "unseen-2")
     assert drawing.returncode == 0 and "#FCCSCO" not in drawing.stdout
-    assert "fridge" in drawing.stdout and drawing.stdout.count("\n") > 20
+    from boss.envs.household import floorplan as F
+
+    plan = F.get_floorplan("unseen-2")  # a row of the drawing per row of the grid, at least
+    assert "fridge" in drawing.stdout and len(drawing.stdout.splitlines()) >= plan.height
 
 
 def test_quickstart_refuses_data_the_shipped_policy_was_not_trained_on(tmp_path):

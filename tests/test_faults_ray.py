@@ -15,7 +15,6 @@ import time
 from pathlib import Path
 
 import pytest
-from test_bootstrap_ray import pretrained  # noqa: F401 (a fixture)
 from test_cli import boss
 
 from boss.episode_log import read_episodes
@@ -120,9 +119,9 @@ def _hashes(run: Path) -> dict[str, str]:
 
 @pytest.mark.slow  # ~1 min
 def test_a_rollout_worker_killed_mid_run_is_restarted_and_the_run_completes(
-        pretrained, tmp_path):  # noqa: F811
+        household_checkpoint, tmp_path):
     run = tmp_path / "run"
-    code, stderr, workers = _signal_mid_run(pretrained, run, "ray::RolloutWorker",
+    code, stderr, workers = _signal_mid_run(household_checkpoint, run, "ray::RolloutWorker",
                                             signal.SIGKILL, 3)
     assert len(workers) == 2, workers
     assert code == 0, stderr[-3000:]
@@ -141,9 +140,9 @@ def test_a_rollout_worker_killed_mid_run_is_restarted_and_the_run_completes(
 
 @pytest.mark.slow  # ~1 min
 def test_a_worker_failing_again_and_again_stops_the_run_with_one_line_and_a_checkpoint(
-        pretrained, tmp_path):  # noqa: F811
+        household_checkpoint, tmp_path):
     run = tmp_path / "run"
-    proc = _start(pretrained, run, 600, "--max-worker-restarts", "1")
+    proc = _start(household_checkpoint, run, 600, "--max-worker-restarts", "1")
     try:
         _wait_for_episodes(run, proc, 2)
         first = {pid for pid, cmd in _descendants(proc.pid) if "ray::RolloutWorker" in cmd}
@@ -166,10 +165,11 @@ def test_a_worker_failing_again_and_again_stops_the_run_with_one_line_and_a_chec
 
 
 @pytest.mark.slow  # ~1 min
-def test_a_hung_worker_is_killed_by_the_watchdog_and_restarted(pretrained, tmp_path):  # noqa: F811
+def test_a_hung_worker_is_killed_by_the_watchdog_and_restarted(household_checkpoint, tmp_path):
     run = tmp_path / "run"
     # SIGSTOP: alive, but never stores another episode
-    code, stderr, _ = _signal_mid_run(pretrained, run, "ray::RolloutWorker", signal.SIGSTOP,
+    code, stderr, _ = _signal_mid_run(household_checkpoint, run, "ray::RolloutWorker",
+                                      signal.SIGSTOP,
                                       3, "--worker-stall-timeout-s", "8")
     assert code == 0, stderr[-3000:]
     assert "killing it as hung" in stderr
@@ -180,9 +180,9 @@ def test_a_hung_worker_is_killed_by_the_watchdog_and_restarted(pretrained, tmp_p
 
 @pytest.mark.slow  # ~1 min
 def test_a_learner_killed_mid_run_comes_back_from_its_checkpoint_and_the_run_completes(
-        pretrained, tmp_path):  # noqa: F811
+        household_checkpoint, tmp_path):
     run = tmp_path / "run"
-    code, stderr, learners = _signal_mid_run(pretrained, run, "ray::OnlineLearner",
+    code, stderr, learners = _signal_mid_run(household_checkpoint, run, "ray::OnlineLearner",
                                              signal.SIGKILL, 4)
     assert len(learners) == 1, learners
     assert code == 0, stderr[-3000:]
@@ -195,9 +195,9 @@ def test_a_learner_killed_mid_run_comes_back_from_its_checkpoint_and_the_run_com
 
 @pytest.mark.slow  # ~1.5 min
 def test_a_killed_driver_resumes_to_the_total_budget_without_changing_earlier_files(
-        pretrained, tmp_path):  # noqa: F811
+        household_checkpoint, tmp_path):
     run = tmp_path / "run"
-    proc = _start(pretrained, run, 600)
+    proc = _start(household_checkpoint, run, 600)
     try:
         _wait_for_episodes(run, proc, 6)
         time.sleep(3.5)  # past a periodic checkpoint, so some episodes are only in the logs
@@ -208,7 +208,8 @@ def test_a_killed_driver_resumes_to_the_total_budget_without_changing_earlier_fi
     _reap(ray_processes)
     before = _hashes(run)
     assert any(name.startswith("episodes/") for name in before)
-    resumed = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
+    resumed = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
+                   str(run),
                    "--num-env-steps", "600", "--resume", *FAST_RUN, timeout=600)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     after = _hashes(run)
@@ -222,7 +223,8 @@ def test_a_killed_driver_resumes_to_the_total_budget_without_changing_earlier_fi
     assert result["episodes_stored"] == result["episodes_logged"]
     # a job retry of the finished run: nothing more runs, nothing changes
     stored = result["episodes_stored"]
-    again = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
+    again = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
+                 str(run),
                  "--num-env-steps", "600", "--resume-auto", *FAST_RUN, timeout=600)
     assert again.returncode == 0, again.stderr[-3000:]
     assert _verify(run)["episodes_stored"] == stored
@@ -230,9 +232,9 @@ def test_a_killed_driver_resumes_to_the_total_budget_without_changing_earlier_fi
 
 
 @pytest.mark.slow  # ~1 min
-def test_sigterm_stops_gracefully_and_the_run_resumes(pretrained, tmp_path):  # noqa: F811
+def test_sigterm_stops_gracefully_and_the_run_resumes(household_checkpoint, tmp_path):
     run = tmp_path / "run"
-    proc = _start(pretrained, run, 4000)
+    proc = _start(household_checkpoint, run, 4000)
     try:
         _wait_for_episodes(run, proc, 3)
         os.kill(proc.pid, signal.SIGTERM)
@@ -248,7 +250,8 @@ def test_sigterm_stops_gracefully_and_the_run_resumes(pretrained, tmp_path):  # 
     result = _verify(run)
     assert result["files_cut_short"] == []  # the workers finished their files
     assert result["episodes_stored"] == result["episodes_logged"]  # and drained to the learner
-    resumed = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
+    resumed = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
+                   str(run),
                    "--num-env-steps", str(summary["env_steps_in_finished_episodes"] + 200),
                    "--resume", *FAST_RUN, timeout=600)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
@@ -258,12 +261,13 @@ def test_sigterm_stops_gracefully_and_the_run_resumes(pretrained, tmp_path):  # 
 
 @pytest.mark.slow  # ~1 min
 def test_a_dead_llm_stops_the_run_with_one_line_instead_of_random_chaining(
-        pretrained, tmp_path):  # noqa: F811
+        household_checkpoint, tmp_path):
     run = tmp_path / "run"
     # the LLM is asked only after a first skill succeeds, which the barely trained policy
     # rarely manages: long primitive budgets and a breaker at 2 make the stop certain
     flags = [f for f in FAST_RUN if f not in ("--next-skill", "random", "--no-llm")]
-    dead = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out", str(run),
+    dead = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
+                str(run),
                 "--num-env-steps", "20000", *flags, "--max-steps-per-primitive", "60",
                 "--llm.server-url", "http://127.0.0.1:9/v1",
                 "--llm-max-consecutive-failures", "2", timeout=600)
@@ -275,7 +279,7 @@ def test_a_dead_llm_stops_the_run_with_one_line_instead_of_random_chaining(
 
 
 @pytest.mark.slow
-def test_node_loss_workers_come_back_where_there_is_capacity(pretrained, tmp_path):  # noqa: F811
+def test_node_loss_workers_come_back_where_there_is_capacity(household_checkpoint, tmp_path):
     """Head (the driver and the learner) + 2 nodes of one CPU each, one rollout worker on
     each: a node is removed mid-run, its worker has nowhere to go until a node is added, then
     comes back there and the run completes. (`ray.cluster_utils.Cluster`: every node runs on
@@ -292,7 +296,7 @@ def test_node_loss_workers_come_back_where_there_is_capacity(pretrained, tmp_pat
         env = {**os.environ, "HF_HUB_OFFLINE": "1", "PYTHONPATH": f"{ROOT / 'src'}:{ROOT}"}
         proc = subprocess.Popen(
             [sys.executable, "-m", "boss.cli", "bootstrap", "household", "--checkpoint",
-             str(pretrained), "--out", str(run), "--num-env-steps", "800", *FAST_RUN,
+             str(household_checkpoint), "--out", str(run), "--num-env-steps", "800", *FAST_RUN,
              "--ray-address", cluster.address], cwd=ROOT, env=env, stdout=subprocess.PIPE,
             stderr=subprocess.PIPE, text=True, start_new_session=True)
         try:
@@ -352,9 +356,9 @@ def _loopback(ip) -> bool:
 
 
 @pytest.mark.slow  # ~35 s
-def test_a_local_run_listens_on_loopback_only(pretrained, tmp_path):  # noqa: F811
+def test_a_local_run_listens_on_loopback_only(household_checkpoint, tmp_path):
     run = tmp_path / "run"
-    proc = _start(pretrained, run, 4000)
+    proc = _start(household_checkpoint, run, 4000)
     try:
         _wait_for_episodes(run, proc, 2)
         sockets = _listening([proc.pid, *(pid for pid, _ in _descendants(proc.pid))])
@@ -368,11 +372,11 @@ def test_a_local_run_listens_on_loopback_only(pretrained, tmp_path):  # noqa: F8
     assert exposed == [], exposed
 
 
-def test_a_run_without_ray_authentication_is_refused(pretrained, tmp_path):  # noqa: F811
+def test_a_run_without_ray_authentication_is_refused(household_checkpoint, tmp_path):
     env = {**os.environ, "RAY_AUTH_MODE": "disabled"}
     refused = subprocess.run(
         [sys.executable, "-m", "boss.cli", "bootstrap", "household", "--checkpoint",
-         str(pretrained), "--out", str(tmp_path / "r"), *FAST_RUN], cwd=ROOT, env=env,
+         str(household_checkpoint), "--out", str(tmp_path / "r"), *FAST_RUN], cwd=ROOT, env=env,
         capture_output=True, text=True, timeout=120)
     assert refused.returncode == 1 and "--allow-unauthenticated-ray" in refused.stderr
     assert len(refused.stderr.strip().splitlines()) == 1
@@ -380,8 +384,8 @@ def test_a_run_without_ray_authentication_is_refused(pretrained, tmp_path):  # n
 
 @pytest.mark.parametrize("flags, message", [
     (["--resume", "--resume-auto"], "not both"), (["--max-worker-restarts", "-1"], ">= 0")])
-def test_bad_fault_settings_fail_with_one_line(pretrained, tmp_path, flags, message):  # noqa: F811
-    bad = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out",
+def test_bad_fault_settings_fail_with_one_line(household_checkpoint, tmp_path, flags, message):
+    bad = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
                str(tmp_path / "r"), *flags)
     assert bad.returncode == 1 and message in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1

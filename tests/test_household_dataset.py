@@ -2,7 +2,6 @@
 
 import json
 
-import numpy as np
 import pytest
 import torch
 
@@ -122,4 +121,4 @@ def test_missing_or_corrupt_dataset_is_reported_clearly(tmp_path, dataset_dir):
     (old / "strings.json").write_text((dataset_dir / "strings.json").read_text())
     with pytest.raises(ValueError, match="regenerate it"):
         SkillDataset.load(old)
-    assert np.isfinite(manifest["steps_per_second"])
+    assert manifest["steps_per_second"] > 0

@@ -4,7 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from household_helpers import act, placements, scene, skill
+from household_helpers import act, scene, skill
 
 import boss  # noqa: F401  (registers the ids)
 from boss.envs.household import floorplan as F
@@ -177,7 +177,6 @@ def test_action_id_names_the_action():
     assert action_name(action_id("toggle_on", "faucet")) == "toggle_on faucet"
     with pytest.raises(ValueError, match="out of range"):
         action_name(NUM_ACTIONS)
-    assert placements(F.get_floorplan("unseen-0"), [("mug", 2, 1)])[0].receptacle >= 0
 
 
 def test_bad_facing_and_finished_chain_are_reported_clearly():

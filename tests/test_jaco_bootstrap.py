@@ -15,21 +15,6 @@ from boss.envs.scene import get_scene
 KITCHEN = get_scene("jaco")
 
 
-@pytest.fixture(scope="module")
-def jaco_checkpoint(tmp_path_factory):
-    from boss.config import IQLConfig, JacoDatasetConfig, NetworkConfig, PretrainConfig
-    from boss.data.jaco_dataset import generate_jaco_dataset
-    from learner.pretrain import pretrain
-
-    root = tmp_path_factory.mktemp("jaco")
-    generate_jaco_dataset(root / "ds", JacoDatasetConfig(num_trajectories=12, seed=1),
-                          progress=False)
-    pretrain(root / "ds", root / "pre", NetworkConfig(hidden=32, language_hidden=8),
-             IQLConfig(batch_size=16), PretrainConfig(num_updates=2, num_threads=1),
-             progress=False)
-    return root / "pre" / "checkpoints" / "latest.pt"
-
-
 def test_the_kitchen_skill_env_has_the_papers_tasks_and_primitives():
     env = KITCHEN.skill_env("jaco", 2, 100)
     texts = [text for text, _ in env.initial_library()]

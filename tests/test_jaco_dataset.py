@@ -3,7 +3,6 @@ success per skill, determinism, the CLI."""
 
 import json
 
-import numpy as np
 import pytest
 import torch
 
@@ -107,4 +106,4 @@ def test_the_cli_writes_a_dataset_and_refuses_bad_input(tmp_path, capsys):
     assert main(["dataset", "jaco", "--out", str(tmp_path / "x"), "--noise-levels", "2"]) == 1
     assert "noise_levels" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
-    assert np.isfinite(json.loads(before)["steps_per_second"])
+    assert json.loads(before)["steps_per_second"] > 0

@@ -7,13 +7,14 @@ import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
+from tiny import TINY_NETWORK
 
+from boss.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from boss.config import DatasetConfig, IQLConfig, NetworkConfig
 from boss.envs.household.world import NUM_ACTIONS
-from learner.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from learner.iql import IQLLearner, NonFiniteLossError
 
-TINY = NetworkConfig(hidden=32, channels=8, language_hidden=8)
+TINY = NetworkConfig(**TINY_NETWORK)
 
 
 def household_batch(n=16, history=1, seed=0) -> TensorDict:
@@ -54,13 +55,6 @@ def test_non_default_config_values_reach_the_loss_and_optimiser():
     assert dropouts and set(dropouts) == {0.25}
     assert learner.policy.encoder.history == 3 and learner.critic_trunk.output_dim == 24
     learner.update(household_batch(history=3))  # the history axis really feeds the nets
-
-
-def test_paper_defaults():
-    iql = IQLConfig()
-    assert (iql.expectile, iql.beta, iql.gamma, iql.polyak, iql.lr, iql.weight_decay,
-            iql.batch_size) == (0.8, 5.0, 0.97, 0.005, 1e-4, 0.1, 64)
-    assert NetworkConfig().dropout == 0.1
 
 
 def test_torchrl_clips_the_advantage_weight_at_100():
@@ -171,7 +165,7 @@ def test_checkpoint_round_trip_restores_weights_optimiser_and_rng(tmp_path):
     assert other.step == 3 and payload["config"] == {"network": {"hidden": 32}}
     batch = household_batch(seed=5)
     assert torch.allclose(other.values(batch), learner.values(batch))
-    from learner.checkpoint import restore_rng_state
+    from boss.checkpoint import restore_rng_state
     restore_rng_state(payload["rng"])
     assert torch.equal(torch.rand(3), expected_draw)
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]

@@ -38,7 +38,9 @@ def per_skill_vs_uniform(answer, words):
     return sum(matching) / len(matching) * len(LIBRARY)
 
 
-@pytest.mark.parametrize("mode", ["sample", "exact"])
+# exact mode scores every library skill with Gemma (~2 min on 2 cores): slow; the scorer itself
+# is checked in the default run by test_the_kv_prefix_scorer_matches_naive_scoring
+@pytest.mark.parametrize("mode", ["sample", pytest.param("exact", marks=pytest.mark.slow)])
 def test_proposals_are_sensible(gemma, mode):
     assert KNIFE in LIBRARY
     after_knife = gemma.propose(LIBRARY, [KNIFE], mode=mode)
@@ -165,7 +167,8 @@ def test_llama_cpp_server_echo_scores_match_the_local_model(server, local_smollm
     assert [s for s, _ in remote] == pytest.approx([s for s, _ in local], abs=0.05)
 
 
-@pytest.mark.parametrize("planner", ["saycan", "saycan-p"])
+# SayCan scores every skill (~70 s): slow; SayCan+P's sampled distribution stays in the default run
+@pytest.mark.parametrize("planner", [pytest.param("saycan", marks=pytest.mark.slow), "saycan-p"])
 def test_planner_distributions_favour_the_tasks_first_step(gemma, planner):
     from boss.planners import llm_distribution
 

@@ -6,28 +6,18 @@ from pathlib import Path
 import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from test_cli import boss
-
-TINY = ["--hidden", "32", "--channels", "8", "--language-hidden", "8"]
-
-
-@pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    out = tmp_path_factory.mktemp("pretrain") / "ds"
-    result = boss("dataset", "household", "--out", str(out), "--num-trajectories", "80",
-                  "--num-parallel-envs", "16", "--seed", "2")
-    assert result.returncode == 0, result.stderr
-    return out
+from tiny import TINY_NETWORK_FLAGS as TINY
 
 
-def pretrain(dataset, run, *extra):
-    return boss("pretrain", "--dataset", str(dataset), "--out", str(run), *TINY,
+def pretrain(household_dataset, run, *extra):
+    return boss("pretrain", "--dataset", str(household_dataset), "--out", str(run), *TINY,
                 "--checkpoint-every", "20", "--log-every", "10", *extra)
 
 
 @pytest.mark.slow  # ~1.5 min
-def test_pretrain_resume_and_evaluate(dataset, tmp_path):
+def test_pretrain_resume_and_evaluate(household_dataset, tmp_path):
     run = tmp_path / "run"
-    first = pretrain(dataset, run, "--num-updates", "40", "--expectile", "0.7")
+    first = pretrain(household_dataset, run, "--num-updates", "40", "--expectile", "0.7")
     assert first.returncode == 0, first.stderr
     summary = json.loads(first.stdout.strip().splitlines()[-1])
     assert summary["updates"] == 40 and summary["updates_per_s"] > 0
@@ -41,20 +31,20 @@ def test_pretrain_resume_and_evaluate(dataset, tmp_path):
     assert {"train/loss_actor", "train/loss_qvalue", "train/loss_value", "train/value_mean",
             "train/q_mean", "train/advantage_mean", "train/lr", "perf/updates_per_s"} <= tags
 
-    again = pretrain(dataset, run, "--num-updates", "60")
+    again = pretrain(household_dataset, run, "--num-updates", "60")
     assert again.returncode == 1 and "--resume" in again.stderr
-    resumed = pretrain(dataset, run, "--num-updates", "60", "--resume")
+    resumed = pretrain(household_dataset, run, "--num-updates", "60", "--resume")
     assert resumed.returncode == 0, resumed.stderr
     summary = json.loads(resumed.stdout.strip().splitlines()[-1])
     assert summary["updates"] == 60 and summary["updates_this_run"] == 20
 
-    wrong = boss("pretrain", "--dataset", str(dataset), "--out", str(run), "--resume",
+    wrong = boss("pretrain", "--dataset", str(household_dataset), "--out", str(run), "--resume",
                  "--num-updates", "80", "--hidden", "64", "--channels", "8",
                  "--language-hidden", "8")
     assert wrong.returncode == 1 and "trained with hidden=32" in wrong.stderr
 
     good = checkpoint.read_bytes()
-    broken = pretrain(dataset, run, "--num-updates", "100", "--resume", "--lr", "1e30")
+    broken = pretrain(household_dataset, run, "--num-updates", "100", "--resume", "--lr", "1e30")
     assert broken.returncode == 1
     errors = [line for line in broken.stderr.splitlines() if line.startswith("boss: error")]
     assert len(errors) == 1 and "non-finite loss" in errors[0]
@@ -86,16 +76,8 @@ def test_bad_inputs_exit_1_with_one_line(tmp_path, setup, args, message):
     assert len(lines) == 1 and message in lines[0], result.stderr
 
 
-@pytest.fixture(scope="module")
-def jaco_dataset(tmp_path_factory):
-    out = tmp_path_factory.mktemp("pretrain") / "jaco"
-    result = boss("dataset", "jaco", "--out", str(out), "--num-trajectories", "30", "--seed", "4")
-    assert result.returncode == 0, result.stderr
-    return out
-
-
 @pytest.mark.slow  # ~1 min; the kitchen's end-to-end test pretrains and evaluates in CI
-def test_jaco_pretrain_resume_and_evaluate_skills(jaco_dataset, dataset, tmp_path):
+def test_jaco_pretrain_resume_and_evaluate_skills(jaco_dataset, household_dataset, tmp_path):
     """The hybrid-action path: the checkpoint records its scene and the gripper weights from
     the dataset's command counts, resumes, and `boss eval-skills` evaluates every primitive
     in the kitchen."""
@@ -115,7 +97,7 @@ def test_jaco_pretrain_resume_and_evaluate_skills(jaco_dataset, dataset, tmp_pat
     assert resumed.returncode == 0, resumed.stderr
     assert json.loads(resumed.stdout.strip().splitlines()[-1])["updates_this_run"] == 10
 
-    household_data = pretrain(dataset, run, "--num-updates", "50", "--resume")
+    household_data = pretrain(household_dataset, run, "--num-updates", "50", "--resume")
     assert household_data.returncode == 1
     assert "holds a jaco policy but the dataset is the household's" in household_data.stderr
 

@@ -16,7 +16,6 @@ from pathlib import Path
 
 import pytest
 import yaml
-from test_bootstrap_ray import pretrained  # noqa: F401 (a fixture)
 from test_faults_ray import FAST_RUN
 
 from boss.episode_log import read_episodes
@@ -91,7 +90,7 @@ def _ray(*args: str, env: dict, timeout_s: float) -> subprocess.CompletedProcess
                           timeout=timeout_s, cwd=ROOT)
 
 
-def test_ray_up_submit_down_over_ssh_to_localhost(pretrained, tmp_path):  # noqa: F811
+def test_ray_up_submit_down_over_ssh_to_localhost(household_checkpoint, tmp_path):
     remote_home, local_home = tmp_path / "node-home", tmp_path / "home"
     remote_home.mkdir()
     local_home.mkdir()
@@ -111,7 +110,7 @@ def test_ray_up_submit_down_over_ssh_to_localhost(pretrained, tmp_path):  # noqa
         assert shipped.read_text() == (local_home / ".ray" / "auth_token").read_text()
         assert shipped.stat().st_mode & 0o077 == 0
         submitted = _ray("submit", str(cluster), "deploy/submit.py", "--",
-                         "--checkpoint", str(pretrained), "--out", str(run),
+                         "--checkpoint", str(household_checkpoint), "--out", str(run),
                          "--num-env-steps", "80", *FAST_RUN, "--num-workers", "1",
                          env=env, timeout_s=400)
         assert submitted.returncode == 0, (submitted.stdout + submitted.stderr)[-3000:]

@@ -14,11 +14,11 @@ from test_bootstrap import (
     Scripted,
     bootstrapper,
     run_episodes,
-    tiny_checkpoint,  # noqa: F401 (a fixture)
 )
 from test_cli import boss
 
 from boss.bootstrap import SkillLibrary, labelled_transitions
+from boss.checkpoint import CheckpointError
 from boss.episode_log import (
     EpisodeLogWriter,
     episode_id,
@@ -27,7 +27,6 @@ from boss.episode_log import (
     next_incarnation,
     worker_of,
 )
-from learner.checkpoint import CheckpointError
 
 
 @pytest.fixture(scope="module")
@@ -95,8 +94,8 @@ def _learner(checkpoint, **kwargs):
 
 
 def test_the_ledger_stores_an_episode_once_and_a_resume_restores_replay_ledger_and_rng(
-        tiny_checkpoint, episodes, tmp_path):  # noqa: F811
-    online = _learner(tiny_checkpoint)
+        household_checkpoint, episodes, tmp_path):
+    online = _learner(household_checkpoint)
     online.ingest(episodes[0])
     stats = online.ingest(episodes[0])  # sent again (a re-send after a restart)
     assert stats["episodes"] == 1 and stats["duplicates_skipped"] == 1
@@ -107,7 +106,7 @@ def test_the_ledger_stores_an_episode_once_and_a_resume_restores_replay_ledger_a
     first_replay = sorted(p.name for p in path.parent.glob("latest-replay-*"))
     assert len(first_replay) == 1
     after_save = torch.rand(4)
-    again = _learner(tiny_checkpoint, resume_from=path)
+    again = _learner(household_checkpoint, resume_from=path)
     assert torch.equal(torch.rand(4), after_save)  # the learner's RNG continues
     assert again.attempt == 1 and again.ledger == online.ledger
     assert len(again.replay.online) == len(online.replay.online) > 0
@@ -124,14 +123,14 @@ def test_the_ledger_stores_an_episode_once_and_a_resume_restores_replay_ledger_a
     assert again.steps_by_worker() == {3: sum(e.length for e in episodes[:3])}
     shutil.rmtree(next(path.parent.glob("latest-replay-*")))
     with pytest.raises(CheckpointError, match="replay"):
-        _learner(tiny_checkpoint, resume_from=path)
+        _learner(household_checkpoint, resume_from=path)
 
 
 def test_a_checkpoint_write_that_fails_leaves_the_previous_one_valid(
-        tiny_checkpoint, episodes, tmp_path, monkeypatch):  # noqa: F811
+        household_checkpoint, episodes, tmp_path, monkeypatch):
     import learner.checkpoint as checkpoint_module
 
-    online = _learner(tiny_checkpoint)
+    online = _learner(household_checkpoint)
     online.ingest(episodes[0])
     path = tmp_path / "latest.pt"
     online.save(path)
@@ -146,16 +145,16 @@ def test_a_checkpoint_write_that_fails_leaves_the_previous_one_valid(
     with pytest.raises(OSError, match="disk full"):
         online.save(path)
     monkeypatch.undo()
-    again = _learner(tiny_checkpoint, resume_from=path)
+    again = _learner(household_checkpoint, resume_from=path)
     assert list(again.ledger) == [episodes[0].episode_id]
     assert len(again.replay.online) == sum(lab.end - lab.start for lab in episodes[0].labels)
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
 
 @pytest.fixture()
-def verified_run(tiny_checkpoint, episodes, tmp_path):  # noqa: F811
+def verified_run(household_checkpoint, episodes, tmp_path):
     """A run directory as `boss bootstrap` leaves it: logs, checkpoint, summary."""
-    online = _learner(tiny_checkpoint)
+    online = _learner(household_checkpoint)
     _write(tmp_path / "episodes", episodes)
     for episode in episodes:
         online.ingest(episode)
@@ -220,7 +219,7 @@ def test_a_first_signal_asks_to_stop_and_a_second_ctrl_c_interrupts_at_once():
 
 
 def test_versions_are_compared_in_the_order_episodes_started(tmp_path):
-    from actors.verify import _versions_monotone
+    from boss.episode_verify import _versions_monotone
 
     (tmp_path / "config.json").write_text(json.dumps({"bootstrap": {"envs_per_worker": 2}}))
 
@@ -236,3 +235,22 @@ def test_versions_are_compared_in_the_order_episodes_started(tmp_path):
     going_back = [record(0, 100, 50, 3), record(1, 120, 60, 1)]  # began at 60 with version 1
     check = _versions_monotone(going_back, tmp_path)
     assert not check["ok"] and "policy_version goes back" in check["detail"]
+
+
+def test_a_resume_with_changed_loop_settings_is_refused_naming_them(tmp_path):
+    from dataclasses import asdict, replace
+
+    from actors.launch import check_same_loop
+    from boss.config import BootstrapConfig
+
+    began = BootstrapConfig(floorplan="unseen-1", seed=3)
+    saved = asdict(began)
+    del saved["first_skill_temperature"]  # a setting added since: takes its default
+    (tmp_path / "config.json").write_text(json.dumps({"loop": saved}))
+    check_same_loop(tmp_path, began)  # the same settings resume
+    with pytest.raises(ValueError) as err:
+        check_same_loop(tmp_path, replace(began, seed=4, next_skill="random"))
+    message = str(err.value)
+    assert "\n" not in message and "--seed 4 (the run began with 3)" in message
+    assert "--next-skill 'random' (the run began with 'llm')" in message
+    assert "floorplan" not in message

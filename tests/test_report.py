@@ -6,8 +6,8 @@ import json
 from pathlib import Path
 
 import pytest
-from test_bootstrap_ray import pretrained  # noqa: F401  (the tiny pretrained checkpoint)
 from test_cli import boss
+from tiny import HOUSEHOLD_PRETRAIN_UPDATES
 
 TINY = ["--seeds", "0,1", "--num-env-steps", "240", "--warmup-episodes", "2",
         "--episodes-per-task", "1",
@@ -24,8 +24,14 @@ def _hashes(root: Path) -> dict[str, str]:
 
 
 def _check_report(out: Path, methods: set[str], seeds=(0, 1)):
+    import matplotlib.image
+
     for name in ARTEFACTS:
         assert (out / name).exists(), name
+    for name in ARTEFACTS:
+        if name.endswith(".png"):  # a drawn figure, not an empty canvas
+            image = matplotlib.image.imread(out / name)
+            assert min(image.shape[:2]) >= 200 and image[..., :3].std() > 0.05, name
     results = json.loads((out / "results.json").read_text())
     assert set(results["methods"]) == methods
     assert results["cells"] == len(methods) * len(seeds)
@@ -44,9 +50,10 @@ def _check_report(out: Path, methods: set[str], seeds=(0, 1)):
 
 
 @pytest.mark.slow  # ~5 min; in CI the quickstart runs the main job's comparison
-def test_tiny_report_writes_every_artefact_and_a_rerun_skips_every_cell(pretrained, tmp_path):  # noqa: F811
+def test_tiny_report_writes_every_artefact_and_a_rerun_skips_every_cell(
+        household_checkpoint, tmp_path):
     out = tmp_path / "report"
-    args = ["report", "household", "--out", str(out), "--checkpoint", str(pretrained),
+    args = ["report", "household", "--out", str(out), "--checkpoint", str(household_checkpoint),
             "--methods", "no-bootstrap-matched,saycan", *TINY]
     first = boss(*args, timeout=900)
     assert first.returncode == 0, first.stderr[-3000:]
@@ -66,7 +73,8 @@ def test_tiny_report_writes_every_artefact_and_a_rerun_skips_every_cell(pretrain
         assert len(plans.read_text().splitlines()) == saycan["planner"]["plans"]
     plan = json.loads((out / "plan.json").read_text())
     assert plan["num_env_steps"] == 240 and plan["llm"]["model"] == "smollm2-135m"
-    assert plan["invocations"][0]["commit"] and plan["checkpoint_updates"] == 20
+    assert plan["invocations"][0]["commit"]
+    assert plan["checkpoint_updates"] == HOUSEHOLD_PRETRAIN_UPDATES
     assert len(plan["checkpoint_sha256"]) == 64 and len(plan["dataset_sha256"]) == 64
     assert plan["method_settings"]["boss"]["run"]["num_env_steps"] == 240
     assert plan["method_settings"]["saycan"]["evaluation"]["planner"] == "saycan"
@@ -150,8 +158,8 @@ def test_bad_report_input_is_one_line(args, message, tmp_path):
     assert not (tmp_path / "r").exists()
 
 
-def test_no_llm_with_llm_proposals_is_refused(pretrained, tmp_path):  # noqa: F811
-    result = boss("bootstrap", "household", "--checkpoint", str(pretrained), "--out",
+def test_no_llm_with_llm_proposals_is_refused(household_checkpoint, tmp_path):
+    result = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
                   str(tmp_path / "run"), "--no-llm")
     assert result.returncode == 1 and "--no-llm needs --next-skill random or oracle" in \
         result.stderr.strip().splitlines()[0]
@@ -159,7 +167,7 @@ def test_no_llm_with_llm_proposals_is_refused(pretrained, tmp_path):  # noqa: F8
 
 
 @pytest.mark.slow  # ~30 s of Ray start-up
-def test_no_llm_starts_no_llm_actor(pretrained, tmp_path, monkeypatch):  # noqa: F811
+def test_no_llm_starts_no_llm_actor(household_checkpoint, tmp_path, monkeypatch):
     import llm_service.actor
     from actors.launch import BootstrapRunConfig, bootstrap
     from boss.config import BootstrapConfig
@@ -170,7 +178,7 @@ def test_no_llm_starts_no_llm_actor(pretrained, tmp_path, monkeypatch):  # noqa:
     monkeypatch.setattr(llm_service.actor.LLMPool, "__init__", refuse)
     try:
         summary = bootstrap(
-            BootstrapRunConfig(checkpoint=pretrained, out=tmp_path / "run", num_workers=1,
+            BootstrapRunConfig(checkpoint=household_checkpoint, out=tmp_path / "run", num_workers=1,
                                envs_per_worker=2, num_env_steps=160, updates_per_episode=1,
                                no_llm=True),
             BootstrapConfig(next_skill="random", max_chain_skills=1), progress=False)
@@ -186,12 +194,12 @@ def test_no_llm_starts_no_llm_actor(pretrained, tmp_path, monkeypatch):  # noqa:
 
 
 @pytest.mark.slow
-def test_every_method_in_a_tiny_report(pretrained, tmp_path):  # noqa: F811
+def test_every_method_in_a_tiny_report(household_checkpoint, tmp_path):
     from boss.methods import DEFAULT_METHODS
 
     out = tmp_path / "report"
-    result = boss("report", "household", "--out", str(out), "--checkpoint", str(pretrained),
-                  *TINY, timeout=1800)
+    result = boss("report", "household", "--out", str(out), "--checkpoint",
+                  str(household_checkpoint), *TINY, timeout=1800)
     assert result.returncode == 0, result.stderr[-3000:]
     _check_report(out, set(DEFAULT_METHODS))
     assert "| Oracle |" in (out / "table.md").read_text()
@@ -201,13 +209,13 @@ def test_every_method_in_a_tiny_report(pretrained, tmp_path):  # noqa: F811
 
 
 def test_a_plan_from_before_the_cut_vocabulary_resumes_only_with_the_whole_vocabulary(
-        pretrained, tmp_path):  # noqa: F811
+        household_checkpoint, tmp_path):
     """Runs planned before ``sample_vocab_frequent`` existed sampled from the whole vocabulary:
     resuming them with the new default would mix two proposal distributions in one report."""
     from actors.report import ReportConfig, _write_plan
     from boss.config import LLMConfig
 
-    config = ReportConfig(out=tmp_path / "r", checkpoint=pretrained)
+    config = ReportConfig(out=tmp_path / "r", checkpoint=household_checkpoint)
     _write_plan(config, LLMConfig(sample_vocab_frequent=-1))
     path = tmp_path / "r" / "plan.json"
     old = json.loads(path.read_text())

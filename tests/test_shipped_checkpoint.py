@@ -5,13 +5,13 @@ dataset it was trained on can be regenerated bit for bit (what the main job reli
 import hashlib
 
 import pytest
-from test_bootstrap_ray import pretrained  # noqa: F401  (the tiny pretrained checkpoint)
+from tiny import HOUSEHOLD_PRETRAIN_UPDATES
 
 from boss.config import DatasetConfig, NetworkConfig
 from boss.data.dataset import content_sha256, dataset_fingerprint
 from boss.data.household_dataset import generate_dataset
 from boss.pretrained import SHIPPED
-from learner.pretrain import load_learner
+from learner.checkpoint import load_learner
 
 
 def test_the_shipped_checkpoint_is_the_recorded_file_and_loads():
@@ -51,27 +51,28 @@ def test_a_dataset_regenerated_with_the_same_settings_has_the_same_content(tmp_p
 
 
 def test_a_slim_checkpoint_drops_only_the_optimiser_and_training_continues_from_it(
-        pretrained, tmp_path):  # noqa: F811
+        household_checkpoint, tmp_path):
     import json
 
     import torch
     from test_cli import boss
 
+    from boss.checkpoint import load_checkpoint
     from boss.config import PretrainConfig
-    from learner.checkpoint import load_checkpoint
-    from learner.pretrain import pretrain, trained_config
+    from learner.checkpoint import trained_config
+    from learner.pretrain import pretrain
 
     slim = tmp_path / "slim.pt"
-    made = boss("checkpoint", "slim", str(pretrained), str(slim))
+    made = boss("checkpoint", "slim", str(household_checkpoint), str(slim))
     assert made.returncode == 0, made.stderr
-    assert json.loads(made.stdout)["updates"] == 20
-    full, small = load_checkpoint(pretrained), load_checkpoint(slim)
+    assert json.loads(made.stdout)["updates"] == HOUSEHOLD_PRETRAIN_UPDATES
+    full, small = load_checkpoint(household_checkpoint), load_checkpoint(slim)
     assert "optimizer" in full["learner"] and "optimizer" not in small["learner"]
     assert small["optimizer_dropped"] and small["config"] == full["config"]
     for key, value in full["learner"]["loss"].items():
         assert torch.equal(value, small["learner"]["loss"][key])
     assert torch.equal(full["rng"]["torch"], small["rng"]["torch"])
-    assert slim.stat().st_size < pretrained.stat().st_size
+    assert slim.stat().st_size < household_checkpoint.stat().st_size
     info = boss("checkpoint", "info", str(slim))
     assert info.returncode == 0 and json.loads(info.stdout)["optimizer"] is False
     # the matched control's way on: more offline updates from the slim weights, fresh AdamW

@@ -205,8 +205,8 @@ class CheckpointSlimCommand:
     """Where to write the slim checkpoint."""
 
     def run_command(self) -> int:
+        from boss.checkpoint import slim_checkpoint
         from boss.pretrained import file_sha256
-        from learner.checkpoint import slim_checkpoint
 
         if Path(self.dest).resolve() == Path(self.source).resolve():
             raise UserError("write the slim checkpoint beside the source, not over it")
@@ -226,8 +226,8 @@ class CheckpointInfoCommand:
     src/boss/pretrained/household-60k.pt)."""
 
     def run_command(self) -> int:
+        from boss.checkpoint import load_checkpoint
         from boss.pretrained import file_sha256
-        from learner.checkpoint import load_checkpoint
 
         payload = load_checkpoint(self.path)
         config = payload["config"]
@@ -265,7 +265,7 @@ class EvalSkillsCommand:
 
     def run_command(self) -> int:
         from boss.evaluation import evaluate_skills
-        from learner.pretrain import evaluate_checkpoint
+        from learner.checkpoint import evaluate_checkpoint
 
         report = evaluate_checkpoint(self.checkpoint, evaluate_skills, self.eval)
         print(json.dumps(report, indent=2) if self.json else skills_table(report))
@@ -286,7 +286,7 @@ class EvalCommand:
 
     def run_command(self) -> int:
         from boss.zero_shot import evaluate_tasks, tasks_table
-        from learner.pretrain import evaluate_checkpoint
+        from learner.checkpoint import evaluate_checkpoint
 
         self.eval.validate()
         planner = None
@@ -598,7 +598,7 @@ class EpisodesVerifyCommand:
     """Print the checks as one JSON object."""
 
     def run_command(self) -> int:
-        from actors.verify import verify_run
+        from boss.episode_verify import verify_run
 
         result = verify_run(self.run_dir)
         if self.json:

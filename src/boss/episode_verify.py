@@ -27,7 +27,7 @@ from boss.episode_log import iter_messages, log_files
 
 def verify_run(run_dir: Path) -> dict:
     """The checks' results: ``{"ok": bool, "checks": [{name, ok, detail}], ...}``."""
-    from learner.checkpoint import load_checkpoint
+    from boss.checkpoint import load_checkpoint
 
     run_dir = Path(run_dir)
     files = log_files(run_dir)

@@ -1,0 +1,98 @@
+"""Checkpoints: written atomically, read with ``torch.load(weights_only=True)``.
+
+A checkpoint holds the learner's state (networks, target networks, optimiser, update count),
+the RNG states, the resolved configuration and a format version. It is written to a temporary
+file beside the target and renamed over it, so a crash mid-write never leaves a broken file
+where a good one was.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+FORMAT = "boss-checkpoint"
+FORMAT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is missing, unreadable or does not fit the requested configuration."""
+
+
+def rng_state() -> dict:
+    state = np.random.get_state()
+    return {"torch": torch.get_rng_state(),
+            "numpy": {"keys": torch.from_numpy(state[1].astype(np.int64)), "pos": int(state[2]),
+                      "has_gauss": int(state[3]), "cached_gaussian": float(state[4])}}
+
+
+def restore_rng_state(state: dict) -> None:
+    torch.set_rng_state(state["torch"])
+    n = state["numpy"]
+    np.random.set_state(("MT19937", n["keys"].numpy().astype(np.uint32), n["pos"],
+                         n["has_gauss"], n["cached_gaussian"]))
+
+
+def save_checkpoint(path: Path, learner_state: dict, config: dict, extra: dict | None = None
+                    ) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {"format": FORMAT, "format_version": FORMAT_VERSION,
+               "config_json": json.dumps(config, sort_keys=True), "learner": learner_state,
+               "rng": rng_state(), **(extra or {})}
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def slim_checkpoint(source: Path, dest: Path) -> dict:
+    """Write ``source`` without its optimiser state into ``dest`` (networks, target networks,
+    update count, configuration, RNG states): the form a checkpoint is shipped in. A learner
+    loading it starts AdamW afresh (zero moments). Returns the update count and the size."""
+    payload = load_checkpoint(source)
+    learner = dict(payload["learner"])
+    dropped = learner.pop("optimizer", None)
+    if dropped is None:
+        raise CheckpointError(f"checkpoint {source} holds no optimiser state to drop")
+    extra = {k: v for k, v in payload.items()
+             if k not in ("format", "format_version", "config", "learner")}
+    # the source's RNG states (in extra), not this process's
+    save_checkpoint(dest, learner, payload["config"], {**extra, "optimizer_dropped": True})
+    return {"updates": int(learner["step"]), "bytes": Path(dest).stat().st_size}
+
+
+def load_checkpoint(path: Path) -> dict:
+    """The checkpoint's payload with ``config`` decoded; CheckpointError when unusable."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist")
+    try:
+        payload = torch.load(path, weights_only=True, map_location="cpu")
+    except (RuntimeError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile, OSError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise CheckpointError(f"checkpoint {path} is corrupt or not a checkpoint ({first})"
+                              ) from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a boss checkpoint")
+    if payload.get("format_version") != FORMAT_VERSION:
+        raise CheckpointError(f"{path} has checkpoint format {payload.get('format_version')}; "
+                              f"this boss reads format {FORMAT_VERSION}")
+    payload["config"] = json.loads(payload.pop("config_json"))
+    return payload
+
+
+def check_compatible(saved: dict, wanted: dict, keys: tuple[str, ...], path: Path) -> None:
+    """Raise CheckpointError naming the first setting in ``keys`` that differs."""
+    for key in keys:
+        if saved.get(key) != wanted.get(key):
+            raise CheckpointError(f"checkpoint {path} was trained with {key}={saved.get(key)}, "
+                                  f"but this run has {key}={wanted.get(key)}")
