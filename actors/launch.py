@@ -400,10 +400,10 @@ def check_same_loop(out: Path, loop: BootstrapConfig) -> None:
     path = out / "config.json"
     if not path.is_file():  # a run from before config.json recorded the loop: nothing to check
         return
-    saved = load_dataclass(BootstrapConfig, json.loads(path.read_text())["loop"], str(path))
-    changed = [f"--{name.replace('_', '-')} {value!r} (the run began with {getattr(saved, name)!r})"
-               for name, value in asdict(loop).items()
-               if asdict(saved)[name] != value]
+    saved = asdict(load_dataclass(BootstrapConfig, json.loads(path.read_text())["loop"],
+                                  str(path)))
+    changed = [f"--{name.replace('_', '-')} {value!r} (the run began with {saved[name]!r})"
+               for name, value in asdict(loop).items() if saved[name] != value]
     if changed:
         raise ValueError(f"a resumed run keeps its loop settings; changed: {'; '.join(changed)}")
 
