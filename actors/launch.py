@@ -26,13 +26,20 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from boss.config import BootstrapConfig, ImitateRows, LLMConfig, TrainedConfig, load_dataclass
+from boss.config import (
+    BootstrapConfig,
+    ImitateRows,
+    LLMConfig,
+    PracticeBudget,
+    TrainedConfig,
+    load_dataclass,
+)
 from boss.envs.scene import scene_of
 
 if TYPE_CHECKING:  # torch and Ray load when a run starts, not when the CLI parses
@@ -50,20 +57,10 @@ class BootstrapRunConfig:
     dataset: Path | None = None
     """The offline dataset half of every batch comes from (default: the one the checkpoint
     was trained on)."""
-    num_workers: int = 2
-    """Rollout workers (Ray actors)."""
-    envs_per_worker: int = 4
-    """Environments (households, kitchens) each worker steps together, with one batched
-    policy pass."""
-    num_env_steps: int = 4000
-    """Environment steps to collect in all, over all workers."""
+    budget: PracticeBudget = PracticeBudget()
+    """Steps, workers, warm-up and learner mode (flags --num-env-steps, --num-workers, ...)."""
     updates_per_episode: int = 15
     """IQL updates per collected episode (the paper's 15)."""
-    warmup_episodes: int = 50
-    """Episodes stored before the first update (the paper's 50 initial rollouts)."""
-    learner_mode: Literal["async", "sync"] = "async"
-    """async: the learner trains continuously, paced by a samples-per-insert rate limiter;
-    sync: the updates run inside every episode's ingest and its worker waits for them."""
     samples_per_insert: float | None = None
     """Async: online rows sampled per online row stored (default: derived from the warm-up
     episodes so that training averages --updates-per-episode per episode)."""
@@ -113,11 +110,10 @@ class BootstrapRunConfig:
     """Join this Ray cluster (default: $RAY_ADDRESS, else a local Ray bound to 127.0.0.1)."""
 
     def validate(self) -> None:
-        if self.num_workers < 1 or self.envs_per_worker < 1 or self.num_env_steps < 1:
-            raise ValueError("num_workers, envs_per_worker and num_env_steps must be positive")
-        if self.warmup_episodes < 0 or self.updates_per_episode < 0:
-            raise ValueError("warmup_episodes and updates_per_episode must be >= 0")
-        if self.learner_mode == "async" and self.updates_per_episode < 1:
+        self.budget.validate()
+        if self.updates_per_episode < 0:
+            raise ValueError("updates_per_episode must be >= 0")
+        if self.budget.learner_mode == "async" and self.updates_per_episode < 1:
             raise ValueError("the async learner needs updates_per_episode >= 1 (it publishes a "
                              "version every that many updates); use --learner-mode sync")
         if self.samples_per_insert is not None and not self.samples_per_insert > 0:
@@ -167,12 +163,12 @@ class CpuPlan:
         cluster every actor reserves one CPU, an LLM replica one per llama.cpp thread."""
         if local_cpus is None:
             return cls(1.0, 1.0, float(llm.n_threads))
-        actors = 1 + run.num_workers + (run.llm_replicas if use_llm else 0)
+        actors = 1 + run.budget.num_workers + (run.llm_replicas if use_llm else 0)
         share = int(local_cpus / actors * 10_000) / 10_000  # rounded down: they must fit
         return cls(share, share, share)
 
     def total(self, run: BootstrapRunConfig, use_llm: bool) -> float:
-        return (self.learner + self.worker * run.num_workers
+        return (self.learner + self.worker * run.budget.num_workers
                 + (self.llm * run.llm_replicas if use_llm else 0.0))
 
     def check_fits(self, run: BootstrapRunConfig, use_llm: bool) -> None:
@@ -184,7 +180,7 @@ class CpuPlan:
         if needed > available + 1e-6:
             raise ValueError(
                 f"the run reserves {needed:g} CPUs (learner {self.learner:g}, "
-                f"{run.num_workers} workers x {self.worker:g}"
+                f"{run.budget.num_workers} workers x {self.worker:g}"
                 + (f", {run.llm_replicas} LLM replicas x {self.llm:g}" if use_llm else "")
                 + f") but the cluster has {available:g}; add nodes or use fewer workers")
 
@@ -286,7 +282,7 @@ class _Actors:
 def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
               llm: LLMConfig | None = None, progress: bool = True) -> dict:
     """Run BOSS (or BOSS-Rand, ``loop.next_skill="random"``) on ``loop.floorplan`` to
-    ``run.num_env_steps`` steps in all (a resumed run: in all its attempts) and return the
+    ``run.budget.num_env_steps`` steps in all (a resumed run: in all its attempts) and return the
     run's summary (``status``: complete or interrupted)."""
     import ray.exceptions
 
@@ -393,15 +389,28 @@ def _validated(run: BootstrapRunConfig, loop: BootstrapConfig,
     return dataset, pretrained
 
 
+def read_run_config(out: Path) -> tuple[BootstrapRunConfig, BootstrapConfig, LLMConfig]:
+    """The run, loop and LLM settings a run's ``config.json`` records, loaded back into their
+    dataclasses (settings added since take their defaults; one this version does not know
+    fails with one line naming it)."""
+    path = out / "config.json"
+    data = json.loads(path.read_text())
+    run = dict(data["bootstrap"])
+    budget = {f.name for f in fields(PracticeBudget)}
+    if budget & run.keys():  # written before the budget was its own piece
+        run["budget"] = {k: run.pop(k) for k in list(run) if k in budget}
+    return (load_dataclass(BootstrapRunConfig, run, str(path)),
+            load_dataclass(BootstrapConfig, data["loop"], str(path)),
+            load_dataclass(LLMConfig, data["llm"], str(path)))
+
+
 def check_same_loop(out: Path, loop: BootstrapConfig) -> None:
     """A resumed run must practise as it began: its loop settings (config.json's, loaded back
     into :class:`BootstrapConfig`; settings added since take their defaults) must equal this
     invocation's, else one line names each that changed."""
-    path = out / "config.json"
-    if not path.is_file():  # a run from before config.json recorded the loop: nothing to check
+    if not (out / "config.json").is_file():  # a run from before config.json: nothing to check
         return
-    saved = asdict(load_dataclass(BootstrapConfig, json.loads(path.read_text())["loop"],
-                                  str(path)))
+    saved = asdict(read_run_config(out)[1])
     changed = [f"--{name.replace('_', '-')} {value!r} (the run began with {saved[name]!r})"
                for name, value in asdict(loop).items() if saved[name] != value]
     if changed:
@@ -436,14 +445,15 @@ def _start_learner_and_llm(actors: _Actors, run: BootstrapRunConfig, loop: Boots
     # pinned to the driver's node (the head, under `ray submit` and `ray job submit`): the
     # replay lives in its memory and the checkpoint it restarts from on its disk
     here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
-    actors.learner = ray.remote(**learner_concurrency(run.num_workers, run.learner_mode))(
+    budget = run.budget
+    actors.learner = ray.remote(**learner_concurrency(budget.num_workers, budget.learner_mode))(
         OnlineLearner).options(
         num_cpus=cpus.learner, max_restarts=run.max_learner_restarts, max_task_retries=-1,
         scheduling_strategy=here).remote(
         run.checkpoint, dataset, SkillLibrary.initial(loop.floorplan),
         updates_per_episode=run.updates_per_episode, num_threads=cpus.threads(cpus.learner),
-        resume_from=checkpoint if resume else None, warmup_episodes=run.warmup_episodes,
-        mode=run.learner_mode, samples_per_insert=run.samples_per_insert,
+        resume_from=checkpoint if resume else None, warmup_episodes=run.budget.warmup_episodes,
+        mode=run.budget.learner_mode, samples_per_insert=run.samples_per_insert,
         rate_tolerance_updates=run.rate_tolerance_updates, publish=ray.put,
         restart_from=checkpoint, imitate=run.imitate)
     if use_llm:
@@ -520,8 +530,8 @@ class _Watch:
             num_cpus=self.cpus.worker, max_concurrency=2).remote(  # 2: stop() while run()
             worker_id=slot.index, config=replace(self.loop, seed=seed),
             checkpoint=run.checkpoint, learner=RayLearnerClient(actors.learner, ingest_group=(
-                INGEST_GROUP if run.learner_mode == "async" else None)), llm=worker_llm,
-            run_dir=run.out, num_envs=run.envs_per_worker, frame_every=run.frame_every,
+                INGEST_GROUP if run.budget.learner_mode == "async" else None)), llm=worker_llm,
+            run_dir=run.out, num_envs=run.budget.envs_per_worker, frame_every=run.frame_every,
             episodes_per_file=run.episodes_per_file,
             num_threads=self.cpus.threads(self.cpus.worker), incarnation=slot.incarnation)
         actors.workers[slot.index] = handle
@@ -569,7 +579,7 @@ class _Watch:
         ray.kill(self.actors.workers.pop(index))
         if isinstance(getattr(err, "cause", None), LLMUnavailable):  # a restart cannot help
             self._abort(str(err.cause))
-        self.episodes_lost_in_progress += self.run_config.envs_per_worker
+        self.episodes_lost_in_progress += self.run_config.budget.envs_per_worker
         self.episodes_recovered += recover_logged_episodes(self.actors.learner, self.out, index)
         stored = self._stored_steps().get(index, 0)
         progressed = stored > slot.stored_at_restart
@@ -614,12 +624,12 @@ class _Watch:
             self.episodes_recovered += recover_logged_episodes(learner, self.out)
         stats = self._learner_stats(None)
         self.stored_before = stats["env_steps"]
-        owed_total = run.num_env_steps - self.stored_before
-        if previous is not None and previous.get("budget_done", 0) >= run.num_env_steps:
+        owed_total = run.budget.num_env_steps - self.stored_before
+        if previous is not None and previous.get("budget_done", 0) >= run.budget.num_env_steps:
             owed_total = 0  # a finished run: resuming it again changes nothing
-        per_worker = -(-max(owed_total, 0) // run.num_workers)
+        per_worker = -(-max(owed_total, 0) // run.budget.num_workers)
         stored = self._stored_steps()
-        for i in range(run.num_workers):
+        for i in range(run.budget.num_workers):
             slot = _WorkerSlot(i, per_worker, stored.get(i, 0))
             slot.stored_at_restart = slot.progress_steps = slot.stored_at_start
             self._slots[i] = slot
@@ -631,7 +641,8 @@ class _Watch:
                    else f"library_history-{self.attempt:02d}.jsonl")
         with (SummaryWriter(str(self.out / "tensorboard")) as writer,
               (self.out / history).open("a") as history_file,
-              tqdm(total=run.num_env_steps, initial=min(self.stored_before, run.num_env_steps),
+              tqdm(total=run.budget.num_env_steps,
+                   initial=min(self.stored_before, run.budget.num_env_steps),
                    unit="step", disable=not self.progress, desc="bootstrap",
                    dynamic_ncols=True) as bar):
             while self._pending:
@@ -650,7 +661,7 @@ class _Watch:
                     except (RayActorError, RayTaskError) as err:
                         if stopping:
                             self.actors.workers.pop(index, None)
-                            self.episodes_lost_in_progress += run.envs_per_worker
+                            self.episodes_lost_in_progress += run.budget.envs_per_worker
                             continue
                         bar.write(f"boss: rollout worker {index} failed ({_first_line(err)}); "
                                   "restarting it", file=sys.stderr)
@@ -659,7 +670,7 @@ class _Watch:
                 if not stopping:
                     self._kill_stalled(stats["steps_by_worker"], bar)
                 elapsed = time.perf_counter() - started
-                bar.n = min(stats["env_steps"], run.num_env_steps)
+                bar.n = min(stats["env_steps"], run.budget.num_env_steps)
                 if stats["samples_per_insert"] is not None and not announced:
                     announced = True
                     bar.write(f"learner: async from episode {stats['episodes']}, "
@@ -688,7 +699,7 @@ class _Watch:
                     last_checkpoint = time.perf_counter()
             ray.get(learner.finish.remote())  # async: the updates the ratio still owes
             if self.status == "complete":
-                ray.get(learner.mark_budget_done.remote(run.num_env_steps))
+                ray.get(learner.mark_budget_done.remote(run.budget.num_env_steps))
             ray.get(learner.save.remote(self.checkpoint_path))
 
 
@@ -728,11 +739,11 @@ def _summarise(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfig,
         "run_dir": str(out), "checkpoint": str(out / "checkpoints" / "latest.pt"),
         "seconds": round(seconds, 1), "floorplan": loop.floorplan,
         "next_skill": loop.next_skill, "llm": llm.model if llm else None,
-        "max_chain_skills": loop.max_chain_skills, "num_workers": run.num_workers,
+        "max_chain_skills": loop.max_chain_skills, "num_workers": run.budget.num_workers,
         # steps the workers of this invocation took (with unfinished episodes), and the steps
         # of the episodes stored in all (every attempt) and before this invocation
         "env_steps": env_steps, "env_steps_in_finished_episodes": stats["env_steps"],
-        "env_steps_stored_before": watch.stored_before, "num_env_steps": run.num_env_steps,
+        "env_steps_stored_before": watch.stored_before, "num_env_steps": run.budget.num_env_steps,
         "episodes": stats["episodes"], "updates": stats["updates"],
         "worker_restarts": watch.worker_restarts, "workers_hung": watch.workers_hung,
         "learner_restarts": watch.learner_restarts,
@@ -741,10 +752,10 @@ def _summarise(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfig,
         "episodes_lost_in_progress": watch.episodes_lost_in_progress,
         "episodes_unfinished_at_end": sum(r["unfinished_episodes"] for r in results),
         "episodes_sent_twice": stats["duplicates_skipped"],
-        "warmup_episodes": run.warmup_episodes,
+        "warmup_episodes": run.budget.warmup_episodes,
         "env_steps_per_s": round(env_steps / seconds, 1),
         "updates_per_s_learner": stats["updates_per_s"],
-        "learner_mode": run.learner_mode,
+        "learner_mode": run.budget.learner_mode,
         "updates_per_trained_episode": stats["updates_per_trained_episode"],
         "samples_per_insert": stats["samples_per_insert"],
         "samples_per_insert_achieved": stats["samples_per_insert_achieved"],

@@ -87,7 +87,7 @@ def main() -> None:
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
     from actors.launch import BootstrapRunConfig, bootstrap
-    from boss.config import BootstrapConfig, LLMConfig
+    from boss.config import BootstrapConfig, LLMConfig, PracticeBudget
     from boss.episode_log import episode_stats
 
     stop = multiprocessing.Event()
@@ -104,11 +104,11 @@ def main() -> None:
             # the async run trains at the ratio the sync run achieved, when there was one
             ratio = (results["sync"]["samples_per_insert_achieved"]
                      if mode == "async" and "sync" in results else None)
-            run = BootstrapRunConfig(checkpoint=args.checkpoint, out=root / mode,
-                                     num_workers=args.num_workers,
-                                     num_env_steps=args.num_env_steps,
-                                     warmup_episodes=args.warmup_episodes,
-                                     learner_mode="async" if mode == "async" else "sync",
+            budget = PracticeBudget(num_env_steps=args.num_env_steps,
+                                    num_workers=args.num_workers,
+                                    warmup_episodes=args.warmup_episodes,
+                                    learner_mode="async" if mode == "async" else "sync")
+            run = BootstrapRunConfig(checkpoint=args.checkpoint, out=root / mode, budget=budget,
                                      samples_per_insert=ratio, frame_every=0)
             started, (busy0, total0) = time.perf_counter(), _cpu_times()
             summary = bootstrap(run, BootstrapConfig(floorplan="unseen-0",

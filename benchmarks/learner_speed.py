@@ -28,11 +28,11 @@ from torch import nn
 from torchrl.modules import MaskedCategorical, ProbabilisticActor
 from torchrl.objectives import DiscreteIQLLoss, SoftUpdate, group_optimizers
 
-from boss.config import DatasetConfig, IQLConfig, NetworkConfig
+from boss.config import IQLConfig, NetworkConfig
 from boss.data.dataset import SkillDataset
-from boss.data.household_dataset import generate_dataset
+from boss.envs.household.dataset import generate_dataset
 from boss.envs.household.networks import HouseholdEncoder, HouseholdPolicy, network_kwargs
-from boss.envs.household.plugin import OBS_KEYS
+from boss.envs.household.spec import OBS_KEYS, DatasetConfig
 from boss.envs.household.world import NUM_ACTIONS
 from boss.models.language import LanguageTable
 from boss.models.networks import critic_head

@@ -87,14 +87,15 @@ class ActorCpuSampler(threading.Thread):
 def real_run(checkpoint: Path, out: Path, num_workers: int, num_env_steps: int,
              warmup_episodes: int) -> dict:
     from actors.launch import BootstrapRunConfig, bootstrap
-    from boss.config import BootstrapConfig, LLMConfig
+    from boss.config import BootstrapConfig, LLMConfig, PracticeBudget
     from boss.episode_log import episode_stats
 
     sampler = ActorCpuSampler()
     sampler.start()
-    run = BootstrapRunConfig(checkpoint=checkpoint, out=out, num_workers=num_workers,
-                             num_env_steps=num_env_steps, warmup_episodes=warmup_episodes,
-                             frame_every=0)
+    run = BootstrapRunConfig(checkpoint=checkpoint, out=out, frame_every=0,
+                             budget=PracticeBudget(num_env_steps=num_env_steps,
+                                                   num_workers=num_workers,
+                                                   warmup_episodes=warmup_episodes))
     try:
         summary = bootstrap(run, BootstrapConfig(floorplan="unseen-0"), LLMConfig(),
                             progress=False)
@@ -472,10 +473,10 @@ def main() -> None:
                                                     / runs[0]["env_steps_per_s"], 2)}
         # kept before the emulation starts: --calibration reuses it
         (root / "measured.json").write_text(json.dumps({"measured": measured}))
-    from actors.launch import BootstrapRunConfig
+    from boss.config import PracticeBudget
 
     costs = calibrate(measured["runs"][1], measured["weights_bytes"], measured["episode_bytes"],
-                      BootstrapRunConfig.envs_per_worker)
+                      PracticeBudget.envs_per_worker)
     fast_learner = replace(costs, learner_ms_per_update=costs.learner_ms_per_update / 10)
     if args.model_only:
         emulated = None

@@ -4,8 +4,9 @@
 not ours) and the arguments after `--`. Where that Python cannot import boss, the script runs
 itself again with the Python of the repository's virtual environment on the head
 (`$BOSS_HOME/.venv`, default `~/boss`, where `deploy/cluster.yaml` puts it). It joins the
-running cluster and starts `boss bootstrap household <args>`, whose actors Ray spreads over
-the nodes. The household env is implied; `--ray-address auto` is added unless given.
+running cluster and starts `boss bootstrap SCENE <args>`, whose actors Ray spreads over the
+nodes. SCENE is the first argument where it names a scene (`jaco`), else the household;
+`--ray-address auto` is added unless given.
 """
 
 import os
@@ -19,7 +20,7 @@ def venv_python() -> Path:
 
 def main(argv: list[str]) -> int:
     try:
-        from boss.cli import main as boss
+        from boss.app.cli import main as boss
     except ImportError:  # the system's Python: run again with the venv's
         python = venv_python()
         if not python.exists() or Path(sys.executable).resolve() == python.resolve():
@@ -28,12 +29,13 @@ def main(argv: list[str]) -> int:
             return 1
         os.execv(python, [str(python), str(Path(__file__).resolve()), *argv])
 
+    from boss.envs.scene import scene_names
+
     args = list(argv)
-    if args[:1] == ["household"]:
-        args = args[1:]
+    scene = args.pop(0) if args[:1] and args[0] in scene_names() else "household"
     if "--ray-address" not in args:
         args += ["--ray-address", "auto"]
-    return boss(["bootstrap", "household", *args])
+    return boss(["bootstrap", scene, *args])
 
 
 if __name__ == "__main__":

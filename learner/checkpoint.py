@@ -7,13 +7,13 @@ one out.
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import torch
 
 from boss.checkpoint import CheckpointError, load_checkpoint
-from boss.config import ConfigError, TrainedConfig
+from boss.config import ConfigError, ImitateRows, TrainedConfig
 from boss.envs.scene import get_scene
 from boss.models.language import LanguageEmbedder, default_cache_dir
 from learner.iql import IQLLearner
@@ -32,10 +32,14 @@ def trained_config(payload: dict, checkpoint: Path) -> TrainedConfig:
         raise CheckpointError(str(err)) from None
 
 
-def load_learner(checkpoint: Path) -> tuple[IQLLearner, TrainedConfig]:
-    """The learner saved in ``checkpoint`` (with its configuration), ready to act."""
+def load_learner(checkpoint: Path, imitate: ImitateRows | None = None
+                 ) -> tuple[IQLLearner, TrainedConfig]:
+    """The learner saved in ``checkpoint`` (with its configuration), ready to act;
+    ``imitate`` replaces its IQL configuration's (practice chooses which rows to imitate)."""
     payload = load_checkpoint(checkpoint)
     config = trained_config(payload, checkpoint)
+    if imitate is not None:
+        config = replace(config, iql=replace(config.iql, imitate=imitate))
     try:
         learner = new_learner(config)
         learner.load_state_dict(payload["learner"])

@@ -168,9 +168,6 @@ class IQLLearner:
         self.optimizer = torch.optim.AdamW(params, lr=iql.lr, weight_decay=iql.weight_decay,
                                            fused=True)
         self.step = 0
-        # "successful": the actor loss skips rows whose label failed (``label_success`` 0);
-        # the critics still learn from them. Bootstrapping sets it (the scene's ``imitate``).
-        self.imitate = "all"
 
     @classmethod
     def of(cls, scene: str | Scene, network: NetworkConfig, iql: IQLConfig,
@@ -206,7 +203,7 @@ class IQLLearner:
         v_loss, _ = self.loss.value_loss(td)
         actor_td = td.clone(recurse=False)
         actor_td["critic_features"] = td["critic_features"].detach()
-        if self.imitate == "successful" and "label_success" in td.keys():
+        if self.iql.imitate == "successful" and "label_success" in td.keys():
             # TorchRL's weighted mean: sum(w * loss) / sum(w); offline rows always weigh 1
             actor_td["priority_weight"] = td["label_success"].float()
         actor_loss, _ = self.loss.actor_loss(actor_td)

@@ -45,7 +45,7 @@ from tensordict import TensorDict
 
 from boss.bootstrap import Episode, LibrarySkill, SkillLibrary, labelled_transitions
 from boss.checkpoint import CheckpointError, load_checkpoint, restore_rng_state, save_checkpoint
-from boss.config import IMITATE_ROWS, ImitateRows
+from boss.config import ImitateRows
 from boss.data.dataset import SkillDataset
 from boss.envs.scene import get_scene
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
@@ -102,10 +102,7 @@ class OnlineLearner:
         if rate_tolerance_updates < 1:  # below half a batch, neither side could ever proceed
             raise ValueError("rate_tolerance_updates must be at least 1")
         torch.set_num_threads(num_threads)
-        if imitate not in IMITATE_ROWS:
-            raise ValueError(f"imitate must be one of {', '.join(IMITATE_ROWS)}, not {imitate!r}")
-        self.learner, self.config = load_learner(checkpoint)
-        self.learner.imitate = imitate
+        self.learner, self.config = load_learner(checkpoint, imitate=imitate)
         self.library = library
         self.history = self.config.network.history
         self.table = LanguageTable(LanguageEmbedder(default_cache_dir()))

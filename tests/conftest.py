@@ -26,8 +26,8 @@ def _tiny_pretrain(dataset: Path, out: Path, num_updates: int) -> Path:
 @pytest.fixture(scope="session")
 def household_dataset(tmp_path_factory) -> Path:
     """80 expert trajectories from the training floorplans."""
-    from boss.config import DatasetConfig
-    from boss.data.household_dataset import generate_dataset
+    from boss.envs.household.dataset import generate_dataset
+    from boss.envs.household.spec import DatasetConfig
 
     out = tmp_path_factory.mktemp("household") / "ds"
     generate_dataset(out, DatasetConfig(num_trajectories=80, num_parallel_envs=16, seed=3),
@@ -46,8 +46,8 @@ def household_checkpoint(household_dataset) -> Path:
 @pytest.fixture(scope="session")
 def jaco_dataset(tmp_path_factory) -> Path:
     """30 noisy-expert trajectories from the kitchen's training arrangements."""
-    from boss.config import JacoDatasetConfig
-    from boss.data.jaco_dataset import generate_jaco_dataset
+    from boss.envs.jaco.dataset import generate_jaco_dataset
+    from boss.envs.jaco.spec import JacoDatasetConfig
 
     out = tmp_path_factory.mktemp("jaco") / "ds"
     generate_jaco_dataset(out, JacoDatasetConfig(num_trajectories=30, seed=4), progress=False)

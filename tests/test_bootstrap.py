@@ -546,15 +546,10 @@ def test_view_settings_flow_from_the_dataset_to_the_checkpoint_bootstrapping_and
         tmp_path, monkeypatch):
     from actors.rollout import RolloutWorker
     from boss import zero_shot
-    from boss.config import (
-        DatasetConfig,
-        IQLConfig,
-        NetworkConfig,
-        PretrainConfig,
-        TaskEvalConfig,
-    )
-    from boss.data.household_dataset import generate_dataset
+    from boss.config import IQLConfig, NetworkConfig, PretrainConfig, TaskEvalConfig
     from boss.envs.household import plugin as household_plugin
+    from boss.envs.household.dataset import generate_dataset
+    from boss.envs.household.spec import DatasetConfig
     from learner.checkpoint import evaluate_checkpoint, load_learner
     from learner.online import OnlineLearner
     from learner.pretrain import pretrain

@@ -252,10 +252,10 @@ def test_the_same_run_gives_identical_records_in_one_process_and_on_ray(
 def test_a_local_runs_cpu_reservations_add_up_to_the_cores_with_a_thread_each(
         household_checkpoint, tmp_path, cores, workers, replicas, use_llm):
     from actors.launch import BootstrapRunConfig, CpuPlan
-    from boss.config import LLMConfig
+    from boss.config import LLMConfig, PracticeBudget
 
-    run = BootstrapRunConfig(checkpoint=household_checkpoint, out=tmp_path, num_workers=workers,
-                             llm_replicas=replicas)
+    run = BootstrapRunConfig(checkpoint=household_checkpoint, out=tmp_path,
+                             budget=PracticeBudget(num_workers=workers), llm_replicas=replicas)
     plan = CpuPlan.for_run(run, LLMConfig(), use_llm, local_cpus=cores)
     assert cores - 0.01 < plan.total(run, use_llm) <= cores
     actors = 1 + workers + (replicas if use_llm else 0)

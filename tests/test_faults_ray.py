@@ -29,7 +29,7 @@ FAST_RUN = ["--num-workers", "2", "--envs-per-worker", "2", "--updates-per-episo
 def _start(checkpoint, run, steps, *extra):
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "PYTHONPATH": f"{ROOT / 'src'}:{ROOT}"}
     return subprocess.Popen(
-        [sys.executable, "-m", "boss.cli", "bootstrap", "household", "--checkpoint",
+        [sys.executable, "-m", "boss.app.cli", "bootstrap", "household", "--checkpoint",
          str(checkpoint), "--out", str(run), "--num-env-steps", str(steps), *FAST_RUN, *extra],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True)
@@ -295,7 +295,7 @@ def test_node_loss_workers_come_back_where_there_is_capacity(household_checkpoin
         run = tmp_path / "run"
         env = {**os.environ, "HF_HUB_OFFLINE": "1", "PYTHONPATH": f"{ROOT / 'src'}:{ROOT}"}
         proc = subprocess.Popen(
-            [sys.executable, "-m", "boss.cli", "bootstrap", "household", "--checkpoint",
+            [sys.executable, "-m", "boss.app.cli", "bootstrap", "household", "--checkpoint",
              str(household_checkpoint), "--out", str(run), "--num-env-steps", "800", *FAST_RUN,
              "--ray-address", cluster.address], cwd=ROOT, env=env, stdout=subprocess.PIPE,
             stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -375,7 +375,7 @@ def test_a_local_run_listens_on_loopback_only(household_checkpoint, tmp_path):
 def test_a_run_without_ray_authentication_is_refused(household_checkpoint, tmp_path):
     env = {**os.environ, "RAY_AUTH_MODE": "disabled"}
     refused = subprocess.run(
-        [sys.executable, "-m", "boss.cli", "bootstrap", "household", "--checkpoint",
+        [sys.executable, "-m", "boss.app.cli", "bootstrap", "household", "--checkpoint",
          str(household_checkpoint), "--out", str(tmp_path / "r"), *FAST_RUN], cwd=ROOT, env=env,
         capture_output=True, text=True, timeout=120)
     assert refused.returncode == 1 and "--allow-unauthenticated-ray" in refused.stderr

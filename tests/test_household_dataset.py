@@ -5,9 +5,9 @@ import json
 import pytest
 import torch
 
-from boss.config import DatasetConfig
 from boss.data.dataset import SkillDataset
-from boss.data.household_dataset import generate_dataset
+from boss.envs.household.dataset import generate_dataset
+from boss.envs.household.spec import DatasetConfig
 
 SMALL = DatasetConfig(num_trajectories=150, seed=3, num_parallel_envs=24, noisy_fraction=0.4)
 

@@ -2,6 +2,7 @@
 loop, the episode logs (camera frames, arm state) round trip, the online learner's rows."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -152,7 +153,7 @@ def test_imitating_successful_rows_leaves_failed_labels_out_of_the_actor_loss(ja
     learner = online.learner
     learner._mode(training=False)  # no dropout: the same loss twice
     filtered = learner.losses(batch)["loss_actor"]
-    learner.imitate = "all"
+    learner.iql = replace(learner.iql, imitate="all")
     kept = batch[batch["label_success"] > 0]
     assert torch.allclose(filtered, learner.losses(kept)["loss_actor"])
     assert not torch.allclose(filtered, learner.losses(batch)["loss_actor"])

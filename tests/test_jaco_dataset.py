@@ -6,9 +6,9 @@ import json
 import pytest
 import torch
 
-from boss.config import JacoDatasetConfig
 from boss.data.dataset import SkillDataset
-from boss.data.jaco_dataset import ACTION_LAYOUT, SKILL_NAMES, generate_jaco_dataset
+from boss.envs.jaco.dataset import ACTION_LAYOUT, SKILL_NAMES, generate_jaco_dataset
+from boss.envs.jaco.spec import JacoDatasetConfig
 
 SMALL = JacoDatasetConfig(num_trajectories=120, seed=5)
 
@@ -93,7 +93,7 @@ def test_same_seed_same_data(tmp_path):
 
 
 def test_the_cli_writes_a_dataset_and_refuses_bad_input(tmp_path, capsys):
-    from boss.cli import main
+    from boss.app.cli import main
 
     out = tmp_path / "ds"
     assert main(["dataset", "jaco", "--out", str(out), "--num-trajectories", "6"]) == 0

@@ -10,7 +10,8 @@ from tensordict import TensorDict
 from tiny import TINY_NETWORK
 
 from boss.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from boss.config import DatasetConfig, IQLConfig, NetworkConfig
+from boss.config import IQLConfig, NetworkConfig
+from boss.envs.household.spec import DatasetConfig
 from boss.envs.household.world import NUM_ACTIONS
 from learner.iql import IQLLearner, NonFiniteLossError
 
@@ -194,7 +195,7 @@ def test_broken_checkpoints_are_reported_and_never_replace_good_ones(tmp_path):
 @pytest.fixture(scope="module")
 def small_dataset(tmp_path_factory):
     from boss.data.dataset import SkillDataset
-    from boss.data.household_dataset import generate_dataset
+    from boss.envs.household.dataset import generate_dataset
     out = tmp_path_factory.mktemp("replay") / "ds"
     generate_dataset(out, DatasetConfig(num_trajectories=60, num_parallel_envs=8, seed=1),
                      progress=False)

@@ -23,8 +23,23 @@ def test_import_layers_hold():
     assert result.returncode == 0 and "0 broken" in result.stdout, result.stdout[-3000:]
 
 
+def test_the_core_layer_lists_every_core_module():
+    """The layers contract names the core's modules one by one (import-linter has no "all but
+    boss.app"): a new module under src/boss must join that list, or its imports go unchecked."""
+    import tomllib
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+    layers = next(c for c in config["contracts"] if c["type"] == "layers")["layers"]
+    assert layers[0] == "boss.app"
+    core = {name.strip() for name in layers[-1].split(":")}
+    on_disk = {f"boss.{p.stem}" for p in (ROOT / "src" / "boss").iterdir()
+               if p.name != "__init__.py" and not p.name.startswith((".", "_"))
+               and (p.suffix == ".py" or (p / "__init__.py").exists())}
+    assert on_disk - {"boss.app"} == core
+
+
 def test_help_and_tasks_load_neither_torch_nor_ray():
-    probe = ("import sys; from boss.cli import main\n"
+    probe = ("import sys; from boss.app.cli import main\n"
              "for argv in (['--help'], ['tasks', 'household'], ['tasks', 'jaco']):\n"
              "    sys.argv = ['boss', *argv]\n"
              "    try: main()\n"

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from boss.results import (
+from boss.app.results import (
     aggregate,
     failures_table,
     floorplan_table,

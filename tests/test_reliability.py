@@ -237,16 +237,52 @@ def test_versions_are_compared_in_the_order_episodes_started(tmp_path):
     assert not check["ok"] and "policy_version goes back" in check["detail"]
 
 
-def test_a_resume_with_changed_loop_settings_is_refused_naming_them(tmp_path):
-    from dataclasses import asdict, replace
+def _trained(tmp_path):
+    from boss.config import (
+        DatasetRef,
+        IQLConfig,
+        NetworkConfig,
+        ObservationConfig,
+        PretrainConfig,
+        TrainedConfig,
+    )
 
-    from actors.launch import check_same_loop
-    from boss.config import BootstrapConfig
+    return TrainedConfig(NetworkConfig(), IQLConfig(), PretrainConfig(),
+                         DatasetRef(str(tmp_path)), ObservationConfig())
+
+
+def test_a_runs_config_json_loads_back_into_its_dataclasses(tmp_path):
+    from actors.launch import BootstrapRunConfig, _write_config, read_run_config
+    from boss.config import BootstrapConfig, LLMConfig, PracticeBudget
+
+    run = BootstrapRunConfig(checkpoint=tmp_path / "c.pt", out=tmp_path, imitate="successful",
+                             budget=PracticeBudget(num_env_steps=123, learner_mode="sync"))
+    loop, llm = BootstrapConfig(floorplan="unseen-2", epsilon=0.2), LLMConfig(num_samples=3)
+    _write_config(tmp_path, run, loop, llm, _trained(tmp_path), attempt=0)
+    assert read_run_config(tmp_path) == (run, loop, llm)
+    # a config.json from before the budget was its own piece: its settings sat in the run
+    data = json.loads((tmp_path / "config.json").read_text())
+    data["bootstrap"].update(data["bootstrap"].pop("budget"))
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    assert read_run_config(tmp_path) == (run, loop, llm)
+    data["bootstrap"]["num_cores"] = 4
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    with pytest.raises(ValueError, match="unknown setting num_cores"):
+        read_run_config(tmp_path)
+
+
+def test_a_resume_with_changed_loop_settings_is_refused_naming_them(tmp_path):
+    from dataclasses import replace
+
+    from actors.launch import BootstrapRunConfig, _write_config, check_same_loop
+    from boss.config import BootstrapConfig, LLMConfig
 
     began = BootstrapConfig(floorplan="unseen-1", seed=3)
-    saved = asdict(began)
-    del saved["first_skill_temperature"]  # a setting added since: takes its default
-    (tmp_path / "config.json").write_text(json.dumps({"loop": saved}))
+    _write_config(tmp_path, BootstrapRunConfig(tmp_path / "c.pt", tmp_path), began, LLMConfig(),
+                  _trained(tmp_path), attempt=0)
+    data = json.loads((tmp_path / "config.json").read_text())
+    del data["loop"]["first_skill_temperature"]  # a setting added since: takes its default
+    (tmp_path / "config.json").write_text(json.dumps(data))
     check_same_loop(tmp_path, began)  # the same settings resume
     with pytest.raises(ValueError) as err:
         check_same_loop(tmp_path, replace(began, seed=4, next_skill="random"))

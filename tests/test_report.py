@@ -146,13 +146,14 @@ def test_tiny_report_writes_every_artefact_and_a_rerun_skips_every_cell(
     (["--aggregate-only"], "holds no report"),
     (["--checkpoint", "missing.pt"], "does not exist"),
     (["--methods", "boss,alphago"], "unknown method 'alphago'"),
-    (["--seeds", "0,one"], "comma-separated integers"),
+    (["--seeds", "0,one"], "comma-separated integers"),  # malformed: status 2
+    (["--seeds", ","], "seeds is empty"),
     (["--floorplans", "unseen-9"], "unseen-9"),
     ([], "--checkpoint is required"),
 ])
 def test_bad_report_input_is_one_line(args, message, tmp_path):
     result = boss("report", "household", "--out", str(tmp_path / "r"), *args, cwd=tmp_path)
-    assert result.returncode == 1
+    assert result.returncode == (2 if args[:1] == ["--seeds"] else 1)
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], result.stderr
     assert not (tmp_path / "r").exists()
@@ -170,7 +171,7 @@ def test_no_llm_with_llm_proposals_is_refused(household_checkpoint, tmp_path):
 def test_no_llm_starts_no_llm_actor(household_checkpoint, tmp_path, monkeypatch):
     import llm_service.actor
     from actors.launch import BootstrapRunConfig, bootstrap
-    from boss.config import BootstrapConfig
+    from boss.config import BootstrapConfig, PracticeBudget
 
     def refuse(*args, **kwargs):
         raise AssertionError("an LLM actor was started")
@@ -178,9 +179,10 @@ def test_no_llm_starts_no_llm_actor(household_checkpoint, tmp_path, monkeypatch)
     monkeypatch.setattr(llm_service.actor.LLMPool, "__init__", refuse)
     try:
         summary = bootstrap(
-            BootstrapRunConfig(checkpoint=household_checkpoint, out=tmp_path / "run", num_workers=1,
-                               envs_per_worker=2, num_env_steps=160, updates_per_episode=1,
-                               no_llm=True),
+            BootstrapRunConfig(checkpoint=household_checkpoint, out=tmp_path / "run",
+                               budget=PracticeBudget(num_env_steps=160, num_workers=1,
+                                                     envs_per_worker=2),
+                               updates_per_episode=1, no_llm=True),
             BootstrapConfig(next_skill="random", max_chain_skills=1), progress=False)
     finally:
         import ray
@@ -212,7 +214,7 @@ def test_a_plan_from_before_the_cut_vocabulary_resumes_only_with_the_whole_vocab
         household_checkpoint, tmp_path):
     """Runs planned before ``sample_vocab_frequent`` existed sampled from the whole vocabulary:
     resuming them with the new default would mix two proposal distributions in one report."""
-    from actors.report import ReportConfig, _write_plan
+    from boss.app.report import ReportConfig, _write_plan
     from boss.config import LLMConfig
 
     config = ReportConfig(out=tmp_path / "r", checkpoint=household_checkpoint)

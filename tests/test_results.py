@@ -1,11 +1,11 @@
-"""Aggregation of report cells (boss.results) on hand-made evaluations: runs x (floorplan,
+"""Aggregation of report cells (boss.app.results) on hand-made evaluations: runs x (floorplan,
 task) score matrices, oracle normalisation, near-zero oracle columns, floorplans without a
 task length, per-floorplan intervals and orderings."""
 
 import numpy as np
 import pytest
 
-from boss.results import (
+from boss.app.results import (
     aggregate,
     floorplan_table,
     orderings_by_floorplan_text,
@@ -133,7 +133,7 @@ def _hand_made_report(out, floorplans, seeds=(0, 1), checkpoint_sha="a" * 64):
 def test_publish_copies_small_files_merges_stages_and_refuses_another_plan(tmp_path):
     import json as _json
 
-    from actors.report import publish_report
+    from boss.app.report import publish_report
 
     dest = tmp_path / "docs" / "results" / "x"
     first = _hand_made_report(tmp_path / "stage0", ["unseen-0"])

@@ -7,9 +7,10 @@ import hashlib
 import pytest
 from tiny import HOUSEHOLD_PRETRAIN_UPDATES
 
-from boss.config import DatasetConfig, NetworkConfig
+from boss.config import NetworkConfig
 from boss.data.dataset import content_sha256, dataset_fingerprint
-from boss.data.household_dataset import generate_dataset
+from boss.envs.household.dataset import generate_dataset
+from boss.envs.household.spec import DatasetConfig
 from boss.pretrained import SHIPPED
 from learner.checkpoint import load_learner
 

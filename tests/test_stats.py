@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from boss.results import verdict
+from boss.app.results import verdict
 from boss.stats import Interval, interval_estimate, iqm, stratified_bootstrap
 
 

@@ -7,7 +7,7 @@ import torch
 
 from boss.config import TaskEvalConfig
 from boss.envs.household.world import NUM_ACTIONS, ROTATE_LEFT
-from boss.zero_shot import evaluate_tasks, tasks_table
+from boss.zero_shot import check_evaluation, evaluate_tasks, tasks_table
 
 
 class Spinner:
@@ -101,7 +101,9 @@ def test_oracle_normalisation_divides_by_the_oracle_return_per_task(tmp_path, mo
     with pytest.raises(ValueError, match="cannot read an oracle report"):
         evaluate_tasks(Spinner(), embed, TaskEvalConfig(oracle=tmp_path / "bad.json"))
     with pytest.raises(ValueError, match="has no evaluation tasks"):
-        TaskEvalConfig(floorplan="train-3").validate()
+        check_evaluation(TaskEvalConfig(floorplan="train-3"))
+    with pytest.raises(ValueError, match="SayCan-family planners need"):
+        check_evaluation(TaskEvalConfig(floorplan="jaco", planner="saycan"))
 
 
 def test_ray_submit_entry_joins_the_cluster(monkeypatch):
@@ -113,7 +115,7 @@ def test_ray_submit_entry_joins_the_cluster(monkeypatch):
     submit = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(submit)
     seen = []
-    monkeypatch.setattr("boss.cli.main", lambda argv: seen.append(argv) or 0)
+    monkeypatch.setattr("boss.app.cli.main", lambda argv: seen.append(argv) or 0)
     assert submit.main(["--checkpoint", "c.pt", "--out", "r"]) == 0
     assert seen[-1] == ["bootstrap", "household", "--checkpoint", "c.pt", "--out", "r",
                         "--ray-address", "auto"]

@@ -10,7 +10,9 @@ import dataclasses
 import typing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, get_args
+from typing import Annotated, Literal, get_args
+
+import tyro
 
 NEXT_SKILL_MODES = ("llm", "random", "oracle")
 
@@ -21,70 +23,6 @@ IMITATE_ROWS: tuple[str, ...] = get_args(ImitateRows)
 FIRST_SKILL_RULES = ("proportional", "softmax")
 PlannerName = Literal["none", "saycan", "saycan-p", "progprompt"]
 PLANNERS: tuple[str, ...] = ("none", "saycan", "saycan-p", "progprompt")
-
-
-@dataclass(frozen=True)
-class DatasetConfig:
-    """How to generate the household dataset."""
-
-    num_trajectories: int = 25_000
-    """Primitive-skill trajectories to write (the paper's ALFRED set has 73k)."""
-    seed: int = 0
-    """Seed for floorplan choice, arrangements, tasks, annotations and noise."""
-    noisy_fraction: float = 0.3
-    """Share of household episodes whose actions are ε-random (sub-optimal data)."""
-    noise_epsilons: tuple[float, ...] = (0.1, 0.3, 0.6)
-    """ε values noisy episodes draw from: the probability of a random feasible action."""
-    num_parallel_envs: int = 256
-    """Households stepped together while generating."""
-    max_steps_per_skill: int = 60
-    """A primitive that takes longer is cut off and stored as a failure (above the paper's 40)."""
-    view_size: int = 7
-    """Side of the egocentric view, in cells."""
-    view_centered: bool = False
-    """Put the agent at the centre of its view (seeing behind it) instead of the bottom row."""
-    see_through_walls: bool = False
-    """Let the view show cells behind walls (MiniGrid's see_through_walls)."""
-
-    def validate(self) -> None:
-        if self.num_trajectories < 1:
-            raise ValueError(f"num_trajectories must be at least 1, got {self.num_trajectories}")
-        if not 0.0 <= self.noisy_fraction <= 1.0:
-            raise ValueError(f"noisy_fraction must be in [0, 1], got {self.noisy_fraction}")
-        if not self.noise_epsilons or any(not 0.0 < e <= 1.0 for e in self.noise_epsilons):
-            raise ValueError(f"noise_epsilons must be in (0, 1], got {self.noise_epsilons}")
-        if self.num_parallel_envs < 1:
-            raise ValueError(f"num_parallel_envs must be positive, got {self.num_parallel_envs}")
-
-
-@dataclass(frozen=True)
-class JacoDatasetConfig:
-    """How to generate the Jaco kitchen's dataset: play-style chains of primitive skills by the
-    scripted expert with teleoperation-like noise, in the training table arrangements."""
-
-    num_trajectories: int = 6_000
-    """Primitive-skill trajectories to write (the paper collected 6k by teleoperation)."""
-    seed: int = 0
-    """Seed for arrangements, jitter, chains, annotations and noise."""
-    noise_levels: tuple[float, ...] = (0.1, 0.2, 0.3)
-    """Std of the Gaussian jitter on the expert's displacement (in units of the 2 cm step); each
-    chain draws one."""
-    pause_prob: float = 0.05
-    """Chance that a step of the expert does not move (a teleoperator's hesitation)."""
-    max_chain_skills: int = 6
-    """Primitives per play chain (pick, put somewhere, pick, ...); a failure ends the chain."""
-    max_steps_per_skill: int = 100
-    """A primitive that takes longer is cut off and stored as a failure."""
-
-    def validate(self) -> None:
-        if self.num_trajectories < 1:
-            raise ValueError(f"num_trajectories must be at least 1, got {self.num_trajectories}")
-        if not self.noise_levels or any(not 0.0 <= n <= 1.0 for n in self.noise_levels):
-            raise ValueError(f"noise_levels must be in [0, 1], got {self.noise_levels}")
-        if not 0.0 <= self.pause_prob < 1.0:
-            raise ValueError(f"pause_prob must be in [0, 1), got {self.pause_prob}")
-        if self.max_chain_skills < 1 or self.max_steps_per_skill < 1:
-            raise ValueError("max_chain_skills and max_steps_per_skill must be positive")
 
 
 @dataclass(frozen=True)
@@ -110,8 +48,16 @@ class IQLConfig:
     """Transitions per update (half offline, half online once online data exists)."""
     q_loss: str = "l2"
     """Regression loss of the Q heads: l2 (IQL's) or smooth_l1 (TorchRL's default)."""
+    # Rows the policy loss imitates: all, or successful (rows whose label failed are left out
+    # of it; the critics learn from every row). Offline rows always count as successful, so
+    # only practice's rows can drop out: `boss bootstrap --imitate` sets it for a run (default:
+    # the scene's), and `boss pretrain` has no such flag.
+    imitate: Annotated[ImitateRows, tyro.conf.Suppress] = "all"
 
     def validate(self) -> None:
+        if self.imitate not in IMITATE_ROWS:
+            raise ValueError(f"imitate must be one of {', '.join(IMITATE_ROWS)}, not "
+                             f"{self.imitate!r}")
         if not 0.0 < self.expectile < 1.0:
             raise ValueError(f"expectile must be in (0, 1), got {self.expectile}")
         if not 0.0 < self.gamma <= 1.0:
@@ -245,6 +191,49 @@ class LLMConfig:
                              f"vocabulary, got {self.sample_vocab_frequent}")
 
 
+LearnerMode = Literal["async", "sync"]
+
+
+@dataclass(frozen=True)
+class PracticeBudget:
+    """How much a bootstrapping run practises, on how many workers. Defined once; `boss
+    bootstrap`, `boss report` and the main job compose it (with their own defaults)."""
+
+    num_env_steps: int = 4000
+    """Environment steps to collect in all, over all workers."""
+    num_workers: int = 2
+    """Rollout workers (Ray actors)."""
+    envs_per_worker: int = 4
+    """Environments (households, kitchens) each worker steps together, with one batched
+    policy pass."""
+    warmup_episodes: int = 50
+    """Episodes stored before the first update (the paper's 50 initial rollouts)."""
+    learner_mode: LearnerMode = "async"
+    """async: the learner trains continuously, paced by a samples-per-insert rate limiter;
+    sync: the updates run inside every episode's ingest and its worker waits for them."""
+
+    def validate(self) -> None:
+        if self.num_workers < 1 or self.envs_per_worker < 1 or self.num_env_steps < 1:
+            raise ValueError("num_workers, envs_per_worker and num_env_steps must be positive")
+        if self.warmup_episodes < 0:
+            raise ValueError(f"warmup_episodes must be >= 0, got {self.warmup_episodes}")
+        if self.learner_mode not in get_args(LearnerMode):
+            raise ValueError(f"learner_mode must be async or sync, got {self.learner_mode!r}")
+
+
+def flat_asdict(config) -> dict:
+    """``config`` as one flat dict, as the command line names its settings: the fields of a
+    composed piece (a :class:`PracticeBudget`) sit beside the config's own."""
+    flat = {}
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            flat.update(flat_asdict(value))
+        else:
+            flat[f.name] = value
+    return flat
+
+
 @dataclass(frozen=True)
 class BootstrapConfig:
     """The BOSS loop (defaults: the paper's appendix)."""
@@ -327,28 +316,16 @@ class TaskEvalConfig:
     """Jaco kitchen: write each task's first episode here as an animated GIF (front and wrist
     camera, every third step)."""
 
-    @property
-    def steps_per_primitive(self) -> int:
-        """``max_steps_per_primitive``, or the scene's default."""
-        from boss.envs.scene import scene_of
-
-        return self.max_steps_per_primitive or scene_of(self.floorplan).steps_per_skill
-
     def validate(self) -> None:
+        """The settings on their own; what needs the layout's scene (whether it has tasks, its
+        planner) is :func:`boss.zero_shot.check_evaluation`'s."""
         if self.episodes_per_task < 1 or (self.max_steps_per_primitive or 1) < 1:
             raise ValueError("episodes_per_task and max_steps_per_primitive must be positive")
-        from boss.envs.scene import scene_of
-
-        scene = scene_of(self.floorplan)
-        scene.task_suite(self.floorplan)  # raises for a layout without evaluation tasks
         if self.planner not in PLANNERS:
             raise ValueError(f"planner must be one of {', '.join(PLANNERS)}, got "
                              f"{self.planner!r}")
         if self.saycan_score not in ("mean", "sum"):
             raise ValueError(f"saycan_score must be mean or sum, got {self.saycan_score!r}")
-        if self.planner in ("saycan", "saycan-p") and not scene.detects_chosen_skill:
-            raise ValueError(f"the SayCan-family planners need a scene that detects the "
-                             f"planner's own skill; {scene.name}'s planner is progprompt")
 
 
 @dataclass(frozen=True)
@@ -433,7 +410,8 @@ class TrainedConfig:
 
 def load_dataclass(cls, data: dict, where: str, prefix: str = ""):
     """``cls(**data)``, recursively for fields that are dataclasses, with tuples restored
-    from JSON lists; ConfigError (one line) on an unknown or missing setting."""
+    from JSON lists and paths from strings; ConfigError (one line) on an unknown or missing
+    setting."""
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: {prefix or cls.__name__} should be a table of settings")
     fields = {f.name: f for f in dataclasses.fields(cls)}
@@ -449,6 +427,8 @@ def load_dataclass(cls, data: dict, where: str, prefix: str = ""):
             value = load_dataclass(kind, value, where, f"{prefix}{name}.")
         elif isinstance(value, list):
             value = tuple(value)
+        elif isinstance(value, str) and (kind is Path or Path in typing.get_args(kind)):
+            value = Path(value)
         values[name] = value
     try:
         return cls(**values)

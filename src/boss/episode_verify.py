@@ -127,8 +127,9 @@ def _versions_monotone(records: list[dict], run_dir: Path) -> dict:
     episode that started earlier can finish later: compare in order of start."""
     problems = []
     config = run_dir / "config.json"
-    households = (json.loads(config.read_text())["bootstrap"].get("envs_per_worker", 1)
-                  if config.exists() else 1)
+    run = json.loads(config.read_text())["bootstrap"] if config.exists() else {}
+    # config.json nests the budget since it became its own piece; earlier ones held it flat
+    households = run.get("budget", run).get("envs_per_worker", 1)
 
     def started(r: dict) -> tuple:
         if "worker_env_steps" not in r:  # written without the worker's step count

@@ -41,7 +41,7 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
     progress is scored, never shown to the planner. ProgPrompt's planner writes each task's
     program once; its calls run in order, each until its primitive is done or
     ``max_steps_per_primitive`` steps, and the episode ends with the program."""
-    config.validate()
+    check_evaluation(config)
     given = "none" if planner is None else planner.name
     if given != config.planner:
         raise ValueError(f"the evaluation asks for planner {config.planner!r} but was given "
@@ -72,7 +72,8 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
     else:
         planning = None
     language = embed(texts).clone()
-    budget = np.array([config.steps_per_primitive * task.length for task in tasks])
+    steps_per_primitive = steps_per_primitive_of(config)
+    budget = np.array([steps_per_primitive * task.length for task in tasks])
     steps = np.zeros(n, np.int64)
     call_steps = np.zeros(n, np.int64)  # on the current skill or program call (planners)
     frames = FrameHistory(world.obs, history)
@@ -86,14 +87,14 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
         active &= ~(outcome.chain_completed | (steps >= budget))
         if isinstance(planning, _Programs):  # open loop: the next call, done or not
             replan = np.flatnonzero(active & (outcome.skill_completed
-                                              | (call_steps >= config.steps_per_primitive)))
+                                              | (call_steps >= steps_per_primitive)))
             texts, ended = planning.advance(replan, texts)
             active[ended] = False
             call_steps[replan] = 0
         elif planning is not None:
             planning.mark_done(np.flatnonzero(outcome.executing_completed))
             replan = np.flatnonzero(active & (outcome.executing_completed
-                                              | (call_steps >= config.steps_per_primitive)))
+                                              | (call_steps >= steps_per_primitive)))
             texts = planning.choose(world, replan, texts)
             call_steps[replan] = 0
         else:
@@ -109,6 +110,23 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
     if films:
         report["gifs"] = [str(path) for path in films]
     return report
+
+
+def check_evaluation(config: TaskEvalConfig) -> Scene:
+    """``config``'s settings, and that its layout has evaluation tasks and a scene whose task
+    batches support its planner; returns that scene."""
+    config.validate()
+    scene = scene_of(config.floorplan)
+    scene.task_suite(config.floorplan)  # raises for a layout without evaluation tasks
+    if config.planner in ("saycan", "saycan-p") and not scene.detects_chosen_skill:
+        raise ValueError(f"the SayCan-family planners need a scene that detects the "
+                         f"planner's own skill; {scene.name}'s planner is progprompt")
+    return scene
+
+
+def steps_per_primitive_of(config: TaskEvalConfig) -> int:
+    """The step budget T per primitive: ``max_steps_per_primitive``, or the scene's."""
+    return config.max_steps_per_primitive or scene_of(config.floorplan).steps_per_skill
 
 
 class _Planning:
@@ -320,7 +338,7 @@ def _report(entry, config: TaskEvalConfig, completed, steps, oracle, seconds: fl
             "success_rate": round(float(np.mean([r["success_rate"] for r in same])), 4)}
     report = {
         "floorplan": config.floorplan, "episodes_per_task": k, "seed": config.seed,
-        "greedy": config.greedy, "max_steps_per_primitive": config.steps_per_primitive,
+        "greedy": config.greedy, "max_steps_per_primitive": steps_per_primitive_of(config),
         "mean_return": round(float(np.mean([r["mean_return"] for r in rows])), 4),
         "success_rate": round(float(np.mean([r["success_rate"] for r in rows])), 4),
         "by_length": by_length, "tasks": rows, "seconds": round(seconds, 1),

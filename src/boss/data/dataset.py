@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -28,7 +29,23 @@ import torch
 from tensordict import TensorDict
 
 FORMAT_VERSION = 1
-FORMATS = {"boss-household-dataset": "household", "boss-jaco-dataset": "jaco"}
+# a scene's dataset says whose it is in its format: "boss-household-dataset", "boss-jaco-dataset"
+_FORMAT = re.compile(r"boss-([a-z0-9_]+)-dataset")
+
+
+def percent_text(rate: float | None) -> str:
+    """A manifest's success rate as a summary prints it ("-" where there were no episodes)."""
+    return "-" if rate is None else f"{100 * rate:.1f}%"
+
+
+def length_text(length: float | None) -> str:
+    return "-" if length is None else f"{length:.1f}"
+
+
+def scene_of_format(name: object) -> str | None:
+    """The scene a dataset format names, or None where it is not a boss dataset format."""
+    match = _FORMAT.fullmatch(name) if isinstance(name, str) else None
+    return match.group(1) if match else None
 
 
 def versions() -> dict[str, str]:
@@ -62,7 +79,7 @@ def write_dataset(out: Path, transitions: TensorDict, trajectories: TensorDict, 
         size = sum(f.stat().st_size for f in staging.rglob("*") if f.is_file())
         written = {"format_version": FORMAT_VERSION, **manifest(size),
                    "content_sha256": content_sha256(staging)}
-        if written.get("format") not in FORMATS:
+        if scene_of_format(written.get("format")) is None:
             raise ValueError(f"unknown dataset format {written.get('format')!r}")
         (staging / "manifest.json").write_text(json.dumps(written, indent=2))
         _replace_dir(staging, out)
@@ -126,8 +143,8 @@ class SkillDataset:
 
     @property
     def scene(self) -> str:
-        """``household`` or ``jaco``."""
-        return FORMATS[self.manifest["format"]]
+        """The scene whose dataset this is (``household``, ``jaco``)."""
+        return scene_of_format(self.manifest["format"])
 
     @property
     def observation_keys(self) -> tuple[str, ...]:
@@ -148,7 +165,7 @@ class SkillDataset:
             strings = json.loads((path / "strings.json").read_text())
         except (OSError, json.JSONDecodeError) as err:
             raise ValueError(f"{path} is not a readable boss dataset: {err}") from None
-        if manifest.get("format") not in FORMATS:
+        if scene_of_format(manifest.get("format")) is None:
             raise ValueError(f"{path} is not a boss dataset (format {manifest.get('format')!r})")
         if manifest.get("format_version") != FORMAT_VERSION:
             raise ValueError(f"{path} has dataset format {manifest.get('format_version')}, this "

@@ -16,8 +16,11 @@ A third simulator adds ``boss/envs/<name>/plugin.py`` (a ``SCENE`` implementing
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import hashlib
 import importlib
+import json
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -80,7 +83,7 @@ class TaskBatch(Protocol):
 
     def step(self, actions: np.ndarray, active: np.ndarray): ...
 
-    def write_films(self, completed) -> list[Path]: ...
+    def write_films(self, completed, name_of) -> list[Path]: ...
 
 
 class SkillEvalBatch(Protocol):
@@ -116,6 +119,12 @@ class Scene(Protocol):
     # (``set_executing``), which the SayCan-family planners need
     detects_chosen_skill: bool
     films_tasks: bool  # whether a task batch can film its episodes (``gif_dir``)
+    practice_layout: str  # where ``boss bootstrap SCENE`` practises unless told otherwise
+    dataset_config: type  # the dataset generator's settings (a frozen dataclass, validate())
+    # the one-paragraph help of ``boss dataset|bootstrap|report SCENE``
+    command_help: dict[str, str]
+    # ``boss report SCENE``'s settings where they differ from ReportConfig's defaults
+    report_defaults: dict[str, Any]
 
     def owns(self, layout: str) -> bool:
         """Whether ``layout`` is one of this scene's (checked without loading a simulator)."""
@@ -164,6 +173,22 @@ class Scene(Protocol):
         """The scene's robot, setting and in-context examples for the LLM (deterministic:
         the prompts' shared prefix stays cacheable)."""
 
+    def generate_dataset(self, out: Path, config, overwrite: bool = False) -> dict:
+        """Write the scene's language-annotated primitive-skill dataset per ``config`` (a
+        :attr:`dataset_config`) into ``out``; returns its manifest."""
+
+    def dataset_rows(self, manifest: dict) -> list[str]:
+        """The scene's own lines of a dataset summary (per skill type)."""
+
+    def suite_text(self, layout: str | None) -> str:
+        """The evaluation suite of ``layout`` (None: every layout) as text for ``boss tasks``."""
+
+    def suite_dict(self, layout: str | None) -> dict:
+        """The same as JSON: ``{"floorplans": [{id, rooms, skill_library, objects, tasks}]}``."""
+
+    def layouts_text(self, show: str | None) -> str:
+        """Every layout in a line each (``boss floorplans SCENE``), or ``show`` drawn."""
+
     def observation_config(self, manifest: dict, network: NetworkConfig) -> ObservationConfig:
         """How a policy pretrained on the dataset of ``manifest`` observes the scene (stored in
         its checkpoint); raises ValueError where ``network`` cannot read that dataset."""
@@ -184,7 +209,16 @@ def scene_of(layout: str) -> Scene:
         scene = get_scene(name)
         if scene.owns(layout):
             return scene
-    raise ValueError(f"no scene has a layout called {layout!r}")
+    valid = [name for scene in SCENES for name in get_scene(scene).layouts()]
+    raise ValueError(f"no scene has a layout called {layout!r}; the layouts with evaluation "
+                     f"tasks are {', '.join(valid)}")
+
+
+def prompt_fingerprint(scene: Scene) -> str:
+    """sha256 of what ``scene`` tells the LLM (robot, setting, examples): reports record it, so
+    that cells prompted differently never merge into one table."""
+    text = json.dumps(dataclasses.asdict(scene.prompt_context()), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def scene_names() -> tuple[str, ...]:

@@ -9,28 +9,35 @@ from pathlib import Path
 
 import numpy as np
 
-from boss.envs.actions import MaskedDiscrete
 from boss.envs.household import floorplan as F
-from boss.envs.household.tasks import suite_floorplan
-from boss.envs.household.world import NUM_ACTIONS, HouseholdWorld, action_name
-from boss.envs.scene import ObsField
-
-OBS_FIELDS = {"view": ObsField(np.uint8, "[k][k][channels] uint8 symbolic view"),
-              "held": ObsField(np.uint8, "held object (type, state)"),
-              "direction": ObsField(np.int64, "facing", scalar=True)}
-OBS_KEYS = tuple(OBS_FIELDS)
-STEPS_PER_SKILL = 40  # the paper's T
-SETUP_STEPS_PER_SKILL = 60  # the expert's budget per primitive it plays before a skill test
+from boss.envs.household.spec import (
+    ACTIONS,
+    OBS_FIELDS,
+    OBS_KEYS,
+    SETUP_STEPS_PER_SKILL,
+    STEPS_PER_SKILL,
+    DatasetConfig,
+)
+from boss.envs.household.tasks import library_of, suite_floorplan
+from boss.envs.household.world import NUM_ACTIONS, HouseholdWorld
 
 
 class HouseholdScene:
     name = title = "household"
     obs_keys, obs_fields = OBS_KEYS, OBS_FIELDS
     steps_per_skill = STEPS_PER_SKILL
-    actions = MaskedDiscrete(NUM_ACTIONS, action_name)
+    actions = ACTIONS
     imitate = "all"  # the paper's: the household was measured with every online row
     detects_chosen_skill = True
     films_tasks = False
+    practice_layout = "unseen-0"
+    dataset_config = DatasetConfig
+    command_help = {
+        "dataset": "Generate the household's language-annotated primitive-skill dataset from "
+                   "the training floorplans.",
+        "bootstrap": "Skill bootstrapping in an unseen household floorplan.",
+        "report": "The household's methods x unseen floorplans x seeds."}
+    report_defaults: dict = {}  # ReportConfig's are the household's
 
     def owns(self, layout: str) -> bool:
         return layout in F.floorplan_ids("all")
@@ -95,6 +102,31 @@ class HouseholdScene:
 
         return prompt_context()
 
+    def generate_dataset(self, out: Path, config, overwrite: bool = False) -> dict:
+        from boss.envs.household.dataset import generate_dataset
+
+        return generate_dataset(out, config, overwrite=overwrite)
+
+    def dataset_rows(self, manifest: dict) -> list[str]:
+        from boss.envs.household.dataset import summary_rows
+
+        return summary_rows(manifest)
+
+    def suite_text(self, layout: str | None) -> str:
+        from boss.envs.household.describe import suite_text
+
+        return suite_text(layout)
+
+    def suite_dict(self, layout: str | None) -> dict:
+        from boss.envs.household.describe import suite_dict
+
+        return suite_dict(layout)
+
+    def layouts_text(self, show: str | None) -> str:
+        from boss.envs.household.describe import layouts_text
+
+        return layouts_text(show)
+
     def observation_config(self, manifest: dict, network):
         from boss.config import ObservationConfig
 
@@ -106,14 +138,6 @@ class HouseholdScene:
         # how the policy sees the world; evaluation and actors must match it
         return ObservationConfig(data["view_size"], data.get("view_centered", False),
                                  data.get("see_through_walls", False))
-
-
-def library_of(entry) -> list[tuple[str, Hashable]]:
-    """(annotation, skill) of a suite floorplan's primitives, in its library's order."""
-    by_text: dict[str, Hashable] = {}
-    for task in entry.tasks:
-        by_text.update(zip(task.primitives, task.skills, strict=True))
-    return [(text, by_text[text]) for text in entry.skill_library]
 
 
 # --- primitive-skill evaluation --------------------------------------------------------------

@@ -8,10 +8,10 @@ from collections.abc import Sequence
 import numpy as np
 
 from boss.envs.household import floorplan as F
-from boss.envs.household.plugin import OBS_KEYS, SCENE, library_of
 from boss.envs.household.render import render_world
 from boss.envs.household.skills import Skill
-from boss.envs.household.tasks import run_expert, suite_floorplan
+from boss.envs.household.spec import ACTIONS, OBS_KEYS
+from boss.envs.household.tasks import library_of, run_expert, suite_floorplan
 from boss.envs.household.world import HouseholdWorld
 from boss.envs.skill_env import PractiseTask, StepResult
 
@@ -20,7 +20,7 @@ class HouseholdSkillEnv:
     """``num_envs`` households of one unseen floorplan; episodes start where its evaluation
     tasks start (their arrangement and the agent's pose)."""
 
-    actions = SCENE.actions
+    actions = ACTIONS
 
     def __init__(self, floorplan: str, num_envs: int, max_steps_per_primitive: int = 40,
                  **observation):

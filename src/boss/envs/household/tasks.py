@@ -9,7 +9,7 @@ evaluation suite is the fixed list of tasks written in the unseen floorplans' fi
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -354,3 +354,11 @@ def random_start(plan: F.Floorplan, rng: np.random.Generator) -> tuple[int, int,
     ys, xs = np.nonzero(plan.cells == F.FLOOR)
     i = int(rng.integers(len(xs)))
     return int(xs[i]), int(ys[i]), int(rng.integers(4))
+
+
+def library_of(entry) -> list[tuple[str, Hashable]]:
+    """(annotation, skill) of a suite floorplan's primitives, in its library's order."""
+    by_text: dict[str, Hashable] = {}
+    for task in entry.tasks:
+        by_text.update(zip(task.primitives, task.skills, strict=True))
+    return [(text, by_text[text]) for text in entry.skill_library]

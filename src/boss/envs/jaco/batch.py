@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from boss.envs.jaco.env import JacoKitchenEnv
-from boss.envs.jaco.plugin import OBS_KEYS
+from boss.envs.jaco.spec import OBS_KEYS
 
 
 def action_dict(row: np.ndarray) -> dict:

@@ -13,20 +13,18 @@ from pathlib import Path
 
 import numpy as np
 
-from boss.envs.actions import DeltaGripper
-from boss.envs.scene import ObsField
-
-LAYOUT = "jaco"  # the scene id the loop, the report and the CLI use for the kitchen
-OBS_FIELDS = {
-    "ee": ObsField(np.float32, "pinch point position (m), velocity (m/s), gripper command "
-                   "one-hot (open, stay, close)"),
-    "objects": ObsField(np.float32, "bowl position (m), uprightness, velocity (m/s); plate, "
-                        "sink, rack positions (m)"),
-    "grasped": ObsField(np.uint8, "the hand holds the bowl", scalar=True)}
-OBS_KEYS = tuple(OBS_FIELDS)
-STEPS_PER_SKILL = 100  # the expert takes 35-45 steps at 10 Hz
-SETUP_STEPS = 150  # the expert's budget for a put's pick before a skill test
-FILM_IMAGE_SIZE = 112
+from boss.config import PracticeBudget
+from boss.envs.jaco.spec import (
+    ACTIONS,
+    FILM_IMAGE_SIZE,
+    LAYOUT,
+    OBS_FIELDS,
+    OBS_KEYS,
+    SETUP_STEPS,
+    STEPS_PER_SKILL,
+    JacoDatasetConfig,
+    check_layout,
+)
 
 
 class KitchenScene:
@@ -34,13 +32,27 @@ class KitchenScene:
     title = "Jaco kitchen"
     obs_keys, obs_fields = OBS_KEYS, OBS_FIELDS
     steps_per_skill = STEPS_PER_SKILL
-    actions = DeltaGripper("2 cm")
+    actions = ACTIONS
     # At 10 Hz a step's advantage is ~0 for a failed grasp's actions as for a successful
     # one's (weights 0.98 vs 0.97), so imitating every online row teaches the policy its own
     # failed picks; practice imitates only the rows of labels that succeeded.
     imitate = "successful"
     detects_chosen_skill = False  # its planner is ProgPrompt
     films_tasks = True
+    practice_layout = LAYOUT
+    dataset_config = JacoDatasetConfig
+    command_help = {
+        "dataset": "Generate the Jaco kitchen's primitive-skill dataset: the scripted expert "
+                   "with teleoperation-like noise plays chains in the training table "
+                   "arrangements.",
+        "bootstrap": "Skill bootstrapping in the Jaco kitchen's held-out table arrangement (the "
+                     "paper: 15,000 steps).",
+        "report": "The paper's real-robot comparison in the Jaco kitchen: BOSS, No Bootstrap "
+                  "and ProgPrompt x seeds, 15,000 bootstrapping steps in the held-out "
+                  "arrangement, the four tasks (success by task length beside the returns)."}
+    report_defaults = {"out": Path("runs/report-jaco"),
+                       "methods": ("no-bootstrap", "boss", "progprompt"), "floorplans": (LAYOUT,),
+                       "budget": PracticeBudget(num_env_steps=15_000), "episodes_per_task": 20}
 
     def owns(self, layout: str) -> bool:
         return layout == LAYOUT
@@ -52,13 +64,13 @@ class KitchenScene:
                   observation: dict | None = None, seed: int = 0):
         from boss.envs.jaco.skill_env import JacoSkillEnv
 
-        self._check(layout)
+        check_layout(layout)
         return JacoSkillEnv(num_envs, max_steps_per_primitive, seed)
 
     def initial_library(self, layout: str) -> list[tuple[str, Hashable]]:
         from boss.envs.jaco.tasks import skill_library
 
-        self._check(layout)
+        check_layout(layout)
         return skill_library()
 
     def parse_primitive(self, saved) -> Hashable:
@@ -69,18 +81,18 @@ class KitchenScene:
     def task_suite(self, layout: str):
         from boss.envs.jaco.tasks import JacoSuite
 
-        self._check(layout)
+        check_layout(layout)
         return JacoSuite()
 
     def task_batch(self, layout: str, tasks: Sequence, observation: dict | None, seed: int,
                    gif_dir: Path | None = None):
-        self._check(layout)
+        check_layout(layout)
         return _KitchenTasks(tasks, seed, gif_dir)
 
     def objects(self, layout: str) -> list[str]:
         from boss.envs.jaco.suite import suite_description
 
-        self._check(layout)
+        check_layout(layout)
         return [o["type"] for o in suite_description()["floorplans"][0]["objects"]]
 
     def skill_eval_batch(self, config, rng: np.random.Generator, observation: dict | None):
@@ -103,15 +115,36 @@ class KitchenScene:
 
         return prompt_context()
 
+    def generate_dataset(self, out: Path, config, overwrite: bool = False) -> dict:
+        from boss.envs.jaco.dataset import generate_jaco_dataset
+
+        return generate_jaco_dataset(out, config, overwrite=overwrite)
+
+    def dataset_rows(self, manifest: dict) -> list[str]:
+        from boss.envs.jaco.dataset import summary_rows
+
+        return summary_rows(manifest)
+
+    def suite_text(self, layout: str | None) -> str:
+        from boss.envs.jaco.suite import suite_text
+
+        return suite_text(layout)
+
+    def suite_dict(self, layout: str | None) -> dict:
+        from boss.envs.jaco.suite import suite_dict
+
+        return suite_dict(layout)
+
+    def layouts_text(self, show: str | None) -> str:
+        from boss.envs.jaco.suite import layouts_text
+
+        return layouts_text(show)
+
     def observation_config(self, manifest: dict, network):
         from boss.config import ObservationConfig
 
         return ObservationConfig()  # the household's view settings; nothing to set here
 
-    @staticmethod
-    def _check(layout: str) -> None:
-        if layout != LAYOUT:
-            raise ValueError(f"the kitchen's one layout is {LAYOUT!r}, not {layout!r}")
 
 
 class _KitchenTasks:

@@ -10,14 +10,14 @@ from collections.abc import Sequence
 import numpy as np
 
 from boss.envs.jaco.batch import JacoBatch
-from boss.envs.jaco.plugin import OBS_KEYS, SCENE
 from boss.envs.jaco.skills import JacoSkill
+from boss.envs.jaco.spec import ACTIONS, OBS_KEYS
 from boss.envs.jaco.tasks import ARRANGEMENT, TASKS, skill_library
 from boss.envs.skill_env import PractiseTask, StepResult
 
 
 class JacoSkillEnv:
-    actions = SCENE.actions
+    actions = ACTIONS
 
     def __init__(self, num_envs: int, max_steps_per_primitive: int = 100, seed: int = 0,
                  image_size: int = 96):

@@ -1,9 +1,10 @@
-"""``boss tasks jaco``: the kitchen's evaluation suite in the JSON shape of the household's."""
+"""``boss tasks jaco`` and ``boss floorplans jaco``: the kitchen's evaluation suite in the JSON
+shape of the household's, and its table arrangements."""
 
 from __future__ import annotations
 
 from boss.envs.jaco import scene as S
-from boss.envs.jaco.plugin import LAYOUT
+from boss.envs.jaco.spec import LAYOUT, check_layout
 from boss.envs.jaco.tasks import ARRANGEMENT, TASKS, JacoTask, skill_library
 
 
@@ -32,6 +33,11 @@ def expert_steps(task: JacoTask) -> list[int]:
     return expert_run(task.skills)[0]
 
 
+def suite_dict(layout: str | None = None) -> dict:
+    check_layout(layout)
+    return suite_description()
+
+
 def suite_description() -> dict:
     arrangement = S.arrangement(ARRANGEMENT)
     objects = [{"type": name, "receptacle": "table", "x": xy[0], "y": xy[1]}
@@ -48,7 +54,8 @@ def suite_description() -> dict:
                   for t in TASKS]}]}
 
 
-def suite_text() -> str:
+def suite_text(layout: str | None = None) -> str:
+    check_layout(layout)
     (entry,) = suite_description()["floorplans"]
     lines = [f"{entry['id']}  (the Jaco kitchen's held-out arrangement "
              f"{ARRANGEMENT!r}): {len(entry['tasks'])} tasks, "
@@ -58,4 +65,19 @@ def suite_text() -> str:
     lines.append("objects: " + ", ".join(f"{o['type']} at ({o['x']:.2f}, {o['y']:.2f}) m"
                                          for o in entry["objects"]))
     lines.append("skill library: " + "; ".join(entry["skill_library"]))
+    return "\n".join(lines)
+
+
+def layouts_text(show: str | None) -> str:
+    """The table arrangements (positions in m, x forward from the arm's base, y to its left),
+    or one of them."""
+    rows = [a for a in S.ARRANGEMENTS if show in (None, a.name)]
+    if not rows:
+        S.arrangement(show)  # raises, naming the arrangements
+    lines = []
+    for a in rows:
+        role = (f"held out: the layout {LAYOUT!r} practises and evaluates here" if a.held_out
+                else "training (the dataset; jittered at every reset)")
+        lines.append(f"{a.name:<8} bowl {a.bowl_xy}  plate {a.plate_xy}  sink {a.sink_xy}  "
+                     f"rack {a.rack_xy}  {role}")
     return "\n".join(lines)

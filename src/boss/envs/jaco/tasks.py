@@ -6,8 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from boss.envs.jaco.language import PHRASES
-from boss.envs.jaco.plugin import LAYOUT
 from boss.envs.jaco.skills import JacoSkill
+from boss.envs.jaco.spec import LAYOUT
 
 ARRANGEMENT = "eval"
 

@@ -24,13 +24,18 @@ import torch
 from tensordict import TensorDict
 from tqdm import tqdm
 
-from boss.config import DatasetConfig
-from boss.data.dataset import refuse_to_overwrite, versions, write_dataset
+from boss.data.dataset import (
+    length_text,
+    percent_text,
+    refuse_to_overwrite,
+    versions,
+    write_dataset,
+)
 from boss.envs.household import floorplan as F
 from boss.envs.household.expert import Expert, SkillInfeasible
 from boss.envs.household.language import annotate
-from boss.envs.household.plugin import OBS_KEYS
 from boss.envs.household.skills import ALFRED_NAMES, Skill, SkillKind
+from boss.envs.household.spec import OBS_KEYS, DatasetConfig
 from boss.envs.household.state import HouseState
 from boss.envs.household.tasks import (
     family_instruction,
@@ -326,3 +331,15 @@ def generate_dataset(out: Path, config: DatasetConfig, overwrite: bool = False,
 
     return write_dataset(out, transitions, _trajectories_tensordict(columns, meta), strings,
                          manifest)
+
+
+def summary_rows(manifest: dict) -> list[str]:
+    """The per-skill-type table `boss dataset household` prints under the counts."""
+    lines = [f"{'skill type':<14}{'trajs':>7}{'expert':>8}{'noisy':>7}"
+             f"{'expert ok':>11}{'noisy ok':>10}{'mean len':>10}"]
+    for name, row in manifest["skill_types"].items():
+        lines.append(f"{name:<14}{row['trajectories']:>7}{row['expert']:>8}{row['noisy']:>7}"
+                     f"{percent_text(row['expert_success_rate']):>11}"
+                     f"{percent_text(row['noisy_success_rate']):>10}"
+                     f"{length_text(row['mean_length']):>10}")
+    return lines

@@ -425,7 +425,7 @@ def report_markdown(results: dict, plan: dict | None = None) -> str:
 def aggregate_report(out: Path, reps: int = 2000, logs: bool = True) -> dict:
     """Aggregate the finished cells of the report in ``out``; writes results.json's content
     (returned), table.md and the plots (``logs=False``: only those the results alone draw)."""
-    from boss.plots import write_plots
+    from boss.app.plots import write_plots
 
     out = Path(out)
     cells = load_cells(out)

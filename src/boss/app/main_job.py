@@ -20,10 +20,12 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from boss.config import DatasetConfig, IQLConfig, LLMConfig, NetworkConfig, PretrainConfig
+from boss.app.flags import Seeds
+from boss.config import IQLConfig, LLMConfig, NetworkConfig, PracticeBudget, PretrainConfig
+from boss.envs.household.spec import DatasetConfig
 from boss.pretrained import SHIPPED
 
-METHODS = "no-bootstrap,no-bootstrap-matched,boss-rand,boss"
+METHODS = ("no-bootstrap", "no-bootstrap-matched", "boss-rand", "boss")
 
 
 @dataclass(frozen=True)
@@ -42,15 +44,12 @@ class MainJobConfig:
     """IQL pretraining updates, with --pretrain."""
     floorplan: str = "unseen-0"
     """Unseen floorplan to bootstrap in and evaluate on."""
-    num_env_steps: int = 6000
-    """Bootstrapping budget per method and seed, environment steps over all workers."""
-    num_workers: int = 2
-    """Rollout workers per bootstrapping run."""
-    warmup_episodes: int = 50
-    """Episodes a bootstrapping run stores before its first update (the paper's 50)."""
+    budget: PracticeBudget = PracticeBudget(num_env_steps=6000)
+    """Each bootstrapping run's steps over all workers, workers, warm-up and learner mode
+    (--num-env-steps, --num-workers, ...)."""
     episodes_per_task: int = 10
     """Zero-shot evaluation episodes per task."""
-    seeds: str = "0,1,2"
+    seeds: Seeds = (0, 1, 2)
     """Comma-separated seeds of the bootstrapping runs and evaluations (the CIs are over
     these x the floorplan's tasks)."""
     seed: int = SHIPPED.seed
@@ -60,9 +59,9 @@ class MainJobConfig:
 
 def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
                  llm: LLMConfig | None = None, progress: bool = True) -> dict:
-    from actors.report import ReportConfig, run_report
+    from boss.app.report import ReportConfig, run_report
     from boss.data.dataset import dataset_fingerprint
-    from boss.data.household_dataset import generate_dataset
+    from boss.envs.household.dataset import generate_dataset
     from learner.pretrain import pretrain
 
     if not job.pretrain:
@@ -77,10 +76,9 @@ def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
                   else SHIPPED.verify())
     report_config = ReportConfig(
         out=out / "report", checkpoint=checkpoint, dataset=(out / "dataset").resolve(),
-        methods=METHODS, floorplans=job.floorplan, seeds=job.seeds,
-        num_env_steps=job.num_env_steps, warmup_episodes=job.warmup_episodes,
-        episodes_per_task=job.episodes_per_task, num_workers=job.num_workers)
-    report_config.seed_list()  # bad seeds fail before anything runs
+        methods=METHODS, floorplans=(job.floorplan,), seeds=job.seeds, budget=job.budget,
+        episodes_per_task=job.episodes_per_task)
+    report_config.seed_list()  # an empty --seeds fails before anything runs
 
     # each stage is skipped when its output from an earlier run of the same job is there
     t = time.perf_counter()
@@ -108,7 +106,7 @@ def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
 
 
 def comparison_table(results: dict) -> str:
-    from boss.results import orderings_text, table
+    from boss.app.results import orderings_text, table
 
     report = results["report"]
     plan = report.get("plan", {})

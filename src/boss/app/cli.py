@@ -14,83 +14,69 @@ import json
 import os
 import re
 import sys
-from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field, make_dataclass
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Literal, Union
 
 import tyro
 
 from actors.launch import BootstrapRunConfig, RunError
-from actors.main_job import MainJobConfig
-from actors.report import ReportConfig
+from boss.app.main_job import MainJobConfig
+from boss.app.report import ReportConfig
 from boss.config import (
     BootstrapConfig,
-    DatasetConfig,
     IQLConfig,
-    JacoDatasetConfig,
     LLMConfig,
     NetworkConfig,
     PretrainConfig,
     SkillEvalConfig,
     TaskEvalConfig,
 )
-from boss.envs.household import floorplan as F
-from boss.envs.household.catalog import TYPES
-from boss.envs.household.tasks import evaluation_suite, suite_floorplan
-from boss.envs.jaco.plugin import LAYOUT as JACO_SCENE
+from boss.envs.scene import Scene, get_scene, scene_names
 
-Env = Annotated[Literal["household"], tyro.conf.Positional]
+# a scene named on the command line (``boss tasks household``)
+SceneName = Annotated[Literal[scene_names()], tyro.conf.Positional]  # type: ignore[valid-type]
 
 
 class UserError(Exception):
     """A problem with what the user asked for; printed as one line, exit status 1."""
 
 
-@dataclass(frozen=True)
-class HouseholdDatasetCommand:
-    """Generate the household's language-annotated primitive-skill dataset from the training
-    floorplans."""
+def per_scene(make) -> object:
+    """One tyro subcommand per registered scene: ``make(scene)`` builds each one's command
+    class (a third scene gets its ``boss dataset|bootstrap|report NAME`` from the registry)."""
+    return Union[tuple(Annotated[make(get_scene(name)), tyro.conf.subcommand(name)]  # noqa: UP007
+                       for name in scene_names())]
 
-    out: Path
-    """Directory to write; it must not exist or be empty (see --overwrite)."""
-    config: Annotated[DatasetConfig, tyro.conf.OmitArgPrefixes] = DatasetConfig()
-    overwrite: bool = False
-    """Replace an existing dataset at --out (the old one stays until the new one is complete)."""
 
+def scene_command(scene: Scene, kind: str, fields: list, run_command) -> type:
+    """A frozen dataclass command called e.g. ``JacoDatasetCommand``, its help the scene's."""
+    return make_dataclass(f"{scene.name.title()}{kind.title()}Command", fields, frozen=True,
+                          namespace={"run_command": run_command,
+                                     "__doc__": scene.command_help[kind]})
+
+
+def _dataset_command(scene: Scene) -> type:
     def run_command(self) -> int:
-        from boss.data.household_dataset import generate_dataset
-
-        manifest = generate_dataset(self.out, self.config, overwrite=self.overwrite)
-        print(dataset_summary(self.out, manifest))
+        manifest = scene.generate_dataset(self.out, self.config, overwrite=self.overwrite)
+        print(dataset_summary(self.out, manifest, scene.dataset_rows(manifest)))
         return 0
 
-
-@dataclass(frozen=True)
-class JacoDatasetCommand:
-    """Generate the Jaco kitchen's primitive-skill dataset: the scripted expert with
-    teleoperation-like noise plays chains in the training table arrangements."""
-
-    out: Path
-    """Directory to write; it must not exist or be empty (see --overwrite)."""
-    config: Annotated[JacoDatasetConfig, tyro.conf.OmitArgPrefixes] = JacoDatasetConfig()
-    overwrite: bool = False
-    """Replace an existing dataset at --out (the old one stays until the new one is complete)."""
-
-    def run_command(self) -> int:
-        from boss.data.jaco_dataset import generate_jaco_dataset
-
-        manifest = generate_jaco_dataset(self.out, self.config, overwrite=self.overwrite)
-        print(jaco_dataset_summary(self.out, manifest))
-        return 0
+    return scene_command(scene, "dataset", [
+        ("out", Annotated[Path, tyro.conf.arg(
+            help="Directory to write; it must not exist or be empty (see --overwrite).")]),
+        ("config", Annotated[scene.dataset_config, tyro.conf.OmitArgPrefixes],
+         field(default=scene.dataset_config())),
+        ("overwrite", Annotated[bool, tyro.conf.arg(
+            help="Replace an existing dataset at --out (the old one stays until the new one "
+                 "is complete).")], field(default=False))], run_command)
 
 
 @dataclass(frozen=True)
 class DatasetCommand:
-    """Generate a language-annotated primitive-skill dataset (household or Jaco kitchen)."""
+    """Generate a scene's language-annotated primitive-skill dataset."""
 
-    command: (Annotated[HouseholdDatasetCommand, tyro.conf.subcommand("household")]
-              | Annotated[JacoDatasetCommand, tyro.conf.subcommand("jaco")])
+    command: per_scene(_dataset_command)
 
     def run_command(self) -> int:
         return self.command.run_command()
@@ -98,53 +84,40 @@ class DatasetCommand:
 
 @dataclass(frozen=True)
 class TasksCommand:
-    """Print the evaluation suite: the unseen floorplans (or the Jaco kitchen's held-out
-    arrangement), their tasks and skill libraries."""
+    """Print a scene's evaluation suite: its layouts (the household's unseen floorplans, the
+    Jaco kitchen's held-out arrangement), their tasks and skill libraries."""
 
-    env: Annotated[Literal["household", "jaco"], tyro.conf.Positional]
+    scene: SceneName
     json: bool = False
     """Print JSON instead of a table."""
     floorplan: str | None = None
-    """Only this unseen floorplan (e.g. unseen-0)."""
+    """Only this layout (e.g. unseen-0)."""
 
     def run_command(self) -> int:
-        if self.env == "jaco":
-            if self.floorplan is not None:
-                raise UserError("--floorplan is for the household; the kitchen has one suite")
-            from boss.envs.jaco.suite import suite_description, suite_text
-
-            print(json.dumps(suite_description(), indent=2) if self.json else suite_text())
-            return 0
-        suite = evaluation_suite()
-        if self.floorplan is not None:
-            try:
-                suite = (suite_floorplan(self.floorplan),)
-            except ValueError as err:
-                raise UserError(str(err)) from None
-        print(json.dumps(suite_json(suite), indent=2) if self.json else suite_table(suite))
+        scene = get_scene(self.scene)
+        try:
+            text = (json.dumps(scene.suite_dict(self.floorplan), indent=2) if self.json
+                    else scene.suite_text(self.floorplan))
+        except ValueError as err:
+            raise UserError(str(err)) from None
+        print(text)
         return 0
 
 
 @dataclass(frozen=True)
 class FloorplansCommand:
-    """List the floorplans, or draw one with its furniture and objects."""
+    """List a scene's layouts (household floorplans, kitchen table arrangements), or draw one
+    with its furniture and objects."""
 
-    env: Env
+    scene: SceneName
     show: str | None = None
-    """Draw this floorplan (e.g. train-3 or unseen-0) instead of listing them all."""
+    """Draw this layout (e.g. train-3 or unseen-0) instead of listing them all."""
 
     def run_command(self) -> int:
-        if self.show is None:
-            for floorplan_id in F.floorplan_ids():
-                plan = F.get_floorplan(floorplan_id)
-                print(f"{plan.id:<10} {plan.width:>2}x{plan.height:<2} "
-                      f"{len(plan.receptacles):>2} furniture  {', '.join(plan.rooms)}")
-            return 0
         try:
-            plan = F.get_floorplan(self.show)
+            print(get_scene(self.scene).layouts_text(self.show))
         except ValueError as err:
             raise UserError(str(err)) from None
-        print(floorplan_text(plan))
         return 0
 
 
@@ -158,11 +131,11 @@ class QuickstartCommand:
     llm: LLMConfig = LLMConfig()
 
     def run_command(self) -> int:
-        from actors.main_job import comparison_table, run_main_job
+        from boss.app.main_job import comparison_table, run_main_job
 
         results = run_main_job(self.job, self.network, self.llm)
         print(comparison_table(results))
-        first_seed = self.job.seeds.split(",")[0].strip()
+        first_seed = self.job.seeds[0]
         logs = (self.job.out / "report" / "cells" / "boss" / self.job.floorplan
                 / f"seed-{first_seed}" / "train")
         print(f"results: {self.job.out / 'results.json'}, report: "
@@ -285,10 +258,10 @@ class EvalCommand:
     """Print the report as JSON."""
 
     def run_command(self) -> int:
-        from boss.zero_shot import evaluate_tasks, tasks_table
+        from boss.zero_shot import check_evaluation, evaluate_tasks, tasks_table
         from learner.checkpoint import evaluate_checkpoint
 
-        self.eval.validate()
+        check_evaluation(self.eval)  # before an LLM loads for a planner
         planner = None
         if self.eval.planner != "none":
             from llm_service.planner import make_planner
@@ -394,8 +367,8 @@ class LLMCommand:
 
 def _check_scene(name: str, layouts: list[str], command: str, option: str) -> None:
     """Every layout a `boss COMMAND NAME` run is given must be that scene's; one another scene
-    owns gets a line naming the right command (unknown ones are left to the config's check,
-    which lists the valid ones)."""
+    owns gets a line naming the right command (an unknown one fails later, where the run
+    looks its scene up, with a line listing the valid ones)."""
     from boss.envs.scene import scene_of
 
     for layout in layouts:
@@ -421,48 +394,32 @@ def _bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig) -
     return 0
 
 
-@dataclass(frozen=True)
-class HouseholdBootstrapCommand:
-    """Skill bootstrapping in an unseen household floorplan."""
-
-    run: Annotated[BootstrapRunConfig, tyro.conf.OmitArgPrefixes]
-    loop: Annotated[BootstrapConfig, tyro.conf.OmitArgPrefixes] = BootstrapConfig()
-    llm: LLMConfig = LLMConfig()
-
+def _bootstrap_command(scene: Scene) -> type:
     def run_command(self) -> int:
-        _check_scene("household", [self.loop.floorplan], "bootstrap", "--floorplan")
+        _check_scene(scene.name, [self.loop.floorplan], "bootstrap", "--floorplan")
         return _bootstrap(self.run, self.loop, self.llm)
 
-
-@dataclass(frozen=True)
-class JacoBootstrapCommand:
-    """Skill bootstrapping in the Jaco kitchen's held-out table arrangement (the paper: 15,000
-    steps)."""
-
-    run: Annotated[BootstrapRunConfig, tyro.conf.OmitArgPrefixes]
-    loop: Annotated[BootstrapConfig, tyro.conf.OmitArgPrefixes] = BootstrapConfig(
-        floorplan=JACO_SCENE, max_steps_per_primitive=100)
-    llm: LLMConfig = LLMConfig()
-
-    def run_command(self) -> int:
-        _check_scene("jaco", [self.loop.floorplan], "bootstrap", "--floorplan")
-        return _bootstrap(self.run, self.loop, self.llm)
+    return scene_command(scene, "bootstrap", [
+        ("run", Annotated[BootstrapRunConfig, tyro.conf.OmitArgPrefixes]),
+        ("loop", Annotated[BootstrapConfig, tyro.conf.OmitArgPrefixes],
+         field(default=BootstrapConfig(floorplan=scene.practice_layout,
+                                       max_steps_per_primitive=scene.steps_per_skill))),
+        ("llm", LLMConfig, field(default=LLMConfig()))], run_command)
 
 
 @dataclass(frozen=True)
 class BootstrapCommand:
     """Skill bootstrapping on Ray: rollout workers, the IQL learner and the LLM actor."""
 
-    command: (Annotated[HouseholdBootstrapCommand, tyro.conf.subcommand("household")]
-              | Annotated[JacoBootstrapCommand, tyro.conf.subcommand("jaco")])
+    command: per_scene(_bootstrap_command)
 
     def run_command(self) -> int:
         return self.command.run_command()
 
 
 def _report(report: ReportConfig, llm: LLMConfig) -> int:
-    from actors.report import run_report
-    from boss.results import report_markdown
+    from boss.app.report import run_report
+    from boss.app.results import report_markdown
 
     results = run_report(report, llm)
     if report.json:
@@ -476,32 +433,15 @@ def _report(report: ReportConfig, llm: LLMConfig) -> int:
     return 0
 
 
-@dataclass(frozen=True)
-class HouseholdReportCommand:
-    """The household's methods x unseen floorplans x seeds."""
-
-    report: Annotated[ReportConfig, tyro.conf.OmitArgPrefixes] = ReportConfig()
-    llm: LLMConfig = LLMConfig()
-
+def _report_command(scene: Scene) -> type:
     def run_command(self) -> int:
-        _check_scene("household", self.report.floorplan_list(), "report", "--floorplans")
+        _check_scene(scene.name, self.report.floorplan_list(), "report", "--floorplans")
         return _report(self.report, self.llm)
 
-
-@dataclass(frozen=True)
-class JacoReportCommand:
-    """The paper's real-robot comparison in the Jaco kitchen: BOSS, No Bootstrap and
-    ProgPrompt x seeds, 15,000 bootstrapping steps in the held-out arrangement, the four tasks
-    (success by task length beside the returns)."""
-
-    report: Annotated[ReportConfig, tyro.conf.OmitArgPrefixes] = ReportConfig(
-        out=Path("runs/report-jaco"), methods="no-bootstrap,boss,progprompt",
-        floorplans=JACO_SCENE, num_env_steps=15_000, episodes_per_task=20)
-    llm: LLMConfig = LLMConfig()
-
-    def run_command(self) -> int:
-        _check_scene("jaco", self.report.floorplan_list(), "report", "--floorplans")
-        return _report(self.report, self.llm)
+    return scene_command(scene, "report", [
+        ("report", Annotated[ReportConfig, tyro.conf.OmitArgPrefixes],
+         field(default=ReportConfig(**scene.report_defaults))),
+        ("llm", LLMConfig, field(default=LLMConfig()))], run_command)
 
 
 @dataclass(frozen=True)
@@ -518,8 +458,8 @@ class PublishReportCommand:
     """Bootstrap replicates per confidence interval."""
 
     def run_command(self) -> int:
-        from actors.report import publish_report
-        from boss.results import report_markdown
+        from boss.app.report import publish_report
+        from boss.app.results import report_markdown
 
         results = publish_report(self.report_dir, self.dest, reps=self.bootstrap_reps)
         print(report_markdown(results, results.get("plan")))
@@ -534,8 +474,7 @@ class ReportCommand:
     with IQMs and 95 % CIs, the orderings and plots. Resumable: finished cells are skipped.
     `publish` copies a report's small files into a results folder to commit."""
 
-    command: (Annotated[HouseholdReportCommand, tyro.conf.subcommand("household")]
-              | Annotated[JacoReportCommand, tyro.conf.subcommand("jaco")]
+    command: (per_scene(_report_command)
               | Annotated[PublishReportCommand, tyro.conf.subcommand("publish")])
 
     def run_command(self) -> int:
@@ -706,32 +645,9 @@ Command = (
 # output
 
 
-def dataset_summary(path: Path, manifest: dict) -> str:
-    lines = [*_dataset_header(path, manifest),
-             f"{'skill type':<14}{'trajs':>7}{'expert':>8}{'noisy':>7}"
-             f"{'expert ok':>11}{'noisy ok':>10}{'mean len':>10}"]
-    for name, row in manifest["skill_types"].items():
-        pct = lambda r: "-" if r is None else f"{100 * r:.1f}%"  # noqa: E731
-        mean = "-" if row["mean_length"] is None else f"{row['mean_length']:.1f}"
-        lines.append(f"{name:<14}{row['trajectories']:>7}{row['expert']:>8}{row['noisy']:>7}"
-                     f"{pct(row['expert_success_rate']):>11}{pct(row['noisy_success_rate']):>10}"
-                     f"{mean:>10}")
-    return "\n".join(lines)
-
-
-def jaco_dataset_summary(path: Path, manifest: dict) -> str:
-    lines = _dataset_header(path, manifest)
-    lines.append(f"{'skill':<20}{'trajs':>7}{'expert ok':>11}{'mean len':>10}   ok by noise")
-    for name, row in manifest["skill_types"].items():
-        pct = lambda r: "-" if r is None else f"{100 * r:.1f}%"  # noqa: E731
-        mean = "-" if row["mean_length"] is None else f"{row['mean_length']:.1f}"
-        noise = "  ".join(f"{n}: {pct(r)}" for n, r in row["success_rate_by_noise"].items())
-        lines.append(f"{name:<20}{row['trajectories']:>7}{pct(row['expert_success_rate']):>11}"
-                     f"{mean:>10}   {noise}")
-    counts = manifest["action"]["gripper_counts"]
-    lines.append("gripper commands: " + ", ".join(
-        f"{n} {c}" for n, c in zip(manifest["action"]["gripper"], counts, strict=True)))
-    return "\n".join(lines)
+def dataset_summary(path: Path, manifest: dict, rows: list[str]) -> str:
+    """What `boss dataset SCENE` wrote: the counts and speed, then the scene's own ``rows``."""
+    return "\n".join([*_dataset_header(path, manifest), *rows])
 
 
 def _dataset_header(path: Path, manifest: dict) -> list[str]:
@@ -745,7 +661,8 @@ def _dataset_header(path: Path, manifest: dict) -> list[str]:
 
 
 def skills_table(report: dict) -> str:
-    where = (f"the {report['scene']}'s {', '.join(report['arrangements'])} arrangements"
+    where = (f"the {get_scene(report['scene']).title}'s {', '.join(report['arrangements'])} "
+             "arrangements"
              if "arrangements" in report else f"{report['floorplans']} floorplans")
     width = max(14, *(len(name) + 2 for name in report["skill_types"]))
     lines = [f"primitive skills in {where}, checkpoint at update "
@@ -783,59 +700,6 @@ def episode_text(episode: dict) -> str:
     lines.append(f"{'t':>4}  {'action':<{width}}{'reward':>7}  language")
     lines += [f"{s['t']:>4}  {s['action_name']:<{width}}{s['reward']:>7.0f}  {s['language']}"
               for s in episode["steps"]]
-    return "\n".join(lines)
-
-
-def suite_json(suite) -> dict:
-    out = []
-    for entry in suite:
-        plan = F.get_floorplan(entry.id)
-        objects = []
-        for p in plan.arrangement:
-            rec = plan.receptacles[p.receptacle]
-            objects.append({"type": TYPES[p.type_id].name, "receptacle": rec.type.name,
-                            "x": rec.x, "y": rec.y})
-        out.append({
-            "id": entry.id,
-            "rooms": list(plan.rooms),
-            "skill_library": list(entry.skill_library),
-            "objects": objects,
-            "tasks": [{"instruction": t.instruction, "primitives": list(t.primitives),
-                       "length": t.length, "skills": [str(s) for s in t.skills],
-                       "start": {"x": t.start[0], "y": t.start[1],
-                                 "facing": F.DIRECTIONS[t.start[2]]},
-                       "expert_steps": list(t.expert_steps)}
-                      for t in entry.tasks],
-        })
-    return {"floorplans": out}
-
-
-def suite_table(suite) -> str:
-    lines = []
-    lengths = Counter()
-    for entry in suite:
-        plan = F.get_floorplan(entry.id)
-        lines.append(f"{entry.id}  ({', '.join(r.replace('_', ' ') for r in plan.rooms)}): "
-                     f"{len(entry.tasks)} tasks, {len(entry.skill_library)} primitive skills "
-                     "in its initial library")
-        for t in entry.tasks:
-            lengths[t.length] += 1
-            lines.append(f"  [{t.length}] {t.instruction}  (expert: {sum(t.expert_steps)} steps)")
-    total = sum(lengths.values())
-    lines.append(f"task lengths over {total} tasks: " + ", ".join(
-        f"{n} skills x{lengths[n]}" for n in sorted(lengths)))
-    return "\n".join(lines)
-
-
-def floorplan_text(plan: F.Floorplan) -> str:
-    legend = ", ".join(f"{c}={t.replace('_', ' ')}" for c, t in F.CHAR_TO_TYPE.items())
-    lines = [f"{plan.id}: {plan.width}x{plan.height}, rooms: {', '.join(plan.rooms)}",
-             plan.to_text(), f"legend: #=wall, .=floor, +=door, {legend}", "objects:"]
-    for p in plan.arrangement:
-        r = plan.receptacles[p.receptacle]
-        lines.append(f"  {TYPES[p.type_id].name} @ {r.type.name} ({r.x}, {r.y}) in {r.room}")
-    if plan.randomize_objects:
-        lines.append("  (a training floorplan: objects are re-arranged at every reset)")
     return "\n".join(lines)
 
 

@@ -11,7 +11,7 @@ records what the report was asked for (budgets, pretrained checkpoint, LLM, git 
 rerun with other budgets is refused. Cells run seed by seed, so an interrupted report has
 complete seeds to aggregate (``--aggregate-only``).
 
-Aggregation (``boss.results``) writes ``results.json``, ``table.md`` and ``plots/``.
+Aggregation (``boss.app.results``) writes ``results.json``, ``table.md`` and ``plots/``.
 """
 
 from __future__ import annotations
@@ -23,17 +23,18 @@ import subprocess
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Literal
 
-from boss.config import LLMConfig, PretrainConfig
-from boss.envs.scene import scene_of
+from boss.app.flags import Layouts, Methods, Seeds
+from boss.config import LLMConfig, PracticeBudget, PretrainConfig, flat_asdict
+from boss.envs.scene import get_scene, prompt_fingerprint, scene_of
 from boss.methods import DEFAULT_METHODS, Method, resolve_methods
 from boss.pretrained import file_sha256
 
 # what a resumed report must share with the one that started it (the checkpoint and dataset by
 # content, so a report continues from another checkout or machine)
 PLAN_MUST_MATCH = ("checkpoint_sha256", "dataset_sha256", "num_env_steps", "warmup_episodes",
-                   "learner_mode", "episodes_per_task", "num_workers", "envs_per_worker", "llm")
+                   "learner_mode", "episodes_per_task", "num_workers", "envs_per_worker", "llm",
+                   "prompts_sha256")
 # a training run's summary as its cell records it (LLM counters: `proposals`, failures)
 TRAINING_KEYS = ("updates", "env_steps", "episodes", "seconds", "library_size",
                  "env_steps_per_s", "updates_this_run", "updates_per_s_learner",
@@ -57,25 +58,17 @@ class ReportConfig:
     --aggregate-only."""
     dataset: Path | None = None
     """Offline dataset (default: the one the checkpoint was trained on)."""
-    methods: str = ",".join(DEFAULT_METHODS)
+    methods: Methods = DEFAULT_METHODS
     """Comma-separated methods (see the README's table); methods they build on are added."""
-    floorplans: str = "unseen-0"
+    floorplans: Layouts = ("unseen-0",)
     """Comma-separated unseen floorplans (or jaco, the kitchen)."""
-    seeds: str = "0,1,2,3,4"
+    seeds: Seeds = (0, 1, 2, 3, 4)
     """Comma-separated seeds (training and evaluation)."""
-    num_env_steps: int = 4000
-    """Environment steps per bootstrapping run."""
-    warmup_episodes: int = 50
-    """Episodes a bootstrapping run stores before its first update (the paper's 50)."""
-    learner_mode: Literal["async", "sync"] = "async"
-    """How bootstrapping runs train (see `boss bootstrap --help`): async, paced by a
-    samples-per-insert rate limiter, or sync, the updates inside every episode's ingest."""
+    budget: PracticeBudget = PracticeBudget()
+    """Each bootstrapping run's steps, workers, warm-up and learner mode (--num-env-steps,
+    --num-workers, ...)."""
     episodes_per_task: int = 10
     """Zero-shot episodes per evaluation task."""
-    num_workers: int = 2
-    """Rollout workers per bootstrapping run."""
-    envs_per_worker: int = 4
-    """Environments (households, kitchens) per rollout worker."""
     frame_every: int = 0
     """Render a picture into the episode logs every this many steps (0: none, faster)."""
     aggregate_only: bool = False
@@ -86,31 +79,24 @@ class ReportConfig:
     """Print results.json instead of the tables."""
 
     def method_list(self) -> list[Method]:
-        return resolve_methods(_split(self.methods, "methods"))
+        return resolve_methods(_nonempty(self.methods, "methods"))
 
     def floorplan_list(self) -> list[str]:
-        floorplans = _split(self.floorplans, "floorplans")
+        floorplans = _nonempty(self.floorplans, "floorplans")
         for floorplan in floorplans:
             scene_of(floorplan).task_suite(floorplan)  # raises for a layout without tasks
         return floorplans
 
     def seed_list(self) -> list[int]:
-        try:
-            return [int(s) for s in _split(self.seeds, "seeds")]
-        except ValueError:
-            raise ValueError(f"seeds must be comma-separated integers, got {self.seeds!r}"
-                             ) from None
+        return [int(seed) for seed in _nonempty(self.seeds, "seeds")]
 
     def validate(self) -> None:
         self.method_list()
         self.floorplan_list()
         self.seed_list()
-        if min(self.num_env_steps, self.episodes_per_task, self.num_workers,
-               self.envs_per_worker, self.bootstrap_reps) < 1:
-            raise ValueError("num_env_steps, episodes_per_task, num_workers, envs_per_worker "
-                             "and bootstrap_reps must be positive")
-        if self.warmup_episodes < 0:
-            raise ValueError(f"warmup_episodes must be >= 0, got {self.warmup_episodes}")
+        self.budget.validate()
+        if min(self.episodes_per_task, self.bootstrap_reps) < 1:
+            raise ValueError("episodes_per_task and bootstrap_reps must be positive")
         if not self.aggregate_only:
             if self.checkpoint is None:
                 raise ValueError("--checkpoint is required (the pretrained policy every "
@@ -119,11 +105,12 @@ class ReportConfig:
                 raise FileNotFoundError(f"checkpoint {self.checkpoint} does not exist")
 
 
-def _split(text: str, what: str) -> list[str]:
-    items = [s.strip() for s in text.split(",") if s.strip()]
+def _nonempty(items: tuple, what: str) -> list:
+    if isinstance(items, str):  # a config built in code with the command line's spelling
+        raise TypeError(f"{what} is a tuple, got the string {items!r}")
     if not items:
         raise ValueError(f"{what} is empty")
-    return items
+    return list(items)
 
 
 def cell_dir(out: Path, method: str, floorplan: str, seed: int) -> Path:
@@ -133,7 +120,7 @@ def cell_dir(out: Path, method: str, floorplan: str, seed: int) -> Path:
 def run_report(config: ReportConfig, llm: LLMConfig | None = None, progress: bool = True
                ) -> dict:
     """Run every missing cell, then aggregate; returns the results."""
-    from boss.results import aggregate_report
+    from boss.app.results import aggregate_report
 
     llm = llm or LLMConfig()
     config.validate()
@@ -177,6 +164,7 @@ def method_settings(method: Method, config: ReportConfig, llm: LLMConfig, saved)
     evaluation, as the report passes them (paths and the seed, which vary per cell, left
     out)."""
     from boss.config import PretrainConfig, TaskEvalConfig
+    from boss.zero_shot import steps_per_primitive_of
 
     scene = config.floorplan_list()[0]
     settings = {"recipe": asdict(method)}
@@ -184,7 +172,7 @@ def method_settings(method: Method, config: ReportConfig, llm: LLMConfig, saved)
         run, loop, model = method_run_configs(
             method, Path("CHECKPOINT"), Path("RUN"), scene, 0, llm,
             **_bootstrap_budget(config))
-        settings["run"] = _jsonable({k: v for k, v in asdict(run).items()
+        settings["run"] = _jsonable({k: v for k, v in flat_asdict(run).items()
                                      if k not in ("checkpoint", "out")})
         settings["loop"] = _jsonable({k: v for k, v in asdict(loop).items()
                                       if k not in ("seed", "floorplan")})
@@ -192,7 +180,9 @@ def method_settings(method: Method, config: ReportConfig, llm: LLMConfig, saved)
     elif method.training == "offline-matched":  # as _offline_matched runs it
         settings["offline"] = _jsonable({
             "num_updates": f"the checkpoint's + the same seed's {method.matched_to} run's",
-            "seed": "the cell's", "iql": asdict(saved.iql), "network": asdict(saved.network),
+            "seed": "the cell's", "network": asdict(saved.network),
+            # imitate only chooses among practice's rows; offline rows are all imitated
+            "iql": {k: v for k, v in asdict(saved.iql).items() if k != "imitate"},
             **{k: v for k, v in asdict(PretrainConfig(checkpoint_every=10**9)).items()
                if k not in ("num_updates", "seed")}})
     evaluation = TaskEvalConfig(floorplan=scene, episodes_per_task=config.episodes_per_task,
@@ -200,16 +190,13 @@ def method_settings(method: Method, config: ReportConfig, llm: LLMConfig, saved)
     settings["evaluation"] = _jsonable({k: v for k, v in asdict(evaluation).items()
                                         if k not in ("floorplan", "seed", "plan_log",
                                                      "plan_cache", "gif_dir", "oracle")})
-    settings["evaluation"]["steps_per_primitive"] = evaluation.steps_per_primitive
+    settings["evaluation"]["steps_per_primitive"] = steps_per_primitive_of(evaluation)
     return settings
 
 
 def check_plan_matches(old: dict, plan: dict, where: Path) -> None:
     """Raise ValueError naming the first setting ``plan`` does not share with ``old``."""
-    if isinstance(old.get("llm"), dict):
-        old = {**old, "llm": {**LLM_PLANNED_BEFORE_SETTING, **old["llm"]}}
-    if isinstance(plan.get("llm"), dict):
-        plan = {**plan, "llm": {**LLM_PLANNED_BEFORE_SETTING, **plan["llm"]}}
+    old, plan = _with_settings_added_since(old), _with_settings_added_since(plan)
     for key in PLAN_MUST_MATCH:
         if key in PLAN_MATCHED_BY_PATH and (key not in old or key not in plan):
             key = PLAN_MATCHED_BY_PATH[key]
@@ -229,6 +216,14 @@ def check_plan_matches(old: dict, plan: dict, where: Path) -> None:
             differ = sorted(k for k in {*before, *settings} if before.get(k) != settings.get(k))
             raise ValueError(f"{where} ran {name} with other settings ({', '.join(differ)} "
                              "differ); use another --out")
+
+
+def _with_settings_added_since(plan: dict) -> dict:
+    """``plan`` with what plans written before a setting existed did."""
+    if isinstance(plan.get("llm"), dict):
+        plan = {**plan, "llm": {**LLM_PLANNED_BEFORE_SETTING, **plan["llm"]}}
+    # before a scene had its own prompts, every scene was prompted as the household
+    return {"prompts_sha256": prompt_fingerprint(get_scene("household")), **plan}
 
 
 def _invocations_of(plan: dict) -> list[dict]:
@@ -256,19 +251,21 @@ def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
         raise FileNotFoundError(f"the offline dataset {dataset} is not here (the checkpoint "
                                 "names the one it was trained on); pass --dataset")
     methods = config.method_list()
+    budget = config.budget
     plan = {"checkpoint": str(Path(config.checkpoint).resolve()),
             "checkpoint_sha256": file_sha256(config.checkpoint),
             "checkpoint_updates": int(pretrained["learner"]["step"]),
             "checkpoint_config": pretrained["config"],
             "dataset": str(dataset), "dataset_sha256": dataset_fingerprint(dataset),
-            "num_env_steps": config.num_env_steps,
-            "warmup_episodes": config.warmup_episodes, "learner_mode": config.learner_mode,
-            "episodes_per_task": config.episodes_per_task, "num_workers": config.num_workers,
-            "envs_per_worker": config.envs_per_worker,
+            "num_env_steps": budget.num_env_steps,
+            "warmup_episodes": budget.warmup_episodes, "learner_mode": budget.learner_mode,
+            "episodes_per_task": config.episodes_per_task, "num_workers": budget.num_workers,
+            "envs_per_worker": budget.envs_per_worker,
             # every setting but threads and batching shapes BOSS's proposals (the cache and pool
             # too: pooled draws vs a fresh draw per call)
             "llm": {k: v for k, v in asdict(llm).items()
                     if k not in ("n_threads", "parallel_samples")},  # same draws either way
+            "prompts_sha256": prompt_fingerprint(scene_of(config.floorplan_list()[0])),
             "methods": [m.name for m in methods],
             "method_settings": {m.name: method_settings(m, config, llm, saved)
                                 for m in methods},
@@ -311,7 +308,7 @@ def publish_report(out: Path, dest: Path, reps: int = 2000) -> dict:
     checkpoint, no log. A ``dest`` that holds earlier stages (other floorplans or seeds of
     the same plan: checkpoint, dataset, budgets, LLM) is merged into; then every cell in
     ``dest`` is aggregated there (results.json, table.md, the results' figures)."""
-    from boss.results import aggregate_report
+    from boss.app.results import aggregate_report
 
     out, dest = Path(out), Path(dest)
     if not (out / "plan.json").exists():
@@ -522,10 +519,8 @@ def bootstrap_method(method: Method, checkpoint: Path, run_dir: Path, floorplan:
 
 def _bootstrap_budget(config: ReportConfig) -> dict:
     """The `BootstrapRunConfig` fields a report sets for every bootstrapping cell."""
-    return {"dataset": config.dataset, "num_workers": config.num_workers,
-            "envs_per_worker": config.envs_per_worker, "num_env_steps": config.num_env_steps,
-            "frame_every": config.frame_every, "warmup_episodes": config.warmup_episodes,
-            "learner_mode": config.learner_mode, "resume_auto": True}
+    return {"dataset": config.dataset, "budget": config.budget,
+            "frame_every": config.frame_every, "resume_auto": True}
 
 
 def practice_record(run_dir: Path) -> dict:

@@ -25,12 +25,17 @@ import torch
 from tensordict import TensorDict
 from tqdm import tqdm
 
-from boss.config import JacoDatasetConfig
-from boss.data.dataset import refuse_to_overwrite, versions, write_dataset
+from boss.data.dataset import (
+    length_text,
+    percent_text,
+    refuse_to_overwrite,
+    versions,
+    write_dataset,
+)
 from boss.envs.jaco import scene as S
 from boss.envs.jaco.env import JacoKitchenEnv
-from boss.envs.jaco.plugin import OBS_KEYS
 from boss.envs.jaco.skills import PRIMITIVES, JacoSkill
+from boss.envs.jaco.spec import OBS_KEYS, JacoDatasetConfig
 
 ACTION_LAYOUT = ("delta_x", "delta_y", "delta_z", "gripper")
 SKILL_NAMES = tuple(str(s) for s in PRIMITIVES)
@@ -232,3 +237,18 @@ def generate_jaco_dataset(out: Path, config: JacoDatasetConfig, overwrite: bool 
         }
 
     return write_dataset(out, transitions, _trajectories(columns, meta), strings, manifest)
+
+
+def summary_rows(manifest: dict) -> list[str]:
+    """The per-skill table and gripper counts `boss dataset jaco` prints under the counts."""
+    lines = [f"{'skill':<20}{'trajs':>7}{'expert ok':>11}{'mean len':>10}   ok by noise"]
+    for name, row in manifest["skill_types"].items():
+        noise = "  ".join(f"{n}: {percent_text(r)}"
+                          for n, r in row["success_rate_by_noise"].items())
+        lines.append(f"{name:<20}{row['trajectories']:>7}"
+                     f"{percent_text(row['expert_success_rate']):>11}"
+                     f"{length_text(row['mean_length']):>10}   {noise}")
+    counts = manifest["action"]["gripper_counts"]
+    lines.append("gripper commands: " + ", ".join(
+        f"{n} {c}" for n, c in zip(manifest["action"]["gripper"], counts, strict=True)))
+    return lines
