@@ -57,6 +57,12 @@ def test_score_matrix_is_seeds_by_floorplan_tasks_and_the_ci_is_over_those_entri
     one = boss["by_floorplan"]["unseen-1"]["raw"]["return"]
     assert one == interval_estimate(ret[:, 3:], reps=300).to_json()
     assert "unseen-1 return" in floorplan_table(results)
+    # a seed that only one floorplan has so far counts in none of the aggregate's columns,
+    # not even in a length only that floorplan has: every column is over the same runs
+    extra = [*cells, cell("boss", "unseen-1", 3, [(2, 9.0, 1.0), (7, 9.0, 1.0)])]
+    later = aggregate(extra, reps=300)["methods"]["boss"]
+    assert later["seeds"] == [0, 1, 2] and later["raw"]["7"] == boss["raw"]["7"]
+    assert later["by_floorplan"]["unseen-1"]["seeds"] == [0, 1, 2, 3]
 
 
 def test_oracle_normalisation_per_floorplan_and_length_and_near_zero_columns():

@@ -130,6 +130,10 @@ def run_report(config: ReportConfig, llm: LLMConfig | None = None, progress: boo
     if config.aggregate_only:
         if not (out / "plan.json").exists():
             raise FileNotFoundError(f"{out} holds no report (plan.json is missing)")
+        if "stages" in json.loads((out / "plan.json").read_text()):  # a results folder
+            results = reaggregate_published(out, config.bootstrap_reps)
+            return {**results, "cells_this_invocation": {
+                "run": 0, "skipped": 0, "seconds": round(time.perf_counter() - started, 1)}}
         counts = {"run": 0, "skipped": 0}
     else:
         _write_plan(config, llm)
@@ -308,7 +312,6 @@ def publish_report(out: Path, dest: Path, reps: int = 2000) -> dict:
     checkpoint, no log. A ``dest`` that holds earlier stages (other floorplans or seeds of
     the same plan: checkpoint, dataset, budgets, LLM) is merged into; then every cell in
     ``dest`` is aggregated there (results.json, table.md, the results' figures)."""
-    from boss.app.results import aggregate_report
 
     out, dest = Path(out), Path(dest)
     if not (out / "plan.json").exists():
@@ -359,6 +362,14 @@ def publish_report(out: Path, dest: Path, reps: int = 2000) -> dict:
                    "invocations": plan.get("invocations", [])})
     merged["stages"] = stages
     _write_json(dest / "plan.json", merged)
+    return reaggregate_published(dest, reps)
+
+
+def reaggregate_published(dest: Path, reps: int = 2000) -> dict:
+    """Aggregate a results folder's cells again (after the statistics changed): results.json,
+    table.md and the figures the results alone draw (a published folder has no logs)."""
+    from boss.app.results import aggregate_report
+
     results = aggregate_report(dest, reps=reps, logs=False)
     _write_json(dest / "results.json", results)
     return results

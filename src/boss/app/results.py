@@ -70,10 +70,12 @@ def success_columns_of(cells: list[dict]) -> list[str]:
 
 
 def score_matrix(cells: list[dict], method: str, column: str,
-                 floorplans: list[str] | None = None) -> tuple[np.ndarray, list, list]:
+                 floorplans: list[str] | None = None, seeds: list[int] | None = None
+                 ) -> tuple[np.ndarray, list, list]:
     """``[seeds, tasks]`` of ``column`` for ``method``: one column per (floorplan, evaluation
     task) the column covers, over the seeds that have every floorplan (of ``floorplans``, if
-    given); returns (matrix, seeds, task ids "FLOORPLAN/k")."""
+    given) and are among ``seeds``, if given; returns (matrix, seeds, task ids
+    "FLOORPLAN/k")."""
     by_seed: dict[int, dict[str, list[float]]] = {}
     for c in cells:
         if c["method"] != method or (floorplans is not None and c["floorplan"] not in floorplans):
@@ -82,7 +84,8 @@ def score_matrix(cells: list[dict], method: str, column: str,
         if values:  # floorplans without tasks of this length do not count
             by_seed.setdefault(c["seed"], {})[c["floorplan"]] = values
     present = sorted({f for row in by_seed.values() for f in row})
-    seeds = sorted(s for s, row in by_seed.items() if set(row) == set(present))
+    seeds = sorted(s for s, row in by_seed.items()
+                   if set(row) == set(present) and (seeds is None or s in seeds))
     tasks = [f"{f}/{k}" for f in present for k in range(len(by_seed[seeds[0]][f]))] \
         if seeds else []
     matrix = np.array([[v for f in present for v in by_seed[s][f]] for s in seeds],
@@ -110,10 +113,13 @@ def _near_zero(column: str) -> float:
 
 def _intervals(cells: list[dict], method: str, columns: list[str], reps: int, seed: int,
                floorplans: list[str] | None = None) -> dict:
-    """Raw and oracle-normalised intervals of ``method`` per column (over ``floorplans``)."""
+    """Raw and oracle-normalised intervals of ``method`` per column (over ``floorplans``),
+    every column over the same runs: the seeds that have all the floorplans (a column of a
+    task length that only some floorplans have would otherwise use more)."""
     out = {"raw": {}, "normalised": {}, "seeds": [], "tasks": 0}
+    runs = score_matrix(cells, method, "return", floorplans)[1]
     for column in columns:
-        matrix, seeds, tasks = score_matrix(cells, method, column, floorplans)
+        matrix, seeds, tasks = score_matrix(cells, method, column, floorplans, runs)
         if matrix.size == 0:
             continue
         if column in ("return", "success"):
