@@ -46,11 +46,11 @@ def household_checkpoint(household_dataset) -> Path:
 @pytest.fixture(scope="session")
 def jaco_dataset(tmp_path_factory) -> Path:
     """30 noisy-expert trajectories from the kitchen's training arrangements."""
-    from boss.envs.jaco.dataset import generate_jaco_dataset
+    from boss.envs.jaco.dataset import generate_dataset
     from boss.envs.jaco.spec import JacoDatasetConfig
 
     out = tmp_path_factory.mktemp("jaco") / "ds"
-    generate_jaco_dataset(out, JacoDatasetConfig(num_trajectories=30, seed=4), progress=False)
+    generate_dataset(out, JacoDatasetConfig(num_trajectories=30, seed=4), progress=False)
     return out
 
 

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from boss.data.dataset import SkillDataset
-from boss.envs.jaco.dataset import ACTION_LAYOUT, SKILL_NAMES, generate_jaco_dataset
+from boss.envs.jaco.dataset import ACTION_LAYOUT, SKILL_NAMES, generate_dataset
 from boss.envs.jaco.spec import JacoDatasetConfig
 
 SMALL = JacoDatasetConfig(num_trajectories=120, seed=5)
@@ -16,7 +16,7 @@ SMALL = JacoDatasetConfig(num_trajectories=120, seed=5)
 @pytest.fixture(scope="module")
 def dataset_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("data") / "jaco"
-    generate_jaco_dataset(out, SMALL, progress=False)
+    generate_dataset(out, SMALL, progress=False)
     return out
 
 
@@ -84,8 +84,8 @@ def test_the_noisy_expert_still_solves_most_of_every_skill(dataset_dir):
 
 def test_same_seed_same_data(tmp_path):
     small = JacoDatasetConfig(num_trajectories=8, seed=2)
-    generate_jaco_dataset(tmp_path / "a", small, progress=False)
-    generate_jaco_dataset(tmp_path / "b", small, progress=False)
+    generate_dataset(tmp_path / "a", small, progress=False)
+    generate_dataset(tmp_path / "b", small, progress=False)
     a, b = SkillDataset.load(tmp_path / "a"), SkillDataset.load(tmp_path / "b")
     assert torch.equal(a.transitions["action"], b.transitions["action"])
     assert torch.equal(a.transitions["objects"], b.transitions["objects"])

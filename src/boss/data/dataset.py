@@ -20,6 +20,7 @@ import json
 import os
 import re
 import shutil
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +32,22 @@ from tensordict import TensorDict
 FORMAT_VERSION = 1
 # a scene's dataset says whose it is in its format: "boss-household-dataset", "boss-jaco-dataset"
 _FORMAT = re.compile(r"boss-([a-z0-9_]+)-dataset")
+
+
+def measured_fields(transitions: TensorDict, obs_keys, num_trajectories: int,
+                    started: float, generation_s: float, size: int) -> dict:
+    """The manifest's fields every scene's dataset has: its observation layout, how long it
+    took and how fast, its size on disk and the library versions that wrote it."""
+    return {
+        "observation": {k: {"shape": list(transitions[k].shape[1:]),
+                            "dtype": str(transitions[k].dtype)} for k in obs_keys},
+        "generation_seconds": round(generation_s, 2),
+        "total_seconds": round(time.perf_counter() - started, 2),
+        "steps_per_second": round(len(transitions) / generation_s, 1),
+        "trajectories_per_second": round(num_trajectories / generation_s, 1),
+        "bytes_on_disk": size,
+        "versions": versions(),
+    }
 
 
 def percent_text(rate: float | None) -> str:

@@ -194,6 +194,37 @@ class Scene(Protocol):
         its checkpoint); raises ValueError where ``network`` cannot read that dataset."""
 
 
+class PackagedScene:
+    """The parts of a :class:`Scene` that live in modules of its package named by convention,
+    loaded when first used (so that the registry stays cheap): ``dataset`` (``generate_dataset``,
+    ``summary_rows``), ``prompt_examples`` (``prompt_context``) and :attr:`describe_module`
+    (``suite_text``, ``suite_dict``, ``layouts_text``)."""
+
+    package: str  # e.g. "boss.envs.household"
+    describe_module = "describe"
+
+    def _module(self, name: str):
+        return importlib.import_module(f"{self.package}.{name}")
+
+    def prompt_context(self) -> PromptContext:
+        return self._module("prompt_examples").prompt_context()
+
+    def generate_dataset(self, out: Path, config, overwrite: bool = False) -> dict:
+        return self._module("dataset").generate_dataset(out, config, overwrite=overwrite)
+
+    def dataset_rows(self, manifest: dict) -> list[str]:
+        return self._module("dataset").summary_rows(manifest)
+
+    def suite_text(self, layout: str | None) -> str:
+        return self._module(self.describe_module).suite_text(layout)
+
+    def suite_dict(self, layout: str | None) -> dict:
+        return self._module(self.describe_module).suite_dict(layout)
+
+    def layouts_text(self, show: str | None) -> str:
+        return self._module(self.describe_module).layouts_text(show)
+
+
 @functools.cache
 def get_scene(name: str) -> Scene:
     """The registered scene called ``name``."""

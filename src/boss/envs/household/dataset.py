@@ -26,9 +26,9 @@ from tqdm import tqdm
 
 from boss.data.dataset import (
     length_text,
+    measured_fields,
     percent_text,
     refuse_to_overwrite,
-    versions,
     write_dataset,
 )
 from boss.envs.household import floorplan as F
@@ -319,14 +319,7 @@ def generate_dataset(out: Path, config: DatasetConfig, overwrite: bool = False,
             "dropped_trajectories": gen.dropped,
             "num_annotations": len(strings["annotations"]),
             "num_actions": NUM_ACTIONS,
-            "observation": {k: {"shape": list(transitions[k].shape[1:]),
-                                "dtype": str(transitions[k].dtype)} for k in OBS_KEYS},
-            "generation_seconds": round(generation_s, 2),
-            "total_seconds": round(time.perf_counter() - started, 2),
-            "steps_per_second": round(len(transitions) / generation_s, 1),
-            "trajectories_per_second": round(len(meta) / generation_s, 1),
-            "bytes_on_disk": size,
-            "versions": versions(),
+            **measured_fields(transitions, OBS_KEYS, len(meta), started, generation_s, size),
         }
 
     return write_dataset(out, transitions, _trajectories_tensordict(columns, meta), strings,

@@ -20,9 +20,11 @@ from boss.envs.household.spec import (
 )
 from boss.envs.household.tasks import library_of, suite_floorplan
 from boss.envs.household.world import NUM_ACTIONS, HouseholdWorld
+from boss.envs.scene import PackagedScene
 
 
-class HouseholdScene:
+class HouseholdScene(PackagedScene):
+    package = "boss.envs.household"
     name = title = "household"
     obs_keys, obs_fields = OBS_KEYS, OBS_FIELDS
     steps_per_skill = STEPS_PER_SKILL
@@ -96,36 +98,6 @@ class HouseholdScene:
         from boss.envs.household.networks import HouseholdEncoder, network_kwargs
 
         return HouseholdEncoder(**network_kwargs(network))
-
-    def prompt_context(self):
-        from boss.envs.household.prompt_examples import prompt_context
-
-        return prompt_context()
-
-    def generate_dataset(self, out: Path, config, overwrite: bool = False) -> dict:
-        from boss.envs.household.dataset import generate_dataset
-
-        return generate_dataset(out, config, overwrite=overwrite)
-
-    def dataset_rows(self, manifest: dict) -> list[str]:
-        from boss.envs.household.dataset import summary_rows
-
-        return summary_rows(manifest)
-
-    def suite_text(self, layout: str | None) -> str:
-        from boss.envs.household.describe import suite_text
-
-        return suite_text(layout)
-
-    def suite_dict(self, layout: str | None) -> dict:
-        from boss.envs.household.describe import suite_dict
-
-        return suite_dict(layout)
-
-    def layouts_text(self, show: str | None) -> str:
-        from boss.envs.household.describe import layouts_text
-
-        return layouts_text(show)
 
     def observation_config(self, manifest: dict, network):
         from boss.config import ObservationConfig

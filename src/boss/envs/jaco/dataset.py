@@ -27,9 +27,9 @@ from tqdm import tqdm
 
 from boss.data.dataset import (
     length_text,
+    measured_fields,
     percent_text,
     refuse_to_overwrite,
-    versions,
     write_dataset,
 )
 from boss.envs.jaco import scene as S
@@ -190,8 +190,8 @@ def _summary(meta: list[dict]) -> dict:
     return by_kind
 
 
-def generate_jaco_dataset(out: Path, config: JacoDatasetConfig, overwrite: bool = False,
-                          progress: bool = True) -> dict:
+def generate_dataset(out: Path, config: JacoDatasetConfig, overwrite: bool = False,
+                     progress: bool = True) -> dict:
     """Generate the kitchen's dataset into ``out`` atomically; returns the manifest."""
     config.validate()
     out = Path(out)
@@ -222,18 +222,11 @@ def generate_jaco_dataset(out: Path, config: JacoDatasetConfig, overwrite: bool 
             "num_chains": len(used),
             "num_annotations": len(strings["annotations"]),
             "skill_types": _summary(meta),
-            "observation": {k: {"shape": list(transitions[k].shape[1:]),
-                                "dtype": str(transitions[k].dtype)} for k in OBS_KEYS},
             "action": {"layout": list(ACTION_LAYOUT), "delta_unit_m": 0.02,
                        "gripper": ["open", "stay", "close"],
                        "gripper_counts": np.bincount(columns["action"][:, 3].astype(int),
                                                      minlength=3).tolist()},
-            "generation_seconds": round(generation_s, 2),
-            "total_seconds": round(time.perf_counter() - started, 2),
-            "steps_per_second": round(len(transitions) / generation_s, 1),
-            "trajectories_per_second": round(len(meta) / generation_s, 1),
-            "bytes_on_disk": size,
-            "versions": versions(),
+            **measured_fields(transitions, OBS_KEYS, len(meta), started, generation_s, size),
         }
 
     return write_dataset(out, transitions, _trajectories(columns, meta), strings, manifest)

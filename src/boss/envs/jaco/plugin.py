@@ -25,9 +25,12 @@ from boss.envs.jaco.spec import (
     JacoDatasetConfig,
     check_layout,
 )
+from boss.envs.scene import PackagedScene
 
 
-class KitchenScene:
+class KitchenScene(PackagedScene):
+    package = "boss.envs.jaco"
+    describe_module = "suite"
     name = "jaco"
     title = "Jaco kitchen"
     obs_keys, obs_fields = OBS_KEYS, OBS_FIELDS
@@ -109,36 +112,6 @@ class KitchenScene:
         from boss.envs.jaco.networks import encoder
 
         return encoder(network)
-
-    def prompt_context(self):
-        from boss.envs.jaco.prompt_examples import prompt_context
-
-        return prompt_context()
-
-    def generate_dataset(self, out: Path, config, overwrite: bool = False) -> dict:
-        from boss.envs.jaco.dataset import generate_jaco_dataset
-
-        return generate_jaco_dataset(out, config, overwrite=overwrite)
-
-    def dataset_rows(self, manifest: dict) -> list[str]:
-        from boss.envs.jaco.dataset import summary_rows
-
-        return summary_rows(manifest)
-
-    def suite_text(self, layout: str | None) -> str:
-        from boss.envs.jaco.suite import suite_text
-
-        return suite_text(layout)
-
-    def suite_dict(self, layout: str | None) -> dict:
-        from boss.envs.jaco.suite import suite_dict
-
-        return suite_dict(layout)
-
-    def layouts_text(self, show: str | None) -> str:
-        from boss.envs.jaco.suite import layouts_text
-
-        return layouts_text(show)
 
     def observation_config(self, manifest: dict, network):
         from boss.config import ObservationConfig
