@@ -455,7 +455,7 @@ def _start_learner_and_llm(actors: _Actors, run: BootstrapRunConfig, loop: Boots
         resume_from=checkpoint if resume else None, warmup_episodes=run.budget.warmup_episodes,
         mode=run.budget.learner_mode, samples_per_insert=run.samples_per_insert,
         rate_tolerance_updates=run.rate_tolerance_updates, publish=ray.put,
-        restart_from=checkpoint, imitate=run.imitate)
+        restart_from=checkpoint, imitate=run.imitate, seed=loop.seed)
     if use_llm:
         skill_texts = [*SkillLibrary.initial(loop.floorplan).texts,
                        *json.loads((dataset / "strings.json").read_text())["annotations"]]

@@ -96,13 +96,17 @@ class OnlineLearner:
                  resume_from: Path | None = None, warmup_episodes: int = 0,
                  mode: LearnerMode = "sync", samples_per_insert: float | None = None,
                  rate_tolerance_updates: float = 30.0, publish=None,
-                 restart_from: Path | None = None, imitate: ImitateRows = "all"):
+                 restart_from: Path | None = None, imitate: ImitateRows = "all",
+                 seed: int = 0):
         if mode not in ("async", "sync"):
             raise ValueError(f"learner mode must be async or sync, not {mode!r}")
         if rate_tolerance_updates < 1:  # below half a batch, neither side could ever proceed
             raise ValueError("rate_tolerance_updates must be at least 1")
         torch.set_num_threads(num_threads)
         self.learner, self.config = load_learner(checkpoint, imitate=imitate)
+        # the replay's samplers and dropout draw from torch's global generator: seeded, the
+        # same episodes train the same weights (a resume restores the generator's state)
+        torch.manual_seed(seed)
         self.library = library
         self.history = self.config.network.history
         self.table = LanguageTable(LanguageEmbedder(default_cache_dir()))

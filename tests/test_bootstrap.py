@@ -382,6 +382,27 @@ def test_practise_in_one_process_stores_relabelled_data_and_trains_after_the_war
     assert stats["first_skill/feasible_mass_uniform"] == pytest.approx(28 / 35, abs=0.02)
 
 
+def test_the_online_learner_is_seeded_so_the_same_episodes_train_the_same_weights(
+        household_checkpoint):
+    from learner.online import OnlineLearner
+
+    def trained(seed: int, episodes, drawn_before: int):
+        torch.rand(drawn_before)  # what else the process drew before must not matter
+        online = OnlineLearner(household_checkpoint, None, SkillLibrary.initial("unseen-0"),
+                               updates_per_episode=3, warmup_episodes=1, seed=seed)
+        for episode in episodes:
+            online.ingest(episode)
+        return online.learner.state_dict()["loss"]  # every network's weights
+
+    first = OnlineLearner(household_checkpoint, None, SkillLibrary.initial("unseen-0"),
+                          updates_per_episode=0)
+    episodes = run_episodes(_random_chaining_with(first), 3)
+    a, b = trained(0, episodes, drawn_before=1), trained(0, episodes, drawn_before=7)
+    other = trained(1, episodes, drawn_before=1)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not all(torch.equal(a[k], other[k]) for k in a)
+
+
 def test_practise_with_the_async_learner_trains_what_the_ratio_asks_and_publishes_versions(
         household_checkpoint):
     from boss.bootstrap import practise
