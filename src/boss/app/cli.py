@@ -32,7 +32,7 @@ from boss.config import (
     SkillEvalConfig,
     TaskEvalConfig,
 )
-from boss.envs.scene import Scene, get_scene, scene_names
+from boss.envs.scene import Scene, get_scene, scene_names, scene_of
 
 # a scene named on the command line (``boss tasks household``)
 SceneName = Annotated[Literal[scene_names()], tyro.conf.Positional]  # type: ignore[valid-type]
@@ -275,8 +275,6 @@ class EvalCommand:
 
 
 def _prompts(scene: str):
-    from boss.envs.scene import get_scene
-
     try:
         return get_scene(scene).prompt_context()
     except ValueError as err:
@@ -369,8 +367,6 @@ def _check_scene(name: str, layouts: list[str], command: str, option: str) -> No
     """Every layout a `boss COMMAND NAME` run is given must be that scene's; one another scene
     owns gets a line naming the right command (an unknown one fails later, where the run
     looks its scene up, with a line listing the valid ones)."""
-    from boss.envs.scene import scene_of
-
     for layout in layouts:
         try:
             owner = scene_of(layout)

@@ -88,7 +88,7 @@ class ReportConfig:
         return floorplans
 
     def seed_list(self) -> list[int]:
-        return [int(seed) for seed in _nonempty(self.seeds, "seeds")]
+        return _nonempty(self.seeds, "seeds")
 
     def validate(self) -> None:
         self.method_list()
