@@ -1,9 +1,11 @@
-"""``boss bootstrap``: the actor-learner system on Ray.
+"""``boss bootstrap``: the actor-learner system, on Ray or in one process.
 
 Starts (or joins) a Ray cluster, then: one learner actor (IQL, replay, the skill library), an
 LLM pool (``llm_service``), ``num_workers`` rollout workers. Workers stream episodes to the
-learner, which trains on them and hands back newer weights; the driver watches the learner's
-counters, writes TensorBoard scalars, the skill library over time and periodic checkpoints.
+learner, which trains on them and hands back newer weights; the driver
+(``actors.supervisor``) watches the learner's counters, writes TensorBoard scalars, the skill
+library over time and periodic checkpoints. ``--transport local`` runs the same components as
+threads of this process instead (``actors.transport``).
 
 Run directory: ``config.json``, ``checkpoints/latest.pt`` (with its replay folder beside it),
 ``tensorboard/``, ``library.json`` (final), ``library_history.jsonl`` (one line per observed
@@ -23,15 +25,13 @@ from __future__ import annotations
 import json
 import os
 import signal
-import sys
 import threading
 import time
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Literal
 
-import numpy as np
-
+from actors.supervisor import RunError, Supervisor, first_line
 from boss.config import (
     BootstrapConfig,
     ImitateRows,
@@ -42,8 +42,7 @@ from boss.config import (
 )
 from boss.envs.scene import scene_of
 
-if TYPE_CHECKING:  # torch and Ray load when a run starts, not when the CLI parses
-    from boss.bootstrap import SkillLibrary
+__all__ = ["BootstrapRunConfig", "CpuPlan", "RunError", "bootstrap", "read_run_config"]
 
 
 @dataclass(frozen=True)
@@ -108,6 +107,10 @@ class BootstrapRunConfig:
     """Run even though RAY_AUTH_MODE=disabled turned Ray's token authentication off."""
     ray_address: str | None = None
     """Join this Ray cluster (default: $RAY_ADDRESS, else a local Ray bound to 127.0.0.1)."""
+    transport: Literal["ray", "local"] = "ray"
+    """Where the learner, the workers and the LLM run: Ray actors, or threads of this one
+    process (no Ray; the same components and records, for debugging and profiling; a hung
+    worker stops the run instead of being killed and restarted)."""
 
     def validate(self) -> None:
         self.budget.validate()
@@ -130,6 +133,9 @@ class BootstrapRunConfig:
             raise ValueError("worker_stall_timeout_s must be positive")
         if self.llm_max_consecutive_failures < 1:
             raise ValueError("llm_max_consecutive_failures must be at least 1")
+        if self.transport == "local" and self.ray_address:
+            raise ValueError("--transport local runs in this process; it takes no "
+                             "--ray-address")
         if self.resume and self.resume_auto:
             raise ValueError("pass --resume or --resume-auto, not both")
         existing = Path(self.out) / "checkpoints" / "latest.pt"
@@ -224,18 +230,6 @@ def _init_ray(address: str | None, allow_unauthenticated: bool = False) -> int |
     return int(ray.cluster_resources().get("CPU", 0))
 
 
-class RunError(RuntimeError):
-    """The run cannot go on (an actor died for good, a worker keeps failing); one line."""
-
-
-def _first_line(err: BaseException) -> str:
-    cause = getattr(err, "cause", None)  # a RayTaskError: the exception the actor raised
-    if isinstance(cause, BaseException) and cause is not err:
-        return _first_line(cause)
-    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
-    return f"{type(err).__name__}: {lines[0] if lines else ''}".rstrip(": ")
-
-
 class _StopOnSignal:
     """SIGTERM or a first Ctrl-C asks the run to stop gracefully (workers finish their step
     and close their logs, the learner checkpoints); a second Ctrl-C interrupts at once."""
@@ -260,32 +254,11 @@ class _StopOnSignal:
             signal.signal(signum, handler)
 
 
-@dataclass
-class _Actors:
-    """The run's Ray actors; :meth:`shutdown` kills whatever was started."""
-
-    learner: object = None
-    pool: object = None
-    workers: dict = field(default_factory=dict)  # worker index -> live handle
-
-    def shutdown(self) -> None:
-        import ray
-
-        for worker in self.workers.values():
-            ray.kill(worker)
-        if self.pool is not None:
-            self.pool.shutdown()
-        if self.learner is not None:
-            ray.kill(self.learner)
-
-
 def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
               llm: LLMConfig | None = None, progress: bool = True) -> dict:
     """Run BOSS (or BOSS-Rand, ``loop.next_skill="random"``) on ``loop.floorplan`` to
     ``run.budget.num_env_steps`` steps in all (a resumed run: in all its attempts) and return the
     run's summary (``status``: complete or interrupted)."""
-    import ray.exceptions
-
     loop, llm = loop or BootstrapConfig(), llm or LLMConfig()
     run = replace(run, imitate=run.imitate or scene_of(loop.floorplan).imitate)  # as recorded
     dataset, pretrained = _validated(run, loop, llm)
@@ -297,25 +270,58 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
     out.mkdir(parents=True, exist_ok=True)
     attempt = 0 if previous is None else previous.get("attempt", 0) + 1
     _write_config(out, run, loop, llm, pretrained, attempt)
-    actors = _Actors()
+    if run.transport == "local":
+        return _run(run, loop, llm, dataset, use_llm, previous, attempt, progress,
+                    local_cpus=os.cpu_count() or 2)
+    import ray.exceptions
+
     try:
         local_cpus = _init_ray(run.ray_address, run.allow_unauthenticated_ray)
-        cpus = CpuPlan.for_run(run, llm, use_llm, local_cpus)
-        cpus.check_fits(run, use_llm)
-        if local_cpus is None:
-            check_shared_storage(out)
-        with _StopOnSignal() as stop:  # after ray.init, which installs handlers of its own
-            _start_learner_and_llm(actors, run, loop, llm, dataset, use_llm, cpus,
-                                   resume=previous is not None)
-            started = time.perf_counter()
-            watch = _Watch(actors, run, loop, cpus, out, progress, stop, attempt)
-            watch.run(previous)
-            summary = _summarise(actors, run, loop, llm if use_llm else None, watch,
-                                 time.perf_counter() - started)
+        return _run(run, loop, llm, dataset, use_llm, previous, attempt, progress, local_cpus)
     except ray.exceptions.RayError as err:
-        raise RunError(f"the run failed: {_first_line(err)}") from None
+        raise RunError(f"the run failed: {first_line(err)}") from None
+
+
+def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset: Path,
+         use_llm: bool, previous: dict | None, attempt: int, progress: bool,
+         local_cpus: int | None) -> dict:
+    """Start the learner, the LLM and the workers on the run's transport, supervise them to
+    the budget, and write the summary."""
+    from actors.transport import LearnerArgs, LLMArgs, LocalTransport, RayTransport
+
+    out = Path(run.out)
+    cpus = CpuPlan.for_run(run, llm, use_llm, local_cpus)
+    checkpoint = out / "checkpoints" / "latest.pt"
+    learner = LearnerArgs(
+        run.checkpoint, dataset, loop.floorplan, run.updates_per_episode,
+        cpus.threads(cpus.learner), checkpoint if previous is not None else None,
+        run.budget.warmup_episodes, run.budget.learner_mode, run.samples_per_insert,
+        run.rate_tolerance_updates, checkpoint, run.imitate, loop.seed)
+    llm_args = (LLMArgs(replace(llm, n_threads=cpus.threads(cpus.llm)),
+                        scene_of(loop.floorplan).prompt_context(), run.llm_replicas,
+                        run.llm_timeout_s, run.llm_max_consecutive_failures, cpus.llm)
+                if use_llm else None)
+    skill_texts = LLMArgs.skill_texts(loop.floorplan, dataset) if use_llm else []
+    transport = None
+    try:
+        if run.transport == "local":
+            transport = LocalTransport(learner, llm_args, run.budget.num_workers, skill_texts)
+        else:
+            cpus.check_fits(run, use_llm)
+            if local_cpus is None:
+                check_shared_storage(out)
+            transport = RayTransport(learner, llm_args, cpus.learner, run.budget.num_workers,
+                                     run.max_learner_restarts, skill_texts)
+        with _StopOnSignal() as stop:  # after ray.init, which installs handlers of its own
+            started = time.perf_counter()
+            supervisor = Supervisor(transport, run, loop, cpus.worker,
+                                    cpus.threads(cpus.worker), out, progress, stop, attempt)
+            supervisor.run(previous)
+            summary = _summarise(transport, run, loop, llm if use_llm else None, supervisor,
+                                 time.perf_counter() - started)
     finally:
-        actors.shutdown()
+        if transport is not None:
+            transport.shutdown()
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 
@@ -427,315 +433,17 @@ def _write_config(out: Path, run: BootstrapRunConfig, loop: BootstrapConfig, llm
          "llm": asdict(llm), "pretrained": pretrained.to_dict(), "attempt": attempt}, indent=2))
 
 
-def _start_learner_and_llm(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfig,
-                           llm: LLMConfig, dataset: Path, use_llm: bool, cpus: CpuPlan,
-                           resume: bool) -> None:
-    import ray
-    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
-
-    from actors.rollout import learner_concurrency
-    from boss.bootstrap import SkillLibrary
-    from learner.online import OnlineLearner
-    from llm_service.actor import LLMPool
-
-    checkpoint = Path(run.out) / "checkpoints" / "latest.pt"
-    # threads: see learner_concurrency. A learner whose process dies is restarted from the
-    # run's checkpoint and the calls in flight are sent again (at least once: the ledger
-    # makes a repeated ingest a no-op).
-    # pinned to the driver's node (the head, under `ray submit` and `ray job submit`): the
-    # replay lives in its memory and the checkpoint it restarts from on its disk
-    here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
-    budget = run.budget
-    actors.learner = ray.remote(**learner_concurrency(budget.num_workers, budget.learner_mode))(
-        OnlineLearner).options(
-        num_cpus=cpus.learner, max_restarts=run.max_learner_restarts, max_task_retries=-1,
-        scheduling_strategy=here).remote(
-        run.checkpoint, dataset, SkillLibrary.initial(loop.floorplan),
-        updates_per_episode=run.updates_per_episode, num_threads=cpus.threads(cpus.learner),
-        resume_from=checkpoint if resume else None, warmup_episodes=run.budget.warmup_episodes,
-        mode=run.budget.learner_mode, samples_per_insert=run.samples_per_insert,
-        rate_tolerance_updates=run.rate_tolerance_updates, publish=ray.put,
-        restart_from=checkpoint, imitate=run.imitate, seed=loop.seed)
-    if use_llm:
-        skill_texts = [*SkillLibrary.initial(loop.floorplan).texts,
-                       *json.loads((dataset / "strings.json").read_text())["annotations"]]
-        actors.pool = LLMPool(replace(llm, n_threads=cpus.threads(cpus.llm)),
-                              scene_of(loop.floorplan).prompt_context(), run.llm_replicas,
-                              run.llm_timeout_s, num_cpus_per_replica=cpus.llm,
-                              skill_texts=skill_texts)
-
-
-def worker_seed(seed: int, worker: int, incarnation: int) -> int:
-    """A worker incarnation's seed: the first incarnation keeps the seed runs always had, a
-    restarted one gets a fresh stream."""
-    if incarnation == 0:
-        return seed + 1000 * worker
-    return int(np.random.SeedSequence([seed, worker, incarnation]).generate_state(1)[0])
-
-
-@dataclass
-class _WorkerSlot:
-    """One rollout worker index across its incarnations."""
-
-    index: int
-    target_steps: int  # steps this invocation owes, over all incarnations
-    stored_at_start: int  # its stored env steps when this invocation began
-    incarnation: int = -1
-    failures_in_a_row: int = 0
-    stored_at_restart: int = 0
-    progress_steps: int = 0  # its stored steps when they last grew
-    progress_at: float = 0.0  # time.monotonic() then (or at its start)
-
-
-class _Watch:
-    """Runs the workers to the budget, restarting one that dies, while writing TensorBoard
-    scalars, the library's history and periodic checkpoints."""
-
-    def __init__(self, actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfig,
-                 cpus: CpuPlan, out: Path, progress: bool, stop: _StopOnSignal, attempt: int):
-        self.actors, self.run_config, self.loop, self.cpus = actors, run, loop, cpus
-        self.out, self.progress, self.stop, self.attempt = out, progress, stop, attempt
-        self.checkpoint_path = out / "checkpoints" / "latest.pt"
-        self.results: list[dict] = []
-        self.worker_restarts = 0
-        self.episodes_lost_in_progress = 0  # begun by workers that died
-        self.episodes_recovered = 0  # logged, not stored, then stored from the logs
-        self.stored_before = 0  # env steps in stored episodes when this invocation began
-        self.learner_restarts = 0
-        self.workers_hung = 0  # killed by the watchdog (then restarted)
-        self.updates_lost = 0  # trained since the checkpoint a restarted learner came back from
-        self._learner_token: str | None = None
-        self._last_updates = 0
-        self.status = "complete"
-        self._slots: dict[int, _WorkerSlot] = {}
-        self._pending: dict = {}  # run() reference -> worker index
-
-    # --- workers ----------------------------------------------------------------------------
-
-    def _start_worker(self, slot: _WorkerSlot, steps: int) -> None:
-        import ray
-
-        from actors.rollout import INGEST_GROUP, RayLearnerClient, RolloutWorker
-        from boss.episode_log import next_incarnation
-        from llm_service.actor import LLMPool
-
-        run, actors = self.run_config, self.actors
-        slot.incarnation = max(slot.incarnation + 1,
-                               next_incarnation(self.out / "episodes", slot.index))
-        worker_llm = (LLMPool.of_replicas(actors.pool.replicas, run.llm_timeout_s,
-                                          run.llm_max_consecutive_failures)
-                      if actors.pool else None)
-        seed = worker_seed(self.loop.seed, slot.index, slot.incarnation)
-        handle = ray.remote(RolloutWorker).options(
-            num_cpus=self.cpus.worker, max_concurrency=2).remote(  # 2: stop() while run()
-            worker_id=slot.index, config=replace(self.loop, seed=seed),
-            checkpoint=run.checkpoint, learner=RayLearnerClient(actors.learner, ingest_group=(
-                INGEST_GROUP if run.budget.learner_mode == "async" else None)), llm=worker_llm,
-            run_dir=run.out, num_envs=run.budget.envs_per_worker, frame_every=run.frame_every,
-            episodes_per_file=run.episodes_per_file,
-            num_threads=self.cpus.threads(self.cpus.worker), incarnation=slot.incarnation)
-        actors.workers[slot.index] = handle
-        slot.progress_at = time.monotonic()
-        self._pending[handle.run.remote(steps)] = slot.index
-
-    def _kill_stalled(self, stored: dict[int, int], bar) -> None:
-        """The watchdog: kill a worker whose stored steps (the learner's ``steps_by_worker``)
-        did not grow for the stall timeout; its run() then fails and it is restarted like a
-        worker that died."""
-        import ray
-
-        now = time.monotonic()
-        for index, handle in list(self.actors.workers.items()):
-            slot = self._slots[index]
-            if stored.get(index, 0) > slot.progress_steps:
-                slot.progress_steps, slot.progress_at = stored.get(index, 0), now
-            elif now - slot.progress_at > self.run_config.worker_stall_timeout_s:
-                bar.write(f"boss: rollout worker {index} stored nothing for "
-                          f"{now - slot.progress_at:.0f} s; killing it as hung", file=sys.stderr)
-                self.workers_hung += 1
-                slot.progress_at = now  # once per stall
-                ray.kill(handle)
-
-    def _stored_steps(self) -> dict[int, int]:
-        import ray
-
-        return ray.get(self.actors.learner.steps_by_worker.remote())
-
-    def _abort(self, message: str) -> None:
-        import ray
-
-        ray.get(self.actors.learner.save.remote(self.checkpoint_path))
-        raise RunError(f"{message}; a checkpoint was written, resume with --resume")
-
-    def _restart(self, index: int, err: BaseException) -> None:
-        """A worker died or raised: store what its logs hold that the learner lacks, count
-        what was lost, and start a new incarnation for the steps it still owes (or abort after
-        too many failures in a row)."""
-        import ray
-
-        from llm_service.actor import LLMUnavailable
-
-        slot = self._slots[index]
-        ray.kill(self.actors.workers.pop(index))
-        if isinstance(getattr(err, "cause", None), LLMUnavailable):  # a restart cannot help
-            self._abort(str(err.cause))
-        self.episodes_lost_in_progress += self.run_config.budget.envs_per_worker
-        self.episodes_recovered += recover_logged_episodes(self.actors.learner, self.out, index)
-        stored = self._stored_steps().get(index, 0)
-        progressed = stored > slot.stored_at_restart
-        slot.failures_in_a_row = 1 if progressed else slot.failures_in_a_row + 1
-        slot.stored_at_restart = stored
-        if slot.failures_in_a_row > self.run_config.max_worker_restarts:
-            self._abort(f"rollout worker {index} failed {slot.failures_in_a_row} times in a "
-                        f"row without storing an episode ({_first_line(err)})")
-        self.worker_restarts += 1
-        owed = slot.target_steps - (stored - slot.stored_at_start)
-        if owed > 0:
-            self._start_worker(slot, owed)
-
-    def _learner_stats(self, bar) -> dict:
-        """The learner's counters; a learner Ray restarted since the last call (a new token)
-        came back from the checkpoint, so the episodes logged since are stored again."""
-        import ray
-
-        stats = ray.get(self.actors.learner.stats.remote())
-        if self._learner_token is not None and stats["incarnation_token"] != self._learner_token:
-            self.learner_restarts += 1
-            self.updates_lost += max(self._last_updates - stats["updates"], 0)
-            recovered = recover_logged_episodes(self.actors.learner, self.out)
-            self.episodes_recovered += recovered
-            if bar is not None:
-                bar.write(f"boss: the learner was restarted from its checkpoint; {recovered} "
-                          "logged episodes stored again", file=sys.stderr)
-            stats = ray.get(self.actors.learner.stats.remote())
-        self._learner_token, self._last_updates = stats["incarnation_token"], stats["updates"]
-        return stats
-
-    # --- the loop ---------------------------------------------------------------------------
-
-    def run(self, previous: dict | None) -> None:
-        import ray
-        from ray.exceptions import RayActorError, RayTaskError
-        from torch.utils.tensorboard import SummaryWriter
-        from tqdm import tqdm
-
-        run, learner = self.run_config, self.actors.learner
-        if previous is not None:
-            self.episodes_recovered += recover_logged_episodes(learner, self.out)
-        stats = self._learner_stats(None)
-        self.stored_before = stats["env_steps"]
-        owed_total = run.budget.num_env_steps - self.stored_before
-        if previous is not None and previous.get("budget_done", 0) >= run.budget.num_env_steps:
-            owed_total = 0  # a finished run: resuming it again changes nothing
-        per_worker = -(-max(owed_total, 0) // run.budget.num_workers)
-        stored = self._stored_steps()
-        for i in range(run.budget.num_workers):
-            slot = _WorkerSlot(i, per_worker, stored.get(i, 0))
-            slot.stored_at_restart = slot.progress_steps = slot.stored_at_start
-            self._slots[i] = slot
-            if per_worker > 0:
-                self._start_worker(slot, per_worker)
-        started = time.perf_counter()
-        seen_version, last_checkpoint, announced, stopping = -1, time.perf_counter(), False, False
-        history = ("library_history.jsonl" if self.attempt == 0
-                   else f"library_history-{self.attempt:02d}.jsonl")
-        with (SummaryWriter(str(self.out / "tensorboard")) as writer,
-              (self.out / history).open("a") as history_file,
-              tqdm(total=run.budget.num_env_steps,
-                   initial=min(self.stored_before, run.budget.num_env_steps),
-                   unit="step", disable=not self.progress, desc="bootstrap",
-                   dynamic_ncols=True) as bar):
-            while self._pending:
-                if self.stop.requested and not stopping:
-                    stopping, self.status = True, "interrupted"
-                    bar.write(f"boss: {self.stop.requested}: stopping the workers and writing "
-                              "a checkpoint", file=sys.stderr)
-                    for worker in self.actors.workers.values():
-                        worker.stop.remote()
-                done, _ = ray.wait(list(self._pending), timeout=2.0)
-                for ref in done:
-                    index = self._pending.pop(ref)
-                    try:
-                        self.results.append(ray.get(ref))
-                        self.actors.workers.pop(index, None)
-                    except (RayActorError, RayTaskError) as err:
-                        if stopping:
-                            self.actors.workers.pop(index, None)
-                            self.episodes_lost_in_progress += run.budget.envs_per_worker
-                            continue
-                        bar.write(f"boss: rollout worker {index} failed ({_first_line(err)}); "
-                                  "restarting it", file=sys.stderr)
-                        self._restart(index, err)
-                stats = self._learner_stats(bar)
-                if not stopping:
-                    self._kill_stalled(stats["steps_by_worker"], bar)
-                elapsed = time.perf_counter() - started
-                bar.n = min(stats["env_steps"], run.budget.num_env_steps)
-                if stats["samples_per_insert"] is not None and not announced:
-                    announced = True
-                    bar.write(f"learner: async from episode {stats['episodes']}, "
-                              f"{stats['samples_per_insert']} samples per insert (online rows; "
-                              f"~{run.updates_per_episode} updates per episode), tolerance "
-                              f"{run.rate_tolerance_updates:g} updates", file=sys.stderr)
-                bar.set_postfix(episodes=stats["episodes"], skills=stats["library_size"],
-                                upd_s=stats["updates_per_s"], lag=stats["policy_lag_mean"],
-                                llm_ms=stats["llm_ms_per_episode"])
-                bar.refresh()
-                for name, value in stats.items():
-                    if not isinstance(value, (int, float)):  # the mode; no ratio before training
-                        continue
-                    writer.add_scalar(name if "/" in name else f"bootstrap/{name}", value,
-                                      stats["episodes"])
-                writer.add_scalar("perf/env_steps_per_s",
-                                  (stats["env_steps"] - self.stored_before) / elapsed,
-                                  stats["episodes"])
-                if stats["library_version"] != seen_version:
-                    seen_version = stats["library_version"]
-                    library = ray.get(learner.library_snapshot.remote())
-                    history_file.write(json.dumps(_library_line(library, stats, elapsed)) + "\n")
-                    history_file.flush()
-                if time.perf_counter() - last_checkpoint > run.checkpoint_every_s:
-                    ray.get(learner.save.remote(self.checkpoint_path))
-                    last_checkpoint = time.perf_counter()
-            ray.get(learner.finish.remote())  # async: the updates the ratio still owes
-            if self.status == "complete":
-                ray.get(learner.mark_budget_done.remote(run.budget.num_env_steps))
-            ray.get(learner.save.remote(self.checkpoint_path))
-
-
-def recover_logged_episodes(learner, run_dir: Path, worker: int | None = None) -> int:
-    """Store the episodes the logs hold (of ``worker``, or of all) that the learner's ledger
-    lacks (and the skills they added); returns how many."""
-    import ray
-
-    from boss.episode_log import iter_logged_episodes, log_files, worker_of_file
-
-    known = ray.get(learner.ledger_ids.remote())
-    count = 0
-    for path in log_files(run_dir):
-        if worker is not None and worker_of_file(path) != worker:
-            continue
-        for episode in iter_logged_episodes(path):
-            if episode.episode_id in known:
-                continue
-            ray.get(learner.ingest.remote(episode))  # with the skill it added, if lost
-            count += 1
-    return count
-
-
-def _summarise(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfig,
-               llm: LLMConfig | None, watch: _Watch, seconds: float) -> dict:
-    import ray
-
+def _summarise(transport, run: BootstrapRunConfig, loop: BootstrapConfig,
+               llm: LLMConfig | None, watch: Supervisor, seconds: float) -> dict:
     out = Path(run.out)
     results = watch.results
-    library = ray.get(actors.learner.library_snapshot.remote())
-    stats = ray.get(actors.learner.stats.remote())
+    library = transport.call("library_snapshot")
+    stats = transport.call("stats")
     (out / "library.json").write_text(json.dumps(library.to_json(), indent=2))
     env_steps = sum(r["env_steps"] for r in results)
     worker_episodes = sum(r["episodes"] for r in results)
     return {
-        "status": watch.status, "attempt": watch.attempt,
+        "status": watch.status, "attempt": watch.attempt, "transport": run.transport,
         "run_dir": str(out), "checkpoint": str(out / "checkpoints" / "latest.pt"),
         "seconds": round(seconds, 1), "floorplan": loop.floorplan,
         "next_skill": loop.next_skill, "llm": llm.model if llm else None,
@@ -774,14 +482,3 @@ def _summarise(actors: _Actors, run: BootstrapRunConfig, loop: BootstrapConfig,
                       if k.startswith("proposals/")},
         "library_size": len(library.skills), "library_version": library.version,
         "episode_logs": str(out / "episodes"), "workers": results}
-
-
-def _library_line(library: SkillLibrary, stats: dict, elapsed_s: float) -> dict:
-    lengths: dict[str, int] = {}
-    for skill in library.skills:
-        key = str(len(skill.primitives))
-        lengths[key] = lengths.get(key, 0) + 1
-    return {"library_version": library.version, "size": len(library.skills),
-            "skills_by_length": lengths, "episodes": stats["episodes"],
-            "env_steps": stats["env_steps"], "elapsed_s": round(elapsed_s, 1),
-            "newest": library.skills[-1].text}

@@ -24,13 +24,13 @@ from learner.online import OnlineLearner
 def anatomy(pretrained: Path, run_checkpoint: Path, batches: int) -> dict:
     online = OnlineLearner(pretrained, None, SkillLibrary([], 0), resume_from=run_checkpoint,
                            num_threads=2)
-    if not len(online.replay.online):
+    if not len(online.trainer.replay.online):
         raise SystemExit(f"{run_checkpoint} holds no online rows")
     torch.manual_seed(0)
     sums: dict[str, dict[str, float]] = {}
     for _ in range(batches):
-        batch = online.replay.sample()
-        rows = online.learner.actor_row_terms(batch)
+        batch = online.trainer.replay.sample()
+        rows = online.trainer.learner.actor_row_terms(batch)
         n = batch.batch_size[0]
         is_online = torch.arange(n) >= n - n // 2  # MixedReplay: offline rows first
         succeeded = batch["label_success"] > 0.5
@@ -53,8 +53,8 @@ def anatomy(pretrained: Path, run_checkpoint: Path, batches: int) -> dict:
                       "value_mean": round(s["value"] / n, 3),
                       "log_prob_mean": round(s["log_prob"] / n, 3),
                       "actor_loss_share": round(s["loss_share"], 3)}
-    return {"online_rows_stored": len(online.replay.online), "batches": batches,
-            "batch_size": online.config.iql.batch_size, "groups": out}
+    return {"online_rows_stored": len(online.trainer.replay.online), "batches": batches,
+            "batch_size": online.trainer.config.iql.batch_size, "groups": out}
 
 
 def main() -> None:

@@ -351,7 +351,7 @@ def _random_chaining_with(online) -> Bootstrapper:
     from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 
     table = LanguageTable(LanguageEmbedder(default_cache_dir()))
-    policy_logits, values = learner_callables(online.learner)
+    policy_logits, values = learner_callables(online.trainer.learner)
     propose, summarize = no_llm_callables()
     env = scene_of("unseen-0").skill_env("unseen-0", 2, 40)
     return Bootstrapper(BootstrapConfig(floorplan="unseen-0", next_skill="random"), env,
@@ -373,9 +373,9 @@ def test_practise_in_one_process_stores_relabelled_data_and_trains_after_the_war
     stats = online.stats()
     assert counters["episodes"] == stats["episodes"] == len(seen) >= 3
     assert stats["updates"] == 3 * (len(seen) - 2) == (
-        online.learner.step - HOUSEHOLD_PRETRAIN_UPDATES)
+        online.trainer.learner.step - HOUSEHOLD_PRETRAIN_UPDATES)
     assert stats["policy_version"] == len(seen) - 2  # no new weights during the warm-up
-    assert len(online.replay.online) == sum(lab.end - lab.start for e in seen
+    assert len(online.trainer.replay.online) == sum(lab.end - lab.start for e in seen
                                             for lab in e.labels)
     assert counters["env_steps"] >= 200
     assert 0 < stats["first_skill/feasible_mass"] <= 1
@@ -392,7 +392,7 @@ def test_the_online_learner_is_seeded_so_the_same_episodes_train_the_same_weight
                                updates_per_episode=3, warmup_episodes=1, seed=seed)
         for episode in episodes:
             online.ingest(episode)
-        return online.learner.state_dict()["loss"]  # every network's weights
+        return online.trainer.learner.state_dict()["loss"]  # every network's weights
 
     first = OnlineLearner(household_checkpoint, None, SkillLibrary.initial("unseen-0"),
                           updates_per_episode=0)
@@ -417,7 +417,7 @@ def test_practise_with_the_async_learner_trains_what_the_ratio_asks_and_publishe
     practise(boss, online, num_env_steps=200, load_weights=versions.append,
              on_episode=lambda episode, index, steps: seen.append(episode))
     stats = online.finish()
-    limiter = online.limiter
+    limiter = online.trainer.limiter
     # the ratio was derived from the episodes up to the first trained one: 3 updates per
     # episode of their mean length, 8 online rows per batch of 16
     first = seen[:3]
@@ -428,7 +428,7 @@ def test_practise_with_the_async_learner_trains_what_the_ratio_asks_and_publishe
     # after finish the learner owes less than one batch; it may have run ahead of the ratio
     # by up to the error buffer (the band is symmetric)
     assert stats["updates"] == limiter.samples // 8 == (
-        online.learner.step - HOUSEHOLD_PRETRAIN_UPDATES)
+        online.trainer.learner.step - HOUSEHOLD_PRETRAIN_UPDATES)
     assert -limiter.error_buffer <= limiter.error < 8
     owed_updates = limiter.inserts * limiter.samples_per_insert / 8
     assert owed_updates - 1 < stats["updates"] <= owed_updates + limiter.error_buffer / 8
@@ -464,11 +464,11 @@ def test_the_async_learner_counts_concurrent_ingests_and_resumes_a_limiter_that_
         thread.start()
     for thread in threads:
         thread.join(timeout=60)
-    assert online.limiter.inserts == online.trained_rows == sum(
+    assert online.trainer.limiter.inserts == online.trainer.trained_rows == sum(
         lab.end - lab.start for e in seen[:4] for lab in e.labels)
     online.finish()
-    online.limiter.inserts += 200  # as if saved while ingests had run ahead of the learner
-    assert not online.limiter.can_insert()
+    online.trainer.limiter.inserts += 200  # as if saved while ingests had run ahead of the learner
+    assert not online.trainer.limiter.can_insert()
     online.save(tmp_path / "ckpt.pt")
     resumed = learner(resume_from=tmp_path / "ckpt.pt")
     done = threading.Thread(target=resumed.ingest, args=(seen[4],))
@@ -476,7 +476,7 @@ def test_the_async_learner_counts_concurrent_ingests_and_resumes_a_limiter_that_
     done.join(timeout=60)
     assert not done.is_alive(), "the resumed ingest waited for samples nobody takes"
     stats = resumed.finish()
-    assert stats["updates"] > online.updates and resumed.limiter.owed_samples() < 8
+    assert stats["updates"] > online.trainer.updates and resumed.trainer.limiter.owed_samples() < 8
 
 
 def _propose_texts(script):

@@ -90,6 +90,10 @@ def test_bad_inputs_fail_with_one_line(household_checkpoint, tmp_path):
     bad = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
                str(tmp_path / "r"), "--num-workers", "0")
     assert bad.returncode == 1 and "num_workers" in bad.stderr
+    local = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
+                 str(tmp_path / "r"), "--transport", "local", "--ray-address", "127.0.0.1:1")
+    assert local.returncode == 1 and "--transport local" in local.stderr
+    assert len(local.stderr.strip().splitlines()) == 1
 
 
 def _free_port() -> int:
@@ -188,62 +192,65 @@ def test_online_learner_ingests_versions_weights_and_resumes_the_library(
     online.save(tmp_path / "ckpt.pt")
     again = OnlineLearner(household_checkpoint, None, SkillLibrary.initial("unseen-0"),
                           resume_from=tmp_path / "ckpt.pt")
-    assert again.library.texts == library.texts and again.library.version == 1
-    assert again.library.skills[-1].primitives == library.skills[-1].primitives
-    assert again.policy_version == 1 and again.learner.step == online.learner.step
+    resumed = again.library_snapshot()
+    assert resumed.texts == library.texts and resumed.version == 1
+    assert resumed.skills[-1].primitives == library.skills[-1].primitives
+    assert again.trainer.policy_version == 1
+    assert again.trainer.learner.step == online.trainer.learner.step
 
 
 
-def test_the_same_run_gives_identical_records_in_one_process_and_on_ray(
-        household_checkpoint, tmp_path):
-    """One loop: a rollout worker and the learner in this process, and the same two as Ray
-    actors, write the same episodes (weights stay fixed: the warm-up outlasts the run)."""
-    import ray
+def test_a_local_transport_run_writes_the_same_records_as_the_same_run_on_ray(
+        household_dataset, tmp_path):
+    """`boss bootstrap --transport local` (learner, worker and the real SmolLM2 in this
+    process) and the same run on Ray store the same episodes, ledger, library and weights: one
+    worker and a sync learner make the order of every call the same on both transports. From
+    the shipped policy, whose first skills succeed, so the LLM proposes and names chains."""
     import torch
 
-    from actors.launch import _init_ray
-    from actors.rollout import RayLearnerClient, RolloutWorker
-    from boss.bootstrap import SkillLibrary
-    from boss.config import BootstrapConfig
+    from actors.launch import BootstrapRunConfig, bootstrap
+    from boss.checkpoint import load_checkpoint
+    from boss.config import BootstrapConfig, LLMConfig, PracticeBudget
     from boss.episode_log import read_episode
-    from learner.online import OnlineLearner
+    from boss.pretrained import SHIPPED
 
-    config = BootstrapConfig(floorplan="unseen-0", next_skill="random", seed=5)
-    learner_kwargs = {"updates_per_episode": 2, "warmup_episodes": 10**6}
+    loop = BootstrapConfig(floorplan="unseen-0", seed=5)
+    llm = LLMConfig(model="smollm2-135m", num_samples=2, max_tokens=16)
+    budget = PracticeBudget(num_env_steps=120, num_workers=1, envs_per_worker=2,
+                            warmup_episodes=2, learner_mode="sync")
 
-    def records(run_dir):
-        out = []
-        for meta in read_episodes(run_dir):
-            episode = read_episode(run_dir, meta["episode_id"])
-            out.append(({k: v for k, v in meta.items() if k != "file"},
-                        [(s["action"], s["reward"], s["language"]) for s in episode["steps"]]))
-        return out
+    def run(transport):
+        out = tmp_path / transport
+        summary = bootstrap(BootstrapRunConfig(
+            checkpoint=SHIPPED.checkpoint, dataset=household_dataset, out=out, budget=budget,
+            updates_per_episode=2, frame_every=0, transport=transport), loop, llm,
+            progress=False)
+        episodes = []
+        for meta in read_episodes(out):
+            episode = read_episode(out, meta["episode_id"])
+            episodes.append(({k: v for k, v in meta.items() if k not in ("file", "llm_ms")},
+                             [(s["action"], s["reward"], s["language"])
+                              for s in episode["steps"]]))
+        state = load_checkpoint(out / "checkpoints" / "latest.pt")
+        return summary, episodes, state
 
     threads = torch.get_num_threads()
     try:
-        local = RolloutWorker(0, config, household_checkpoint,
-                              OnlineLearner(household_checkpoint, None,
-                                            SkillLibrary.initial("unseen-0"),
-                                            **learner_kwargs),
-                              None, tmp_path / "local", num_envs=2, frame_every=0)
-        local.run(240)
+        local, local_episodes, local_state = run("local")
     finally:
         torch.set_num_threads(threads)
-    _init_ray(None)
-    try:
-        learner = ray.remote(OnlineLearner).remote(household_checkpoint, None,
-                                                   SkillLibrary.initial("unseen-0"),
-                                                   **learner_kwargs)
-        worker = ray.remote(RolloutWorker).remote(0, config, household_checkpoint,
-                                                  RayLearnerClient(learner), None,
-                                                  tmp_path / "ray", num_envs=2, frame_every=0)
-        ray.get(worker.run.remote(240))
-    finally:
-        ray.shutdown()
-    in_process, on_ray = records(tmp_path / "local"), records(tmp_path / "ray")
-    assert len(in_process) >= 3
-    assert any(meta["labels"] and meta["first_skill"] for meta, _ in in_process)
-    assert on_ray == in_process
+    ray_summary, ray_episodes, ray_state = run("ray")
+    assert local["transport"] == "local" and ray_summary["transport"] == "ray"
+    assert local["updates"] > 0 and len(local_episodes) >= 3
+    assert local_episodes == ray_episodes
+    assert local["proposals"]["fresh_calls"] > 0  # the LLM was asked
+    for key in ("episodes", "updates", "env_steps_in_finished_episodes", "library_size",
+                "proposals", "first_skill"):
+        assert local[key] == ray_summary[key], key
+    for key in ("ledger", "library", "policy_version", "updates", "online_rows"):
+        assert local_state["bootstrap"][key] == ray_state["bootstrap"][key], key
+    for name, weights in local_state["learner"]["loss"].items():
+        assert torch.equal(weights, ray_state["learner"]["loss"][name]), name
 
 
 @pytest.mark.parametrize("cores,workers,replicas,use_llm", [(2, 2, 1, True), (2, 1, 1, True),

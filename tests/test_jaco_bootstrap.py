@@ -128,15 +128,15 @@ def test_the_online_learner_stores_and_trains_on_kitchen_episodes(jaco_checkpoin
     stats = online.ingest(episode)
     assert stats["updates"] == 3 and stats["online_transitions"] == sum(
         label.end - label.start for label in episode.labels)
-    batch = online.replay.sample()
+    batch = online.trainer.replay.sample()
     assert batch["action"].shape[1:] == (4,) and batch["ee"].shape[1:] == (1, 9)
     library = online.library_snapshot()
     assert library.skills[-1].is_composite
     online.save(tmp_path / "ckpt.pt")
     again = OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env),
                           resume_from=tmp_path / "ckpt.pt")
-    assert again.library.skills[-1].primitives == library.skills[-1].primitives
-    assert len(again.replay.online) == len(online.replay.online)
+    assert again.library_snapshot().skills[-1].primitives == library.skills[-1].primitives
+    assert len(again.trainer.replay.online) == len(online.trainer.replay.online)
 
 
 def test_imitating_successful_rows_leaves_failed_labels_out_of_the_actor_loss(jaco_checkpoint):
@@ -147,10 +147,10 @@ def test_imitating_successful_rows_leaves_failed_labels_out_of_the_actor_loss(ja
     online = OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env), updates_per_episode=0,
                            imitate="successful")
     online.ingest(episode)
-    batch = online.replay.sample()  # 8 offline rows (always imitated), then 8 online rows
+    batch = online.trainer.replay.sample()  # 8 offline rows (always imitated), then 8 online rows
     assert (batch["label_success"] == 1).all()
     batch["label_success"][-3:] = 0.0  # as if those rows belonged to a failed attempt
-    learner = online.learner
+    learner = online.trainer.learner
     learner._mode(training=False)  # no dropout: the same loss twice
     filtered = learner.losses(batch)["loss_actor"]
     learner.iql = replace(learner.iql, imitate="all")
@@ -168,7 +168,7 @@ def test_a_replay_saved_before_label_success_existed_still_samples_and_grows(jac
 
     env = KITCHEN.skill_env("jaco", 1, 100)
     (episode,) = _episodes(_expert_loop(env), 1)
-    replay = OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env)).replay
+    replay = OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env)).trainer.replay
     label = episode.labels[0]
     rows = TensorDict(labelled_transitions(episode, label, 0), batch_size=[label.end - label.start])
     replay.online.extend(rows.exclude("label_success"))  # what an older run stored

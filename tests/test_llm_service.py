@@ -187,7 +187,7 @@ def test_pooled_proposals_converge_to_the_papers_distribution_and_one_frozen_dra
 
 
 def test_every_sample_maps_to_its_nearest_skill_by_default_and_drops_are_counted():
-    from learner.online import ProposalCounts
+    from learner.run_stats import ProposalCounts
 
     llm = ScriptedLLM([("Sing a song.", 0.9), ("", 0.5), ("Slice the tomato.", 0.4)])
     answer = service(llm, num_samples=3, verb_prefix=False).propose(LIBRARY, ["Pick up it."])

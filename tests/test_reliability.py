@@ -108,13 +108,13 @@ def test_the_ledger_stores_an_episode_once_and_a_resume_restores_replay_ledger_a
     after_save = torch.rand(4)
     again = _learner(household_checkpoint, resume_from=path)
     assert torch.equal(torch.rand(4), after_save)  # the learner's RNG continues
-    assert again.attempt == 1 and again.ledger == online.ledger
-    assert len(again.replay.online) == len(online.replay.online) > 0
-    rows = slice(0, len(online.replay.online))
+    assert again.attempt == 1 and again.ledger.entries() == online.ledger.entries()
+    assert len(again.trainer.replay.online) == len(online.trainer.replay.online) > 0
+    rows = slice(0, len(online.trainer.replay.online))
     for key in ("action", "view", "language_id"):
-        assert torch.equal(again.replay.online.storage[rows][key],
-                           online.replay.online.storage[rows][key])
-    assert again.table.texts == online.table.texts
+        assert torch.equal(again.trainer.replay.online.storage[rows][key],
+                           online.trainer.replay.online.storage[rows][key])
+    assert again.trainer.table.texts == online.trainer.table.texts
     assert again.ingest(episodes[1])["duplicates_skipped"] == 1  # stored before the checkpoint
     again.ingest(episodes[2])
     again.save(path)
@@ -146,8 +146,9 @@ def test_a_checkpoint_write_that_fails_leaves_the_previous_one_valid(
         online.save(path)
     monkeypatch.undo()
     again = _learner(household_checkpoint, resume_from=path)
-    assert list(again.ledger) == [episodes[0].episode_id]
-    assert len(again.replay.online) == sum(lab.end - lab.start for lab in episodes[0].labels)
+    assert [k for k, _ in again.ledger.entries()] == [episodes[0].episode_id]
+    assert len(again.trainer.replay.online) == sum(lab.end - lab.start
+                                                   for lab in episodes[0].labels)
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
 

@@ -1,0 +1,287 @@
+"""The learner's training half: the IQL learner, its replay, and when it updates.
+
+The replay mixes the offline dataset with online data 50/50 per batch (TorchRL buffers,
+:class:`~learner.replay.MixedReplay`). Two ways to train, after the first ``warmup_episodes``
+episodes (the paper's 50 initial rollouts) have been stored:
+
+* ``mode="sync"``: ``updates_per_episode`` updates (the paper's 15) inside every
+  :meth:`Trainer.store`; the caller waits for them.
+* ``mode="async"`` (default of a run): a training thread updates continuously, paced by a
+  :class:`~learner.rate_limiter.SampleToInsertRatio` counted in online rows. Its ratio defaults
+  to ``updates_per_episode * online rows per batch / mean rows per episode`` over the warm-up
+  episodes, i.e. the same updates per episode on average; storing never waits behind an
+  update, only behind the limiter when the learner lags by more than its tolerance.
+
+Either way a new policy version is published every ``updates_per_episode`` updates: the acting
+weights go through ``publish`` once (``ray.put`` on Ray, a copy in one process) and workers
+fetch them only when the version changed.
+"""
+
+from __future__ import annotations
+
+import copy
+import shutil
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Literal
+
+from tensordict import TensorDict
+
+from boss.bootstrap import Episode, labelled_transitions
+from boss.checkpoint import CheckpointError
+from boss.config import ImitateRows
+from boss.data.dataset import SkillDataset
+from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
+from learner.checkpoint import load_learner
+from learner.rate_limiter import SampleToInsertRatio
+from learner.replay import MixedReplay
+
+LearnerMode = Literal["async", "sync"]
+
+
+class Trainer:
+    def __init__(self, checkpoint: Path, dataset: Path | None, updates_per_episode: int = 15,
+                 warmup_episodes: int = 0, mode: LearnerMode = "sync",
+                 samples_per_insert: float | None = None, rate_tolerance_updates: float = 30.0,
+                 publish: Callable | None = None, imitate: ImitateRows = "all"):
+        if mode not in ("async", "sync"):
+            raise ValueError(f"learner mode must be async or sync, not {mode!r}")
+        if rate_tolerance_updates < 1:  # below half a batch, neither side could ever proceed
+            raise ValueError("rate_tolerance_updates must be at least 1")
+        self.learner, self.config = load_learner(checkpoint, imitate=imitate)
+        self.history = self.config.network.history
+        self.table = LanguageTable(LanguageEmbedder(default_cache_dir()))
+        dataset = dataset or self.config.dataset.path  # default: the pretraining data
+        self.replay = MixedReplay(SkillDataset.load(dataset), self.table,
+                                  self.config.iql.batch_size, self.history)
+        self.mode = mode
+        self.updates_per_episode = updates_per_episode
+        self.warmup_episodes = warmup_episodes
+        self.requested_samples_per_insert = samples_per_insert
+        self.rate_tolerance_updates = rate_tolerance_updates
+        self.limiter: SampleToInsertRatio | None = None
+        # in one process: a copy, so that later updates do not change a published version
+        self._publish = publish or copy.deepcopy
+        self.policy_version = 0
+        self.episodes = 0
+        self.env_steps = 0
+        self.online_rows = 0
+        self.trained_rows = 0  # rows of the episodes after the warm-up
+        self.updates = 0
+        self.update_seconds = 0.0
+        self.metrics: dict[str, float] = {}
+        self.lock = threading.RLock()  # replay and counters
+        self.networks = threading.Lock()  # the learner's weights: one update or save at a time
+        self._thread: threading.Thread | None = None
+        self._finishing = False
+        self._error: BaseException | None = None
+        self._updates_at_version: dict[int, int] = {}
+        self._published: tuple[int, object] | None = None
+
+    def publish_first(self) -> None:
+        """Publish the weights as they are now (after a resume: the checkpoint's)."""
+        self._updates_at_version = {self.policy_version: self.learner.step}
+        self._published = (self.policy_version, self._publish(self.learner.acting_state()))
+
+    # --- weights ----------------------------------------------------------------------------
+
+    def weights_if_newer(self, version: int) -> tuple[int, object] | None:
+        """``(version, acting state)`` if a version newer than ``version`` was published (the
+        state is whatever ``publish`` made of it: an object reference on Ray)."""
+        published_version, state = self._published
+        return None if version >= published_version else (published_version, state)
+
+    def _publish_version(self) -> None:
+        self.policy_version += 1
+        self._updates_at_version[self.policy_version] = self.learner.step
+        self._published = (self.policy_version, self._publish(self.learner.acting_state()))
+
+    # --- storing and training ---------------------------------------------------------------
+
+    def transitions(self, episode: Episode) -> list[TensorDict]:
+        """The relabelled trajectories of ``episode`` as replay rows, one part per label."""
+        with self.lock:  # the language table grows here and is read by every batch
+            ids = [self.table.add([label.language])[0] for label in episode.labels]
+        return [TensorDict(labelled_transitions(episode, label, language_id, self.history),
+                           batch_size=[label.end - label.start])
+                for label, language_id in zip(episode.labels, ids, strict=True)]
+
+    def store(self, episode: Episode, parts: list[TensorDict],
+              on_stored: Callable[[int, int], None]) -> None:
+        """Insert ``parts`` (may wait for the rate limiter), count the episode, and train on
+        it in sync mode. ``on_stored(lag in versions, lag in updates)`` runs under the replay's
+        lock right after the insert, so a checkpoint sees both or neither."""
+        self.raise_error()
+        rows = sum(len(p) for p in parts)
+        if self.limiter is not None and self._thread is None and not self._finishing:
+            self._start_thread()  # a resumed run: its limiter may already wait for samples
+        counted = self.limiter is not None
+        if counted and not self.limiter.insert(rows):
+            raise RuntimeError("the learner stopped while an episode waited to be stored")
+        with self.lock:
+            for part in parts:
+                self.replay.extend_online(part)
+            self.episodes += 1
+            self.env_steps += episode.length
+            self.online_rows += rows
+            on_stored(self.policy_version - episode.policy_version,
+                      self.learner.step - self._updates_at_version.get(
+                          episode.policy_version, self.learner.step))
+            training = self.episodes > self.warmup_episodes
+            self.trained_rows += rows if training else 0
+            started_training = training and self.mode == "async" and self.limiter is None
+            if started_training:
+                self._start_training(rows)
+        if training and self.mode == "async" and not counted and not started_training:
+            # stored while another episode created the limiter: count its rows now
+            self.limiter.insert(rows)
+        if training and self.mode == "sync":
+            self._train_sync()
+
+    def _train_sync(self) -> None:
+        with self.networks:
+            started = time.perf_counter()
+            for _ in range(self.updates_per_episode):
+                with self.lock:
+                    batch = self.replay.sample()
+                self.metrics = self.learner.update(batch)
+                self.updates += 1
+            self.update_seconds += time.perf_counter() - started
+            self._publish_version()
+
+    def _online_rows_per_batch(self) -> int:
+        return self.config.iql.batch_size // 2
+
+    def _start_training(self, first_rows: int) -> None:
+        """Create the limiter (ratio derived from the episodes so far unless given; this
+        episode's rows are its first inserts) and start the training thread."""
+        per_batch = self._online_rows_per_batch()
+        ratio = self.requested_samples_per_insert or (
+            self.updates_per_episode * per_batch / (self.online_rows / self.episodes))
+        self.limiter = SampleToInsertRatio(ratio, self.rate_tolerance_updates * per_batch)
+        self.limiter.inserts = first_rows  # the driver announces the ratio (stats)
+        self._start_thread()
+
+    def _start_thread(self) -> None:
+        self._thread = threading.Thread(target=self._train, name="learner", daemon=True)
+        self._thread.start()
+
+    def _train(self) -> None:
+        per_batch = self._online_rows_per_batch()
+        try:
+            while not (self._finishing and self.limiter.error < per_batch):
+                if not self.limiter.sample(per_batch, timeout_s=0.5):
+                    if self.limiter.closed:
+                        return
+                    continue
+                with self.lock:
+                    batch = self.replay.sample()
+                with self.networks:
+                    started = time.perf_counter()
+                    metrics = self.learner.update(batch)
+                    self.update_seconds += time.perf_counter() - started
+                    with self.lock:
+                        self.metrics = metrics
+                        self.updates += 1
+                    if self.updates % self.updates_per_episode == 0:
+                        self._publish_version()
+        except BaseException as err:  # surfaced on the next store/stats/finish
+            self._error = err
+            self.limiter.close()
+
+    def finish(self) -> None:
+        """Async: train until the ratio's owed updates are done, then stop the thread and
+        publish the final weights. Sync: nothing to do."""
+        if self._thread is not None:
+            self._finishing = True
+            self._thread.join()
+            self._thread = None
+            self.limiter.close()
+            with self.networks:
+                if self.learner.step != self._updates_at_version[self.policy_version]:
+                    self._publish_version()
+        self.raise_error()
+
+    def raise_error(self) -> None:
+        if self._error is not None:
+            raise RuntimeError(f"the learner's training thread failed: "
+                               f"{type(self._error).__name__}: {self._error}") from self._error
+
+    # --- counters ---------------------------------------------------------------------------
+
+    def stats(self) -> dict:
+        self.raise_error()
+        with self.lock:
+            trained_episodes = max(self.episodes - self.warmup_episodes, 0)
+            limiter = self.limiter
+            return {
+                "episodes": self.episodes, "env_steps": self.env_steps,
+                "updates": self.updates, "policy_version": self.policy_version,
+                "online_transitions": len(self.replay.online),
+                "learner_mode": self.mode,
+                "updates_per_s": round(self.updates / self.update_seconds, 2)
+                if self.update_seconds else 0.0,
+                "updates_per_trained_episode": round(self.updates / trained_episodes, 2)
+                if trained_episodes else 0.0,
+                "samples_per_insert": round(limiter.samples_per_insert, 3) if limiter else None,
+                # what either mode achieved: online rows trained on per online row stored
+                "samples_per_insert_achieved": round(
+                    self.updates * self._online_rows_per_batch() / self.trained_rows, 3)
+                if self.trained_rows else 0.0,
+                "limiter_insert_wait_s": round(limiter.insert_wait_s, 1) if limiter else 0.0,
+                "limiter_sample_wait_s": round(limiter.sample_wait_s, 1) if limiter else 0.0,
+                **{f"loss/{k}": round(v, 5) for k, v in self.metrics.items()}}
+
+    # --- checkpoints: the caller holds ``networks`` and ``lock`` ------------------------------
+
+    def dump_replay(self, path: Path) -> str | None:
+        """The online replay into a new folder beside ``path`` (TorchRL's ``dumps``), named by
+        the rows stored; returns its name (None while the buffer is empty: no storage yet)."""
+        if not len(self.replay.online):
+            return None
+        replay = f"{path.stem}-replay-{self.online_rows:010d}"
+        if not (path.parent / replay).exists():
+            tmp = path.parent / f".{replay}.tmp"
+            shutil.rmtree(tmp, ignore_errors=True)
+            tmp.mkdir(parents=True)
+            self.replay.online.dumps(tmp)
+            tmp.rename(path.parent / replay)
+        return replay
+
+    def state(self) -> dict:
+        return {"episodes": self.episodes, "env_steps": self.env_steps,
+                "policy_version": self.policy_version, "updates": self.updates,
+                "online_rows": self.online_rows, "trained_rows": self.trained_rows,
+                "language": list(self.table.texts),
+                "limiter": self.limiter.state_dict() if self.limiter else None}
+
+    def load_state(self, state: dict, folder: Path | None, path: Path) -> None:
+        """Counters, limiter and (from ``folder``) the online replay of checkpoint ``path``."""
+        if folder is not None:
+            if not folder.is_dir():
+                raise CheckpointError(f"checkpoint {path} names its replay {folder}, which is "
+                                      "missing")
+            saved = state.get("language", [])  # the replay's language ids index this table
+            self.table.add(saved)
+            if self.table.texts[:len(saved)] != saved:
+                raise CheckpointError(f"checkpoint {path} was written with another offline "
+                                      "dataset (its language table differs)")
+            self.replay.online.loads(folder)
+        self.episodes, self.env_steps = state["episodes"], state["env_steps"]
+        self.policy_version = state["policy_version"]
+        self.updates = state.get("updates", 0)
+        self.online_rows = state.get("online_rows", 0)
+        self.trained_rows = state.get("trained_rows", 0)
+        if state.get("limiter") and self.mode == "async":
+            self.limiter = SampleToInsertRatio(1.0, 0.0)
+            self.limiter.load_state_dict(state["limiter"])
+
+
+def remove_stale_replays(path: Path, keep: str | None) -> None:
+    """Replay folders of older checkpoints at ``path`` (and dumps cut short), except ``keep``."""
+    for old in [*path.parent.glob(f"{path.stem}-replay-*"),
+                *path.parent.glob(f".{path.stem}-replay-*.tmp")]:
+        if old.name != keep:
+            shutil.rmtree(old, ignore_errors=True)
