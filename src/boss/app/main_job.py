@@ -44,7 +44,7 @@ class MainJobConfig:
     """IQL pretraining updates, with --pretrain."""
     floorplan: str = "unseen-0"
     """Unseen floorplan to bootstrap in and evaluate on."""
-    budget: PracticeBudget = PracticeBudget(num_env_steps=6000)
+    budget: PracticeBudget = PracticeBudget(num_env_steps=8000)
     """Each bootstrapping run's steps over all workers, workers, warm-up and learner mode
     (--num-env-steps, --num-workers, ...)."""
     episodes_per_task: int = 10
