@@ -299,19 +299,19 @@ def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset
         run.rate_tolerance_updates, checkpoint, run.imitate, loop.seed)
     llm_args = (LLMArgs(replace(llm, n_threads=cpus.threads(cpus.llm)),
                         scene_of(loop.floorplan).prompt_context(), run.llm_replicas,
-                        run.llm_timeout_s, run.llm_max_consecutive_failures, cpus.llm)
+                        run.llm_timeout_s, run.llm_max_consecutive_failures, cpus.llm,
+                        LLMArgs.texts_of(loop.floorplan, dataset))
                 if use_llm else None)
-    skill_texts = LLMArgs.skill_texts(loop.floorplan, dataset) if use_llm else []
     transport = None
     try:
         if run.transport == "local":
-            transport = LocalTransport(learner, llm_args, run.budget.num_workers, skill_texts)
+            transport = LocalTransport(learner, llm_args, run.budget.num_workers)
         else:
             cpus.check_fits(run, use_llm)
             if local_cpus is None:
                 check_shared_storage(out)
             transport = RayTransport(learner, llm_args, cpus.learner, run.budget.num_workers,
-                                     run.max_learner_restarts, skill_texts)
+                                     run.max_learner_restarts)
         with _StopOnSignal() as stop:  # after ray.init, which installs handlers of its own
             started = time.perf_counter()
             supervisor = Supervisor(transport, run, loop, cpus.worker,

@@ -66,7 +66,8 @@ class LearnerArgs:
 
 @dataclass(frozen=True)
 class LLMArgs:
-    """The LLM's replicas: settings, the scene's prompts, the texts that cut the vocabulary."""
+    """The LLM's replicas: settings, the scene's prompts, the texts that cut the vocabulary
+    (the layout's skill texts and the dataset's annotations)."""
 
     config: LLMConfig
     prompts: object
@@ -74,13 +75,14 @@ class LLMArgs:
     timeout_s: float
     max_consecutive_failures: int
     num_cpus_per_replica: float
+    skill_texts: tuple[str, ...]
 
     @staticmethod
-    def skill_texts(floorplan: str, dataset: Path) -> list[str]:
+    def texts_of(floorplan: str, dataset: Path) -> tuple[str, ...]:
         from boss.bootstrap import SkillLibrary
 
-        return [*SkillLibrary.initial(floorplan).texts,
-                *json.loads((dataset / "strings.json").read_text())["annotations"]]
+        return (*SkillLibrary.initial(floorplan).texts,
+                *json.loads((dataset / "strings.json").read_text())["annotations"])
 
 
 class RayTransport:
@@ -88,7 +90,7 @@ class RayTransport:
     can_kill = True
 
     def __init__(self, learner: LearnerArgs, llm: LLMArgs | None, learner_cpus: float,
-                 num_workers: int, max_learner_restarts: int, skill_texts: list[str]):
+                 num_workers: int, max_learner_restarts: int):
         import ray
         from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
@@ -113,11 +115,15 @@ class RayTransport:
             num_cpus=learner_cpus, max_restarts=max_learner_restarts, max_task_retries=-1,
             scheduling_strategy=here).remote(*learner.positional(), **learner.keywords(),
                                              publish=ray.put)
-        if llm is not None:
-            self.pool = LLMPool(llm.config, llm.prompts, llm.num_replicas, llm.timeout_s,
-                                num_cpus_per_replica=llm.num_cpus_per_replica,
-                                skill_texts=skill_texts)
         self._llm = llm
+        if llm is not None:
+            try:
+                self.pool = LLMPool(llm.config, llm.prompts, llm.num_replicas, llm.timeout_s,
+                                    num_cpus_per_replica=llm.num_cpus_per_replica,
+                                    skill_texts=list(llm.skill_texts))
+            except BaseException:  # the caller has no transport to shut down yet
+                ray.kill(self.learner_handle)
+                raise
 
     def call(self, method: str, *args):
         """Call the learner's ``method`` and wait for its answer."""
@@ -182,8 +188,7 @@ class LocalTransport:
     name = "local"
     can_kill = False
 
-    def __init__(self, learner: LearnerArgs, llm: LLMArgs | None, num_workers: int,
-                 skill_texts: list[str]):
+    def __init__(self, learner: LearnerArgs, llm: LLMArgs | None, num_workers: int):
         import torch
 
         from learner.online import OnlineLearner
@@ -196,7 +201,8 @@ class LocalTransport:
         # dropout come out the same here as there
         with torch.random.fork_rng(devices=[]):
             self.replicas = (LocalReplicas(llm.config, llm.prompts, llm.num_replicas,
-                                           skill_texts=skill_texts) if llm is not None else None)
+                                           skill_texts=list(llm.skill_texts))
+                             if llm is not None else None)
         self._llm = llm
         self._threads = concurrent.futures.ThreadPoolExecutor(
             max_workers=num_workers, thread_name_prefix="rollout")
