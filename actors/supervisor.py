@@ -136,10 +136,7 @@ class Recorder:
         self.writer.close()
 
     def message(self, text: str) -> None:
-        if self.bar is None:
-            print(text, file=sys.stderr)
-        else:
-            self.bar.write(text, file=sys.stderr)
+        self.bar.write(text, file=sys.stderr)
 
     def record(self, stats: dict, elapsed_s: float, library_snapshot) -> None:
         """One look at the learner's ``stats``; ``library_snapshot()`` is called only when
@@ -302,7 +299,7 @@ class Supervisor:
         finished_before = (previous is not None
                            and previous.get("budget_done", 0) >= run.budget.num_env_steps)
         self.budget = Budget(run.budget.num_env_steps, run.budget.num_workers,
-                             self.stored_before, call("steps_by_worker"), finished_before,
+                             self.stored_before, stats["steps_by_worker"], finished_before,
                              run.max_worker_restarts)
         for slot in self.budget.slots.values():
             if slot.target_steps > 0:  # a finished run: resuming it again changes nothing

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import json
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 from boss.config import LLMConfig
@@ -56,12 +56,9 @@ class LearnerArgs:
         return self.checkpoint, self.dataset, SkillLibrary.initial(self.floorplan)
 
     def keywords(self) -> dict:
-        return {"updates_per_episode": self.updates_per_episode,
-                "num_threads": self.num_threads, "resume_from": self.resume_from,
-                "warmup_episodes": self.warmup_episodes, "mode": self.mode,
-                "samples_per_insert": self.samples_per_insert,
-                "rate_tolerance_updates": self.rate_tolerance_updates,
-                "restart_from": self.restart_from, "imitate": self.imitate, "seed": self.seed}
+        """Every other field, named as ``OnlineLearner`` names its arguments."""
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if f.name not in ("checkpoint", "dataset", "floorplan")}
 
 
 @dataclass(frozen=True)
@@ -86,7 +83,6 @@ class LLMArgs:
 
 
 class RayTransport:
-    name = "ray"
     can_kill = True
 
     def __init__(self, learner: LearnerArgs, llm: LLMArgs | None, learner_cpus: float,
@@ -185,7 +181,6 @@ class RayTransport:
 
 
 class LocalTransport:
-    name = "local"
     can_kill = False
 
     def __init__(self, learner: LearnerArgs, llm: LLMArgs | None, num_workers: int):

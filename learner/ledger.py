@@ -51,7 +51,8 @@ class EpisodeLedger:
             self._record(episode_id, length)
 
     def release(self, episode_id: str) -> None:
-        """Storing the claimed episode failed: a re-send may store it."""
+        """Storing the claimed episode failed: a re-send may store it (nothing happens to an id
+        that was committed)."""
         with self._lock:
             self._claimed.discard(episode_id)
 

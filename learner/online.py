@@ -82,8 +82,8 @@ class OnlineLearner:
 
     def ingest(self, episode: Episode) -> dict:
         """Store every relabelled trajectory of ``episode``; in sync mode also train on it. An
-        episode whose id was stored (or is being stored) before is skipped (counted)."""
-        self.trainer.raise_error()
+        episode whose id was stored (or is being stored) before is skipped (counted). A failed
+        training thread is raised here (by ``store``, or ``stats`` for a skipped episode)."""
         key = episode.episode_id
         if key and not self.ledger.claim(key):
             return self.stats()
@@ -99,7 +99,7 @@ class OnlineLearner:
 
             self.trainer.store(episode, self.trainer.transitions(episode), stored)
         except BaseException:
-            if key and key not in self.ledger.ids():
+            if key:
                 self.ledger.release(key)
             raise
         return self.stats()
