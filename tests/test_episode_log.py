@@ -88,3 +88,16 @@ def test_episodes_commands(run_dir, tmp_path):
     empty = boss("episodes", "ls", str(tmp_path))
     assert empty.returncode == 1 and "no episode logs" in empty.stderr
     shutil.rmtree(tmp_path / "unused", ignore_errors=True)
+
+
+def test_stats_count_the_next_skill_after_each_skill_and_the_composites_added(run_dir):
+    from boss.episode_log import episode_stats
+
+    out, episodes = run_dir
+    stats = episode_stats(out)
+    assert all(e.chain[:2] == [PICK_MUG, HEAT_MUG] for e in episodes)
+    assert stats["next_skill_after"] == {PICK_MUG: {HEAT_MUG: len(episodes)}}
+    added = [e for e in episodes if e.added_skill is not None]
+    assert added  # the check has something to count
+    assert stats["composites_added"] == {
+        " -> ".join(map(str, added[0].added_primitives)): len(added)}

@@ -103,7 +103,7 @@ def test_the_loop_practises_a_chain_in_the_kitchen_and_adds_it_to_the_library(tm
             a = labelled_transitions(original, label, 7)
             b = labelled_transitions(logged, label, 7)
             assert set(a) == set(b) and "action_mask" not in a
-            for key in ("ee", "objects", "grasped", "action"):
+            for key in ("ee", "objects", "fingers", "action"):
                 assert torch.equal(a[key], b[key]), key
                 assert a[key].dtype == b[key].dtype, key
             for key in a["next"]:
@@ -235,29 +235,39 @@ def test_pretrain_bootstrap_eval_end_to_end_through_the_cli(tmp_path):
     assert len(report["planner"]["programs"]) == 4
 
 
-@pytest.mark.slow  # ~1.5 min
+@pytest.mark.slow  # ~2 min
 def test_boss_report_jaco_compares_methods_with_success_by_task_length(jaco_checkpoint,
                                                                         tmp_path):
+    """On the validation layout, where settings are chosen."""
     from test_cli import boss
 
     out = tmp_path / "report"
+    methods = {"no-bootstrap", "boss-rand", "progprompt", "oracle"}
     result = boss("report", "jaco", "--out", str(out), "--checkpoint", str(jaco_checkpoint),
-                  "--methods", "no-bootstrap,boss-rand,progprompt", "--seeds", "0",
-                  "--num-env-steps", "100", "--warmup-episodes", "0", "--episodes-per-task",
+                  "--floorplans", "jaco-val", "--methods", ",".join(sorted(methods)),
+                  "--seeds", "0",
+                  # 2 kitchens x 200 steps: each finishes an episode of 100-step primitives
+                  "--num-env-steps", "400", "--warmup-episodes", "0", "--episodes-per-task",
                   "1", "--num-workers", "1", "--envs-per-worker", "2", "--bootstrap-reps",
                   "100", timeout=900)
     assert result.returncode == 0, result.stderr[-3000:]
     results = json.loads((out / "results.json").read_text())
-    assert set(results["methods"]) == {"no-bootstrap", "boss-rand", "progprompt"}
+    assert set(results["methods"]) == methods
     assert results["success_columns"] == ["success-2", "success-4"]
     for method in results["methods"]:
-        cell = json.loads((out / "cells" / method / "jaco" / "seed-0" / "eval.json").read_text())
-        assert cell["floorplan"] == "jaco" and len(cell["tasks"]) == 4
-    rand = json.loads((out / "cells" / "boss-rand" / "jaco" / "seed-0" / "train" /
+        cell = json.loads((out / "cells" / method / "jaco-val" / "seed-0" / "eval.json")
+                          .read_text())
+        assert cell["floorplan"] == "jaco-val" and len(cell["tasks"]) == 4
+    rand = json.loads((out / "cells" / "boss-rand" / "jaco-val" / "seed-0" / "train" /
                        "config.json").read_text())
-    assert rand["loop"]["floorplan"] == "jaco" and rand["loop"]["max_steps_per_primitive"] == 100
+    assert rand["loop"]["floorplan"] == "jaco-val"
+    assert rand["loop"]["max_steps_per_primitive"] == 100
+    plan = json.loads((out / "plan.json").read_text())
+    assert plan["method_settings"]["boss-rand"]["run"]["imitate"] == "successful"
     table = (out / "table.md").read_text()
     assert "Success len 2" in table and "| ProgPrompt |" in table
     wrong = boss("report", "jaco", "--out", str(tmp_path / "w"), "--checkpoint",
                  str(jaco_checkpoint), "--floorplans", "unseen-0")
-    assert wrong.returncode == 1 and "--floorplans jaco" in wrong.stderr
+    assert wrong.returncode == 1
+    assert "--floorplans unseen-0 is a layout of the household: run `boss report household`" \
+        in wrong.stderr

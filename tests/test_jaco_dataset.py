@@ -24,10 +24,11 @@ def test_round_trip_matches_the_manifest(dataset_dir):
     ds = SkillDataset.load(dataset_dir)
     m = ds.manifest
     assert ds.scene == "jaco" and not ds.discrete_actions
-    assert ds.observation_keys == ("ee", "objects", "grasped")
+    assert ds.observation_keys == ("ee", "objects", "fingers")
     assert m["num_trajectories"] == len(ds.trajectories) == 120
     assert m["num_transitions"] == len(ds.transitions) == int(ds.trajectories["length"].sum())
     assert ds.transitions["ee"].shape[1:] == (9,) and ds.transitions["objects"].shape[1:] == (13,)
+    assert ds.transitions["fingers"].shape[1:] == (6,)
     assert ds.transitions["action"].shape[1:] == (len(ACTION_LAYOUT),)
     assert sum(row["trajectories"] for row in m["skill_types"].values()) == 120
     assert sum(m["action"]["gripper_counts"]) == len(ds.transitions)
@@ -54,9 +55,10 @@ def test_every_trajectory_is_one_primitive_with_consistent_rows(dataset_dir):
         assert bool(tr["next", "terminated"][-1]) == success
         assert bool(tr["next", "truncated"][-1]) == (not success)
         assert torch.equal(tr["next", "objects"][:-1], tr["objects"][1:])
-        # a successful pick ends with the bowl held and lifted
+        # a successful pick ends with the hand closed on the rim: the encoders see the first
+        # finger stopped short of the fully closed angle (1.35 rad) that an empty hand reaches
         if success and SKILL_NAMES[int(ds.trajectories["skill_kind"][i])] == "pick bowl":
-            assert tr["next", "grasped"][-1] == 1
+            assert 0.5 < tr["next", "fingers"][-1][0] < 1.33
 
 
 def test_play_chains_are_cut_at_successes_and_continue_from_there(dataset_dir):

@@ -90,12 +90,15 @@ def test_discrete_updates_reduce_the_losses():
 
 def _jaco_batch(n: int, generator: torch.Generator) -> TensorDict:
     """Rows whose best action depends on the state: move towards -ee[:3], close the gripper
-    exactly when grasped is 1 (a rare class)."""
+    exactly when the fingers read closed on the rim (a rare class, ~15 % of rows)."""
     ee = torch.randn(n, 1, 9, generator=generator)
     objects = torch.randn(n, 1, 13, generator=generator)
-    grasped = (torch.rand(n, 1, generator=generator) < 0.15).to(torch.uint8)
-    action = torch.cat([torch.tanh(-ee[:, 0, :3]), 2.0 * grasped.float()], -1)
-    obs = {"ee": ee, "objects": objects, "grasped": grasped}
+    closing = (torch.rand(n, 1, generator=generator) < 0.15).float()
+    # angles (rad): ~1.2 closed on the rim, ~0.15 open; velocities ~0
+    fingers = 0.02 * torch.randn(n, 1, 6, generator=generator)
+    fingers[:, :, :3] += (0.15 + 1.05 * closing).unsqueeze(-1)
+    action = torch.cat([torch.tanh(-ee[:, 0, :3]), 2.0 * closing], -1)
+    obs = {"ee": ee, "objects": objects, "fingers": fingers}
     return TensorDict({**obs, "language": torch.zeros(n, 384), "action": action,
                        "next": {**obs, "language": torch.zeros(n, 384),
                                 "reward": torch.zeros(n, 1),
@@ -120,7 +123,7 @@ def test_jaco_hybrid_policy_learns_displacement_and_a_rare_gripper_command():
     assert all(np.isfinite(v) for v in last.values())
     assert last["loss_actor"] < first["loss_actor"]
     test = _jaco_batch(200, generator)
-    inputs = [test[k] for k in ("ee", "objects", "grasped", "language")]
+    inputs = [test[k] for k in ("ee", "objects", "fingers", "language")]
     actions = get_scene("jaco").actions
     greedy = actions.choose(learner.policy_outputs(*inputs), None, greedy=True)
     sampled = actions.choose(learner.policy_outputs(*inputs), None, False, generator)

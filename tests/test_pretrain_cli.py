@@ -61,6 +61,11 @@ def test_pretrain_resume_and_evaluate(household_dataset, tmp_path):
                for row in report["skill_types"].values())
     table = boss("eval-skills", "--checkpoint", str(checkpoint), "--episodes", "1")
     assert table.returncode == 0 and "mean over skill types" in table.stdout
+    validation = boss("eval-skills", "--checkpoint", str(checkpoint), "--floorplans",
+                      "validation")
+    assert validation.returncode == 1
+    assert validation.stderr.strip() == ("boss: error: the household has no validation "
+                                         "floorplans: --floorplans train or unseen")
 
 
 @pytest.mark.parametrize("setup, args, message", [
@@ -116,3 +121,7 @@ def test_jaco_pretrain_resume_and_evaluate_skills(jaco_dataset, household_datase
     # the expert's setup (a pick before each put) succeeded, so every episode counts
     assert report["setup_failures"] == 0
     assert all(row["episodes"] == 2 for row in report["skill_types"].values())
+    validation = boss("eval-skills", "--checkpoint", checkpoint, "--episodes", "1",
+                      "--max-steps-per-skill", "4", "--floorplans", "validation", "--json")
+    assert validation.returncode == 0, validation.stderr
+    assert json.loads(validation.stdout)["arrangements"] == ["val"]

@@ -75,7 +75,7 @@ class _KitchenHarness:
             rows[i, self.texts.index(t)] = 1.0
         return rows
 
-    def policy_outputs(self, ee, objects, grasped, language):
+    def policy_outputs(self, ee, objects, fingers, language):
         n = len(language)
         loc, logits = torch.zeros(n, 3), torch.full((n, 3), -30.0)
         for env, row in enumerate(language):
@@ -150,3 +150,18 @@ def test_programs_run_open_loop_and_end_with_their_last_call(kitchen):
     assert rows[TASKS[2].instruction]["mean_return"] == 0
     assert rows[TASKS[3].instruction]["mean_steps"] == 0  # an empty program does nothing
     assert np.isfinite(clean["mean_return"])
+
+
+def test_a_call_ends_when_its_own_skill_is_detected_not_the_tasks_next_primitive(kitchen):
+    """A program with a detour (pick, rack, pick, sink for "clean the black bowl"): the rack
+    call ends when the bowl is in the rack, so the program finishes the task inside its
+    2 x 100 steps (the expert takes ~150). Were a call to end only at the task's next
+    primitive, the rack and the second pick would each burn 100 steps, and the task would run
+    out of steps."""
+    detour = [LIBRARY.index(s) for s in (PICK, RACK, PICK, SINK)]
+    planner = ProgramPlanner(LIBRARY, lambda instruction: (detour, None))
+    config = TaskEvalConfig(floorplan="jaco", episodes_per_task=1, greedy=True,
+                            planner="progprompt", max_steps_per_primitive=100)
+    clean = evaluate_tasks(kitchen, kitchen.embed, config, planner=planner)["tasks"][0]
+    assert clean["instruction"] == TASKS[0].instruction
+    assert clean["success_rate"] == 1.0 and 100 < clean["mean_steps"] < 200

@@ -113,3 +113,31 @@ def _kind(step: str) -> str:
 def test_a_service_without_a_scenes_prompts_is_refused():
     with pytest.raises(TypeError, match="prompts"):
         LLMService(LLMConfig(), backend=ScriptedLLM([("x", 0.5)]), embedder=ExactMatchEmbedder())
+
+
+@pytest.mark.parametrize("name", ["household", "jaco"])
+def test_no_template_of_a_scene_can_write_one_of_its_evaluation_instructions(name):
+    from boss.bootstrap import concatenate_annotations
+
+    scene = get_scene(name)
+    instructions = [t.instruction for layout in scene.layouts()
+                    for t in scene.task_suite(layout).tasks]
+    assert instructions
+    assert {i: scene.generating_templates(i) for i in instructions
+            if scene.generating_templates(i)} == {}
+    # the guard recognises what the scene's generators really write
+    context = scene.prompt_context()
+    for example in (*context.examples, *context.summary_examples):
+        assert scene.generating_templates(example.task), example.task
+        assert all(scene.generating_templates(step) for step in example.steps), example.steps
+    library = [t for t, _ in scene.initial_library(scene.layouts()[0])]
+    assert all(scene.generating_templates(text) for text in library)
+    assert scene.generating_templates(concatenate_annotations(library[:2]))
+
+
+def test_the_kitchens_guard_catches_the_papers_wording_of_the_rack_task():
+    # the paper's instruction is the put-in-rack primitive's library text, word for word
+    scene = get_scene("jaco")
+    assert scene.generating_templates("Put the black bowl in the dish rack.") == [
+        "put the black bowl in the dish rack"]
+    assert scene.generating_templates("put the black bowl in the dish rack, then wait") == []

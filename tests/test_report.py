@@ -231,6 +231,29 @@ def test_a_plan_from_before_the_cut_vocabulary_resumes_only_with_the_whole_vocab
         "sample_vocab_frequent"] == -1
 
 
+def test_a_plan_records_the_imitate_rule_its_runs_resolve_and_still_matches_older_plans(
+        household_checkpoint, tmp_path):
+    """Plans used to record a bootstrapping method's ``imitate`` as null (the scene's default,
+    unsaid); they now record the rule itself, and an older plan still matches it."""
+    from boss.app.report import ReportConfig, _write_plan
+    from boss.config import LLMConfig
+
+    config = ReportConfig(out=tmp_path / "r", checkpoint=household_checkpoint,
+                          methods=("boss", "boss-rand"))
+    plan = _write_plan(config, LLMConfig())
+    assert {m: s["run"]["imitate"] for m, s in plan["method_settings"].items()} == {
+        "boss": "all", "boss-rand": "all"}  # the household's rule, the paper's
+    path = tmp_path / "r" / "plan.json"
+    old = json.loads(path.read_text())
+    old["method_settings"]["boss"]["run"]["imitate"] = None
+    path.write_text(json.dumps(old))
+    assert _write_plan(config, LLMConfig())["method_settings"]["boss"]["run"]["imitate"] == "all"
+    old["method_settings"]["boss"]["run"]["imitate"] = "successful"  # another rule: refused
+    path.write_text(json.dumps(old))
+    with pytest.raises(ValueError, match="ran boss with other settings"):
+        _write_plan(config, LLMConfig())
+
+
 def test_bad_publish_input_is_one_line(tmp_path):
     result = boss("report", "publish", str(tmp_path / "nothing"), str(tmp_path / "dest"))
     assert result.returncode == 1

@@ -90,9 +90,8 @@ for _scene in ("household", "jaco"):
     COMMANDS[("floorplans", _scene)] = ([], {f"scene:{_scene}:layouts_text": "l"})
 # commands without settings of their own (only positional inputs)
 NO_SETTINGS = {("checkpoint", "info"), ("checkpoint", "slim"), ("episodes", "ls")}
-# a layout another scene owns is refused before any component runs, and the kitchen has one
-ONE_LAYOUT = {("bootstrap", "jaco", "floorplan"), ("report", "jaco", "floorplans")}
-LAYOUT_VALUE = "unseen-1"
+# a layout another scene owns is refused before any component runs: each scene's other layout
+LAYOUT_VALUE = {"household": "unseen-1", "jaco": "jaco-val"}
 
 
 def _subcommands(union) -> dict[str, type]:
@@ -163,7 +162,7 @@ def _settings(cls, prefix: str = "", path=(), omit: bool = False, in_config=Fals
                           default, in_config)
 
 
-def _other_value(setting: Setting) -> tuple[list[str], object]:
+def _other_value(setting: Setting, scene: str = "household") -> tuple[list[str], object]:
     """Arguments setting ``setting`` to a value other than its default, and that value."""
     hint, default = _bare(setting.hint), setting.default
     options = ([] if typing.get_origin(hint) is tuple
@@ -180,8 +179,9 @@ def _other_value(setting: Setting) -> tuple[list[str], object]:
     if setting.path[-1] == "scene":
         return [setting.flag, "jaco"], "jaco"
     if setting.path[-1] in ("floorplan", "floorplans"):
-        value = LAYOUT_VALUE if setting.path[-1] == "floorplan" else (LAYOUT_VALUE,)
-        return [setting.flag, LAYOUT_VALUE], value
+        layout = LAYOUT_VALUE[scene]
+        value = layout if setting.path[-1] == "floorplan" else (layout,)
+        return [setting.flag, layout], value
     kind = options[0] if options else hint
     if typing.get_origin(kind) is tuple:
         item = typing.get_args(kind)[0]
@@ -269,14 +269,12 @@ def test_every_command_is_covered():
 
 @pytest.mark.parametrize("path, setting", CASES, ids=[f"{' '.join(p)} {s.flag}" for p, s in CASES])
 def test_a_non_default_setting_reaches_its_component(path, setting, monkeypatch, skills):
-    if (*path, setting.path[-1]) in ONE_LAYOUT:
-        pytest.skip("the kitchen has one layout")
     args, patches = COMMANDS[path]
     monkeypatch.chdir(skills.parent)
     if path not in _DEFAULT_RUNS:
         _DEFAULT_RUNS[path] = _run(path, args, patches, monkeypatch, skills)
     default = _DEFAULT_RUNS[path]
-    extra, value = _other_value(setting)
+    extra, value = _other_value(setting, "jaco" if "jaco" in path else "household")
     changed = _run(path, [*args, *extra], patches, monkeypatch, skills)
     assert changed != default, f"{setting.flag} {extra[1:]} changed nothing the components see"
     if setting.in_config:

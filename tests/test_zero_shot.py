@@ -102,8 +102,6 @@ def test_oracle_normalisation_divides_by_the_oracle_return_per_task(tmp_path, mo
         evaluate_tasks(Spinner(), embed, TaskEvalConfig(oracle=tmp_path / "bad.json"))
     with pytest.raises(ValueError, match="has no evaluation tasks"):
         check_evaluation(TaskEvalConfig(floorplan="train-3"))
-    with pytest.raises(ValueError, match="SayCan-family planners need"):
-        check_evaluation(TaskEvalConfig(floorplan="jaco", planner="saycan"))
 
 
 def test_ray_submit_entry_joins_the_cluster(monkeypatch):

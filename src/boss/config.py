@@ -332,9 +332,11 @@ class TaskEvalConfig:
 class SkillEvalConfig:
     """How to evaluate primitive-skill execution."""
 
-    floorplans: Literal["train", "unseen"] = "train"
+    floorplans: Literal["train", "unseen", "validation"] = "train"
     """Training floorplans (random arrangements) or the held-out ones (fixed arrangements); in
-    the Jaco kitchen the training table arrangements (jittered) or the held-out one."""
+    the Jaco kitchen the training table arrangements (jittered), the evaluation one (unseen)
+    or the one where settings are chosen (validation: the layout jaco-val; the household has
+    none)."""
     episodes: int = 20
     """Episodes per skill type."""
     seed: int = 0
@@ -348,8 +350,9 @@ class SkillEvalConfig:
     def validate(self) -> None:
         if self.episodes < 1 or (self.max_steps_per_skill or 1) < 1:
             raise ValueError("episodes and max_steps_per_skill must be positive")
-        if self.floorplans not in ("train", "unseen"):
-            raise ValueError(f"floorplans must be train or unseen, got {self.floorplans!r}")
+        if self.floorplans not in ("train", "unseen", "validation"):
+            raise ValueError(f"floorplans must be train, unseen or validation, got "
+                             f"{self.floorplans!r}")
 
 
 # --- what a checkpoint was trained with ------------------------------------------------------

@@ -373,6 +373,11 @@ def episode_stats(run_dir: Path) -> dict:
         "chains_completed": sum(e["outcome"] == "success" for e in reached),
         "first_skill_feasible_mass_mean": _mean(f["feasible_mass"] for f in first),
         "skills_added": sum(e["added_skill"] is not None for e in episodes),
+        # what the chain went on with after each skill (BOSS: the LLM's sampled proposal)
+        "next_skill_after": _transitions(e["chain"] for e in episodes),
+        # the composites the library gained, by the primitives they chain
+        "composites_added": _counts(" -> ".join(e["added_primitives"]) for e in episodes
+                                    if e["added_skill"] is not None),
         "proposals": {"calls": len(proposals), "fresh": len(fresh),
                       "samples": len(samples),
                       "samples_dropped": sum(s.get("dropped") is not None for s in samples),
@@ -391,6 +396,15 @@ def episode_stats(run_dir: Path) -> dict:
 def _mean(values) -> float | None:
     values = [float(v) for v in values]
     return round(sum(values) / len(values), 4) if values else None
+
+
+def _transitions(chains) -> dict[str, dict[str, int]]:
+    """{skill: {the skill chosen right after it: count}} over consecutive pairs of chains."""
+    pairs: dict[str, list[str]] = {}
+    for chain in chains:
+        for before, after in zip(chain, chain[1:], strict=False):
+            pairs.setdefault(before, []).append(after)
+    return {before: _counts(after) for before, after in sorted(pairs.items())}
 
 
 def _counts(values) -> dict[str, int]:

@@ -39,8 +39,8 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
     ``max_steps_per_primitive`` steps are spent, and then the planner picks again, given the
     skills executed so far (a failed one too), as the paper's SayCan does. The task's
     progress is scored, never shown to the planner. ProgPrompt's planner writes each task's
-    program once; its calls run in order, each until its primitive is done or
-    ``max_steps_per_primitive`` steps, and the episode ends with the program."""
+    program once; its calls run in order, each until the called skill's own detector fires
+    or ``max_steps_per_primitive`` steps, and the episode ends with the program."""
     check_evaluation(config)
     given = "none" if planner is None else planner.name
     if given != config.planner:
@@ -63,7 +63,7 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
     if isinstance(planner, ProgramPlanner):
         planning = _Programs(planner, tasks, config.plan_log,
                              scene.initial_library(config.floorplan))
-        texts, ended = planning.advance(np.arange(n), texts)
+        texts, ended = planning.advance(world, np.arange(n), texts)
         active[ended] = False
     elif planner is not None:
         planning = _Planning(planner, policy, embed, tasks, history, config.plan_log,
@@ -86,9 +86,9 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
         call_steps += active
         active &= ~(outcome.chain_completed | (steps >= budget))
         if isinstance(planning, _Programs):  # open loop: the next call, done or not
-            replan = np.flatnonzero(active & (outcome.skill_completed
+            replan = np.flatnonzero(active & (outcome.executing_completed
                                               | (call_steps >= steps_per_primitive)))
-            texts, ended = planning.advance(replan, texts)
+            texts, ended = planning.advance(world, replan, texts)
             active[ended] = False
             call_steps[replan] = 0
         elif planning is not None:
@@ -113,14 +113,10 @@ def evaluate_tasks(policy: LanguagePolicy, embed, config: TaskEvalConfig, histor
 
 
 def check_evaluation(config: TaskEvalConfig) -> Scene:
-    """``config``'s settings, and that its layout has evaluation tasks and a scene whose task
-    batches support its planner; returns that scene."""
+    """``config``'s settings, and that its layout has evaluation tasks; returns its scene."""
     config.validate()
     scene = scene_of(config.floorplan)
     scene.task_suite(config.floorplan)  # raises for a layout without evaluation tasks
-    if config.planner in ("saycan", "saycan-p") and not scene.detects_chosen_skill:
-        raise ValueError(f"the SayCan-family planners need a scene that detects the "
-                         f"planner's own skill; {scene.name}'s planner is progprompt")
     return scene
 
 
@@ -164,9 +160,6 @@ class _Planning:
         texts = list(texts)
         if not len(envs):
             return texts
-        if not hasattr(world, "set_executing"):
-            raise ValueError("SayCan-family planners need a world that detects the chosen "
-                             "skill (the household); the kitchen has ProgPrompt")
         k = len(self.planner.library)
         obs = repeated({key: value[envs] for key, value in world.obs.items()}, k, self.history)
         language = self.library_language.repeat(len(envs), 1)
@@ -266,9 +259,11 @@ class _Programs:
             self.planner.library[i] == text or self.skill_of[i] == skill
             for i, text, skill in zip(indices, task.primitives, task.skills, strict=True))
 
-    def advance(self, envs: np.ndarray, texts: list[str]) -> tuple[list[str], np.ndarray]:
-        """Start the next call of each of ``envs``; returns the texts and the envs whose
-        program has ended."""
+    def advance(self, world, envs: np.ndarray, texts: list[str]
+                ) -> tuple[list[str], np.ndarray]:
+        """Start the next call of each of ``envs`` (the world detects the called skill, not
+        the task's next primitive); returns the texts and the envs whose program has
+        ended."""
         texts = list(texts)
         ended = []
         for env in envs:
@@ -276,8 +271,11 @@ class _Programs:
             program = self.programs[self.tasks[env].instruction]
             if self.position[env] >= len(program):
                 ended.append(env)
+                world.set_executing(env, None)
             else:
-                texts[env] = self.planner.library[program[self.position[env]]]
+                call = program[self.position[env]]
+                texts[env] = self.planner.library[call]
+                world.set_executing(env, self.skill_of[call])
         return texts, np.array(ended, np.int64)
 
     def summary(self, completed: np.ndarray) -> dict:

@@ -517,7 +517,13 @@ class EpisodesStatsCommand:
             print(json.dumps(stats))
             return 0
         for key, value in stats.items():
-            print(f"{key}: {value}")
+            if value and isinstance(value, dict) and all(isinstance(v, dict)
+                                                         for v in value.values()):
+                print(f"{key}:")  # per skill: one line each
+                for inner, counts in value.items():
+                    print(f"  {inner}: {counts}")
+            else:
+                print(f"{key}: {value}")
         return 0
 
 

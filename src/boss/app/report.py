@@ -178,6 +178,8 @@ def method_settings(method: Method, config: ReportConfig, llm: LLMConfig, saved)
             **_bootstrap_budget(config))
         settings["run"] = _jsonable({k: v for k, v in flat_asdict(run).items()
                                      if k not in ("checkpoint", "out")})
+        # which practice rows the policy imitates, as the run resolves the scene's default
+        settings["run"]["imitate"] = run.imitate or scene_of(scene).imitate
         settings["loop"] = _jsonable({k: v for k, v in asdict(loop).items()
                                       if k not in ("seed", "floorplan")})
         settings["llm"] = None if method.no_llm else _jsonable(asdict(model))
@@ -226,6 +228,14 @@ def _with_settings_added_since(plan: dict) -> dict:
     """``plan`` with what plans written before a setting existed did."""
     if isinstance(plan.get("llm"), dict):
         plan = {**plan, "llm": {**LLM_PLANNED_BEFORE_SETTING, **plan["llm"]}}
+    # before plans resolved it, a bootstrapping method's imitate was null: the scene's default
+    if plan.get("method_settings") and plan.get("floorplans"):
+        default = scene_of(plan["floorplans"][0]).imitate
+        plan = {**plan, "method_settings": {
+            name: {**settings, "run": {**settings["run"],
+                                       "imitate": settings["run"].get("imitate") or default}}
+            if settings.get("run") else settings
+            for name, settings in plan["method_settings"].items()}}
     # before a scene had its own prompts, every scene was prompted as the household
     return {"prompts_sha256": prompt_fingerprint(get_scene("household")), **plan}
 

@@ -81,7 +81,13 @@ class TaskBatch(Protocol):
     action_mask: np.ndarray | None  # [B, A], None where actions are continuous
     chain_pos: Sequence[int]  # primitives of each env's task completed so far
 
-    def step(self, actions: np.ndarray, active: np.ndarray): ...
+    def step(self, actions: np.ndarray, active: np.ndarray):
+        """Step the ``active`` envs; the outcome has [B] ``chain_completed`` (the task) and
+        ``executing_completed`` (the skill of ``set_executing``)."""
+
+    def set_executing(self, env: int, skill: Hashable | None) -> None:
+        """Detect a planner's chosen primitive in ``env`` from now on, apart from the task's
+        chain, so that a planner's call ends at its own skill's detector; None stops."""
 
     def write_films(self, completed, name_of) -> list[Path]: ...
 
@@ -115,9 +121,6 @@ class Scene(Protocol):
     steps_per_skill: int  # T, the default step budget of one primitive
     actions: ActionSpace
     imitate: str  # which online rows practice imitates by default (config.IMITATE_ROWS)
-    # whether a task batch detects a planner's chosen skill apart from the task's chain
-    # (``set_executing``), which the SayCan-family planners need
-    detects_chosen_skill: bool
     films_tasks: bool  # whether a task batch can film its episodes (``gif_dir``)
     practice_layout: str  # where ``boss bootstrap SCENE`` practises unless told otherwise
     dataset_config: type  # the dataset generator's settings (a frozen dataclass, validate())
@@ -173,6 +176,11 @@ class Scene(Protocol):
         """The scene's robot, setting and in-context examples for the LLM (deterministic:
         the prompts' shared prefix stays cacheable)."""
 
+    def generating_templates(self, sentence: str) -> list[str]:
+        """The scene's templates of training or prompt text (dataset annotations, library
+        texts, the LLM's in-context examples) that can write ``sentence``; empty for every
+        evaluation instruction (tested per scene)."""
+
     def generate_dataset(self, out: Path, config, overwrite: bool = False) -> dict:
         """Write the scene's language-annotated primitive-skill dataset per ``config`` (a
         :attr:`dataset_config`) into ``out``; returns its manifest."""
@@ -197,7 +205,8 @@ class Scene(Protocol):
 class PackagedScene:
     """The parts of a :class:`Scene` that live in modules of its package named by convention,
     loaded when first used (so that the registry stays cheap): ``dataset`` (``generate_dataset``,
-    ``summary_rows``), ``prompt_examples`` (``prompt_context``) and :attr:`describe_module`
+    ``summary_rows``), ``prompt_examples`` (``prompt_context``), ``text_generators``
+    (``generating_templates``) and :attr:`describe_module`
     (``suite_text``, ``suite_dict``, ``layouts_text``)."""
 
     package: str  # e.g. "boss.envs.household"
@@ -208,6 +217,9 @@ class PackagedScene:
 
     def prompt_context(self) -> PromptContext:
         return self._module("prompt_examples").prompt_context()
+
+    def generating_templates(self, sentence: str) -> list[str]:
+        return self._module("text_generators").generating_templates(sentence)
 
     def generate_dataset(self, out: Path, config, overwrite: bool = False) -> dict:
         return self._module("dataset").generate_dataset(out, config, overwrite=overwrite)

@@ -30,7 +30,6 @@ class HouseholdScene(PackagedScene):
     steps_per_skill = STEPS_PER_SKILL
     actions = ACTIONS
     imitate = "all"  # the paper's: the household was measured with every online row
-    detects_chosen_skill = True
     films_tasks = False
     practice_layout = "unseen-0"
     dataset_config = DatasetConfig
@@ -87,6 +86,9 @@ class HouseholdScene(PackagedScene):
         return sorted(set(n.replace("_", " ").lower() for n in names))
 
     def skill_eval_batch(self, config, rng: np.random.Generator, observation: dict | None):
+        if config.floorplans == "validation":
+            raise ValueError("the household has no validation floorplans: --floorplans train "
+                             "or unseen")
         return _SkillTests(config, rng, observation)
 
     def policy_network(self, network):

@@ -22,6 +22,7 @@ class BatchStep:
     skill_completed: np.ndarray  # [B] bool
     chain_completed: np.ndarray  # [B] bool
     timed_out: np.ndarray  # [B] bool
+    executing_completed: np.ndarray  # [B] bool: the skill set by set_executing is done
 
 
 class JacoBatch:
@@ -32,9 +33,9 @@ class JacoBatch:
         self.envs = [JacoKitchenEnv(arrangement, jitter_m, max_steps_per_primitive)
                      for _ in range(num_envs)]
         self.num_envs = num_envs
-        self.obs = {"ee": np.zeros((num_envs, 9), np.float32),
-                    "objects": np.zeros((num_envs, 13), np.float32),
-                    "grasped": np.zeros(num_envs, np.uint8)}
+        spaces = self.envs[0].observation_space
+        self.obs = {key: np.zeros((num_envs, *spaces[key].shape), spaces[key].dtype)
+                    for key in OBS_KEYS}
         self.info: list[dict] = [{} for _ in range(num_envs)]
 
     def reset(self, env: int, skills, arrangement: str, seed: int) -> None:
@@ -51,8 +52,7 @@ class JacoBatch:
         """Step the ``active`` envs (all by default) with one action row each."""
         n = self.num_envs
         active = np.ones(n, bool) if active is None else active
-        out = BatchStep(np.zeros(n, np.float32), np.zeros(n, bool), np.zeros(n, bool),
-                        np.zeros(n, bool))
+        out = BatchStep(*(np.zeros(n, bool if i else np.float32) for i in range(5)))
         for env in np.flatnonzero(active):
             obs, reward, terminated, truncated, info = self.envs[env].step(
                 action_dict(actions[env]))
@@ -61,6 +61,7 @@ class JacoBatch:
             out.skill_completed[env] = info["skill_completed"]
             out.chain_completed[env] = terminated
             out.timed_out[env] = truncated
+            out.executing_completed[env] = info["executing_completed"]
         return out
 
     def expert_actions(self, envs) -> np.ndarray:

@@ -8,7 +8,7 @@ into one trajectory per primitive at the detectors' successes, each with its own
 failed primitive is stored as a failed trajectory. Every chain draws its noise level.
 
 Written in the format of :mod:`boss.data.dataset`. A transition row holds ``ee`` [9],
-``objects`` [13], ``grasped``, ``action`` [4] (``ACTION_LAYOUT``: the displacement in units of
+``objects`` [13], ``fingers`` [6], ``action`` [4] (``ACTION_LAYOUT``: the displacement in units of
 the 2 cm step, then the gripper command 0 open / 1 stay / 2 close as a float) and ``("next",
 ·)`` as in the household, plus ``episode``, ``step``, ``annotation_id``, ``skill_kind`` (index
 into ``PRIMITIVES``), ``arrangement_id`` and ``noise``.
@@ -54,7 +54,7 @@ def action_vector(action: dict) -> np.ndarray:
 
 
 def _obs_row(obs: dict) -> dict[str, np.ndarray]:
-    return {"ee": obs["ee"], "objects": obs["objects"], "grasped": np.uint8(obs["grasped"])}
+    return {key: obs[key] for key in OBS_KEYS}
 
 
 class _Recorder:

@@ -4,9 +4,10 @@ Action: a dict of ``delta`` (3 floats in [-1, 1]: the pinch point's displacement
 ``MAX_DELTA_M`` = 2 cm) and ``gripper`` (0 open, 1 stay, 2 close; latched). Observation
 (low-dimensional): ``ee`` (pinch position and velocity, gripper command one-hot), ``objects``
 (bowl position, how upright it is, its velocity; plate, sink and rack positions) and
-``grasped``; with ``cameras`` also ``front_rgb`` / ``wrist_rgb`` (uint8, rendered off-screen)
-and, with ``image_features``, ``front_features`` / ``wrist_features`` (frozen EfficientNet-lite0,
-1280-d).
+``fingers`` (the three finger joints' angles and velocities, what the hand's encoders read;
+the success detectors' contact test is not observed); with ``cameras`` also ``front_rgb`` /
+``wrist_rgb`` (uint8, rendered off-screen) and, with ``image_features``, ``front_features`` /
+``wrist_features`` (frozen EfficientNet-lite0, 1280-d).
 The env rewards a chain of primitive skills (``options={"skills": [...]}`` at reset, default
 ``pick bowl``): 1 when the current one's detector fires, then the next one is current; the
 episode ends when the chain is done, or is truncated when one primitive takes more than
@@ -30,6 +31,7 @@ from boss.envs.jaco.world import MAX_DELTA_M, JacoWorld
 from boss.models.image_features import FEATURE_DIM, shared_image_features
 
 CAMERAS = tuple(S.CAMERAS)
+FINGER_DIM = 6  # three angles, three velocities
 
 
 def _skill(skill: JacoSkill | str) -> JacoSkill:
@@ -62,7 +64,7 @@ class JacoKitchenEnv(gym.Env):
         self._renderer: mujoco.Renderer | None = None
         obs = {"ee": spaces.Box(-10.0, 10.0, (9,), np.float32),
                "objects": spaces.Box(-10.0, 10.0, (13,), np.float32),
-               "grasped": spaces.Discrete(2)}
+               "fingers": spaces.Box(-10.0, 10.0, (FINGER_DIM,), np.float32)}
         for camera in self.cameras:
             obs[f"{camera}_rgb"] = spaces.Box(0, 255, (image_size, image_size, 3), np.uint8)
             if image_features:
@@ -72,6 +74,7 @@ class JacoKitchenEnv(gym.Env):
         self.action_space = spaces.Dict({"delta": spaces.Box(-1.0, 1.0, (3,), np.float32),
                                          "gripper": spaces.Discrete(3)})
         self.skills: list[JacoSkill] = []
+        self.executing: JacoSkill | None = None  # a planner's chosen skill, detected apart
         self.completed = 0
         self.steps_on_skill = 0
         self._language = ""
@@ -88,6 +91,7 @@ class JacoKitchenEnv(gym.Env):
             self.arrangement = S.arrangement(options["arrangement"])
         self.world.reset(self.arrangement, self.np_random, self.jitter_m)
         self.clear_skills()
+        self.executing = None
         for skill in options.get("skills", ["pick bowl"]):  # [] : append_skill adds them
             self.append_skill(skill)
         state = bowl_state(self.world, self.contacts)
@@ -112,8 +116,10 @@ class JacoKitchenEnv(gym.Env):
                 self._language = annotate(self.skills[self.completed], self.np_random)
         terminated = self.completed == len(self.skills)
         truncated = not terminated and self.steps_on_skill >= self.max_steps_per_primitive
-        return (self._obs(state), float(done_skill), terminated, truncated,
-                self._info(state, done_skill))
+        info = self._info(state, done_skill)
+        info["executing_completed"] = (self.executing is not None
+                                       and detect(self.executing, self.world, state))
+        return self._obs(state), float(done_skill), terminated, truncated, info
 
     def append_skill(self, skill: JacoSkill | str) -> None:
         """Reward ``skill`` after the ones already in the chain."""
@@ -122,6 +128,12 @@ class JacoKitchenEnv(gym.Env):
             self._language = annotate(self.skills[-1], self.np_random)
             self.steps_on_skill = 0
             self._expert = None
+
+    def set_executing(self, skill: JacoSkill | str | None) -> None:
+        """Detect ``skill`` from now on apart from the rewarded chain
+        (``info["executing_completed"]``): the skill a planner chose, which need not be the
+        chain's next one; None stops."""
+        self.executing = None if skill is None else _skill(skill)
 
     def clear_skills(self) -> None:
         self.skills, self.completed, self.steps_on_skill = [], 0, 0
@@ -176,7 +188,8 @@ class JacoKitchenEnv(gym.Env):
                "objects": np.concatenate([state.pos_m, [state.up_cos],
                                           world.bowl_velocity_m_s(), *statics]).astype(
                    np.float32),
-               "grasped": int(grasped(state))}
+               "fingers": np.concatenate([world.finger_angles_rad(),
+                                          world.finger_velocities_rad_s()]).astype(np.float32)}
         for camera in self.cameras:
             obs[f"{camera}_rgb"] = self.render_camera(camera)
         if self.image_features:  # both cameras in one pass of the encoder

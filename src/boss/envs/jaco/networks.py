@@ -10,19 +10,20 @@ from boss.models.networks import VectorEncoder
 
 
 class JacoEncoder(nn.Module):
-    """(ee, objects, grasped, language) -> features for the Jaco kitchen: the frames of the
+    """(ee, objects, fingers, language) -> features for the Jaco kitchen: the frames of the
     history are flattened into one proprioception-and-objects vector for :class:`VectorEncoder`.
-    Shapes: ee [B, K, 9], objects [B, K, 13], grasped [B, K] -> [B, hidden]."""
+    Shapes: ee [B, K, 9], objects [B, K, 13], fingers [B, K, 6] -> [B, hidden]."""
 
     def __init__(self, history: int = 1, hidden: int = 256, language_hidden: int = 128,
-                 dropout: float = 0.1, ee_dim: int = 9, objects_dim: int = 13):
+                 dropout: float = 0.1, ee_dim: int = 9, objects_dim: int = 13,
+                 fingers_dim: int = 6):
         super().__init__()
-        self.vector = VectorEncoder(history * (ee_dim + objects_dim + 1), hidden,
+        self.vector = VectorEncoder(history * (ee_dim + objects_dim + fingers_dim), hidden,
                                     language_hidden, dropout)
         self.output_dim = self.vector.output_dim
 
-    def forward(self, ee, objects, grasped, language) -> torch.Tensor:
-        frames = torch.cat([ee, objects, grasped.unsqueeze(-1).to(ee.dtype)], dim=-1)
+    def forward(self, ee, objects, fingers, language) -> torch.Tensor:
+        frames = torch.cat([ee, objects, fingers], dim=-1)
         return self.vector(frames.flatten(1), language)
 
 

@@ -1,5 +1,6 @@
-"""The MuJoCo Jaco kitchen as a :class:`~boss.envs.scene.Scene`: one layout, ``jaco`` (the
-held-out table arrangement, where the paper practises and evaluates).
+"""The MuJoCo Jaco kitchen as a :class:`~boss.envs.scene.Scene`: two layouts, ``jaco`` (the
+held-out table arrangement, where the paper practises and evaluates) and ``jaco-val`` (a second
+held-out arrangement with the same tasks, where settings are chosen).
 
 Nothing here imports MuJoCo at module level: the registry loads this module to ask whether a
 layout is the kitchen's, and that must stay cheap.
@@ -16,12 +17,14 @@ import numpy as np
 from boss.config import PracticeBudget
 from boss.envs.jaco.spec import (
     ACTIONS,
+    ARRANGEMENT_OF,
     FILM_IMAGE_SIZE,
     LAYOUT,
     OBS_FIELDS,
     OBS_KEYS,
     SETUP_STEPS,
     STEPS_PER_SKILL,
+    VALIDATION_LAYOUT,
     JacoDatasetConfig,
     check_layout,
 )
@@ -40,7 +43,6 @@ class KitchenScene(PackagedScene):
     # one's (weights 0.98 vs 0.97), so imitating every online row teaches the policy its own
     # failed picks; practice imitates only the rows of labels that succeeded.
     imitate = "successful"
-    detects_chosen_skill = False  # its planner is ProgPrompt
     films_tasks = True
     practice_layout = LAYOUT
     dataset_config = JacoDatasetConfig
@@ -50,25 +52,27 @@ class KitchenScene(PackagedScene):
                    "arrangements.",
         "bootstrap": "Skill bootstrapping in the Jaco kitchen's held-out table arrangement (the "
                      "paper: 15,000 steps).",
-        "report": "The paper's real-robot comparison in the Jaco kitchen: BOSS, No Bootstrap "
-                  "and ProgPrompt x seeds, 15,000 bootstrapping steps in the held-out "
-                  "arrangement, the four tasks (success by task length beside the returns)."}
+        "report": "The paper's real-robot comparison in the Jaco kitchen: BOSS, BOSS-Rand, No "
+                  "Bootstrap, ProgPrompt and the Oracle x seeds, 15,000 bootstrapping steps in "
+                  "a held-out arrangement (jaco: the evaluation one; jaco-val: where settings "
+                  "are chosen), the four tasks (success by task length beside the returns)."}
     report_defaults = {"out": Path("runs/report-jaco"),
-                       "methods": ("no-bootstrap", "boss", "progprompt"), "floorplans": (LAYOUT,),
+                       "methods": ("no-bootstrap", "boss", "boss-rand", "progprompt", "oracle"),
+                       "floorplans": (LAYOUT,),
                        "budget": PracticeBudget(num_env_steps=15_000), "episodes_per_task": 20}
 
     def owns(self, layout: str) -> bool:
-        return layout == LAYOUT
+        return layout in ARRANGEMENT_OF
 
     def layouts(self) -> tuple[str, ...]:
-        return (LAYOUT,)
+        return tuple(ARRANGEMENT_OF)
 
     def skill_env(self, layout: str, num_envs: int, max_steps_per_primitive: int,
                   observation: dict | None = None, seed: int = 0):
         from boss.envs.jaco.skill_env import JacoSkillEnv
 
         check_layout(layout)
-        return JacoSkillEnv(num_envs, max_steps_per_primitive, seed)
+        return JacoSkillEnv(num_envs, max_steps_per_primitive, seed, layout=layout)
 
     def initial_library(self, layout: str) -> list[tuple[str, Hashable]]:
         from boss.envs.jaco.tasks import skill_library
@@ -85,18 +89,18 @@ class KitchenScene(PackagedScene):
         from boss.envs.jaco.tasks import JacoSuite
 
         check_layout(layout)
-        return JacoSuite()
+        return JacoSuite(layout)
 
     def task_batch(self, layout: str, tasks: Sequence, observation: dict | None, seed: int,
                    gif_dir: Path | None = None):
         check_layout(layout)
-        return _KitchenTasks(tasks, seed, gif_dir)
+        return _KitchenTasks(tasks, seed, gif_dir, ARRANGEMENT_OF[layout])
 
     def objects(self, layout: str) -> list[str]:
-        from boss.envs.jaco.suite import suite_description
+        from boss.envs.jaco.suite import layout_description
 
         check_layout(layout)
-        return [o["type"] for o in suite_description()["floorplans"][0]["objects"]]
+        return [o["type"] for o in layout_description(layout)["objects"]]
 
     def skill_eval_batch(self, config, rng: np.random.Generator, observation: dict | None):
         return _SkillTests(config, rng)
@@ -121,20 +125,19 @@ class KitchenScene(PackagedScene):
 
 
 class _KitchenTasks:
-    """The kitchen's tasks in the held-out arrangement, one kitchen per episode; with
+    """The kitchen's tasks in a held-out arrangement, one kitchen per episode; with
     ``gif_dir``, each task's first episode is filmed (front and wrist camera)."""
 
     action_mask = None
     FILM_EVERY = 3
 
-    def __init__(self, tasks, seed: int, gif_dir: Path | None = None):
+    def __init__(self, tasks, seed: int, gif_dir: Path | None, arrangement: str):
         from boss.envs.jaco.batch import JacoBatch
-        from boss.envs.jaco.tasks import ARRANGEMENT
 
-        self.batch = JacoBatch(len(tasks), ARRANGEMENT, max_steps_per_primitive=10**9)
+        self.batch = JacoBatch(len(tasks), arrangement, max_steps_per_primitive=10**9)
         rng = np.random.default_rng(seed)
         for env, task in enumerate(tasks):
-            self.batch.reset(env, task.skills, ARRANGEMENT, seed=int(rng.integers(2**31)))
+            self.batch.reset(env, task.skills, arrangement, seed=int(rng.integers(2**31)))
         self.obs = self.batch.obs
         self.gif_dir, self.tasks, self.t = gif_dir, tasks, 0
         firsts = {}
@@ -146,6 +149,10 @@ class _KitchenTasks:
     @property
     def chain_pos(self) -> list[int]:
         return [env.completed for env in self.batch.envs]
+
+    def set_executing(self, env: int, skill) -> None:
+        """Detect a planner's chosen ``skill`` in ``env`` apart from the task's chain."""
+        self.batch.envs[env].set_executing(skill)
 
     def step(self, actions, active):
         outcome = self.batch.step(actions, active)
@@ -182,7 +189,8 @@ class _KitchenTasks:
 @dataclass
 class _SkillTests:
     """Each episode poses one primitive the way the dataset does: in a training arrangement
-    (``config.floorplans`` ``train``, jittered) or the held-out one (``unseen``); the expert
+    (``config.floorplans`` ``train``, jittered), the evaluation one (``unseen``: the layout
+    ``jaco``'s) or the validation one (``validation``: ``jaco-val``'s); the expert
     first plays what comes before it (a put starts with the bowl picked up), then the policy
     gets the primitive's annotation."""
 
@@ -200,8 +208,9 @@ class _SkillTests:
         from boss.envs.jaco.skills import PRIMITIVES
 
         config, rng = self.config, self.rng
-        held_out = config.floorplans == "unseen"
-        arrangements = [a.name for a in S.ARRANGEMENTS if a.held_out == held_out]
+        held_out = {"unseen": LAYOUT, "validation": VALIDATION_LAYOUT}.get(config.floorplans)
+        arrangements = ([ARRANGEMENT_OF[held_out]] if held_out
+                        else [a.name for a in S.ARRANGEMENTS if not a.held_out])
         skills = [skill for skill in PRIMITIVES for _ in range(config.episodes)]
         self.batch = batch = JacoBatch(len(skills), max_steps_per_primitive=SETUP_STEPS)
         for env, skill in enumerate(skills):

@@ -58,7 +58,7 @@ class Arrangement:
     plate_xy: tuple[float, float]
     sink_xy: tuple[float, float]
     rack_xy: tuple[float, float]
-    held_out: bool = False
+    held_out: bool = False  # never in the dataset, never jittered
 
 
 ARRANGEMENTS = (  # the sink and the rack on either side, the bowl and the plate between
@@ -72,6 +72,10 @@ ARRANGEMENTS = (  # the sink and the rack on either side, the bowl and the plate
                 rack_xy=(0.4, 0.31)),
     Arrangement("eval", bowl_xy=(0.56, 0.0), plate_xy=(0.33, 0.0), sink_xy=(0.4, 0.31),
                 rack_xy=(0.58, -0.3), held_out=True),
+    # where settings are chosen (the layout jaco-val): held out like eval, laid out unlike it
+    # and unlike any training arrangement
+    Arrangement("val", bowl_xy=(0.44, -0.02), plate_xy=(0.6, 0.03), sink_xy=(0.57, 0.3),
+                rack_xy=(0.43, -0.31), held_out=True),
 )
 
 

@@ -1,6 +1,7 @@
 """The Jaco kitchen behind the BOSS loop's :class:`~boss.envs.skill_env.SkillEnv`: a batch of
-kitchens in the held-out arrangement, where the paper bootstraps and evaluates. Actions are
-rows of ``[dx, dy, dz, gripper]``; there is no action mask (``action_mask`` is None)."""
+kitchens in a held-out arrangement (the layout's), where the paper bootstraps and evaluates.
+Actions are rows of ``[dx, dy, dz, gripper]``; there is no action mask (``action_mask`` is
+None)."""
 
 from __future__ import annotations
 
@@ -11,8 +12,8 @@ import numpy as np
 
 from boss.envs.jaco.batch import JacoBatch
 from boss.envs.jaco.skills import JacoSkill
-from boss.envs.jaco.spec import ACTIONS, OBS_KEYS
-from boss.envs.jaco.tasks import ARRANGEMENT, TASKS, skill_library
+from boss.envs.jaco.spec import ACTIONS, LAYOUT, OBS_KEYS
+from boss.envs.jaco.tasks import arrangement_of, skill_library, tasks_in
 from boss.envs.skill_env import PractiseTask, StepResult
 
 
@@ -20,10 +21,11 @@ class JacoSkillEnv:
     actions = ACTIONS
 
     def __init__(self, num_envs: int, max_steps_per_primitive: int = 100, seed: int = 0,
-                 image_size: int = 96):
+                 image_size: int = 96, layout: str = LAYOUT):
         self.num_envs = num_envs
         self.max_steps_per_primitive = max_steps_per_primitive
-        self.batch = JacoBatch(num_envs, ARRANGEMENT, max_steps_per_primitive)
+        self.layout, self.arrangement = layout, arrangement_of(layout)
+        self.batch = JacoBatch(num_envs, self.arrangement, max_steps_per_primitive)
         self.rng = np.random.default_rng(seed)
         self.image_size = image_size
         self._completable = functools.lru_cache(maxsize=None)(self._expert_completes)
@@ -32,10 +34,11 @@ class JacoSkillEnv:
         return skill_library()
 
     def tasks(self) -> list[PractiseTask]:
-        return [PractiseTask(t.instruction, t.skills, t.primitives, 0) for t in TASKS]
+        return [PractiseTask(t.instruction, t.skills, t.primitives, 0)
+                for t in tasks_in(self.layout)]
 
     def reset(self, env: int, start: int) -> None:
-        self.batch.reset(env, [], ARRANGEMENT, seed=int(self.rng.integers(2**31)))
+        self.batch.reset(env, [], self.arrangement, seed=int(self.rng.integers(2**31)))
 
     def observation(self, env: int) -> dict[str, np.ndarray]:
         return {k: self.batch.obs[k][env].copy() for k in OBS_KEYS}
@@ -68,4 +71,4 @@ class JacoSkillEnv:
     def _expert_completes(self, primitives: tuple[JacoSkill, ...]) -> bool:
         from boss.envs.jaco.suite import expert_run
 
-        return expert_run(primitives, self.max_steps_per_primitive)[1]
+        return expert_run(primitives, self.max_steps_per_primitive, self.arrangement)[1]

@@ -13,12 +13,19 @@ from boss.envs.actions import DeltaGripper
 from boss.envs.scene import ObsField
 
 LAYOUT = "jaco"  # the scene id the loop, the report and the CLI use for the kitchen
+# a second held-out arrangement with the same tasks, where settings are chosen, so that the
+# evaluation arrangement is used only for the final report
+VALIDATION_LAYOUT = "jaco-val"
+ARRANGEMENT_OF = {LAYOUT: "eval", VALIDATION_LAYOUT: "val"}  # layout -> table arrangement
 OBS_FIELDS = {
     "ee": ObsField(np.float32, "pinch point position (m), velocity (m/s), gripper command "
                    "one-hot (open, stay, close)"),
     "objects": ObsField(np.float32, "bowl position (m), uprightness, velocity (m/s); plate, "
                         "sink, rack positions (m)"),
-    "grasped": ObsField(np.uint8, "the hand holds the bowl", scalar=True)}
+    # what the hand's encoders sense, not whether it holds the bowl: a closing hand stops
+    # short of fully closed where the bowl's rim is between its fingers (the success
+    # detectors' contact test stays out of the observation)
+    "fingers": ObsField(np.float32, "finger joint angles (rad) and velocities (rad/s)")}
 OBS_KEYS = tuple(OBS_FIELDS)
 ACTIONS = DeltaGripper("2 cm")
 STEPS_PER_SKILL = 100  # the expert takes 35-45 steps at 10 Hz
@@ -27,9 +34,11 @@ FILM_IMAGE_SIZE = 112
 
 
 def check_layout(layout: str | None) -> None:
-    """Refuse a layout that is not the kitchen's one (None: every layout, i.e. that one)."""
-    if layout not in (None, LAYOUT):
-        raise ValueError(f"the Jaco kitchen has one layout, {LAYOUT!r}; got {layout!r}")
+    """Refuse a layout that is not one of the kitchen's (None: every layout)."""
+    if layout is not None and layout not in ARRANGEMENT_OF:
+        raise ValueError(f"the Jaco kitchen's layouts are {LAYOUT!r} (the evaluation "
+                         f"arrangement) and {VALIDATION_LAYOUT!r} (the validation one); got "
+                         f"{layout!r}")
 
 
 @dataclass(frozen=True)

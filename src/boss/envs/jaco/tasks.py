@@ -1,15 +1,14 @@
-"""The Jaco kitchen's evaluation suite: the paper's four real-robot tasks, posed in the held-out
-table arrangement, and the primitive skill library BOSS starts from there."""
+"""The Jaco kitchen's evaluation suite: the paper's four real-robot tasks, posed in a held-out
+table arrangement (``eval`` for the layout ``jaco``, ``val`` for ``jaco-val``), and the
+primitive skill library BOSS starts from there."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from boss.envs.jaco.language import PHRASES
 from boss.envs.jaco.skills import JacoSkill
-from boss.envs.jaco.spec import LAYOUT
-
-ARRANGEMENT = "eval"
+from boss.envs.jaco.spec import ARRANGEMENT_OF, LAYOUT, check_layout
 
 PICK = JacoSkill("pick")
 TO_SINK, TO_RACK, TO_PLATE = (JacoSkill("put", target=t) for t in ("sink", "rack", "plate"))
@@ -19,6 +18,7 @@ TO_SINK, TO_RACK, TO_PLATE = (JacoSkill("put", target=t) for t in ("sink", "rack
 class JacoTask:
     instruction: str
     skills: tuple[JacoSkill, ...]
+    layout: str = LAYOUT
 
     @property
     def primitives(self) -> tuple[str, ...]:
@@ -31,17 +31,35 @@ class JacoTask:
 
     @property
     def floorplan(self) -> str:
-        """The scene the task is posed in (household tasks name their floorplan)."""
-        return LAYOUT
+        """The layout the task is posed in (household tasks name their floorplan)."""
+        return self.layout
+
+    @property
+    def arrangement(self) -> str:
+        return ARRANGEMENT_OF[self.layout]
 
 
 TASKS = (
     JacoTask("clean the black bowl", (PICK, TO_SINK)),
-    JacoTask("put the black bowl in the dish rack", (PICK, TO_RACK)),
+    # the paper says "put the black bowl in the dish rack", word for word the first phrasing
+    # of the put-in-rack primitive (its library text): a policy conditioned on it puts without
+    # picking, so the task is reworded (text_generators.py keeps it out of any training text)
+    JacoTask("get the black bowl from the table into the dish rack", (PICK, TO_RACK)),
     JacoTask("clean the black bowl and put it in the dish rack", (PICK, TO_SINK, PICK, TO_RACK)),
     JacoTask("clean the black bowl and put it on the gray plate",
              (PICK, TO_SINK, PICK, TO_PLATE)),
 )
+
+
+def arrangement_of(layout: str) -> str:
+    check_layout(layout)
+    return ARRANGEMENT_OF[layout]
+
+
+def tasks_in(layout: str) -> tuple[JacoTask, ...]:
+    """The four tasks posed in ``layout``."""
+    check_layout(layout)
+    return tuple(replace(task, layout=layout) for task in TASKS)
 
 
 def library_text(skill: JacoSkill) -> str:
@@ -60,10 +78,13 @@ def skill_library() -> list[tuple[str, JacoSkill]]:
 
 @dataclass(frozen=True)
 class JacoSuite:
-    """The kitchen's evaluation suite, shaped like a household floorplan's entry."""
+    """A kitchen layout's evaluation suite, shaped like a household floorplan's entry."""
 
     floorplan: str = LAYOUT
-    tasks: tuple[JacoTask, ...] = TASKS
+
+    @property
+    def tasks(self) -> tuple[JacoTask, ...]:
+        return tasks_in(self.floorplan)
 
     @property
     def skill_library(self) -> list[str]:

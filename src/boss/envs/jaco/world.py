@@ -45,6 +45,7 @@ class Ids:
     arm_qpos: np.ndarray
     arm_dof: np.ndarray
     finger_qpos: np.ndarray
+    finger_dof: np.ndarray
     arm_act: np.ndarray
     finger_act: np.ndarray
     bowl_qpos: int
@@ -69,7 +70,7 @@ class Ids:
         return cls(
             pinch=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, S.PINCH_SITE),
             arm_qpos=model.jnt_qposadr[arm], arm_dof=model.jnt_dofadr[arm],
-            finger_qpos=model.jnt_qposadr[fingers],
+            finger_qpos=model.jnt_qposadr[fingers], finger_dof=model.jnt_dofadr[fingers],
             arm_act=np.array([actuator(f"v_{n.split('/')[-1]}") for n in S.ARM_JOINTS]),
             finger_act=np.array([actuator(f"v_{n.split('/')[-1]}") for n in S.FINGER_JOINTS]),
             bowl_qpos=int(model.jnt_qposadr[bowl]), bowl_dof=int(model.jnt_dofadr[bowl]),
@@ -127,6 +128,13 @@ class JacoWorld:
     @property
     def bowl_frame(self) -> np.ndarray:
         return self.data.xmat[self.ids.bowl_body].reshape(3, 3).copy()
+
+    def finger_angles_rad(self) -> np.ndarray:
+        """The three finger joints' angles, as the hand's encoders read them."""
+        return self.data.qpos[self.ids.finger_qpos].copy()
+
+    def finger_velocities_rad_s(self) -> np.ndarray:
+        return self.data.qvel[self.ids.finger_dof].copy()
 
     def bowl_velocity_m_s(self) -> np.ndarray:
         return self.data.qvel[self.ids.bowl_dof:self.ids.bowl_dof + 3].copy()
