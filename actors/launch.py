@@ -70,6 +70,10 @@ class BootstrapRunConfig:
     """Online rows the policy imitates: all (the paper's) or successful (rows of labels that
     succeeded; the critics learn from all). Default: successful in the kitchen, all in the
     household (the scene's ``imitate``)."""
+    advantage_steps: int | None = None
+    """Steps of the return the policy's advantage weight is measured over (1: IQL's one-step
+    Q - V; n: the n-step return minus V, learner/nstep.py; the critics learn one-step TD
+    either way). Default: the scene's ``advantage_steps`` (1 in both scenes)."""
     llm_replicas: int = 1
     """LLM actors (one llama context each)."""
     llm_timeout_s: float = 120.0
@@ -123,6 +127,8 @@ class BootstrapRunConfig:
             raise ValueError("samples_per_insert must be positive")
         if self.rate_tolerance_updates < 1:
             raise ValueError("rate_tolerance_updates must be at least 1")
+        if self.advantage_steps is not None and self.advantage_steps < 1:
+            raise ValueError(f"advantage_steps must be at least 1, got {self.advantage_steps}")
         if not Path(self.checkpoint).is_file():
             raise FileNotFoundError(f"checkpoint {self.checkpoint} does not exist")
         if self.dataset is not None and not (Path(self.dataset) / "manifest.json").is_file():
@@ -260,7 +266,9 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
     ``run.budget.num_env_steps`` steps in all (a resumed run: in all its attempts) and return the
     run's summary (``status``: complete or interrupted)."""
     loop, llm = loop or BootstrapConfig(), llm or LLMConfig()
-    run = replace(run, imitate=run.imitate or scene_of(loop.floorplan).imitate)  # as recorded
+    scene = scene_of(loop.floorplan)  # its defaults, resolved as the run records them
+    run = replace(run, imitate=run.imitate or scene.imitate,
+                  advantage_steps=run.advantage_steps or scene.advantage_steps)
     dataset, pretrained = _validated(run, loop, llm)
     previous = _previous_attempt(run)
     if previous is not None:
@@ -296,7 +304,7 @@ def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset
         run.checkpoint, dataset, loop.floorplan, run.updates_per_episode,
         cpus.threads(cpus.learner), checkpoint if previous is not None else None,
         run.budget.warmup_episodes, run.budget.learner_mode, run.samples_per_insert,
-        run.rate_tolerance_updates, checkpoint, run.imitate, loop.seed)
+        run.rate_tolerance_updates, checkpoint, run.imitate, run.advantage_steps, loop.seed)
     llm_args = (LLMArgs(replace(llm, n_threads=cpus.threads(cpus.llm)),
                         scene_of(loop.floorplan).prompt_context(), run.llm_replicas,
                         run.llm_timeout_s, run.llm_max_consecutive_failures, cpus.llm,

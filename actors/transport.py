@@ -48,6 +48,7 @@ class LearnerArgs:
     rate_tolerance_updates: float
     restart_from: Path
     imitate: str
+    advantage_steps: int
     seed: int
 
     def positional(self) -> tuple:

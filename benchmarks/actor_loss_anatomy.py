@@ -5,8 +5,10 @@ Prints one JSON object, per group: rows (over all batches), the mean advantage A
 the mean weight exp(beta * A) (clipped at 100, as TorchRL does), the share of weights at the
 clip, V, the policy's mean log-likelihood of the row's action, and the group's share of the
 advantage-weighted actor loss as the paper's rule (every row imitated) computes it.
+The advantage is the one the run's actor used (its ``config.json``: ``advantage_steps``,
+IQL's one step for runs from before the setting; ``--advantage-steps`` measures another).
 Usage: python benchmarks/actor_loss_anatomy.py PRETRAINED.pt RUN/checkpoints/latest.pt
-       [--batches N]
+       [--batches N] [--advantage-steps N]
 """
 
 from __future__ import annotations
@@ -21,9 +23,19 @@ from boss.bootstrap import SkillLibrary
 from learner.online import OnlineLearner
 
 
-def anatomy(pretrained: Path, run_checkpoint: Path, batches: int) -> dict:
+def run_advantage_steps(run_checkpoint: Path) -> int:
+    """The actor's advantage steps of the run that wrote ``run_checkpoint``."""
+    config = run_checkpoint.parent.parent / "config.json"
+    if not config.is_file():
+        return 1
+    return json.loads(config.read_text()).get("bootstrap", {}).get("advantage_steps") or 1
+
+
+def anatomy(pretrained: Path, run_checkpoint: Path, batches: int,
+            advantage_steps: int | None = None) -> dict:
+    steps = advantage_steps or run_advantage_steps(run_checkpoint)
     online = OnlineLearner(pretrained, None, SkillLibrary([], 0), resume_from=run_checkpoint,
-                           num_threads=2)
+                           num_threads=2, advantage_steps=steps)
     if not len(online.trainer.replay.online):
         raise SystemExit(f"{run_checkpoint} holds no online rows")
     torch.manual_seed(0)
@@ -54,6 +66,7 @@ def anatomy(pretrained: Path, run_checkpoint: Path, batches: int) -> dict:
                       "log_prob_mean": round(s["log_prob"] / n, 3),
                       "actor_loss_share": round(s["loss_share"], 3)}
     return {"online_rows_stored": len(online.trainer.replay.online), "batches": batches,
+            "advantage_steps": steps,
             "batch_size": online.trainer.config.iql.batch_size, "groups": out}
 
 
@@ -62,8 +75,10 @@ def main() -> None:
     parser.add_argument("pretrained", type=Path)
     parser.add_argument("run_checkpoint", type=Path)
     parser.add_argument("--batches", type=int, default=20)
+    parser.add_argument("--advantage-steps", type=int, default=None)
     args = parser.parse_args()
-    print(json.dumps(anatomy(args.pretrained, args.run_checkpoint, args.batches), indent=2))
+    print(json.dumps(anatomy(args.pretrained, args.run_checkpoint, args.batches,
+                             args.advantage_steps), indent=2))
 
 
 if __name__ == "__main__":

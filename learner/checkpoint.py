@@ -32,14 +32,18 @@ def trained_config(payload: dict, checkpoint: Path) -> TrainedConfig:
         raise CheckpointError(str(err)) from None
 
 
-def load_learner(checkpoint: Path, imitate: ImitateRows | None = None
-                 ) -> tuple[IQLLearner, TrainedConfig]:
+def load_learner(checkpoint: Path, imitate: ImitateRows | None = None,
+                 advantage_steps: int | None = None) -> tuple[IQLLearner, TrainedConfig]:
     """The learner saved in ``checkpoint`` (with its configuration), ready to act;
-    ``imitate`` replaces its IQL configuration's (practice chooses which rows to imitate)."""
+    ``imitate`` and ``advantage_steps`` replace its IQL configuration's (practice chooses
+    which rows to imitate and how far the actor's advantage looks)."""
     payload = load_checkpoint(checkpoint)
     config = trained_config(payload, checkpoint)
     if imitate is not None:
         config = replace(config, iql=replace(config.iql, imitate=imitate))
+    if advantage_steps is not None:
+        config = replace(config, iql=replace(config.iql, advantage_steps=advantage_steps))
+        config.iql.validate()
     try:
         learner = new_learner(config)
         learner.load_state_dict(payload["learner"])

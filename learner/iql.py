@@ -12,7 +12,8 @@ a Gaussian over the end-effector displacement and a categorical command,
 2. the three TorchRL loss terms: Q regression to r + γ·V_target(s'), expectile regression of V
    towards min(Q_target), and advantage-weighted log-likelihood of the data action (the policy
    sees the critic features detached, so the actor loss never trains the critic; with
-   ``imitate = "successful"`` only rows of labels that succeeded count in it);
+   ``imitate = "successful"`` only rows of labels that succeeded count in it; with
+   ``advantage_steps = n > 1`` the advantage is the n-step one of :mod:`learner.nstep`);
 3. one AdamW step over all parameters, then Polyak averaging of the target heads.
 
 The interface is Acme-like: ``update(batch) -> metrics``, ``state_dict()``,
@@ -206,8 +207,39 @@ class IQLLearner:
         if self.iql.imitate == "successful" and "label_success" in td.keys():
             # TorchRL's weighted mean: sum(w * loss) / sum(w); offline rows always weigh 1
             actor_td["priority_weight"] = td["label_success"].float()
-        actor_loss, _ = self.loss.actor_loss(actor_td)
+        if self.iql.advantage_steps > 1:
+            actor_loss = self._nstep_actor_loss(actor_td, batch)
+        else:
+            actor_loss, _ = self.loss.actor_loss(actor_td)
         return {"loss_qvalue": q_loss, "loss_value": v_loss, "loss_actor": actor_loss}
+
+    def _nstep_actor_loss(self, td: TensorDict, batch: TensorDict) -> torch.Tensor:
+        """TorchRL's actor loss, -exp(β·A) log π(a|s,z) clipped and reduced as its is, with
+        the n-step advantage in place of min Q - V."""
+        loss = self.loss
+        with loss.actor_network_params.to_module(loss.actor_network):
+            log_prob = loss.actor_network.get_dist(td).log_prob(td["action"])
+        weight = torch.exp(self._nstep_advantage(td, batch) * loss.temperature).clamp_max(100)
+        # reduced by the loss's own reduction (its private helpers: the same weighted mean
+        # over priority weights as its actor_loss, whatever the pinned TorchRL does there)
+        return loss._reduce_loss(-(weight * log_prob), tensordict=td,
+                                 weights=loss._maybe_get_priority_weight(td))
+
+    @torch.no_grad()
+    def _nstep_advantage(self, td: TensorDict, batch: TensorDict) -> torch.Tensor:
+        """A_n = nstep_return + nstep_discount * V(s_t+n) - V(s_t) (``td`` holds the critic
+        features of s_t; ``batch`` the ("nstep", ·) observations)."""
+        later = TensorDict({**batch["nstep"], "language": batch["language"]},
+                           batch_size=batch.batch_size)
+        later_features = self._critic_features(later, grad=False)
+        value, value_later = (self._value(features) for features in
+                              (td["critic_features"], later_features))
+        return (td["nstep_return"] + td["nstep_discount"] * value_later - value).float()
+
+    def _value(self, features: torch.Tensor) -> torch.Tensor:
+        td = TensorDict({"critic_features": features}, batch_size=features.shape[:1])
+        with self.loss.value_network_params.to_module(self.loss.value_network):
+            return self.loss.value_network(td)["state_value"].squeeze(-1)
 
     def update(self, batch: TensorDict) -> dict[str, float]:
         """One gradient step on ``batch``; returns the losses as floats."""
@@ -258,10 +290,12 @@ class IQLLearner:
         loss = self.loss
         with loss.actor_network_params.to_module(loss.actor_network):
             log_prob = loss.actor_network.get_dist(td).log_prob(td["action"])
-        with loss.value_network_params.to_module(loss.value_network):
-            value = loss.value_network(td.clone(False))["state_value"].squeeze(-1)
-        advantage = torch.stack([self._q(td, params) for params in
-                                 loss.target_qvalue_network_params]).min(0).values - value
+        value = self._value(td["critic_features"])
+        if self.iql.advantage_steps > 1:
+            advantage = self._nstep_advantage(td, batch)
+        else:
+            advantage = torch.stack([self._q(td, params) for params in
+                                     loss.target_qvalue_network_params]).min(0).values - value
         return {"advantage": advantage, "value": value, "log_prob": log_prob,
                 "weight": torch.exp(advantage * loss.temperature).clamp_max(100)}
 
@@ -276,10 +310,7 @@ class IQLLearner:
     def values(self, batch: TensorDict) -> torch.Tensor:
         """V(s, z) for each row of ``batch`` (observation keys and ``language``): [B]."""
         self._mode(training=False)
-        td = TensorDict({"critic_features": self._critic_features(batch, grad=False)},
-                        batch_size=batch.batch_size)
-        with self.loss.value_network_params.to_module(self.loss.value_network):
-            return self.loss.value_network(td)["state_value"].squeeze(-1)
+        return self._value(self._critic_features(batch, grad=False))
 
     @torch.no_grad()
     def policy_outputs(self, *inputs):

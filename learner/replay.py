@@ -17,21 +17,28 @@ from torchrl.data.replay_buffers import RandomSampler
 from boss.data.dataset import SkillDataset
 from boss.models.language import LanguageTable
 from boss.trajectory import history_index, next_history
+from learner.nstep import NSTEP_KEYS, nstep_terms
 
 
 class MixedReplay:
     """Samples batches half from the offline dataset and half from online data."""
 
     def __init__(self, dataset: SkillDataset, language: LanguageTable, batch_size: int,
-                 history: int = 1, online_capacity: int = 200_000):
+                 history: int = 1, online_capacity: int = 200_000, advantage_steps: int = 1,
+                 gamma: float = 0.97):
         self.dataset = dataset
         self.language = language
         self.batch_size = batch_size
         self.history = history
         self.obs_keys = dataset.observation_keys
+        # rows carry the n-step fields of learner.nstep when the actor's advantage needs them
+        self.advantage_steps, self.gamma = advantage_steps, gamma
+        self._nstep_checked = False
+        nstep = ((*NSTEP_KEYS, *(("nstep", k) for k in self.obs_keys))
+                 if advantage_steps > 1 else ())
         # the row layout of boss.trajectory, for this scene's observations and actions
         self.transition_keys = (*self.obs_keys, "action", "language_id", "label_success",
-                                *(("action_mask",) if dataset.discrete_actions else ()))
+                                *(("action_mask",) if dataset.discrete_actions else ()), *nstep)
         self.next_keys = (*self.obs_keys, "reward", "done", "terminated")
         # dataset annotation id -> row of the language table
         self.offline_language = torch.tensor(language.add(dataset.annotations))
@@ -44,12 +51,25 @@ class MixedReplay:
         """Add online transitions: the transition keys and ("next", next keys), observations
         with their history axis already stacked by the actor that collected them."""
         keys = self.transition_keys
-        if len(self.online) and "label_success" not in self.online.storage[0].keys():
-            keys = tuple(k for k in keys if k != "label_success")  # resumed from before it
+        if len(self.online):
+            stored = self.stored_keys()
+            if "label_success" not in stored:
+                keys = tuple(k for k in keys if k != "label_success")  # resumed from before it
         self.online.extend(transitions.select(*keys, *(("next", k) for k in self.next_keys)))
+
+    def stored_keys(self):
+        """The keys of the online rows stored so far (a resumed replay may predate some)."""
+        stored = self.online.storage[0].keys()
+        if self.advantage_steps > 1 and "nstep_return" not in stored:
+            raise ValueError("this run's replay was stored without the n-step fields "
+                             "(advantage steps 1): resume it with --advantage-steps 1")
+        return stored
 
     def sample(self) -> TensorDict:
         online_n = self.batch_size // 2 if len(self.online) else 0
+        if online_n and self.advantage_steps > 1 and not self._nstep_checked:
+            self.stored_keys()  # raises for a replay resumed from before the n-step fields
+            self._nstep_checked = True
         parts = [self._offline_batch(self.batch_size - online_n)]
         if online_n:
             online = self.online.sample(online_n)
@@ -62,6 +82,29 @@ class MixedReplay:
     def _offline_batch(self, n: int) -> TensorDict:
         rows, info = self.offline.sample(n, return_info=True)
         index = torch.as_tensor(info["index"])
+        out = self._offline_rows(rows, index)
+        if self.advantage_steps > 1:
+            self._add_offline_nstep(out, rows, index)
+        return out
+
+    def _add_offline_nstep(self, out: TensorDict, rows: TensorDict, index: torch.Tensor
+                           ) -> None:
+        """The n-step fields of offline rows, within each row's trajectory (one primitive,
+        stored contiguously)."""
+        transitions = self.dataset.transitions
+        length = self.dataset.trajectories["length"][rows["episode"].long()].long()
+        last = index + length - 1 - rows["step"].long()
+        ret, discount, end = nstep_terms(transitions["next", "reward"].reshape(-1),
+                                         transitions["next", "terminated"].reshape(-1),
+                                         index, last, self.advantage_steps, self.gamma)
+        out["nstep_return"], out["nstep_discount"] = ret, discount
+        at_end = self._offline_rows(self.offline.storage[end], end)
+        out["nstep"] = TensorDict({k: at_end["next", k] for k in self.obs_keys},
+                                  batch_size=out.batch_size)
+
+    def _offline_rows(self, rows: TensorDict, index: torch.Tensor) -> TensorDict:
+        """Stored transitions as replay rows: language ids, observations with their history."""
+        n = len(index)
         out = TensorDict({
             "action": rows["action"],
             "language_id": self.offline_language[rows["annotation_id"].long()],

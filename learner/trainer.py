@@ -35,6 +35,7 @@ from boss.config import ImitateRows
 from boss.data.dataset import SkillDataset
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.checkpoint import load_learner
+from learner.nstep import label_nstep
 from learner.rate_limiter import SampleToInsertRatio
 from learner.replay import MixedReplay
 
@@ -45,17 +46,21 @@ class Trainer:
     def __init__(self, checkpoint: Path, dataset: Path | None, updates_per_episode: int = 15,
                  warmup_episodes: int = 0, mode: LearnerMode = "sync",
                  samples_per_insert: float | None = None, rate_tolerance_updates: float = 30.0,
-                 publish: Callable | None = None, imitate: ImitateRows = "all"):
+                 publish: Callable | None = None, imitate: ImitateRows = "all",
+                 advantage_steps: int = 1):
         if mode not in ("async", "sync"):
             raise ValueError(f"learner mode must be async or sync, not {mode!r}")
         if rate_tolerance_updates < 1:  # below half a batch, neither side could ever proceed
             raise ValueError("rate_tolerance_updates must be at least 1")
-        self.learner, self.config = load_learner(checkpoint, imitate=imitate)
+        self.learner, self.config = load_learner(checkpoint, imitate=imitate,
+                                                 advantage_steps=advantage_steps)
         self.history = self.config.network.history
         self.table = LanguageTable(LanguageEmbedder(default_cache_dir()))
         dataset = dataset or self.config.dataset.path  # default: the pretraining data
-        self.replay = MixedReplay(SkillDataset.load(dataset), self.table,
-                                  self.config.iql.batch_size, self.history)
+        iql = self.config.iql
+        self.replay = MixedReplay(SkillDataset.load(dataset), self.table, iql.batch_size,
+                                  self.history, advantage_steps=iql.advantage_steps,
+                                  gamma=iql.gamma)
         self.mode = mode
         self.updates_per_episode = updates_per_episode
         self.warmup_episodes = warmup_episodes
@@ -104,9 +109,14 @@ class Trainer:
         """The relabelled trajectories of ``episode`` as replay rows, one part per label."""
         with self.lock:  # the language table grows here and is read by every batch
             ids = [self.table.add([label.language])[0] for label in episode.labels]
-        return [TensorDict(labelled_transitions(episode, label, language_id, self.history),
-                           batch_size=[label.end - label.start])
-                for label, language_id in zip(episode.labels, ids, strict=True)]
+        parts = [TensorDict(labelled_transitions(episode, label, language_id, self.history),
+                            batch_size=[label.end - label.start])
+                 for label, language_id in zip(episode.labels, ids, strict=True)]
+        iql = self.config.iql
+        if iql.advantage_steps > 1:
+            parts = [label_nstep(part, iql.advantage_steps, iql.gamma, self.replay.obs_keys)
+                     for part in parts]
+        return parts
 
     def store(self, episode: Episode, parts: list[TensorDict],
               on_stored: Callable[[int, int], None]) -> None:
@@ -269,6 +279,8 @@ class Trainer:
                 raise CheckpointError(f"checkpoint {path} was written with another offline "
                                       "dataset (its language table differs)")
             self.replay.online.loads(folder)
+            if len(self.replay.online):
+                self.replay.stored_keys()  # refuses a replay without the n-step fields it needs
         self.episodes, self.env_steps = state["episodes"], state["env_steps"]
         self.policy_version = state["policy_version"]
         self.updates = state.get("updates", 0)

@@ -161,6 +161,32 @@ def test_imitating_successful_rows_leaves_failed_labels_out_of_the_actor_loss(ja
         OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env), imitate="most")
 
 
+def test_practice_with_an_n_step_advantage_stores_the_fields_and_trains(jaco_checkpoint,
+                                                                        tmp_path):
+    from learner.online import OnlineLearner
+
+    env = KITCHEN.skill_env("jaco", 1, 100)
+    (episode,) = _episodes(_expert_loop(env), 1)
+    online = OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env), updates_per_episode=3,
+                           advantage_steps=15)
+    assert online.trainer.learner.iql.advantage_steps == 15
+    assert online.ingest(episode)["updates"] == 3
+    stored = online.trainer.replay.online.storage[:len(online.trainer.replay.online)]
+    # the expert's chain succeeded: every row's 15-step return is discounted reward to come
+    assert (stored["nstep_return"] > 0).any() and (stored["nstep_discount"] <= 1).all()
+    batch = online.trainer.replay.sample()  # half offline, half online: both carry them
+    assert batch["nstep", "fingers"].shape == batch["fingers"].shape
+    terms = online.trainer.learner.actor_row_terms(batch)
+    assert torch.isfinite(terms["advantage"]).all()
+    # a run stored with the one-step advantage cannot be resumed with the n-step one
+    one_step = OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env), updates_per_episode=0)
+    one_step.ingest(episode)
+    one_step.save(tmp_path / "ckpt.pt")
+    with pytest.raises(ValueError, match="resume it with --advantage-steps 1"):
+        OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env),
+                      resume_from=tmp_path / "ckpt.pt", advantage_steps=15)
+
+
 def test_a_replay_saved_before_label_success_existed_still_samples_and_grows(jaco_checkpoint):
     from tensordict import TensorDict
 

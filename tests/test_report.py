@@ -231,10 +231,11 @@ def test_a_plan_from_before_the_cut_vocabulary_resumes_only_with_the_whole_vocab
         "sample_vocab_frequent"] == -1
 
 
-def test_a_plan_records_the_imitate_rule_its_runs_resolve_and_still_matches_older_plans(
+def test_a_plan_records_the_practice_rules_its_runs_resolve_and_still_matches_older_plans(
         household_checkpoint, tmp_path):
     """Plans used to record a bootstrapping method's ``imitate`` as null (the scene's default,
-    unsaid); they now record the rule itself, and an older plan still matches it."""
+    unsaid) and no ``advantage_steps``; they now record both, and an older plan still
+    matches."""
     from boss.app.report import ReportConfig, _write_plan
     from boss.config import LLMConfig
 
@@ -243,9 +244,11 @@ def test_a_plan_records_the_imitate_rule_its_runs_resolve_and_still_matches_olde
     plan = _write_plan(config, LLMConfig())
     assert {m: s["run"]["imitate"] for m, s in plan["method_settings"].items()} == {
         "boss": "all", "boss-rand": "all"}  # the household's rule, the paper's
+    assert plan["method_settings"]["boss"]["run"]["advantage_steps"] == 1
     path = tmp_path / "r" / "plan.json"
     old = json.loads(path.read_text())
     old["method_settings"]["boss"]["run"]["imitate"] = None
+    del old["method_settings"]["boss"]["run"]["advantage_steps"]  # before it existed
     path.write_text(json.dumps(old))
     assert _write_plan(config, LLMConfig())["method_settings"]["boss"]["run"]["imitate"] == "all"
     old["method_settings"]["boss"]["run"]["imitate"] = "successful"  # another rule: refused

@@ -53,8 +53,16 @@ class IQLConfig:
     # only practice's rows can drop out: `boss bootstrap --imitate` sets it for a run (default:
     # the scene's), and `boss pretrain` has no such flag.
     imitate: Annotated[ImitateRows, tyro.conf.Suppress] = "all"
+    # Steps of the return the actor's advantage is measured over (learner/nstep.py): 1 is
+    # IQL's A = Q(s, a) - V(s); n > 1 is AWR's n-step A = sum_k<n γ^k r + γ^n V(s_t+n) - V(s),
+    # which tells a 10 Hz step of a failing grasp from one of a succeeding grasp. Practice
+    # sets it (`boss bootstrap --advantage-steps`, default: the scene's); the critics always
+    # learn one-step TD.
+    advantage_steps: Annotated[int, tyro.conf.Suppress] = 1
 
     def validate(self) -> None:
+        if self.advantage_steps < 1:
+            raise ValueError(f"advantage_steps must be at least 1, got {self.advantage_steps}")
         if self.imitate not in IMITATE_ROWS:
             raise ValueError(f"imitate must be one of {', '.join(IMITATE_ROWS)}, not "
                              f"{self.imitate!r}")

@@ -180,6 +180,7 @@ def method_settings(method: Method, config: ReportConfig, llm: LLMConfig, saved)
                                      if k not in ("checkpoint", "out")})
         # which practice rows the policy imitates, as the run resolves the scene's default
         settings["run"]["imitate"] = run.imitate or scene_of(scene).imitate
+        settings["run"]["advantage_steps"] = run.advantage_steps or scene_of(scene).advantage_steps
         settings["loop"] = _jsonable({k: v for k, v in asdict(loop).items()
                                       if k not in ("seed", "floorplan")})
         settings["llm"] = None if method.no_llm else _jsonable(asdict(model))
@@ -187,8 +188,9 @@ def method_settings(method: Method, config: ReportConfig, llm: LLMConfig, saved)
         settings["offline"] = _jsonable({
             "num_updates": f"the checkpoint's + the same seed's {method.matched_to} run's",
             "seed": "the cell's", "network": asdict(saved.network),
-            # imitate only chooses among practice's rows; offline rows are all imitated
-            "iql": {k: v for k, v in asdict(saved.iql).items() if k != "imitate"},
+            # practice's settings: offline rows are all imitated, with IQL's one-step advantage
+            "iql": {k: v for k, v in asdict(saved.iql).items()
+                    if k not in ("imitate", "advantage_steps")},
             **{k: v for k, v in asdict(PretrainConfig(checkpoint_every=10**9)).items()
                if k not in ("num_updates", "seed")}})
     evaluation = TaskEvalConfig(floorplan=scene, episodes_per_task=config.episodes_per_task,
@@ -228,12 +230,15 @@ def _with_settings_added_since(plan: dict) -> dict:
     """``plan`` with what plans written before a setting existed did."""
     if isinstance(plan.get("llm"), dict):
         plan = {**plan, "llm": {**LLM_PLANNED_BEFORE_SETTING, **plan["llm"]}}
-    # before plans resolved it, a bootstrapping method's imitate was null: the scene's default
+    # before plans resolved them, a bootstrapping method's imitate was null (the scene's
+    # default) and advantage_steps did not exist (IQL's one step)
     if plan.get("method_settings") and plan.get("floorplans"):
-        default = scene_of(plan["floorplans"][0]).imitate
+        scene = scene_of(plan["floorplans"][0])
         plan = {**plan, "method_settings": {
-            name: {**settings, "run": {**settings["run"],
-                                       "imitate": settings["run"].get("imitate") or default}}
+            name: {**settings, "run": {
+                **settings["run"],
+                "imitate": settings["run"].get("imitate") or scene.imitate,
+                "advantage_steps": settings["run"].get("advantage_steps") or 1}}
             if settings.get("run") else settings
             for name, settings in plan["method_settings"].items()}}
     # before a scene had its own prompts, every scene was prompted as the household

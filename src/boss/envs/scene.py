@@ -121,6 +121,7 @@ class Scene(Protocol):
     steps_per_skill: int  # T, the default step budget of one primitive
     actions: ActionSpace
     imitate: str  # which online rows practice imitates by default (config.IMITATE_ROWS)
+    advantage_steps: int  # the return steps of the actor's advantage in practice, by default
     films_tasks: bool  # whether a task batch can film its episodes (``gif_dir``)
     practice_layout: str  # where ``boss bootstrap SCENE`` practises unless told otherwise
     dataset_config: type  # the dataset generator's settings (a frozen dataclass, validate())

@@ -30,6 +30,7 @@ class HouseholdScene(PackagedScene):
     steps_per_skill = STEPS_PER_SKILL
     actions = ACTIONS
     imitate = "all"  # the paper's: the household was measured with every online row
+    advantage_steps = 1  # IQL's one-step advantage, the paper's
     films_tasks = False
     practice_layout = "unseen-0"
     dataset_config = DatasetConfig

@@ -43,6 +43,8 @@ class KitchenScene(PackagedScene):
     # one's (weights 0.98 vs 0.97), so imitating every online row teaches the policy its own
     # failed picks; practice imitates only the rows of labels that succeeded.
     imitate = "successful"
+    # IQL's one-step advantage until the n-step one (--advantage-steps) is chosen on jaco-val
+    advantage_steps = 1
     films_tasks = True
     practice_layout = LAYOUT
     dataset_config = JacoDatasetConfig
