@@ -9,7 +9,15 @@ embeddings). boss differs in what it was designed for: one critic trunk shared b
 and V (as in the paper), and one fused AdamW step.
 
 Prints one JSON object with ``boss_updates_per_s``, ``torchrl_reference_updates_per_s`` and
-their ratio (medians over interleaved rounds). Usage: python benchmarks/learner_speed.py
+their ratio (medians over interleaved rounds), and how far boss's update is from what this CPU
+can do: ``flops_per_update`` (counted by ``torch.utils.flop_counter`` over one update, forward
+and backward), ``attainable_gflops`` (every linear and convolution call of one update replayed
+alone at its own shapes, forward and, where the update differentiates it, backward: the rate
+this CPU reaches on exactly those shapes; they hold ``linear_conv_share`` of the counted
+FLOPs), ``achieved_gflops`` (the counted FLOPs over the measured update time),
+``fraction_of_attainable`` (the one over the other) and ``peak_matmul_gflops`` (one large
+fp32 matmul: the machine's limit at a friendly shape). Usage: python
+benchmarks/learner_speed.py
 """
 
 from __future__ import annotations
@@ -25,6 +33,7 @@ import numpy as np
 import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
+from torch.utils.flop_counter import FlopCounterMode
 from torchrl.modules import MaskedCategorical, ProbabilisticActor
 from torchrl.objectives import DiscreteIQLLoss, SoftUpdate, group_optimizers
 
@@ -105,6 +114,68 @@ def rate(update, batches, seconds: float) -> float:
     return done / (time.perf_counter() - start)
 
 
+def _layer_calls(learner: IQLLearner, batch) -> list[tuple[nn.Module, tuple, bool]]:
+    """(layer, input shape, differentiated) of every linear and convolution call of one
+    update."""
+    calls = []
+
+    def record(module, inputs, _output):
+        calls.append((module, tuple(inputs[0].shape), torch.is_grad_enabled()))
+
+    networks = (learner.policy, learner.critic_trunk, learner.loss.qvalue_network,
+                learner.loss.value_network)
+    layers = {id(m): m for net in networks for m in net.modules()
+              if isinstance(m, nn.Linear | nn.Conv2d)}
+    handles = [m.register_forward_hook(record) for m in layers.values()]
+    try:
+        learner.update(batch)
+    finally:
+        for handle in handles:
+            handle.remove()
+    return calls
+
+
+def _fresh(layer: nn.Module) -> nn.Module:
+    """A layer of the same configuration with real weights (TorchRL keeps the loss's own
+    parameters outside its modules)."""
+    if isinstance(layer, nn.Linear):
+        return nn.Linear(layer.in_features, layer.out_features, bias=layer.bias is not None)
+    return nn.Conv2d(layer.in_channels, layer.out_channels, layer.kernel_size, layer.stride,
+                     layer.padding, layer.dilation, layer.groups, layer.bias is not None)
+
+
+def _layer_once(layer: nn.Module, x: torch.Tensor, differentiated: bool) -> None:
+    out = layer(x)
+    if differentiated:
+        out.sum().backward()
+
+
+def attainable(calls, repeats: int = 20) -> dict:
+    """Replay each call alone at its shapes: FLOPs, seconds, and their rate."""
+    flops = seconds = 0.0
+    for layer, shape, differentiated in calls:
+        args = (_fresh(layer), torch.randn(shape, requires_grad=differentiated), differentiated)
+        with FlopCounterMode(display=False) as counter:
+            _layer_once(*args)
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            _layer_once(*args)
+            times.append(time.perf_counter() - start)
+        flops += counter.get_total_flops()
+        seconds += float(np.median(times))
+    return {"flops": flops, "seconds": seconds, "gflops": flops / seconds / 1e9}
+
+
+def peak_matmul_gflops(size: int = 1024, repeats: int = 10) -> float:
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    a @ b
+    start = time.perf_counter()
+    for _ in range(repeats):
+        a @ b
+    return 2 * size ** 3 * repeats / (time.perf_counter() - start) / 1e9
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=4)
@@ -153,6 +224,17 @@ def main() -> None:
     result["cpu"] = platform.processor() or platform.machine()
     result["replay_samples_per_s"] = round(sampling, 1)
     result["parameters"] = {"boss": boss.num_parameters()}
+    with FlopCounterMode(display=False) as counter:
+        boss.update(batches[0])
+    flops = counter.get_total_flops()
+    layers = attainable(_layer_calls(boss, batches[0]))
+    achieved = flops * result["boss_updates_per_s"] / 1e9
+    result["flops_per_update"] = int(flops)
+    result["linear_conv_share"] = round(layers["flops"] / flops, 3)
+    result["achieved_gflops"] = round(achieved, 2)
+    result["attainable_gflops"] = round(layers["gflops"], 2)
+    result["fraction_of_attainable"] = round(achieved / layers["gflops"], 3)
+    result["peak_matmul_gflops"] = round(peak_matmul_gflops(), 1)
     result["rounds"] = {k: [round(x, 1) for x in v] for k, v in rounds.items()}
     result["threads"] = args.threads
     result["seconds"] = round(time.perf_counter() - started, 1)

@@ -3,6 +3,7 @@ aggregation, artefacts; the --no-llm bootstrapping path; one-line errors."""
 
 import hashlib
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -255,6 +256,11 @@ def test_a_plan_records_the_practice_rules_its_runs_resolve_and_still_matches_ol
     path.write_text(json.dumps(old))
     with pytest.raises(ValueError, match="ran boss with other settings"):
         _write_plan(config, LLMConfig())
+    # a report can set both for every bootstrapping cell (chosen on a validation layout)
+    chosen = replace(config, out=tmp_path / "chosen", imitate="successful", advantage_steps=15)
+    settings = _write_plan(chosen, LLMConfig())["method_settings"]
+    assert {(s["run"]["imitate"], s["run"]["advantage_steps"]) for s in settings.values()} == {
+        ("successful", 15)}
 
 
 def test_bad_publish_input_is_one_line(tmp_path):

@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from boss.app.flags import Layouts, Methods, Seeds
-from boss.config import LLMConfig, PracticeBudget, PretrainConfig, flat_asdict
+from boss.config import ImitateRows, LLMConfig, PracticeBudget, PretrainConfig, flat_asdict
 from boss.envs.scene import get_scene, prompt_fingerprint, scene_of
 from boss.methods import DEFAULT_METHODS, Method, resolve_methods
 from boss.pretrained import file_sha256
@@ -69,6 +69,12 @@ class ReportConfig:
     --num-workers, ...)."""
     episodes_per_task: int = 10
     """Zero-shot episodes per evaluation task."""
+    imitate: ImitateRows | None = None
+    """Online rows every bootstrapping cell's policy imitates (default: the scene's; see
+    `boss bootstrap --imitate`). Choose it on a validation layout (the kitchen's jaco-val)."""
+    advantage_steps: int | None = None
+    """Return steps of every bootstrapping cell's actor advantage (default: the scene's; see
+    `boss bootstrap --advantage-steps`). Choose it on a validation layout."""
     frame_every: int = 0
     """Render a picture into the episode logs every this many steps (0: none, faster)."""
     aggregate_only: bool = False
@@ -97,6 +103,8 @@ class ReportConfig:
         self.budget.validate()
         if min(self.episodes_per_task, self.bootstrap_reps) < 1:
             raise ValueError("episodes_per_task and bootstrap_reps must be positive")
+        if self.advantage_steps is not None and self.advantage_steps < 1:
+            raise ValueError(f"advantage_steps must be at least 1, got {self.advantage_steps}")
         if not self.aggregate_only:
             if self.checkpoint is None:
                 raise ValueError("--checkpoint is required (the pretrained policy every "
@@ -546,7 +554,8 @@ def bootstrap_method(method: Method, checkpoint: Path, run_dir: Path, floorplan:
 def _bootstrap_budget(config: ReportConfig) -> dict:
     """The `BootstrapRunConfig` fields a report sets for every bootstrapping cell."""
     return {"dataset": config.dataset, "budget": config.budget,
-            "frame_every": config.frame_every, "resume_auto": True}
+            "frame_every": config.frame_every, "resume_auto": True,
+            "imitate": config.imitate, "advantage_steps": config.advantage_steps}
 
 
 def practice_record(run_dir: Path) -> dict:
