@@ -214,7 +214,7 @@ class IQLLearner:
         return {"loss_qvalue": q_loss, "loss_value": v_loss, "loss_actor": actor_loss}
 
     def _nstep_actor_loss(self, td: TensorDict, batch: TensorDict) -> torch.Tensor:
-        """TorchRL's actor loss, -exp(β·A) log π(a|s,z) clipped and reduced as its is, with
+        """TorchRL's actor loss, -exp(β·A) log π(a|s,z) clipped and reduced as it does, with
         the n-step advantage in place of min Q - V."""
         loss = self.loss
         with loss.actor_network_params.to_module(loss.actor_network):

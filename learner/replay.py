@@ -33,7 +33,7 @@ class MixedReplay:
         self.obs_keys = dataset.observation_keys
         # rows carry the n-step fields of learner.nstep when the actor's advantage needs them
         self.advantage_steps, self.gamma = advantage_steps, gamma
-        self._nstep_checked = False
+        self._keys_checked = False
         nstep = ((*NSTEP_KEYS, *(("nstep", k) for k in self.obs_keys))
                  if advantage_steps > 1 else ())
         # the row layout of boss.trajectory, for this scene's observations and actions
@@ -60,16 +60,19 @@ class MixedReplay:
     def stored_keys(self):
         """The keys of the online rows stored so far (a resumed replay may predate some)."""
         stored = self.online.storage[0].keys()
-        if self.advantage_steps > 1 and "nstep_return" not in stored:
-            raise ValueError("this run's replay was stored without the n-step fields "
-                             "(advantage steps 1): resume it with --advantage-steps 1")
+        if (self.advantage_steps > 1) != ("nstep_return" in stored):
+            had = "with" if "nstep_return" in stored else "without"
+            again = ("the --advantage-steps it ran with" if had == "with"
+                     else "--advantage-steps 1")
+            raise ValueError(f"this run's replay was stored {had} the n-step fields: resume "
+                             f"it with {again}")
         return stored
 
     def sample(self) -> TensorDict:
         online_n = self.batch_size // 2 if len(self.online) else 0
-        if online_n and self.advantage_steps > 1 and not self._nstep_checked:
-            self.stored_keys()  # raises for a replay resumed from before the n-step fields
-            self._nstep_checked = True
+        if online_n and not self._keys_checked:
+            self.stored_keys()  # raises for a replay resumed with another advantage
+            self._keys_checked = True
         parts = [self._offline_batch(self.batch_size - online_n)]
         if online_n:
             online = self.online.sample(online_n)

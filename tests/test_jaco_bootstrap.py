@@ -185,6 +185,10 @@ def test_practice_with_an_n_step_advantage_stores_the_fields_and_trains(jaco_che
     with pytest.raises(ValueError, match="resume it with --advantage-steps 1"):
         OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env),
                       resume_from=tmp_path / "ckpt.pt", advantage_steps=15)
+    online.save(tmp_path / "n-step.pt")  # and the other way round
+    with pytest.raises(ValueError, match="resume it with the --advantage-steps it ran with"):
+        OnlineLearner(jaco_checkpoint, None, SkillLibrary.of(env),
+                      resume_from=tmp_path / "n-step.pt")
 
 
 def test_a_replay_saved_before_label_success_existed_still_samples_and_grows(jaco_checkpoint):
