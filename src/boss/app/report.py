@@ -234,19 +234,22 @@ def check_plan_matches(old: dict, plan: dict, where: Path) -> None:
                              "differ); use another --out")
 
 
+# bootstrapping run settings added after plans were first written, as those runs behaved
+RUN_PLANNED_BEFORE_SETTING = {"transport": "ray", "advantage_steps": 1}
+
+
 def _with_settings_added_since(plan: dict) -> dict:
     """``plan`` with what plans written before a setting existed did."""
     if isinstance(plan.get("llm"), dict):
         plan = {**plan, "llm": {**LLM_PLANNED_BEFORE_SETTING, **plan["llm"]}}
-    # before plans resolved them, a bootstrapping method's imitate was null (the scene's
-    # default) and advantage_steps did not exist (IQL's one step)
+    # before plans resolved it, a bootstrapping method's imitate was null (the scene's
+    # default); settings a run gained since take the value that behaved as the run did
     if plan.get("method_settings") and plan.get("floorplans"):
         scene = scene_of(plan["floorplans"][0])
         plan = {**plan, "method_settings": {
             name: {**settings, "run": {
-                **settings["run"],
-                "imitate": settings["run"].get("imitate") or scene.imitate,
-                "advantage_steps": settings["run"].get("advantage_steps") or 1}}
+                **RUN_PLANNED_BEFORE_SETTING, **settings["run"],
+                "imitate": settings["run"].get("imitate") or scene.imitate}}
             if settings.get("run") else settings
             for name, settings in plan["method_settings"].items()}}
     # before a scene had its own prompts, every scene was prompted as the household
