@@ -42,7 +42,8 @@ from boss.config import (
 )
 from boss.envs.scene import scene_of
 
-__all__ = ["BootstrapRunConfig", "CpuPlan", "RunError", "bootstrap", "read_run_config"]
+__all__ = ["BootstrapRunConfig", "CpuPlan", "RunError", "bootstrap", "read_run_config",
+           "with_scene_defaults"]
 
 
 @dataclass(frozen=True)
@@ -260,15 +261,21 @@ class _StopOnSignal:
             signal.signal(signum, handler)
 
 
+def with_scene_defaults(run: BootstrapRunConfig, floorplan: str) -> BootstrapRunConfig:
+    """``run`` with the practice rules it leaves to the scene (imitate, advantage_steps)
+    resolved to the scene's of ``floorplan``."""
+    scene = scene_of(floorplan)
+    return replace(run, imitate=run.imitate or scene.imitate,
+                   advantage_steps=run.advantage_steps or scene.advantage_steps)
+
+
 def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
               llm: LLMConfig | None = None, progress: bool = True) -> dict:
     """Run BOSS (or BOSS-Rand, ``loop.next_skill="random"``) on ``loop.floorplan`` to
     ``run.budget.num_env_steps`` steps in all (a resumed run: in all its attempts) and return the
     run's summary (``status``: complete or interrupted)."""
     loop, llm = loop or BootstrapConfig(), llm or LLMConfig()
-    scene = scene_of(loop.floorplan)  # its defaults, resolved as the run records them
-    run = replace(run, imitate=run.imitate or scene.imitate,
-                  advantage_steps=run.advantage_steps or scene.advantage_steps)
+    run = with_scene_defaults(run, loop.floorplan)  # as recorded
     dataset, pretrained = _validated(run, loop, llm)
     previous = _previous_attempt(run)
     if previous is not None:

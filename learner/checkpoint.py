@@ -43,7 +43,6 @@ def load_learner(checkpoint: Path, imitate: ImitateRows | None = None,
         config = replace(config, iql=replace(config.iql, imitate=imitate))
     if advantage_steps is not None:
         config = replace(config, iql=replace(config.iql, advantage_steps=advantage_steps))
-        config.iql.validate()
     try:
         learner = new_learner(config)
         learner.load_state_dict(payload["learner"])

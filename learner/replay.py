@@ -33,7 +33,6 @@ class MixedReplay:
         self.obs_keys = dataset.observation_keys
         # rows carry the n-step fields of learner.nstep when the actor's advantage needs them
         self.advantage_steps, self.gamma = advantage_steps, gamma
-        self._keys_checked = False
         nstep = ((*NSTEP_KEYS, *(("nstep", k) for k in self.obs_keys))
                  if advantage_steps > 1 else ())
         # the row layout of boss.trajectory, for this scene's observations and actions
@@ -70,9 +69,6 @@ class MixedReplay:
 
     def sample(self) -> TensorDict:
         online_n = self.batch_size // 2 if len(self.online) else 0
-        if online_n and not self._keys_checked:
-            self.stored_keys()  # raises for a replay resumed with another advantage
-            self._keys_checked = True
         parts = [self._offline_batch(self.batch_size - online_n)]
         if online_n:
             online = self.online.sample(online_n)
@@ -101,9 +97,23 @@ class MixedReplay:
                                          transitions["next", "terminated"].reshape(-1),
                                          index, last, self.advantage_steps, self.gamma)
         out["nstep_return"], out["nstep_discount"] = ret, discount
-        at_end = self._offline_rows(self.offline.storage[end], end)
-        out["nstep"] = TensorDict({k: at_end["next", k] for k in self.obs_keys},
-                                  batch_size=out.batch_size)
+        # only the next observations of the end rows, with their history
+        after = {k: transitions["next", k][end] for k in self.obs_keys}
+        if self.history == 1:
+            later = {k: v.unsqueeze(1) for k, v in after.items()}
+        else:
+            past = self._past(end, rows["step"].long() + (end - index))
+            later = {k: next_history(past[k], after[k]) for k in self.obs_keys}
+        out["nstep"] = TensorDict(later, batch_size=out.batch_size)
+
+    def _past(self, index: torch.Tensor, step: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The observations of dataset rows ``index`` (at ``step`` of their trajectory) with
+        their history axis: [n, K, ...] per key, the first frame repeated before a start."""
+        frames = history_index(index, step, self.history).reshape(-1)  # [n * K]
+        transitions = self.dataset.transitions
+        return {k: transitions[k][frames].reshape(len(index), self.history,
+                                                  *transitions[k].shape[1:])
+                for k in self.obs_keys}
 
     def _offline_rows(self, rows: TensorDict, index: torch.Tensor) -> TensorDict:
         """Stored transitions as replay rows: language ids, observations with their history."""
@@ -122,12 +132,10 @@ class MixedReplay:
                 out[key] = rows[key].unsqueeze(1)
                 out["next", key] = rows["next", key].unsqueeze(1)
             return out
-        frames = history_index(index, rows["step"].long(), self.history)  # [n, K]
-        stacked = self.offline.storage[frames.reshape(-1)]
+        past = self._past(index, rows["step"].long())
         for key in self.obs_keys:
-            past = stacked[key].reshape(n, self.history, *stacked[key].shape[1:])
-            out[key] = past
-            out["next", key] = next_history(past, rows["next", key])
+            out[key] = past[key]
+            out["next", key] = next_history(past[key], rows["next", key])
         return out
 
     def _with_language(self, batch: TensorDict) -> TensorDict:

@@ -40,7 +40,8 @@ def test_a_labels_rows_get_the_n_step_return_its_discount_and_the_bootstrap_obse
     assert out["nstep_discount"][-1] == 0  # the label's terminal row bootstraps nothing
 
 
-def test_offline_rows_get_the_same_fields_within_their_trajectory(jaco_dataset):
+@pytest.mark.parametrize("history", [1, 3])
+def test_offline_rows_get_the_same_fields_within_their_trajectory(jaco_dataset, history):
     from boss.models.language import LanguageTable
     from learner.replay import MixedReplay
 
@@ -49,10 +50,10 @@ def test_offline_rows_get_the_same_fields_within_their_trajectory(jaco_dataset):
             return torch.zeros(len(texts), 384)
 
     dataset = SkillDataset.load(jaco_dataset)
-    replay = MixedReplay(dataset, LanguageTable(NoEmbedder()), batch_size=64,
+    replay = MixedReplay(dataset, LanguageTable(NoEmbedder()), batch_size=64, history=history,
                          advantage_steps=5, gamma=0.97)
     torch.manual_seed(0)
-    assert replay.sample()["nstep", "fingers"].shape == (64, 1, 6)
+    assert replay.sample()["nstep", "fingers"].shape == (64, history, 6)
     index = torch.randint(len(dataset.transitions), (64,))
     rows = replay.offline.storage[index]
     batch = replay._offline_rows(rows, index)
@@ -66,7 +67,9 @@ def test_offline_rows_get_the_same_fields_within_their_trajectory(jaco_dataset):
                                       trajectory["next", "terminated"][:, 0], t, 5, 0.97)
         assert batch["nstep_return"][i].item() == pytest.approx(ret, abs=1e-6)
         assert batch["nstep_discount"][i].item() == pytest.approx(discount, abs=1e-6)
-        assert torch.equal(batch["nstep", "ee"][i, 0], trajectory["next", "ee"][j])
+        assert torch.equal(batch["nstep", "ee"][i, -1], trajectory["next", "ee"][j])
+        if history > 1:  # the frame before is the end row's own observation
+            assert torch.equal(batch["nstep", "ee"][i, -2], trajectory["ee"][j])
 
 
 def _two_outcome_batch(n: int) -> TensorDict:

@@ -175,6 +175,7 @@ def method_settings(method: Method, config: ReportConfig, llm: LLMConfig, saved)
     loop and LLM configurations, the matched control's offline run, or the planner's
     evaluation, as the report passes them (paths and the seed, which vary per cell, left
     out)."""
+    from actors.launch import with_scene_defaults
     from boss.config import PretrainConfig, TaskEvalConfig
     from boss.zero_shot import steps_per_primitive_of
 
@@ -184,11 +185,9 @@ def method_settings(method: Method, config: ReportConfig, llm: LLMConfig, saved)
         run, loop, model = method_run_configs(
             method, Path("CHECKPOINT"), Path("RUN"), scene, 0, llm,
             **_bootstrap_budget(config))
+        run = with_scene_defaults(run, scene)  # the practice rules as the run resolves them
         settings["run"] = _jsonable({k: v for k, v in flat_asdict(run).items()
                                      if k not in ("checkpoint", "out")})
-        # which practice rows the policy imitates, as the run resolves the scene's default
-        settings["run"]["imitate"] = run.imitate or scene_of(scene).imitate
-        settings["run"]["advantage_steps"] = run.advantage_steps or scene_of(scene).advantage_steps
         settings["loop"] = _jsonable({k: v for k, v in asdict(loop).items()
                                       if k not in ("seed", "floorplan")})
         settings["llm"] = None if method.no_llm else _jsonable(asdict(model))

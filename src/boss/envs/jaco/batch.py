@@ -52,7 +52,9 @@ class JacoBatch:
         """Step the ``active`` envs (all by default) with one action row each."""
         n = self.num_envs
         active = np.ones(n, bool) if active is None else active
-        out = BatchStep(*(np.zeros(n, bool if i else np.float32) for i in range(5)))
+        out = BatchStep(reward=np.zeros(n, np.float32), skill_completed=np.zeros(n, bool),
+                        chain_completed=np.zeros(n, bool), timed_out=np.zeros(n, bool),
+                        executing_completed=np.zeros(n, bool))
         for env in np.flatnonzero(active):
             obs, reward, terminated, truncated, info = self.envs[env].step(
                 action_dict(actions[env]))
