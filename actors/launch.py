@@ -75,6 +75,9 @@ class BootstrapRunConfig:
     """Steps of the return the policy's advantage weight is measured over (1: IQL's one-step
     Q - V; n: the n-step return minus V, learner/nstep.py; the critics learn one-step TD
     either way). Default: the scene's ``advantage_steps`` (1 in both scenes)."""
+    num_learners: int = 1
+    """Learner ranks (Ray actors): every IQL update is shared, each rank's gradients on
+    1/N of the batch, all-reduced (learner/group.py); 1: one learner, as before."""
     llm_replicas: int = 1
     """LLM actors (one llama context each)."""
     llm_timeout_s: float = 120.0
@@ -140,6 +143,10 @@ class BootstrapRunConfig:
             raise ValueError("worker_stall_timeout_s must be positive")
         if self.llm_max_consecutive_failures < 1:
             raise ValueError("llm_max_consecutive_failures must be at least 1")
+        if self.num_learners < 1:
+            raise ValueError(f"num_learners must be at least 1, got {self.num_learners}")
+        if self.transport == "local" and self.num_learners > 1:
+            raise ValueError("--transport local runs one learner; --num-learners needs Ray")
         if self.transport == "local" and self.ray_address:
             raise ValueError("--transport local runs in this process; it takes no "
                              "--ray-address")
@@ -176,12 +183,13 @@ class CpuPlan:
         cluster every actor reserves one CPU, an LLM replica one per llama.cpp thread."""
         if local_cpus is None:
             return cls(1.0, 1.0, float(llm.n_threads))
-        actors = 1 + run.budget.num_workers + (run.llm_replicas if use_llm else 0)
+        actors = (run.num_learners + run.budget.num_workers
+                  + (run.llm_replicas if use_llm else 0))
         share = int(local_cpus / actors * 10_000) / 10_000  # rounded down: they must fit
         return cls(share, share, share)
 
     def total(self, run: BootstrapRunConfig, use_llm: bool) -> float:
-        return (self.learner + self.worker * run.budget.num_workers
+        return (self.learner * run.num_learners + self.worker * run.budget.num_workers
                 + (self.llm * run.llm_replicas if use_llm else 0.0))
 
     def check_fits(self, run: BootstrapRunConfig, use_llm: bool) -> None:
@@ -192,7 +200,8 @@ class CpuPlan:
         needed = self.total(run, use_llm)
         if needed > available + 1e-6:
             raise ValueError(
-                f"the run reserves {needed:g} CPUs (learner {self.learner:g}, "
+                f"the run reserves {needed:g} CPUs ({run.num_learners} learners x "
+                f"{self.learner:g}, "
                 f"{run.budget.num_workers} workers x {self.worker:g}"
                 + (f", {run.llm_replicas} LLM replicas x {self.llm:g}" if use_llm else "")
                 + f") but the cluster has {available:g}; add nodes or use fewer workers")
@@ -311,7 +320,8 @@ def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset
         run.checkpoint, dataset, loop.floorplan, run.updates_per_episode,
         cpus.threads(cpus.learner), checkpoint if previous is not None else None,
         run.budget.warmup_episodes, run.budget.learner_mode, run.samples_per_insert,
-        run.rate_tolerance_updates, checkpoint, run.imitate, run.advantage_steps, loop.seed)
+        run.rate_tolerance_updates, checkpoint, run.imitate, run.advantage_steps, loop.seed,
+        run.num_learners)
     llm_args = (LLMArgs(replace(llm, n_threads=cpus.threads(cpus.llm)),
                         scene_of(loop.floorplan).prompt_context(), run.llm_replicas,
                         run.llm_timeout_s, run.llm_max_consecutive_failures, cpus.llm,
@@ -478,7 +488,7 @@ def _summarise(transport, run: BootstrapRunConfig, loop: BootstrapConfig,
         "warmup_episodes": run.budget.warmup_episodes,
         "env_steps_per_s": round(env_steps / seconds, 1),
         "updates_per_s_learner": stats["updates_per_s"],
-        "learner_mode": run.budget.learner_mode,
+        "learner_mode": run.budget.learner_mode, "num_learners": stats["num_learners"],
         "updates_per_trained_episode": stats["updates_per_trained_episode"],
         "samples_per_insert": stats["samples_per_insert"],
         "samples_per_insert_achieved": stats["samples_per_insert_achieved"],

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import json
+import os
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
@@ -50,6 +51,7 @@ class LearnerArgs:
     imitate: str
     advantage_steps: int
     seed: int
+    num_learners: int = 1
 
     def positional(self) -> tuple:
         from boss.bootstrap import SkillLibrary
@@ -59,7 +61,7 @@ class LearnerArgs:
     def keywords(self) -> dict:
         """Every other field, named as ``OnlineLearner`` names its arguments."""
         return {f.name: getattr(self, f.name) for f in fields(self)
-                if f.name not in ("checkpoint", "dataset", "floorplan")}
+                if f.name not in ("checkpoint", "dataset", "floorplan", "num_learners")}
 
 
 @dataclass(frozen=True)
@@ -91,6 +93,7 @@ class RayTransport:
         import ray
         from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
+        from actors.learner_peers import RayLearnerPeers
         from actors.rollout import learner_concurrency
         from learner.online import OnlineLearner
         from llm_service.actor import LLMPool
@@ -107,11 +110,15 @@ class RayTransport:
         here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(),
                                               soft=False)
 
+        # more learner ranks: rank 0 (this actor) starts them, so they share its fate
+        peers = (RayLearnerPeers(learner.num_learners - 1, learner_cpus, learner.num_threads,
+                                 name=f"boss-learner-peers-{os.urandom(6).hex()}")
+                 if learner.num_learners > 1 else None)
         actor = ray.remote(**learner_concurrency(num_workers, learner.mode))(OnlineLearner)
         self.learner_handle = actor.options(
             num_cpus=learner_cpus, max_restarts=max_learner_restarts, max_task_retries=-1,
             scheduling_strategy=here).remote(*learner.positional(), **learner.keywords(),
-                                             publish=ray.put)
+                                             publish=ray.put, peers=peers)
         self._llm = llm
         if llm is not None:
             try:

@@ -1,6 +1,7 @@
 # Ray cluster launcher config for machines you already have (on-premise provider).
 #   ray up deploy/cluster.yaml
 #   ray submit deploy/cluster.yaml deploy/submit.py -- --checkpoint CKPT --out RUN_DIR --num-workers 8
+#     [--num-learners 2]   # learner ranks: each IQL update shared, gradients all-reduced (gloo)
 # RUN_DIR (and CKPT, the dataset) must be on storage every node sees (NFS, a shared mount):
 # rollout workers on other nodes write their episode logs there; the run checks at start-up.
 #   ray down deploy/cluster.yaml

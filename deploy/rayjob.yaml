@@ -16,7 +16,7 @@ spec:
   entrypoint: >-
     /opt/boss/.venv/bin/python /opt/boss/deploy/submit.py
     --checkpoint /shared/pretrain/checkpoints/latest.pt --out /shared/runs/boss
-    --num-workers 8 --num-env-steps 500000 --resume-auto
+    --num-workers 8 --num-learners 2 --num-env-steps 500000 --resume-auto
   backoffLimit: 3
   shutdownAfterJobFinishes: true
   ttlSecondsAfterFinished: 600
@@ -56,7 +56,9 @@ spec:
         minReplicas: 2
         maxReplicas: 4
         rayStartParams:
-          num-cpus: "8"  # rollout workers (1 CPU each) and LLM replicas (--llm.n-threads each)
+          # rollout workers (1 CPU each), LLM replicas (--llm.n-threads each) and learner
+          # ranks after the first (1 CPU each, spread over the nodes by a placement group)
+          num-cpus: "8"
         template:
           spec:
             containers:

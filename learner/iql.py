@@ -241,20 +241,71 @@ class IQLLearner:
         with self.loss.value_network_params.to_module(self.loss.value_network):
             return self.loss.value_network(td)["state_value"].squeeze(-1)
 
-    def update(self, batch: TensorDict) -> dict[str, float]:
-        """One gradient step on ``batch``; returns the losses as floats."""
+    def update(self, batch: TensorDict, group=None) -> dict[str, float]:
+        """One gradient step on ``batch``; returns the losses as floats. With ``group`` (a
+        :class:`learner.group.GradientGroup`) ``batch`` is this rank's shard of the group's
+        batch: the step is the one a single learner takes on the whole batch."""
         self._mode(training=True)
         terms = self.losses(batch)
-        total = terms["loss_qvalue"] + terms["loss_value"] + terms["loss_actor"]
-        if not torch.isfinite(total):
-            values = ", ".join(f"{k}={v.item():.4g}" for k, v in terms.items())
-            raise NonFiniteLossError(f"non-finite loss at update {self.step + 1} ({values})")
         self.optimizer.zero_grad(set_to_none=True)
-        total.backward()
+        if group is None:
+            total = terms["loss_qvalue"] + terms["loss_value"] + terms["loss_actor"]
+            self._check_finite(total, terms)
+            total.backward()
+        else:
+            terms = self._group_backward(batch, terms, group)
         self.optimizer.step()
         self.target_updater.step()
         self.step += 1
         return {k: v.item() for k, v in terms.items()}
+
+    def _check_finite(self, total: torch.Tensor, terms: dict) -> None:
+        if not torch.isfinite(total):
+            values = ", ".join(f"{k}={v.item():.4g}" for k, v in terms.items())
+            raise NonFiniteLossError(f"non-finite loss at update {self.step + 1} ({values})")
+
+    def _actor_weight(self, batch: TensorDict) -> float:
+        """The denominator of this shard's actor loss: TorchRL's weighted mean divides by the
+        priority weights' sum (``imitate = "successful"``), its plain mean by the rows."""
+        if self.iql.imitate == "successful" and "label_success" in batch.keys():
+            return float(batch["label_success"].float().sum())
+        return float(batch.batch_size[0])
+
+    def _group_backward(self, batch: TensorDict, terms: dict, group) -> dict:
+        """Gradients of this shard's share of the whole batch's loss, summed over the group.
+
+        Every loss term is a mean over rows (the actor's a weighted one), so the whole batch's
+        term is Σ_k share_k · term_k with share_k = this shard's rows (actor: weights) over
+        the group's; the all-reduce of share-scaled gradients is then the whole batch's
+        gradient. (DDP's equal average would be exact only for equal shares.) The loss values
+        travel in the same buffer, so every rank sees the whole batch's losses and refuses a
+        non-finite one together."""
+        weight = self._actor_weight(batch)
+        counts = group.all_reduce_sum(torch.tensor([float(batch.batch_size[0]), weight],
+                                                   dtype=torch.float64))
+        row_share = batch.batch_size[0] / float(counts[0])
+        actor_share = weight / float(counts[1]) if counts[1] > 0 else 0.0
+        scaled = {"loss_qvalue": terms["loss_qvalue"] * row_share,
+                  "loss_value": terms["loss_value"] * row_share}
+        local = scaled["loss_qvalue"] + scaled["loss_value"]
+        if weight > 0:  # a shard without weighted rows adds nothing (its own mean is 0/0)
+            scaled["loss_actor"] = terms["loss_actor"] * actor_share
+            local = local + scaled["loss_actor"]
+        local.backward()
+        params = list({id(p): p for g in self.optimizer.param_groups
+                       for p in g["params"]}.values())
+        grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in params]
+        values = torch.stack([scaled.get(k, torch.zeros(())).detach().float()
+                              for k in ("loss_qvalue", "loss_value", "loss_actor")])
+        flat = group.all_reduce_sum(torch.cat([g.reshape(-1) for g in grads] + [values]))
+        summed = dict(zip(("loss_qvalue", "loss_value", "loss_actor"),
+                          flat[-3:].unbind(), strict=True))
+        self._check_finite(sum(summed.values()), summed)
+        offset = 0
+        for p in params:
+            p.grad = flat[offset:offset + p.numel()].view_as(p)
+            offset += p.numel()
+        return summed
 
     # --- queries ----------------------------------------------------------------------------
 

@@ -44,7 +44,7 @@ class OnlineLearner:
                  mode: LearnerMode = "sync", samples_per_insert: float | None = None,
                  rate_tolerance_updates: float = 30.0, publish=None,
                  restart_from: Path | None = None, imitate: ImitateRows = "all",
-                 advantage_steps: int = 1, seed: int = 0):
+                 advantage_steps: int = 1, seed: int = 0, peers=None):
         torch.set_num_threads(num_threads)
         self.trainer = Trainer(checkpoint, dataset, updates_per_episode, warmup_episodes, mode,
                                samples_per_insert, rate_tolerance_updates, publish, imitate,
@@ -64,6 +64,8 @@ class OnlineLearner:
             resume_from = restart_from
         if resume_from is not None:
             self._resume(resume_from)
+        if peers is not None:  # more learner ranks (actors.learner_peers on Ray)
+            self.trainer.start_group(peers, checkpoint, seed)
         self.trainer.publish_first()
 
     # --- what workers call ------------------------------------------------------------------

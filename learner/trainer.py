@@ -35,6 +35,7 @@ from boss.config import ImitateRows
 from boss.data.dataset import SkillDataset
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.checkpoint import load_learner
+from learner.group import GroupFailed
 from learner.nstep import label_nstep
 from learner.rate_limiter import SampleToInsertRatio
 from learner.replay import MixedReplay
@@ -84,6 +85,23 @@ class Trainer:
         self._error: BaseException | None = None
         self._updates_at_version: dict[int, int] = {}
         self._published: tuple[int, object] | None = None
+        self.group = None  # a learner group (learner.group), when the run has several ranks
+        self._group_failed = None
+
+    def start_group(self, peers, checkpoint: Path, seed: int) -> None:
+        """Share every update with ``peers.count`` more learner ranks (after any resume: they
+        start from this learner's weights and optimiser state)."""
+        self.group = peers.start(self.learner, checkpoint, seed)
+        self._group_failed = peers.failed
+
+    def _update(self, batch: TensorDict) -> dict[str, float]:
+        if self.group is None:
+            return self.learner.update(batch)
+        try:
+            return self.group.update(batch)
+        except GroupFailed as err:
+            self._group_failed(err)
+            raise
 
     def publish_first(self) -> None:
         """Publish the weights as they are now (after a resume: the checkpoint's)."""
@@ -156,7 +174,7 @@ class Trainer:
             for _ in range(self.updates_per_episode):
                 with self.lock:
                     batch = self.replay.sample()
-                self.metrics = self.learner.update(batch)
+                self.metrics = self._update(batch)
                 self.updates += 1
             self.update_seconds += time.perf_counter() - started
             self._publish_version()
@@ -190,7 +208,7 @@ class Trainer:
                     batch = self.replay.sample()
                 with self.networks:
                     started = time.perf_counter()
-                    metrics = self.learner.update(batch)
+                    metrics = self._update(batch)
                     self.update_seconds += time.perf_counter() - started
                     with self.lock:
                         self.metrics = metrics
@@ -231,6 +249,7 @@ class Trainer:
                 "updates": self.updates, "policy_version": self.policy_version,
                 "online_transitions": len(self.replay.online),
                 "learner_mode": self.mode,
+                "num_learners": self.group.world_size if self.group else 1,
                 "updates_per_s": round(self.updates / self.update_seconds, 2)
                 if self.update_seconds else 0.0,
                 "updates_per_trained_episode": round(self.updates / trained_episodes, 2)

@@ -194,6 +194,24 @@ def test_a_learner_killed_mid_run_comes_back_from_its_checkpoint_and_the_run_com
 
 
 @pytest.mark.slow  # ~1.5 min
+def test_a_learner_rank_killed_mid_run_restarts_the_group_from_its_checkpoint(
+        household_checkpoint, tmp_path):
+    """--num-learners 2: rank 1 (a LearnerPeer) SIGKILLed; rank 0 leaves its process, Ray
+    restarts it from the run's checkpoint with a new group, and the budget completes."""
+    run = tmp_path / "run"
+    code, stderr, peers = _signal_mid_run(household_checkpoint, run, "ray::LearnerPeer",
+                                          signal.SIGKILL, 4, "--num-learners", "2")
+    assert len(peers) == 1, peers
+    assert code == 0, stderr[-3000:]
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["learner_restarts"] == 1 and summary["worker_restarts"] == 0
+    assert summary["num_learners"] == 2
+    assert summary["env_steps_in_finished_episodes"] >= 600 - 2 * 2 * 20 * 3
+    result = _verify(run)
+    assert result["episodes_stored"] == result["episodes_logged"] == summary["episodes"]
+
+
+@pytest.mark.slow  # ~1.5 min
 def test_a_killed_driver_resumes_to_the_total_budget_without_changing_earlier_files(
         household_checkpoint, tmp_path):
     run = tmp_path / "run"
