@@ -78,6 +78,9 @@ class BootstrapRunConfig:
     num_learners: int = 1
     """Learner ranks (Ray actors): every IQL update is shared, each rank's gradients on
     1/N of the batch, all-reduced (learner/group.py); 1: one learner, as before."""
+    learner_device: Literal["auto", "cpu", "cuda"] = "auto"
+    """Where the learner ranks update: cuda (one GPU each), cpu, or auto (cuda when the Ray
+    cluster, or with --transport local this machine, has a GPU per learner)."""
     llm_replicas: int = 1
     """LLM actors (one llama context each)."""
     llm_timeout_s: float = 120.0
@@ -315,13 +318,14 @@ def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset
 
     out = Path(run.out)
     cpus = CpuPlan.for_run(run, llm, use_llm, local_cpus)
+    device = learner_device(run)
     checkpoint = out / "checkpoints" / "latest.pt"
     learner = LearnerArgs(
         run.checkpoint, dataset, loop.floorplan, run.updates_per_episode,
         cpus.threads(cpus.learner), checkpoint if previous is not None else None,
         run.budget.warmup_episodes, run.budget.learner_mode, run.samples_per_insert,
         run.rate_tolerance_updates, checkpoint, run.imitate, run.advantage_steps, loop.seed,
-        run.num_learners)
+        run.num_learners, device)
     llm_args = (LLMArgs(replace(llm, n_threads=cpus.threads(cpus.llm)),
                         scene_of(loop.floorplan).prompt_context(), run.llm_replicas,
                         run.llm_timeout_s, run.llm_max_consecutive_failures, cpus.llm,
@@ -349,6 +353,26 @@ def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset
             transport.shutdown()
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def learner_device(run: BootstrapRunConfig) -> str:
+    """The device the run's learner ranks update on (``--learner-device``, auto resolved);
+    cuda without a GPU for every learner is refused."""
+    if run.transport == "local":
+        import torch
+
+        gpus = torch.cuda.device_count()
+    else:
+        import ray
+
+        gpus = int(ray.cluster_resources().get("GPU", 0))
+    if run.learner_device == "auto":
+        return "cuda" if gpus >= run.num_learners else "cpu"
+    if run.learner_device == "cuda" and gpus < run.num_learners:
+        raise ValueError(f"--learner-device cuda needs a GPU per learner ({run.num_learners}); "
+                         f"{'this machine' if run.transport == 'local' else 'the cluster'} "
+                         f"has {gpus}")
+    return run.learner_device
 
 
 def check_shared_storage(out: Path, timeout_s: float = 60.0) -> None:
@@ -489,6 +513,7 @@ def _summarise(transport, run: BootstrapRunConfig, loop: BootstrapConfig,
         "env_steps_per_s": round(env_steps / seconds, 1),
         "updates_per_s_learner": stats["updates_per_s"],
         "learner_mode": run.budget.learner_mode, "num_learners": stats["num_learners"],
+        "learner_device": stats["learner_device"],
         "updates_per_trained_episode": stats["updates_per_trained_episode"],
         "samples_per_insert": stats["samples_per_insert"],
         "samples_per_insert_achieved": stats["samples_per_insert_achieved"],

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from learner.group import GradientGroup, GroupFailed, LearnerGroup, free_port
+from learner.group import GradientGroup, GroupFailed, LearnerGroup, backend_for, free_port
 
 
 class LearnerPeer:
@@ -24,7 +24,7 @@ class LearnerPeer:
     shards rank 0 sends."""
 
     def __init__(self, checkpoint: Path, imitate: str, advantage_steps: int, state: dict,
-                 num_threads: int, seed: int):
+                 num_threads: int, seed: int, device: str = "cpu"):
         import torch
 
         from learner.checkpoint import load_learner
@@ -32,12 +32,13 @@ class LearnerPeer:
         torch.set_num_threads(num_threads)
         torch.manual_seed(seed)  # this rank's dropout masks
         self.learner, _ = load_learner(checkpoint, imitate=imitate,
-                                       advantage_steps=advantage_steps)
+                                       advantage_steps=advantage_steps, device=device)
         self.learner.load_state_dict(state)  # rank 0's weights and optimiser, resumed or not
         self.gradients: GradientGroup | None = None
 
     def join(self, rank: int, world_size: int, init_method: str) -> None:
-        self.gradients = GradientGroup(rank, world_size, init_method)
+        self.gradients = GradientGroup(rank, world_size, init_method,
+                                       backend_for(self.learner.device.type))
 
     def update(self, batch) -> None:
         self.learner.update(batch, self.gradients)
@@ -79,6 +80,7 @@ class RayLearnerPeers:
     num_cpus: float
     num_threads: int
     name: str  # the run's placement group (one name per run: a restarted rank 0 finds it)
+    num_gpus: int = 0  # per peer: 1 for a cuda learner
     start_timeout_s: float = 600.0
 
     def start(self, learner, checkpoint: Path, seed: int) -> LearnerGroup:
@@ -92,19 +94,20 @@ class RayLearnerPeers:
         host = ray.util.get_node_ip_address()
         init_method = f"tcp://{host}:{free_port(host)}"
         self._remove_stale_placement()
-        placement = placement_group([{"CPU": self.num_cpus}] * self.count, strategy="SPREAD",
-                                    name=self.name)
+        bundle = {"CPU": self.num_cpus, **({"GPU": self.num_gpus} if self.num_gpus else {})}
+        placement = placement_group([bundle] * self.count, strategy="SPREAD", name=self.name)
         ray.get(placement.ready(), timeout=self.start_timeout_s)
         state = ray.put(learner.state_dict())
         iql = learner.iql
+        device = learner.device.type
         actors = [ray.remote(LearnerPeer).options(
-            num_cpus=self.num_cpus, max_restarts=0,
+            num_cpus=self.num_cpus, num_gpus=self.num_gpus, max_restarts=0,
             scheduling_strategy=PlacementGroupSchedulingStrategy(placement, i)).remote(
                 checkpoint, iql.imitate, iql.advantage_steps, state, self.num_threads,
-                seed + 1 + i) for i in range(self.count)]
+                seed + 1 + i, device) for i in range(self.count)]
         joined = [actor.join.remote(i + 1, world_size, init_method)
                   for i, actor in enumerate(actors)]
-        gradients = GradientGroup(0, world_size, init_method)
+        gradients = GradientGroup(0, world_size, init_method, backend_for(device))
         ray.get(joined, timeout=self.start_timeout_s)
         return LearnerGroup(learner, gradients, _RayPeerHandles(ray, actors, placement))
 

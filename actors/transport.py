@@ -52,6 +52,7 @@ class LearnerArgs:
     advantage_steps: int
     seed: int
     num_learners: int = 1
+    device: str = "cpu"
 
     def positional(self) -> tuple:
         from boss.bootstrap import SkillLibrary
@@ -111,14 +112,16 @@ class RayTransport:
                                               soft=False)
 
         # more learner ranks: rank 0 (this actor) starts them, so they share its fate
+        gpus = 1 if learner.device == "cuda" else 0
         peers = (RayLearnerPeers(learner.num_learners - 1, learner_cpus, learner.num_threads,
-                                 name=f"boss-learner-peers-{os.urandom(6).hex()}")
+                                 name=f"boss-learner-peers-{os.urandom(6).hex()}",
+                                 num_gpus=gpus)
                  if learner.num_learners > 1 else None)
         actor = ray.remote(**learner_concurrency(num_workers, learner.mode))(OnlineLearner)
         self.learner_handle = actor.options(
-            num_cpus=learner_cpus, max_restarts=max_learner_restarts, max_task_retries=-1,
-            scheduling_strategy=here).remote(*learner.positional(), **learner.keywords(),
-                                             publish=ray.put, peers=peers)
+            num_cpus=learner_cpus, num_gpus=gpus, max_restarts=max_learner_restarts,
+            max_task_retries=-1, scheduling_strategy=here).remote(
+                *learner.positional(), **learner.keywords(), publish=ray.put, peers=peers)
         self._llm = llm
         if llm is not None:
             try:

@@ -16,8 +16,10 @@ alone at its own shapes, forward and, where the update differentiates it, backwa
 this CPU reaches on exactly those shapes; they hold ``linear_conv_share`` of the counted
 FLOPs), ``achieved_gflops`` (the counted FLOPs over the measured update time),
 ``fraction_of_attainable`` (the one over the other) and ``peak_matmul_gflops`` (one large
-fp32 matmul: the machine's limit at a friendly shape). Usage: python
-benchmarks/learner_speed.py
+fp32 matmul: the machine's limit at a friendly shape). ``--device cuda`` runs all of it on a
+GPU (boss's batches start on the CPU and go through its pinned, non-blocking copy, as in a
+run; the reference's are put on the GPU beforehand; every timing ends with a synchronize).
+Usage: python benchmarks/learner_speed.py [--device cuda]
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ from learner.iql import IQLLearner
 from learner.replay import MixedReplay
 
 POLICY_IN_KEYS = (*OBS_KEYS, "language")
+CPU = torch.device("cpu")
 
 
 class _HashEmbedder:
@@ -71,8 +74,8 @@ class _EncoderHead(nn.Module):
         return self.head(self.encoder(view, held, direction, language))
 
 
-def torchrl_reference(network: NetworkConfig, iql: IQLConfig):
-    """TorchRL's IQL the plain way; returns update(batch)."""
+def torchrl_reference(network: NetworkConfig, iql: IQLConfig, device=CPU):
+    """TorchRL's IQL the plain way (on ``device``); returns update(batch)."""
     kwargs = network_kwargs(network)
     actor = ProbabilisticActor(
         TensorDictModule(HouseholdPolicy(NUM_ACTIONS, **kwargs), in_keys=list(POLICY_IN_KEYS),
@@ -86,6 +89,7 @@ def torchrl_reference(network: NetworkConfig, iql: IQLConfig):
     loss = DiscreteIQLLoss(actor, qvalue, value, action_space="categorical", num_qvalue_nets=2,
                            loss_function=iql.q_loss, temperature=iql.beta,
                            expectile=iql.expectile)
+    loss = loss.to(device)
     loss.make_value_estimator(gamma=iql.gamma)
     target_updater = SoftUpdate(loss, tau=iql.polyak)
     optimizer = group_optimizers(
@@ -106,11 +110,18 @@ def torchrl_reference(network: NetworkConfig, iql: IQLConfig):
     return update
 
 
-def rate(update, batches, seconds: float) -> float:
+def synchronize(device: torch.device) -> None:
+    """Wait for the device's queued work (a GPU runs asynchronously)."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def rate(update, batches, seconds: float, device=CPU) -> float:
     done, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
         update(batches[done % len(batches)])
         done += 1
+    synchronize(device)
     return done / (time.perf_counter() - start)
 
 
@@ -150,29 +161,35 @@ def _layer_once(layer: nn.Module, x: torch.Tensor, differentiated: bool) -> None
         out.sum().backward()
 
 
-def attainable(calls, repeats: int = 20) -> dict:
+def attainable(calls, repeats: int = 20, device=CPU) -> dict:
     """Replay each call alone at its shapes: FLOPs, seconds, and their rate."""
     flops = seconds = 0.0
     for layer, shape, differentiated in calls:
-        args = (_fresh(layer), torch.randn(shape, requires_grad=differentiated), differentiated)
+        args = (_fresh(layer).to(device),
+                torch.randn(shape, requires_grad=differentiated, device=device), differentiated)
         with FlopCounterMode(display=False) as counter:
             _layer_once(*args)
         times = []
         for _ in range(repeats):
+            synchronize(device)
             start = time.perf_counter()
             _layer_once(*args)
+            synchronize(device)
             times.append(time.perf_counter() - start)
         flops += counter.get_total_flops()
         seconds += float(np.median(times))
     return {"flops": flops, "seconds": seconds, "gflops": flops / seconds / 1e9}
 
 
-def peak_matmul_gflops(size: int = 1024, repeats: int = 10) -> float:
-    a, b = torch.randn(size, size), torch.randn(size, size)
+def peak_matmul_gflops(size: int = 1024, repeats: int = 10,
+                       device=CPU) -> float:
+    a, b = torch.randn(size, size, device=device), torch.randn(size, size, device=device)
     a @ b
+    synchronize(device)
     start = time.perf_counter()
     for _ in range(repeats):
         a @ b
+    synchronize(device)
     return 2 * size ** 3 * repeats / (time.perf_counter() - start) / 1e9
 
 
@@ -181,7 +198,11 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=4)
     parser.add_argument("--seconds-per-round", type=float, default=4.0)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     args = parser.parse_args()
+    device = torch.device(args.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        parser.exit(1, "learner_speed: --device cuda: no CUDA GPU is visible\n")
     started = time.perf_counter()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -195,26 +216,28 @@ def main() -> None:
         batches = [replay.sample() for _ in range(64)]
         sampling = rate(lambda _: replay.sample(), batches, 1.0)
 
-    boss = IQLLearner.of("household", network, iql)
-    boss_bf16 = IQLLearner.of("household", network, iql)
-    reference = torchrl_reference(network, iql)
+    boss = IQLLearner.of("household", network, iql, device=device)
+    boss_bf16 = IQLLearner.of("household", network, iql, device=device)
+    reference = torchrl_reference(network, iql, device)
+    on_device = [b.to(device) for b in batches]  # the reference's, moved beforehand
 
     def bf16_update(batch):  # measured, not used: see the README
-        with torch.autocast("cpu", dtype=torch.bfloat16):
+        with torch.autocast(device.type, dtype=torch.bfloat16):
             return boss_bf16.update(batch)
 
     for _ in range(3):  # warm-up
         boss.update(batches[0])
         bf16_update(batches[0])
-        reference(batches[0].clone())
+        reference(on_device[0].clone())
     rounds = {"boss_updates_per_s": [], "boss_bf16_autocast_updates_per_s": [],
               "torchrl_reference_updates_per_s": []}
+    seconds = args.seconds_per_round
     for _ in range(args.rounds):
-        rounds["boss_updates_per_s"].append(rate(boss.update, batches, args.seconds_per_round))
+        rounds["boss_updates_per_s"].append(rate(boss.update, batches, seconds, device))
         rounds["boss_bf16_autocast_updates_per_s"].append(
-            rate(bf16_update, batches, args.seconds_per_round))
+            rate(bf16_update, batches, seconds, device))
         rounds["torchrl_reference_updates_per_s"].append(
-            rate(lambda b: reference(b.clone()), batches, args.seconds_per_round))
+            rate(lambda b: reference(b.clone()), on_device, seconds, device))
     result = {k: round(float(np.median(v)), 1) for k, v in rounds.items()}
     result["ratio"] = round(result["boss_updates_per_s"]
                             / result["torchrl_reference_updates_per_s"], 2)
@@ -227,16 +250,18 @@ def main() -> None:
     with FlopCounterMode(display=False) as counter:
         boss.update(batches[0])
     flops = counter.get_total_flops()
-    layers = attainable(_layer_calls(boss, batches[0]))
+    layers = attainable(_layer_calls(boss, batches[0]), device=device)
     achieved = flops * result["boss_updates_per_s"] / 1e9
     result["flops_per_update"] = int(flops)
     result["linear_conv_share"] = round(layers["flops"] / flops, 3)
     result["achieved_gflops"] = round(achieved, 2)
     result["attainable_gflops"] = round(layers["gflops"], 2)
     result["fraction_of_attainable"] = round(achieved / layers["gflops"], 3)
-    result["peak_matmul_gflops"] = round(peak_matmul_gflops(), 1)
+    result["peak_matmul_gflops"] = round(peak_matmul_gflops(device=device), 1)
     result["rounds"] = {k: [round(x, 1) for x in v] for k, v in rounds.items()}
     result["threads"] = args.threads
+    result["device"] = (torch.cuda.get_device_name(device) if device.type == "cuda"
+                        else "cpu")
     result["seconds"] = round(time.perf_counter() - started, 1)
     print(json.dumps(result))
 

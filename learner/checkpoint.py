@@ -19,9 +19,10 @@ from boss.models.language import LanguageEmbedder, default_cache_dir
 from learner.iql import IQLLearner
 
 
-def new_learner(config: TrainedConfig) -> IQLLearner:
-    """Untrained networks of the checkpoint's scene."""
-    return IQLLearner.of(config.scene, config.network, config.iql, config.gripper_weights)
+def new_learner(config: TrainedConfig, device: str = "cpu") -> IQLLearner:
+    """Untrained networks of the checkpoint's scene, on ``device``."""
+    return IQLLearner.of(config.scene, config.network, config.iql, config.gripper_weights,
+                         device=device)
 
 
 def trained_config(payload: dict, checkpoint: Path) -> TrainedConfig:
@@ -33,10 +34,11 @@ def trained_config(payload: dict, checkpoint: Path) -> TrainedConfig:
 
 
 def load_learner(checkpoint: Path, imitate: ImitateRows | None = None,
-                 advantage_steps: int | None = None) -> tuple[IQLLearner, TrainedConfig]:
-    """The learner saved in ``checkpoint`` (with its configuration), ready to act;
-    ``imitate`` and ``advantage_steps`` replace its IQL configuration's (practice chooses
-    which rows to imitate and how far the actor's advantage looks)."""
+                 advantage_steps: int | None = None, device: str = "cpu"
+                 ) -> tuple[IQLLearner, TrainedConfig]:
+    """The learner saved in ``checkpoint`` (with its configuration), ready to act, on
+    ``device``; ``imitate`` and ``advantage_steps`` replace its IQL configuration's
+    (practice chooses which rows to imitate and how far the actor's advantage looks)."""
     payload = load_checkpoint(checkpoint)
     config = trained_config(payload, checkpoint)
     if imitate is not None:
@@ -44,7 +46,7 @@ def load_learner(checkpoint: Path, imitate: ImitateRows | None = None,
     if advantage_steps is not None:
         config = replace(config, iql=replace(config.iql, advantage_steps=advantage_steps))
     try:
-        learner = new_learner(config)
+        learner = new_learner(config, device)
         learner.load_state_dict(payload["learner"])
     except (KeyError, TypeError, RuntimeError) as err:
         first = str(err).strip().splitlines()[0]

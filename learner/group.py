@@ -45,6 +45,11 @@ def free_port(host: str = "127.0.0.1") -> int:
         return sock.getsockname()[1]
 
 
+def backend_for(device_type: str) -> str:
+    """The collective of learners on ``device_type``: NCCL between GPUs, gloo on CPUs."""
+    return "nccl" if device_type == "cuda" else "gloo"
+
+
 class GradientGroup:
     """This process's rank in a ``torch.distributed`` process group of learner ranks."""
 

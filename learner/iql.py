@@ -90,7 +90,7 @@ class HybridAction(D.Distribution):
         command = action[..., 3].long()
         gripper = self.gripper.log_prob(command)
         if self.gripper_weights is not None:
-            gripper = gripper * self.gripper_weights.to(gripper.dtype)[command]
+            gripper = gripper * self.gripper_weights.to(gripper.device, gripper.dtype)[command]
         return self.displacement.log_prob(action[..., :3]) + gripper
 
     def sample(self, sample_shape=()) -> torch.Tensor:
@@ -145,6 +145,17 @@ def _delta_gripper_parts(scene: Scene, network: NetworkConfig, iql: IQLConfig,
     return _Parts(policy, trunk, loss, in_keys)
 
 
+def _on_cpu(state):
+    """``state`` (nested dicts and lists of tensors) with its tensors on the CPU."""
+    if torch.is_tensor(state):
+        return state.cpu()
+    if isinstance(state, dict):
+        return type(state)((k, _on_cpu(v)) for k, v in state.items())
+    if isinstance(state, list | tuple):
+        return type(state)(_on_cpu(v) for v in state)
+    return state
+
+
 def inverse_frequency_weights(counts: list[int]) -> tuple[float, ...]:
     """Per-class weights ∝ 1 / count, scaled so that their mean over the data is 1."""
     present = sum(int(c) > 0 for c in counts)
@@ -155,12 +166,13 @@ def inverse_frequency_weights(counts: list[int]) -> tuple[float, ...]:
 class IQLLearner:
     """Language-conditioned IQL. Build with :meth:`of`."""
 
-    def __init__(self, parts: _Parts, iql: IQLConfig):
+    def __init__(self, parts: _Parts, iql: IQLConfig, device: str | torch.device = "cpu"):
         iql.validate()
         self.iql = iql
+        self.device = torch.device(device)
         self.policy = parts.policy
-        self.critic_trunk = parts.critic_trunk
-        self.loss = parts.loss
+        self.critic_trunk = parts.critic_trunk.to(self.device)
+        self.loss = parts.loss.to(self.device)  # its parameters, the policy's among them
         self.critic_in_keys = parts.critic_in_keys
         self.loss.make_value_estimator(gamma=iql.gamma)
         self.target_updater = SoftUpdate(self.loss, tau=iql.polyak)
@@ -172,16 +184,18 @@ class IQLLearner:
 
     @classmethod
     def of(cls, scene: str | Scene, network: NetworkConfig, iql: IQLConfig,
-           gripper_weights: tuple[float, ...] = ()) -> IQLLearner:
+           gripper_weights: tuple[float, ...] = (), device: str | torch.device = "cpu"
+           ) -> IQLLearner:
         """Untrained networks for ``scene`` (a name or a Scene): its policy network and critic
         trunk under the heads and IQL loss of its action space; ``gripper_weights`` scale a
-        gripper command's log-likelihood per class (see :func:`inverse_frequency_weights`)."""
+        gripper command's log-likelihood per class (see :func:`inverse_frequency_weights`);
+        on ``device`` (batches are moved there, states come back on the CPU)."""
         scene = get_scene(scene) if isinstance(scene, str) else scene
         network.validate()
         if isinstance(scene.actions, MaskedDiscrete):
-            return cls(_discrete_parts(scene, network, iql), iql)
+            return cls(_discrete_parts(scene, network, iql), iql, device)
         if isinstance(scene.actions, DeltaGripper):
-            return cls(_delta_gripper_parts(scene, network, iql, gripper_weights), iql)
+            return cls(_delta_gripper_parts(scene, network, iql, gripper_weights), iql, device)
         raise TypeError(f"no IQL heads for the action space {type(scene.actions).__name__}")
 
     # --- training ---------------------------------------------------------------------------
@@ -197,8 +211,16 @@ class IQLLearner:
         td["next", "critic_features"] = self._critic_features(batch["next"], grad=False)
         return td
 
+    def _on_device(self, batch: TensorDict) -> TensorDict:
+        """``batch`` on the learner's device: through pinned memory, copied asynchronously
+        (the update's first kernel waits for it on the same stream)."""
+        if self.device.type == "cpu":
+            return batch
+        return batch.pin_memory().to(self.device, non_blocking=True)
+
     def losses(self, batch: TensorDict) -> dict[str, torch.Tensor]:
         """The three IQL loss terms on ``batch`` (differentiable)."""
+        batch = self._on_device(batch)
         td = self._with_features(batch)
         q_loss, _ = self.loss.qvalue_loss(td)
         v_loss, _ = self.loss.value_loss(td)
@@ -246,6 +268,7 @@ class IQLLearner:
         :class:`learner.group.GradientGroup`) ``batch`` is this rank's shard of the group's
         batch: the step is the one a single learner takes on the whole batch."""
         self._mode(training=True)
+        batch = self._on_device(batch)
         terms = self.losses(batch)
         self.optimizer.zero_grad(set_to_none=True)
         if group is None:
@@ -282,7 +305,7 @@ class IQLLearner:
         non-finite one together."""
         weight = self._actor_weight(batch)
         counts = group.all_reduce_sum(torch.tensor([float(batch.batch_size[0]), weight],
-                                                   dtype=torch.float64))
+                                                   dtype=torch.float64, device=self.device))
         row_share = batch.batch_size[0] / float(counts[0])
         actor_share = weight / float(counts[1]) if counts[1] > 0 else 0.0
         scaled = {"loss_qvalue": terms["loss_qvalue"] * row_share,
@@ -295,7 +318,7 @@ class IQLLearner:
         params = list({id(p): p for g in self.optimizer.param_groups
                        for p in g["params"]}.values())
         grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in params]
-        values = torch.stack([scaled.get(k, torch.zeros(())).detach().float()
+        values = torch.stack([scaled.get(k, torch.zeros((), device=self.device)).detach().float()
                               for k in ("loss_qvalue", "loss_value", "loss_actor")])
         flat = group.all_reduce_sum(torch.cat([g.reshape(-1) for g in grads] + [values]))
         summed = dict(zip(("loss_qvalue", "loss_value", "loss_actor"),
@@ -320,7 +343,7 @@ class IQLLearner:
     def critic_stats(self, batch: TensorDict) -> dict[str, float]:
         """Mean V, mean min-Q of the data action, and advantage statistics on ``batch``."""
         self._mode(training=False)
-        td = self._with_features(batch)
+        td = self._with_features(self._on_device(batch))
         with self.loss.value_network_params.to_module(self.loss.value_network):
             value = self.loss.value_network(td.clone(False))["state_value"].squeeze(-1)
         q = torch.stack([self._q(td, params) for params in self.loss.qvalue_network_params])
@@ -337,6 +360,7 @@ class IQLLearner:
         its weight exp(β·A) clipped at 100 (TorchRL's), V, and log π(a|s,z) of the data
         action; evaluation mode (``benchmarks/actor_loss_anatomy.py``)."""
         self._mode(training=False)
+        batch = self._on_device(batch)
         td = self._with_features(batch)
         loss = self.loss
         with loss.actor_network_params.to_module(loss.actor_network):
@@ -347,8 +371,9 @@ class IQLLearner:
         else:
             advantage = torch.stack([self._q(td, params) for params in
                                      loss.target_qvalue_network_params]).min(0).values - value
-        return {"advantage": advantage, "value": value, "log_prob": log_prob,
-                "weight": torch.exp(advantage * loss.temperature).clamp_max(100)}
+        terms = {"advantage": advantage, "value": value, "log_prob": log_prob,
+                 "weight": torch.exp(advantage * loss.temperature).clamp_max(100)}
+        return {k: v.cpu() for k, v in terms.items()}
 
     def _q(self, td: TensorDict, params) -> torch.Tensor:
         with params.to_module(self.loss.qvalue_network):
@@ -361,7 +386,7 @@ class IQLLearner:
     def values(self, batch: TensorDict) -> torch.Tensor:
         """V(s, z) for each row of ``batch`` (observation keys and ``language``): [B]."""
         self._mode(training=False)
-        return self._value(self._critic_features(batch, grad=False))
+        return self._value(self._critic_features(self._on_device(batch), grad=False)).cpu()
 
     @torch.no_grad()
     def policy_outputs(self, *inputs):
@@ -371,13 +396,19 @@ class IQLLearner:
         self._mode(training=False)
         params = self.loss.actor_network_params
         with params.to_module(self.loss.actor_network):
-            return self.policy(*inputs)
+            outputs = self.policy(*(x.to(self.device) for x in inputs))
+        if self.device.type == "cpu":
+            return outputs
+        return (outputs.cpu() if torch.is_tensor(outputs)
+                else type(outputs)(x.cpu() for x in outputs))
 
     # --- state ------------------------------------------------------------------------------
 
     def state_dict(self) -> dict:
-        return {"loss": self.loss.state_dict(), "critic_trunk": self.critic_trunk.state_dict(),
-                "optimizer": self.optimizer.state_dict(), "step": self.step}
+        """Networks, optimiser and step, on the CPU (a checkpoint loads on any machine)."""
+        return self._cpu({"loss": self.loss.state_dict(),
+                          "critic_trunk": self.critic_trunk.state_dict(),
+                          "optimizer": self.optimizer.state_dict(), "step": self.step})
 
     def load_state_dict(self, state: dict) -> None:
         self.loss.load_state_dict(state["loss"])
@@ -389,9 +420,13 @@ class IQLLearner:
         self.step = int(state["step"])
 
     def acting_state(self) -> dict:
-        """What a rollout worker needs to act and to query V: the networks, no optimiser."""
-        return {"loss": self.loss.state_dict(), "critic_trunk": self.critic_trunk.state_dict(),
-                "step": self.step}
+        """What a rollout worker needs to act and to query V: the networks, no optimiser; CPU
+        tensors (what is published goes to CPU workers)."""
+        return self._cpu({"loss": self.loss.state_dict(),
+                          "critic_trunk": self.critic_trunk.state_dict(), "step": self.step})
+
+    def _cpu(self, state: dict) -> dict:
+        return state if self.device.type == "cpu" else _on_cpu(state)
 
     def load_acting_state(self, state: dict) -> None:
         self.loss.load_state_dict(state["loss"])

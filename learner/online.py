@@ -44,11 +44,11 @@ class OnlineLearner:
                  mode: LearnerMode = "sync", samples_per_insert: float | None = None,
                  rate_tolerance_updates: float = 30.0, publish=None,
                  restart_from: Path | None = None, imitate: ImitateRows = "all",
-                 advantage_steps: int = 1, seed: int = 0, peers=None):
+                 advantage_steps: int = 1, seed: int = 0, peers=None, device: str = "cpu"):
         torch.set_num_threads(num_threads)
         self.trainer = Trainer(checkpoint, dataset, updates_per_episode, warmup_episodes, mode,
                                samples_per_insert, rate_tolerance_updates, publish, imitate,
-                               advantage_steps)
+                               advantage_steps, device)
         # the replay's samplers and dropout draw from torch's global generator: seeded, the
         # same episodes train the same weights (a resume restores the generator's state)
         torch.manual_seed(seed)

@@ -48,13 +48,13 @@ class Trainer:
                  warmup_episodes: int = 0, mode: LearnerMode = "sync",
                  samples_per_insert: float | None = None, rate_tolerance_updates: float = 30.0,
                  publish: Callable | None = None, imitate: ImitateRows = "all",
-                 advantage_steps: int = 1):
+                 advantage_steps: int = 1, device: str = "cpu"):
         if mode not in ("async", "sync"):
             raise ValueError(f"learner mode must be async or sync, not {mode!r}")
         if rate_tolerance_updates < 1:  # below half a batch, neither side could ever proceed
             raise ValueError("rate_tolerance_updates must be at least 1")
         self.learner, self.config = load_learner(checkpoint, imitate=imitate,
-                                                 advantage_steps=advantage_steps)
+                                                 advantage_steps=advantage_steps, device=device)
         self.history = self.config.network.history
         self.table = LanguageTable(LanguageEmbedder(default_cache_dir()))
         dataset = dataset or self.config.dataset.path  # default: the pretraining data
@@ -250,6 +250,7 @@ class Trainer:
                 "online_transitions": len(self.replay.online),
                 "learner_mode": self.mode,
                 "num_learners": self.group.world_size if self.group else 1,
+                "learner_device": self.learner.device.type,
                 "updates_per_s": round(self.updates / self.update_seconds, 2)
                 if self.update_seconds else 0.0,
                 "updates_per_trained_episode": round(self.updates / trained_episodes, 2)

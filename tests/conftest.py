@@ -57,3 +57,16 @@ def jaco_dataset(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def jaco_checkpoint(jaco_dataset) -> Path:
     return _tiny_pretrain(jaco_dataset, jaco_dataset.parent / "pre", 2)
+
+
+def pytest_collection_modifyitems(config, items):
+    """`-m gpu` tests skip on a machine without CUDA (this one): they are written to run on a
+    GPU machine as they are."""
+    import torch
+
+    if torch.cuda.is_available():
+        return
+    skip = pytest.mark.skip(reason="needs a CUDA GPU")
+    for item in items:
+        if "gpu" in item.keywords:
+            item.add_marker(skip)

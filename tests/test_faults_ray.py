@@ -401,7 +401,9 @@ def test_a_run_without_ray_authentication_is_refused(household_checkpoint, tmp_p
 
 
 @pytest.mark.parametrize("flags, message", [
-    (["--resume", "--resume-auto"], "not both"), (["--max-worker-restarts", "-1"], ">= 0")])
+    (["--resume", "--resume-auto"], "not both"), (["--max-worker-restarts", "-1"], ">= 0"),
+    (["--num-learners", "0"], "at least 1"),
+    (["--num-learners", "2", "--transport", "local"], "needs Ray")])
 def test_bad_fault_settings_fail_with_one_line(household_checkpoint, tmp_path, flags, message):
     bad = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
                str(tmp_path / "r"), *flags)

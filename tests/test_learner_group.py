@@ -144,3 +144,68 @@ def test_through_ray_a_two_rank_group_takes_one_learners_steps(no_dropout_checkp
     torch.testing.assert_close(torch.tensor(peer), _flat(one), rtol=1e-4, atol=1e-5)
     for got, want in zip(metrics, expected, strict=True):
         assert got == pytest.approx(want, rel=1e-4, abs=1e-6)
+
+
+def test_the_learner_device_resolves_auto_and_refuses_cuda_without_a_gpu(tmp_path):
+    from actors.launch import BootstrapRunConfig, learner_device
+
+    def run(device, learners=1):
+        return BootstrapRunConfig(checkpoint=tmp_path / "c.pt", out=tmp_path / "r",
+                                  transport="local", learner_device=device,
+                                  num_learners=learners)
+
+    gpus = torch.cuda.device_count()
+    assert learner_device(run("cpu")) == "cpu"
+    assert learner_device(run("auto")) == ("cuda" if gpus else "cpu")
+    if gpus < 3:
+        with pytest.raises(ValueError, match=f"needs a GPU per learner \\(3\\); this machine "
+                                             f"has {gpus}"):
+            learner_device(run("cuda", learners=3))
+
+
+@pytest.mark.gpu
+def test_a_cuda_learner_takes_the_cpu_learners_steps_and_hands_out_cpu_state():
+    torch.manual_seed(0)
+    cpu = IQLLearner.of("household", NETWORK, IQLConfig(batch_size=BATCH, imitate="successful"))
+    torch.manual_seed(0)
+    gpu = IQLLearner.of("household", NETWORK, IQLConfig(batch_size=BATCH, imitate="successful"),
+                        device="cuda")
+    for batch in _batches():
+        want, got = cpu.update(batch), gpu.update(batch)
+        assert got == pytest.approx(want, rel=1e-3, abs=1e-5)
+    torch.testing.assert_close(_flat(gpu), _flat(cpu), rtol=1e-3, atol=1e-4)
+    state = gpu.state_dict()
+    assert all(v.device.type == "cpu" for part in ("loss", "critic_trunk")
+               for v in state[part].values() if torch.is_tensor(v))
+    values = gpu.values(household_batch(4))
+    assert values.device.type == "cpu" and values.shape == (4,)
+
+
+def _nccl_rank(rank: int, init_method: str, out) -> None:
+    torch.cuda.set_device(rank)
+    group = GradientGroup(rank, 2, init_method, backend="nccl")
+    torch.manual_seed(0)
+    learner = IQLLearner.of("household", NETWORK, IQLConfig(batch_size=BATCH), device="cuda")
+    for batch in _batches():
+        learner.update(shard(batch, rank, 2), group)
+    out.put((rank, _flat(learner).numpy()))
+    group.close()
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(torch.cuda.device_count() < 2, reason="needs 2 GPUs")
+def test_two_gpu_ranks_over_nccl_take_one_learners_steps():
+    one = _learner("all")
+    for batch in _batches():
+        one.update(batch)
+    context = mp.get_context("spawn")
+    out = context.Queue()
+    init = f"tcp://127.0.0.1:{free_port()}"
+    ranks = [context.Process(target=_nccl_rank, args=(r, init, out)) for r in (0, 1)]
+    for p in ranks:
+        p.start()
+    results = dict(out.get(timeout=300) for _ in ranks)
+    for p in ranks:
+        p.join(timeout=60)
+    for rank in (0, 1):
+        torch.testing.assert_close(torch.tensor(results[rank]), _flat(one), rtol=1e-3, atol=1e-4)

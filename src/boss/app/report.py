@@ -234,7 +234,8 @@ def check_plan_matches(old: dict, plan: dict, where: Path) -> None:
 
 
 # bootstrapping run settings added after plans were first written, as those runs behaved
-RUN_PLANNED_BEFORE_SETTING = {"transport": "ray", "advantage_steps": 1, "num_learners": 1}
+RUN_PLANNED_BEFORE_SETTING = {"transport": "ray", "advantage_steps": 1, "num_learners": 1,
+                              "learner_device": "auto"}
 
 
 def _with_settings_added_since(plan: dict) -> dict:
