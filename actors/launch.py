@@ -74,7 +74,8 @@ class BootstrapRunConfig:
     advantage_steps: int | None = None
     """Steps of the return the policy's advantage weight is measured over (1: IQL's one-step
     Q - V; n: the n-step return minus V, learner/nstep.py; the critics learn one-step TD
-    either way). Default: the scene's ``advantage_steps`` (1 in both scenes)."""
+    either way). Default: the scene's ``advantage_steps`` (1 in the household, 15 in the
+    kitchen, chosen on jaco-val)."""
     num_learners: int = 1
     """Learner ranks (Ray actors): every IQL update is shared, each rank's gradients on
     1/N of the batch, all-reduced (learner/group.py); 1: one learner, as before."""

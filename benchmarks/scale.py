@@ -17,8 +17,16 @@
 * **model**: env steps/s = min(workers, LLM, learner, network) from the calibration, checked
   against every emulated point and projected for a 16-core node and a 4 x 16-core cluster.
 
+* **learner groups** (``--num-learners N``): measured here, one update split into what N ranks
+  share (losses, forward and backward) and what each does whole (optimiser step, Polyak
+  update) beside the replay's sample, and a gloo all-reduce of the real gradient size between
+  2 and 4 processes on loopback; emulated, rank 0 spending its serial part and its 1/N of the
+  shared part while N-1 peer actors on a node of their own spend theirs, then the measured
+  all-reduce; modelled across nodes as a ring all-reduce over the assumed 10 Gbit/s link.
+
 Prints one JSON object. Usage:
 python benchmarks/scale.py --checkpoint CKPT [--real-env-steps 3000] [--measure-s 25]
+python benchmarks/scale.py --checkpoint CKPT --calibration RUN/measured.json --learners-only
 """
 
 from __future__ import annotations
@@ -176,17 +184,167 @@ def calibrate(run: dict, weights_bytes: int, episode_bytes: int, envs_per_worker
         episode_bytes=episode_bytes)
 
 
+def _allreduce_rank(rank: int, world_size: int, init_method: str, floats: int, repeats: int,
+                    out) -> None:
+    import torch
+
+    from learner.group import GradientGroup
+
+    torch.set_num_threads(1)
+    group = GradientGroup(rank, world_size, init_method)
+    tensor = torch.ones(floats)
+    times = []
+    for i in range(repeats + 3):  # 3 warm-up rounds
+        torch.distributed.barrier()
+        start = time.perf_counter()
+        group.all_reduce_sum(tensor)
+        if i >= 3:
+            times.append(time.perf_counter() - start)
+    if rank == 0:
+        out.put(1000 * float(np.median(times)))
+    group.close()
+
+
+def measure_allreduce(floats: int, world_sizes=(2, 4), repeats: int = 30) -> dict[int, float]:
+    """Median ms of one gloo all-reduce of ``floats`` float32 between processes on loopback,
+    per world size (the processes share this machine's cores: above 2 ranks here they
+    contend, which makes the figure an upper bound)."""
+    import torch.multiprocessing as mp
+
+    from learner.group import free_port
+
+    context = mp.get_context("spawn")
+    result = {}
+    for world_size in world_sizes:
+        out = context.Queue()
+        init = f"tcp://127.0.0.1:{free_port()}"
+        ranks = [context.Process(target=_allreduce_rank,
+                                 args=(r, world_size, init, floats, repeats, out))
+                 for r in range(world_size)]
+        for p in ranks:
+            p.start()
+        result[world_size] = round(_first_answer(out, ranks), 2)
+        for p in ranks:
+            p.join(timeout=60)
+    return result
+
+
+def _first_answer(out, processes, timeout_s: float = 600.0):
+    """What rank 0 puts on ``out``; raises as soon as a rank died without answering."""
+    import queue
+
+    deadline = time.perf_counter() + timeout_s
+    while time.perf_counter() < deadline:
+        try:
+            return out.get(timeout=1.0)
+        except queue.Empty:
+            dead = [p.exitcode for p in processes if p.exitcode not in (None, 0)]
+            if dead:
+                for p in processes:
+                    p.kill()
+                raise RuntimeError(f"an all-reduce rank exited with {dead[0]}") from None
+    raise TimeoutError("the all-reduce ranks did not answer")
+
+
+def measure_update_split(checkpoint: Path, dataset: Path | None = None, repeats: int = 20
+                         ) -> dict:
+    """One learner update of ``checkpoint``'s networks at its batch size on this machine,
+    split into what N ranks share (losses, forward and backward on their rows) and what each
+    does whole (the optimiser step and the Polyak update), beside the replay's sample; and
+    the bytes of the gradients and of a batch."""
+    import torch
+
+    from boss.data.dataset import SkillDataset
+    from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
+    from learner.checkpoint import load_learner
+    from learner.replay import MixedReplay
+
+    torch.set_num_threads(1)
+    learner, config = load_learner(checkpoint)
+    replay = MixedReplay(SkillDataset.load(dataset or config.dataset.path),
+                         LanguageTable(LanguageEmbedder(default_cache_dir())),
+                         config.iql.batch_size, config.network.history)
+    batch = replay.sample()
+    learner.update(batch)  # warm-up; the optimiser's state exists from here
+
+    def timed(fn) -> float:
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - start)
+        return 1000 * float(np.median(times))
+
+    def gradients():
+        terms = learner.losses(batch)
+        learner.optimizer.zero_grad(set_to_none=True)
+        sum(terms.values()).backward()
+
+    def step():
+        learner.optimizer.step()
+        learner.target_updater.step()
+
+    sample_ms, gradients_ms, step_ms = timed(replay.sample), timed(gradients), timed(step)
+    return {"sample_ms": round(sample_ms, 2), "gradients_ms": round(gradients_ms, 2),
+            "step_ms": round(step_ms, 2),
+            "gradient_share": round(gradients_ms / (sample_ms + gradients_ms + step_ms), 3),
+            "gradient_bytes": 4 * learner.num_parameters(),
+            "batch_bytes": len(pickle.dumps(batch))}
+
+
+@dataclass(frozen=True)
+class GroupCosts:
+    """What a learner group (``--num-learners N``) changes, measured on this machine: the
+    share of a learner's per-update CPU time that N ranks split (the forward and backward
+    pass on their rows), a gloo all-reduce of the gradients between N processes on loopback
+    (ms per world size), and the bytes of the gradients and of the rows sent to the peers."""
+
+    gradient_share: float
+    allreduce_ms: dict[int, float]
+    gradient_bytes: int
+    batch_bytes: int
+
+
+def allreduce_ms(group: GroupCosts, learners: int, nodes: int,
+                 nic_bytes_per_s: float = NIC_BYTES_PER_S) -> float:
+    """One update's all-reduce: measured on loopback (one node), or on ``nodes`` > 1 a ring
+    all-reduce over the link, 2 (N-1)/N of the gradients each way, plus the rows rank 0 sends
+    to its peers ((N-1)/N of the batch)."""
+    if learners == 1:
+        return 0.0
+    if nodes == 1:
+        if learners not in group.allreduce_ms:
+            raise ValueError(f"no all-reduce measured for {learners} learners")
+        return group.allreduce_ms[learners]
+    ring = 2 * (learners - 1) / learners * group.gradient_bytes
+    rows = (learners - 1) / learners * group.batch_bytes
+    return 1000 * (ring + rows) / nic_bytes_per_s
+
+
+def learner_ms_per_update(costs: Costs, group: GroupCosts | None, learners: int,
+                          nodes: int = 1, nic_bytes_per_s: float = NIC_BYTES_PER_S) -> float:
+    """Rank 0's time per update: its serial part, its 1/N of the shared part, the
+    all-reduce."""
+    if learners == 1 or group is None:
+        return costs.learner_ms_per_update
+    shared = costs.learner_ms_per_update * group.gradient_share
+    return (costs.learner_ms_per_update - shared + shared / learners
+            + allreduce_ms(group, learners, nodes, nic_bytes_per_s))
+
+
 # --- model -----------------------------------------------------------------------------------
 
 def model(costs: Costs, workers: int, replicas: int, llm_threads: int = 2,
           cores: float | None = None, nodes: int = 1,
-          nic_bytes_per_s: float = NIC_BYTES_PER_S) -> dict:
+          nic_bytes_per_s: float = NIC_BYTES_PER_S, learners: int = 1,
+          group: GroupCosts | None = None) -> dict:
     """Env steps/s each part of the system could sustain alone, and the binding one. A worker
     steps its households together and waits for every LLM call any of them makes; the learner
     is paced at ``updates_per_episode`` updates per episode. On ``nodes`` > 1 the head's link
     carries every episode in and every weight version (one per episode's worth of updates)
     out once per other node (Ray's object store copies an object to a node once, its workers
-    share that copy). ``cores`` adds the machine's CPU (the LLM using ``llm_threads``)."""
+    share that copy). ``cores`` adds the machine's CPU (the LLM using ``llm_threads``).
+    ``learners`` > 1 ranks share every update (:func:`learner_ms_per_update`)."""
     per_episode = costs.env_steps_per_episode
     llm_ms_per_step = costs.llm_ms_per_call * costs.llm_calls_per_episode / per_episode
     # a call blocks the worker's households together: per env step it waits for its own calls
@@ -194,7 +352,9 @@ def model(costs: Costs, workers: int, replicas: int, llm_threads: int = 2,
     terms = {
         "workers": workers * 1000 / worker_ms_per_step,
         "llm": replicas * 1000 / llm_ms_per_step if llm_ms_per_step else float("inf"),
-        "learner": 1000 * per_episode / (costs.learner_ms_per_update * costs.updates_per_episode),
+        "learner": 1000 * per_episode / (
+            learner_ms_per_update(costs, group, learners, nodes, nic_bytes_per_s)
+            * costs.updates_per_episode),
     }
     if nodes > 1:
         bytes_per_step = (costs.episode_bytes + (nodes - 1) * costs.weights_bytes) / per_episode
@@ -209,15 +369,18 @@ def model(costs: Costs, workers: int, replicas: int, llm_threads: int = 2,
             "terms": {k: round(v, 1) for k, v in terms.items()}}
 
 
-def node_table(costs: Costs, cores: int, nodes: int, llm_threads: int = 2) -> list[dict]:
-    """Every split of ``nodes`` x ``cores`` into 1 learner core, LLM replicas of
+def node_table(costs: Costs, cores: int, nodes: int, llm_threads: int = 2, learners: int = 1,
+               group: GroupCosts | None = None) -> list[dict]:
+    """Every split of ``nodes`` x ``cores`` into a core per learner rank, LLM replicas of
     ``llm_threads`` cores and rollout workers of one core."""
     rows = []
     for replicas in range(1, 5):
-        workers = nodes * cores - 1 - replicas * llm_threads
+        workers = nodes * cores - learners - replicas * llm_threads
         if workers >= 1:
-            predicted = model(costs, workers, replicas, llm_threads, nodes=nodes)
-            rows.append({"workers": workers, "llm_replicas": replicas, **predicted})
+            predicted = model(costs, workers, replicas, llm_threads, nodes=nodes,
+                              learners=learners, group=group)
+            rows.append({"workers": workers, "llm_replicas": replicas, "learners": learners,
+                         **predicted})
     return rows
 
 
@@ -250,8 +413,9 @@ def _emulation_actors():
         """Paced like the real learner: ``updates_per_episode`` per episode's worth of rows,
         tolerance 30 updates, a new weight version every ``updates_per_episode`` updates."""
 
-        def __init__(self, costs: Costs, busy: bool):
-            self.costs, self.busy = costs, busy
+        def __init__(self, costs: Costs, busy: bool, group: GroupCosts | None = None,
+                     peers: list | None = None):
+            self.costs, self.busy, self.group, self.peers = costs, busy, group, peers or []
             self.rows_per_batch = 128
             self.limiter = SampleToInsertRatio(
                 costs.updates_per_episode * self.rows_per_batch / costs.env_steps_per_episode,
@@ -261,9 +425,25 @@ def _emulation_actors():
             self.thread = threading.Thread(target=self._train, daemon=True)
             self.thread.start()
 
+        def _update(self) -> None:
+            """One update: alone, the calibrated cost; in a group of N, rank 0's serial part,
+            its 1/N of the shared part while each peer spends its own, then the all-reduce
+            measured for N ranks on loopback."""
+            cost = self.costs.learner_ms_per_update
+            if not self.peers:
+                spend(cost, self.busy)
+                return
+            learners = len(self.peers) + 1
+            shared = cost * self.group.gradient_share / learners
+            spend(cost * (1 - self.group.gradient_share), self.busy)
+            pending = [peer.answer.remote(shared, self.busy) for peer in self.peers]
+            spend(shared, self.busy)
+            ray.get(pending)
+            spend(allreduce_ms(self.group, learners, nodes=1), self.busy)
+
         def _train(self) -> None:
             while self.limiter.sample(self.rows_per_batch):
-                spend(self.costs.learner_ms_per_update, self.busy)
+                self._update()
                 self.updates += 1
                 if self.updates % round(self.costs.updates_per_episode) == 0:
                     self.version += 1
@@ -284,7 +464,7 @@ def _emulation_actors():
         def stop(self) -> None:
             self.limiter.close()
 
-    class EmulatedLLM:
+    class EmulatedLLM:  # also a learner group's peer: it spends what it is asked to
         def answer(self, ms: float, busy: bool) -> None:
             spend(ms, busy)
 
@@ -337,8 +517,9 @@ def _emulation_actors():
 
 
 class Emulation:
-    """Head (1 CPU: the learner) + 2 nodes of 12 logical CPUs; 16 workers and 4 LLM replicas
-    created once and reused by every configuration."""
+    """Head (1 CPU: the learner) + 2 nodes of 12 logical CPUs + a node for learner ranks 1-3;
+    16 workers, 4 LLM replicas and 3 learner peers created once and reused by every
+    configuration."""
 
     def __init__(self):
         import ray
@@ -349,6 +530,7 @@ class Emulation:
                                head_node_args={"num_cpus": 1, "resources": {"learner": 1}})
         for _ in range(2):
             self.cluster.add_node(num_cpus=12, resources={"rollout": 12})
+        self.cluster.add_node(num_cpus=3, resources={"learner_peer": 3})
         ray.init(address=self.cluster.address, include_dashboard=False,
                  runtime_env={"env_vars": {"PYTHONPATH": os.environ.get("PYTHONPATH", "")}})
         self.cluster.wait_for_nodes()
@@ -356,10 +538,12 @@ class Emulation:
         spread = {"num_cpus": 1, "resources": {"rollout": 1}, "scheduling_strategy": "SPREAD"}
         self.workers = [worker_cls.options(**spread).remote() for _ in range(16)]
         self.replicas = [llm_cls.options(**spread).remote() for _ in range(4)]
-        ray.get([w.__ray_ready__.remote() for w in self.workers + self.replicas])
+        self.peers = [llm_cls.options(num_cpus=1, resources={"learner_peer": 1}).remote()
+                      for _ in range(3)]
+        ray.get([w.__ray_ready__.remote() for w in self.workers + self.replicas + self.peers])
 
     def point(self, costs: Costs, workers: int, replicas: int, busy: bool, warmup_s: float,
-              measure_s: float) -> dict:
+              measure_s: float, learners: int = 1, group: GroupCosts | None = None) -> dict:
         """Stored env steps/s and updates/s at the learner over ``measure_s`` after
         ``warmup_s``."""
         import ray
@@ -368,7 +552,8 @@ class Emulation:
         from actors.rollout import learner_concurrency
 
         learner = ray.remote(**learner_concurrency(workers, "async"))(self.learner_cls).options(
-            num_cpus=1, resources={"learner": 1}).remote(costs, busy)
+            num_cpus=1, resources={"learner": 1}).remote(costs, busy, group,
+                                                          self.peers[:learners - 1])
         runs = [w.run.remote(i, learner, self.replicas[:replicas], costs, busy,
                              warmup_s + measure_s + 1.0)
                 for i, w in enumerate(self.workers[:workers])]
@@ -381,7 +566,7 @@ class Emulation:
         ray.get(learner.stop.remote())
         ray.get(runs)
         ray.kill(learner)
-        return {"workers": workers, "llm_replicas": replicas,
+        return {"workers": workers, "llm_replicas": replicas, "learners": learners,
                 "env_steps_per_s": round((steps1 - steps0) / seconds, 1),
                 "updates_per_s": round((updates1 - updates0) / seconds, 1),
                 "machine_cpu_busy": round((busy1[0] - busy0[0]) / (busy1[1] - busy0[1]), 3)}
@@ -409,11 +594,37 @@ def sweep(emulation: Emulation, costs: Costs, workers: list[int], replicas: list
     return points
 
 
+LEARNER_POINTS = [(16, 4, 1), (16, 4, 2), (16, 4, 4), (4, 1, 1), (4, 1, 4)]
+
+
+def sweep_learners(emulation: Emulation, costs: Costs, group: GroupCosts, warmup_s: float,
+                   measure_s: float) -> list[dict]:
+    """Learner groups of 1, 2 and 4 at (workers, replicas, learners) ``LEARNER_POINTS``."""
+    points = []
+    for workers, replicas, learners in LEARNER_POINTS:
+        point = emulation.point(costs, workers, replicas, False, warmup_s, measure_s,
+                                learners, group)
+        predicted = model(costs, workers, replicas, learners=learners, group=group)
+        point.update(emulated_env_steps_per_s=point["env_steps_per_s"],
+                     model_env_steps_per_s=predicted["env_steps_per_s"],
+                     model_binding=predicted["binding"],
+                     emulated_over_model=round(point["env_steps_per_s"]
+                                               / predicted["env_steps_per_s"], 2))
+        points.append(point)
+        print(json.dumps({"learner_group": True, **point}), flush=True, file=sys.stderr)
+    return points
+
+
 def emulate(costs: Costs, fast_learner: Costs, workers: list[int], replicas: list[int],
-            warmup_s: float, measure_s: float) -> dict:
+            warmup_s: float, measure_s: float, group: GroupCosts | None = None) -> dict:
     emulation = Emulation()
     try:
+        if group is not None and workers == []:  # --learners-only
+            return {"learner_group": sweep_learners(emulation, costs, group, warmup_s,
+                                                    measure_s)}
         return {
+            **({"learner_group": sweep_learners(emulation, costs, group, warmup_s, measure_s)}
+               if group is not None else {}),
             # learner-bound at every size: the replicas change nothing, two suffice
             "calibrated": sweep(emulation, costs, workers, [min(replicas), max(replicas)],
                                 False, warmup_s, measure_s),
@@ -444,12 +655,17 @@ def main() -> None:
                         help="with --calibration: print the calibration and the model, "
                              "no emulation")
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--dataset", type=Path, default=None,
+                        help="the offline dataset of the learner group's update measurement "
+                             "(default: the checkpoint's)")
+    parser.add_argument("--learners-only", action="store_true",
+                        help="with --calibration: emulate only the learner groups")
     args = parser.parse_args()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     if not args.checkpoint.exists():
         parser.error(f"no checkpoint at {args.checkpoint}")
-    if args.model_only and not args.calibration:
-        parser.error("--model-only needs --calibration")
+    if (args.model_only or args.learners_only) and not args.calibration:
+        parser.error("--model-only and --learners-only need --calibration")
     workers = [int(w) for w in args.workers.split(",")]
     replicas = [int(r) for r in args.replicas.split(",")]
     if max(workers) > 16 or max(replicas) > 4 or min(workers + replicas) < 1:
@@ -478,11 +694,20 @@ def main() -> None:
     costs = calibrate(measured["runs"][1], measured["weights_bytes"], measured["episode_bytes"],
                       PracticeBudget.envs_per_worker)
     fast_learner = replace(costs, learner_ms_per_update=costs.learner_ms_per_update / 10)
+    if "group" not in measured:  # the learner group's costs, measured on this machine
+        split = measure_update_split(args.checkpoint, args.dataset)
+        measured["group"] = {**split, "allreduce_ms": measure_allreduce(
+            split["gradient_bytes"] // 4)}
+        if args.out:
+            (Path(args.out) / "measured.json").write_text(json.dumps({"measured": measured}))
+    g = measured["group"]
+    group = GroupCosts(g["gradient_share"], {int(k): v for k, v in g["allreduce_ms"].items()},
+                       g["gradient_bytes"], g["batch_bytes"])
     if args.model_only:
         emulated = None
     else:
-        emulated = emulate(costs, fast_learner, workers, replicas, args.warmup_s,
-                           args.measure_s)
+        emulated = emulate(costs, fast_learner, [] if args.learners_only else workers,
+                           replicas, args.warmup_s, args.measure_s, group)
     print(json.dumps({
         "cpus": os.cpu_count(), "measured": measured, "calibration": asdict(costs),
         "emulated": emulated,
@@ -490,6 +715,10 @@ def main() -> None:
                   "node_16_cores": node_table(costs, 16, 1),
                   "cluster_4x16_cores": node_table(costs, 16, 4),
                   "cluster_4x16_learner_10x_faster": node_table(fast_learner, 16, 4),
+                  **{f"cluster_4x16_{n}_learners": node_table(costs, 16, 4, learners=n,
+                                                              group=group)
+                     for n in (1, 2, 4)},
+                  "learner_group": asdict(group),
                   "nic_bytes_per_s_assumed": NIC_BYTES_PER_S}}))
 
 

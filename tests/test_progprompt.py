@@ -146,6 +146,7 @@ def test_programs_run_open_loop_and_end_with_their_last_call(kitchen):
     assert clean["mean_steps"] == 120 and clean["mean_return"] >= 1
     rack = rows[TASKS[1].instruction]
     assert rack["mean_return"] == 1 and rack["mean_steps"] < 60  # the pick, then nothing
+    assert rack["episodes_by_primitives_completed"] == [0, 1, 0]  # stopped after the pick
     assert rows[TASKS[2].instruction]["mean_steps"] == 60
     assert rows[TASKS[2].instruction]["mean_return"] == 0
     assert rows[TASKS[3].instruction]["mean_steps"] == 0  # an empty program does nothing

@@ -249,7 +249,7 @@ def test_a_plan_records_the_practice_rules_its_runs_resolve_and_still_matches_ol
     path = tmp_path / "r" / "plan.json"
     old = json.loads(path.read_text())
     old["method_settings"]["boss"]["run"]["imitate"] = None
-    for added in ("advantage_steps", "transport"):  # settings newer than the plan
+    for added in ("advantage_steps", "transport", "num_learners", "learner_device"):  # newer
         del old["method_settings"]["boss"]["run"][added]
     path.write_text(json.dumps(old))
     assert _write_plan(config, LLMConfig())["method_settings"]["boss"]["run"]["imitate"] == "all"

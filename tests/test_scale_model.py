@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))  # spawned processes import `scale` by name
 spec = importlib.util.spec_from_file_location("scale", ROOT / "benchmarks" / "scale.py")
 scale = importlib.util.module_from_spec(spec)
 sys.modules["scale"] = scale  # dataclasses look their module up
@@ -59,3 +60,30 @@ def test_node_tables_give_the_learner_a_core_and_each_replica_its_threads():
     assert all("network" not in r["terms"] for r in rows)  # one node: nothing crosses a link
     cluster = scale.node_table(COSTS, cores=16, nodes=4)
     assert cluster[0]["workers"] == 61 and all("network" in r["terms"] for r in cluster)
+
+
+GROUP = scale.GroupCosts(gradient_share=0.8, allreduce_ms={2: 3.0, 4: 5.0},
+                         gradient_bytes=8_000_000, batch_bytes=1_000_000)
+
+
+def test_a_learner_group_splits_the_shared_part_and_pays_the_all_reduce():
+    assert scale.learner_ms_per_update(COSTS, GROUP, 1) == 40.0
+    # serial 20 % + a quarter of the shared 80 % + the all-reduce measured for 4 ranks
+    assert scale.learner_ms_per_update(COSTS, GROUP, 4) == pytest.approx(8 + 8 + 5)
+    # across nodes: a ring all-reduce, 2 (N-1)/N of the gradients, plus (N-1)/N of the rows
+    over_link = (2 * 3 / 4 * 8_000_000 + 3 / 4 * 1_000_000) / 1e9 * 1000
+    assert scale.allreduce_ms(GROUP, 4, nodes=4, nic_bytes_per_s=1e9) == pytest.approx(over_link)
+    terms = scale.model(COSTS, 16, 4, learners=4, group=GROUP)["terms"]
+    assert terms["learner"] == pytest.approx(1000 * 40 / (21 * 15), abs=0.1)
+    with pytest.raises(ValueError, match="no all-reduce measured for 3"):
+        scale.learner_ms_per_update(COSTS, GROUP, 3)
+
+
+def test_a_node_table_gives_every_learner_rank_a_core():
+    rows = scale.node_table(COSTS, cores=16, nodes=4, learners=4, group=GROUP)
+    assert rows[0]["workers"] == 64 - 4 - 2 and rows[0]["learners"] == 4
+
+
+def test_the_all_reduce_is_measured_between_processes():
+    measured = scale.measure_allreduce(1000, world_sizes=(2,), repeats=3)
+    assert set(measured) == {2} and measured[2] > 0

@@ -321,7 +321,10 @@ def _report(entry, config: TaskEvalConfig, completed, steps, oracle, seconds: fl
                "primitives": list(task.primitives),
                "mean_return": round(float(returns.mean()), 4),
                "success_rate": round(float((returns >= task.length).mean()), 4),
-               "mean_steps": round(float(steps[i * k:(i + 1) * k].mean()), 1)}
+               "mean_steps": round(float(steps[i * k:(i + 1) * k].mean()), 1),
+               # where the chain stopped: episodes that completed exactly j primitives
+               "episodes_by_primitives_completed": [int((returns == j).sum())
+                                                    for j in range(task.length + 1)]}
         if oracle is not None:
             best = oracle.get(task.instruction)
             row["oracle_normalised_return"] = (round(row["mean_return"] / best, 4)

@@ -41,10 +41,11 @@ class KitchenScene(PackagedScene):
     actions = ACTIONS
     # At 10 Hz a step's advantage is ~0 for a failed grasp's actions as for a successful
     # one's (weights 0.98 vs 0.97), so imitating every online row teaches the policy its own
-    # failed picks; practice imitates only the rows of labels that succeeded.
+    # failed picks. Both rules were chosen on jaco-val (docs/results/jaco-val-*, README
+    # "Choosing the practice rule"): imitate only the rows of labels that succeeded, weigh
+    # them by a 15-step advantage (1.5 s, the paper's action-chunk span)
     imitate = "successful"
-    # IQL's one-step advantage until the n-step one (--advantage-steps) is chosen on jaco-val
-    advantage_steps = 1
+    advantage_steps = 15
     films_tasks = True
     practice_layout = LAYOUT
     dataset_config = JacoDatasetConfig
