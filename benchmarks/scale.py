@@ -578,18 +578,23 @@ class Emulation:
         self.cluster.shutdown()
 
 
+def _beside_model(point: dict, predicted: dict) -> dict:
+    """An emulated point with the model's prediction and their ratio."""
+    point.update(model_env_steps_per_s=predicted["env_steps_per_s"],
+                 model_binding=predicted["binding"],
+                 emulated_over_model=round(point["env_steps_per_s"]
+                                           / predicted["env_steps_per_s"], 2))
+    return point
+
+
 def sweep(emulation: Emulation, costs: Costs, workers: list[int], replicas: list[int],
           busy: bool, warmup_s: float, measure_s: float) -> list[dict]:
     points = []
     for r in replicas:
         for w in workers:
             point = emulation.point(costs, w, r, busy, warmup_s, measure_s)
-            predicted = model(costs, w, r, cores=os.cpu_count() if busy else None)
-            point.update(model_env_steps_per_s=predicted["env_steps_per_s"],
-                         model_binding=predicted["binding"],
-                         emulated_over_model=round(point["env_steps_per_s"]
-                                                   / predicted["env_steps_per_s"], 2))
-            points.append(point)
+            points.append(_beside_model(point, model(costs, w, r, cores=os.cpu_count()
+                                                     if busy else None)))
             print(json.dumps({"busy": busy, **point}), flush=True, file=sys.stderr)
     return points
 
@@ -604,13 +609,9 @@ def sweep_learners(emulation: Emulation, costs: Costs, group: GroupCosts, warmup
     for workers, replicas, learners in LEARNER_POINTS:
         point = emulation.point(costs, workers, replicas, False, warmup_s, measure_s,
                                 learners, group)
-        predicted = model(costs, workers, replicas, learners=learners, group=group)
-        point.update(emulated_env_steps_per_s=point["env_steps_per_s"],
-                     model_env_steps_per_s=predicted["env_steps_per_s"],
-                     model_binding=predicted["binding"],
-                     emulated_over_model=round(point["env_steps_per_s"]
-                                               / predicted["env_steps_per_s"], 2))
-        points.append(point)
+        point["emulated_env_steps_per_s"] = point["env_steps_per_s"]
+        points.append(_beside_model(point, model(costs, workers, replicas, learners=learners,
+                                                 group=group)))
         print(json.dumps({"learner_group": True, **point}), flush=True, file=sys.stderr)
     return points
 
