@@ -49,8 +49,11 @@ class LearnerPeer:
 
 
 class _RayPeerHandles:
-    def __init__(self, ray, actors: list, placement):
-        self._ray, self.actors, self._placement = ray, actors, placement
+    """The peers as rank 0 reaches them (they and their placement go when rank 0's process
+    does: it owns them)."""
+
+    def __init__(self, ray, actors: list):
+        self._ray, self.actors = ray, actors
 
     def update(self, shards: Sequence) -> list:
         return [actor.update.remote(shard) for actor, shard in
@@ -63,13 +66,6 @@ class _RayPeerHandles:
             self._ray.get(pending)
         except (RayActorError, RayTaskError) as err:
             raise GroupFailed(f"a learner rank failed: {str(err).splitlines()[0]}") from err
-
-    def close(self) -> None:
-        from ray.util.placement_group import remove_placement_group
-
-        for actor in self.actors:
-            self._ray.kill(actor)
-        remove_placement_group(self._placement)
 
 
 @dataclass(frozen=True)
@@ -109,7 +105,7 @@ class RayLearnerPeers:
                   for i, actor in enumerate(actors)]
         gradients = GradientGroup(0, world_size, init_method, backend_for(device))
         ray.get(joined, timeout=self.start_timeout_s)
-        return LearnerGroup(learner, gradients, _RayPeerHandles(ray, actors, placement))
+        return LearnerGroup(learner, gradients, _RayPeerHandles(ray, actors))
 
     def _remove_stale_placement(self) -> None:
         """A rank 0 that Ray restarted left its group's placement (its CPUs still reserved)."""

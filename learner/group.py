@@ -89,8 +89,6 @@ class PeerHandles(Protocol):
     def wait(self, pending: object) -> None:
         """Wait for the updates started by :meth:`update`; raise GroupFailed if one failed."""
 
-    def close(self) -> None: ...
-
 
 class LearnerGroup:
     """Rank 0's side of a group: one update of the whole group per :meth:`update`."""
@@ -112,7 +110,3 @@ class LearnerGroup:
             raise
         self.peers.wait(pending)
         return metrics
-
-    def close(self) -> None:
-        self.peers.close()
-        self.gradients.close()

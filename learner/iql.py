@@ -176,10 +176,12 @@ class IQLLearner:
         self.critic_in_keys = parts.critic_in_keys
         self.loss.make_value_estimator(gamma=iql.gamma)
         self.target_updater = SoftUpdate(self.loss, tau=iql.polyak)
-        params = list(self.loss.parameters()) + list(self.critic_trunk.parameters())
+        # each parameter once (a group's all-reduce packs their gradients in this order)
+        self._params = list({id(p): p for p in [*self.loss.parameters(),
+                                                 *self.critic_trunk.parameters()]}.values())
         # fused: one kernel over all parameters instead of a loop of small ones (CPU too)
-        self.optimizer = torch.optim.AdamW(params, lr=iql.lr, weight_decay=iql.weight_decay,
-                                           fused=True)
+        self.optimizer = torch.optim.AdamW(self._params, lr=iql.lr,
+                                           weight_decay=iql.weight_decay, fused=True)
         self.step = 0
 
     @classmethod
@@ -268,8 +270,7 @@ class IQLLearner:
         :class:`learner.group.GradientGroup`) ``batch`` is this rank's shard of the group's
         batch: the step is the one a single learner takes on the whole batch."""
         self._mode(training=True)
-        batch = self._on_device(batch)
-        terms = self.losses(batch)
+        terms = self.losses(batch)  # moves the batch to the device
         self.optimizer.zero_grad(set_to_none=True)
         if group is None:
             total = terms["loss_qvalue"] + terms["loss_value"] + terms["loss_actor"]
@@ -315,9 +316,7 @@ class IQLLearner:
             scaled["loss_actor"] = terms["loss_actor"] * actor_share
             local = local + scaled["loss_actor"]
         local.backward()
-        params = list({id(p): p for g in self.optimizer.param_groups
-                       for p in g["params"]}.values())
-        grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in params]
+        grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in self._params]
         values = torch.stack([scaled.get(k, torch.zeros((), device=self.device)).detach().float()
                               for k in ("loss_qvalue", "loss_value", "loss_actor")])
         flat = group.all_reduce_sum(torch.cat([g.reshape(-1) for g in grads] + [values]))
@@ -325,7 +324,7 @@ class IQLLearner:
                           flat[-3:].unbind(), strict=True))
         self._check_finite(sum(summed.values()), summed)
         offset = 0
-        for p in params:
+        for p in self._params:
             p.grad = flat[offset:offset + p.numel()].view_as(p)
             offset += p.numel()
         return summed
@@ -434,7 +433,5 @@ class IQLLearner:
         self.step = int(state["step"])
 
     def num_parameters(self) -> int:
-        seen = {id(p): p for p in list(self.loss.parameters()) + list(
-            self.critic_trunk.parameters())}
-        return sum(p.numel() for p in seen.values())
+        return sum(p.numel() for p in self._params)
 

@@ -86,13 +86,13 @@ class Trainer:
         self._updates_at_version: dict[int, int] = {}
         self._published: tuple[int, object] | None = None
         self.group = None  # a learner group (learner.group), when the run has several ranks
-        self._group_failed = None
+        self._peers = None
 
     def start_group(self, peers, checkpoint: Path, seed: int) -> None:
         """Share every update with ``peers.count`` more learner ranks (after any resume: they
         start from this learner's weights and optimiser state)."""
         self.group = peers.start(self.learner, checkpoint, seed)
-        self._group_failed = peers.failed
+        self._peers = peers
 
     def _update(self, batch: TensorDict) -> dict[str, float]:
         if self.group is None:
@@ -100,7 +100,7 @@ class Trainer:
         try:
             return self.group.update(batch)
         except GroupFailed as err:
-            self._group_failed(err)
+            self._peers.failed(err)  # on Ray: leaves the process, to be restarted
             raise
 
     def publish_first(self) -> None:
