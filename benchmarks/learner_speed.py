@@ -16,7 +16,14 @@ alone at its own shapes, forward and, where the update differentiates it, backwa
 this CPU reaches on exactly those shapes; they hold ``linear_conv_share`` of the counted
 FLOPs), ``achieved_gflops`` (the counted FLOPs over the measured update time),
 ``fraction_of_attainable`` (the one over the other) and ``peak_matmul_gflops`` (one large
-fp32 matmul: the machine's limit at a friendly shape). ``--device cuda`` runs all of it on a
+fp32 matmul: the machine's limit at a friendly shape); ``linear_conv_bound_updates_per_s``
+is the update rate if nothing but those calls ran, each at its attainable rate (no version of
+this update with these networks and batch gets past it here), beside ``goal_updates_per_s``
+(4.5x the reference). The candidates that were tried to cheapen the update and dropped run in
+the same rounds, each one change on its own learner (``candidates_over_boss``): TorchRL's
+three loss calls one by one instead of boss's fused losses, bf16 autocast, one-hot-matmul
+embeddings, channels-last convolutions; ``trunk_ms`` times the critic trunk on s and s' in
+two passes (as the update runs it) against one stacked pass. ``--device cuda`` runs all of it on a
 GPU (boss's batches start on the CPU and go through its pinned, non-blocking copy, as in a
 run; the reference's are put on the GPU beforehand; every timing ends with a synchronize).
 Usage: python benchmarks/learner_speed.py [--device cuda]
@@ -25,6 +32,7 @@ Usage: python benchmarks/learner_speed.py [--device cuda]
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import platform
 import tempfile
@@ -108,6 +116,70 @@ def torchrl_reference(network: NetworkConfig, iql: IQLConfig, device=CPU):
         target_updater.step()
 
     return update
+
+
+@contextlib.contextmanager
+def one_hot_embeddings():
+    """nn.Embedding as a one-hot matmul (its backward a matmul instead of an index-add)."""
+    forward = nn.Embedding.forward
+    nn.Embedding.forward = lambda self, x: (
+        nn.functional.one_hot(x, self.num_embeddings).to(self.weight.dtype) @ self.weight)
+    try:
+        yield
+    finally:
+        nn.Embedding.forward = forward
+
+
+def update_candidates(network: NetworkConfig, iql: IQLConfig, device) -> dict:
+    """boss's update with one change each: what was tried to make it cheaper and dropped
+    because this benchmark showed no gain (each on its own learner; the README quotes them)."""
+    learners = {name: IQLLearner.of("household", network, iql, device=device)
+                for name in ("torchrl_loss_calls", "bf16_autocast", "one_hot_embeddings",
+                             "channels_last")}
+    calls = learners["torchrl_loss_calls"]
+    calls.losses = calls.torchrl_losses  # TorchRL's three loss calls, one by one
+    for learner in (learners["channels_last"],):
+        learner.policy.to(memory_format=torch.channels_last)
+        learner.critic_trunk.to(memory_format=torch.channels_last)
+
+    def bf16(batch):
+        with torch.autocast(device.type, dtype=torch.bfloat16):
+            return learners["bf16_autocast"].update(batch)
+
+    def one_hot(batch):
+        with one_hot_embeddings():
+            return learners["one_hot_embeddings"].update(batch)
+
+    return {"boss_torchrl_loss_calls": calls.update, "boss_bf16_autocast": bf16,
+            "boss_one_hot_embeddings": one_hot,
+            "boss_channels_last": learners["channels_last"].update}
+
+
+def trunk_passes_ms(learner: IQLLearner, batch, repeats: int = 30) -> dict:
+    """The critic trunk on s (with gradient, then backward) and s' (without) as the update
+    runs it, against one pass over s and s' stacked (with gradient for both: autograd cannot
+    leave half a batch out of the backward)."""
+    keys = learner.critic_in_keys
+    now, later = ([batch[k] for k in keys], [batch["next"][k] for k in keys])
+    stacked = [torch.cat([a, b]) for a, b in zip(now, later, strict=True)]
+
+    def two_passes():
+        learner.critic_trunk(*now).sum().backward()
+        with torch.no_grad():
+            learner.critic_trunk(*later)
+
+    def one_pass():
+        learner.critic_trunk(*stacked)[:len(batch)].sum().backward()
+
+    times = {"two_passes": [], "one_pass": []}
+    for i in range(repeats + 3):
+        for name, fn in (("two_passes", two_passes), ("one_pass", one_pass)):
+            start = time.perf_counter()
+            fn()
+            if i >= 3:
+                times[name].append(1000 * (time.perf_counter() - start))
+    learner.optimizer.zero_grad(set_to_none=True)
+    return {k: round(float(np.median(v)), 2) for k, v in times.items()}
 
 
 def synchronize(device: torch.device) -> None:
@@ -217,32 +289,30 @@ def main() -> None:
         sampling = rate(lambda _: replay.sample(), batches, 1.0)
 
     boss = IQLLearner.of("household", network, iql, device=device)
-    boss_bf16 = IQLLearner.of("household", network, iql, device=device)
     reference = torchrl_reference(network, iql, device)
     on_device = [b.to(device) for b in batches]  # the reference's, moved beforehand
-
-    def bf16_update(batch):  # measured, not used: see the README
-        with torch.autocast(device.type, dtype=torch.bfloat16):
-            return boss_bf16.update(batch)
-
+    candidates = update_candidates(network, iql, device)
     for _ in range(3):  # warm-up
         boss.update(batches[0])
-        bf16_update(batches[0])
         reference(on_device[0].clone())
-    rounds = {"boss_updates_per_s": [], "boss_bf16_autocast_updates_per_s": [],
-              "torchrl_reference_updates_per_s": []}
+        for update in candidates.values():
+            update(batches[0])
+    rounds = {"boss_updates_per_s": [], "torchrl_reference_updates_per_s": [],
+              **{f"{name}_updates_per_s": [] for name in candidates}}
     seconds = args.seconds_per_round
-    for _ in range(args.rounds):
+    for _ in range(args.rounds):  # interleaved, so a slow spell of the machine hits all
         rounds["boss_updates_per_s"].append(rate(boss.update, batches, seconds, device))
-        rounds["boss_bf16_autocast_updates_per_s"].append(
-            rate(bf16_update, batches, seconds, device))
         rounds["torchrl_reference_updates_per_s"].append(
             rate(lambda b: reference(b.clone()), on_device, seconds, device))
+        for name, update in candidates.items():
+            rounds[f"{name}_updates_per_s"].append(rate(update, batches, seconds, device))
     result = {k: round(float(np.median(v)), 1) for k, v in rounds.items()}
     result["ratio"] = round(result["boss_updates_per_s"]
                             / result["torchrl_reference_updates_per_s"], 2)
-    result["bf16_over_fp32"] = round(result["boss_bf16_autocast_updates_per_s"]
-                                     / result["boss_updates_per_s"], 2)
+    result["candidates_over_boss"] = {
+        name: round(result[f"{name}_updates_per_s"] / result["boss_updates_per_s"], 2)
+        for name in candidates}
+    result["trunk_ms"] = trunk_passes_ms(boss, batches[0])
     result["batch_size"] = iql.batch_size
     result["cpu"] = platform.processor() or platform.machine()
     result["replay_samples_per_s"] = round(sampling, 1)
@@ -257,6 +327,10 @@ def main() -> None:
     result["achieved_gflops"] = round(achieved, 2)
     result["attainable_gflops"] = round(layers["gflops"], 2)
     result["fraction_of_attainable"] = round(achieved / layers["gflops"], 3)
+    # the update's linear and convolution calls alone, each at this CPU's rate on its shapes:
+    # no update with these networks and this batch runs faster than this here
+    result["linear_conv_bound_updates_per_s"] = round(1 / layers["seconds"], 1)
+    result["goal_updates_per_s"] = round(4.5 * result["torchrl_reference_updates_per_s"], 1)
     result["peak_matmul_gflops"] = round(peak_matmul_gflops(device=device), 1)
     result["rounds"] = {k: [round(x, 1) for x in v] for k, v in rounds.items()}
     result["threads"] = args.threads

@@ -31,6 +31,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.modules import MaskedCategorical, ProbabilisticActor
 from torchrl.objectives import DiscreteIQLLoss, IQLLoss, SoftUpdate
+from torchrl.objectives.utils import distance_loss
 
 from boss.config import IQLConfig, NetworkConfig
 from boss.envs.actions import DeltaGripper, MaskedDiscrete
@@ -221,44 +222,93 @@ class IQLLearner:
         return batch.pin_memory().to(self.device, non_blocking=True)
 
     def losses(self, batch: TensorDict) -> dict[str, torch.Tensor]:
-        """The three IQL loss terms on ``batch`` (differentiable)."""
+        """The three IQL loss terms on ``batch`` (differentiable): TorchRL's ``qvalue_loss``,
+        ``value_loss`` and ``actor_loss``, computed together so that what they share is
+        computed once. Called one by one, the three evaluate the target Q heads twice and V(s)
+        twice (once with gradient, once without); here min Q_target(s, a) serves both the
+        expectile and the advantage, and the advantage's V(s) is the value loss's, detached
+        (``benchmarks/learner_speed.py`` measures the difference; without dropout the terms
+        equal TorchRL's, which ``tests/test_learner.py`` checks)."""
+        loss = self.loss
         batch = self._on_device(batch)
         td = self._with_features(batch)
-        q_loss, _ = self.loss.qvalue_loss(td)
-        v_loss, _ = self.loss.value_loss(td)
+        # As TorchRL's losses do: the discrete one evaluates min Q_target(s, a) for the
+        # expectile without gradient; the continuous one with it, which through the target
+        # heads reaches the shared critic trunk (README, "Departures": kept until the kitchen
+        # is revalidated without it)
+        with torch.set_grad_enabled(not isinstance(loss, DiscreteIQLLoss)):
+            min_q_target = self._chosen_q(td, loss.target_qvalue_network_params).min(0).values
+        with torch.no_grad():
+            q_target = loss.value_estimator.value_estimate(
+                td.select("next", *self.critic_in_keys, "action", strict=False),
+                target_params=loss.target_value_network_params).squeeze(-1)
+        q = self._chosen_q(td, loss.qvalue_network_params)  # [num Q heads, B]
+        weights = loss._maybe_get_priority_weight(td)  # TorchRL's reduction and its weights
+        q_loss = loss._reduce_loss(
+            distance_loss(q, q_target.expand_as(q), loss_function=loss.loss_function).sum(0),
+            tensordict=td, weights=weights)
+        value = self._value(td["critic_features"])
+        v_loss = loss._reduce_loss(loss.loss_value_diff(min_q_target - value, loss.expectile),
+                                   tensordict=td, weights=weights)
+        return {"loss_qvalue": q_loss, "loss_value": v_loss,
+                "loss_actor": self._actor_loss(td, batch, min_q_target.detach(),
+                                               value.detach())}
+
+    def torchrl_losses(self, batch: TensorDict) -> dict[str, torch.Tensor]:
+        """The same three terms from TorchRL's own ``qvalue_loss``, ``value_loss`` and
+        ``actor_loss`` called one by one (1-step advantage only): the reference that
+        :meth:`losses` is tested against and that ``benchmarks/learner_speed.py`` times."""
+        td = self._with_features(self._on_device(batch))
+        actor_td = td.clone(recurse=False)
+        actor_td["critic_features"] = td["critic_features"].detach()
+        if self.iql.imitate == "successful" and "label_success" in td.keys():
+            actor_td["priority_weight"] = td["label_success"].float()
+        return {"loss_qvalue": self.loss.qvalue_loss(td)[0],
+                "loss_value": self.loss.value_loss(td)[0],
+                "loss_actor": self.loss.actor_loss(actor_td)[0]}
+
+    def _actor_loss(self, td: TensorDict, batch: TensorDict, min_q_target: torch.Tensor,
+                    value: torch.Tensor) -> torch.Tensor:
+        """-exp(β·A) log π(a|s,z), A clipped and the rows reduced as TorchRL's actor loss
+        does; A = min Q_target - V, or with ``advantage_steps = n > 1`` the n-step advantage.
+        The policy sees the critic features detached (the actor loss never trains the critic);
+        with ``imitate = "successful"`` rows of failed labels weigh 0."""
+        loss = self.loss
         actor_td = td.clone(recurse=False)
         actor_td["critic_features"] = td["critic_features"].detach()
         if self.iql.imitate == "successful" and "label_success" in td.keys():
             # TorchRL's weighted mean: sum(w * loss) / sum(w); offline rows always weigh 1
             actor_td["priority_weight"] = td["label_success"].float()
-        if self.iql.advantage_steps > 1:
-            actor_loss = self._nstep_actor_loss(actor_td, batch)
-        else:
-            actor_loss, _ = self.loss.actor_loss(actor_td)
-        return {"loss_qvalue": q_loss, "loss_value": v_loss, "loss_actor": actor_loss}
-
-    def _nstep_actor_loss(self, td: TensorDict, batch: TensorDict) -> torch.Tensor:
-        """TorchRL's actor loss, -exp(β·A) log π(a|s,z) clipped and reduced as it does, with
-        the n-step advantage in place of min Q - V."""
-        loss = self.loss
         with loss.actor_network_params.to_module(loss.actor_network):
-            log_prob = loss.actor_network.get_dist(td).log_prob(td["action"])
-        weight = torch.exp(self._nstep_advantage(td, batch) * loss.temperature).clamp_max(100)
-        # reduced by the loss's own reduction (its private helpers: the same weighted mean
-        # over priority weights as its actor_loss, whatever the pinned TorchRL does there)
-        return loss._reduce_loss(-(weight * log_prob), tensordict=td,
-                                 weights=loss._maybe_get_priority_weight(td))
+            log_prob = loss.actor_network.get_dist(actor_td).log_prob(actor_td["action"])
+        if self.iql.advantage_steps > 1:
+            advantage = self._nstep_advantage(batch, value)
+        else:
+            advantage = min_q_target - value
+        weight = torch.exp(advantage * loss.temperature).clamp_max(100)
+        return loss._reduce_loss(-(weight * log_prob), tensordict=actor_td,
+                                 weights=loss._maybe_get_priority_weight(actor_td))
 
     @torch.no_grad()
-    def _nstep_advantage(self, td: TensorDict, batch: TensorDict) -> torch.Tensor:
-        """A_n = nstep_return + nstep_discount * V(s_t+n) - V(s_t) (``td`` holds the critic
-        features of s_t; ``batch`` the ("nstep", ·) observations)."""
+    def _nstep_advantage(self, batch: TensorDict, value: torch.Tensor) -> torch.Tensor:
+        """A_n = nstep_return + nstep_discount * V(s_t+n) - V(s_t) (``value`` is V(s_t);
+        ``batch`` holds the ("nstep", ·) observations)."""
         later = TensorDict({**batch["nstep"], "language": batch["language"]},
                            batch_size=batch.batch_size)
-        later_features = self._critic_features(later, grad=False)
-        value, value_later = (self._value(features) for features in
-                              (td["critic_features"], later_features))
-        return (td["nstep_return"] + td["nstep_discount"] * value_later - value).float()
+        value_later = self._value(self._critic_features(later, grad=False))
+        return (batch["nstep_return"] + batch["nstep_discount"] * value_later - value).float()
+
+    def _chosen_q(self, td: TensorDict, params) -> torch.Tensor:
+        """Q(s, a) of the data action under each Q head's ``params`` (TorchRL's vmap over
+        the heads): [num heads, B]."""
+        loss = self.loss
+        out = loss._vmap_qvalue_networkN0(
+            td.select(*loss.qvalue_network.in_keys, strict=False), params
+        )["state_action_value"]
+        if out.shape[-1] == 1:  # continuous: Q(s, a) already
+            return out.squeeze(-1)
+        action = td["action"].long().unsqueeze(-1).expand(out.shape[0], -1, 1)
+        return out.gather(-1, action).squeeze(-1)
 
     def _value(self, features: torch.Tensor) -> torch.Tensor:
         td = TensorDict({"critic_features": features}, batch_size=features.shape[:1])
@@ -343,10 +393,8 @@ class IQLLearner:
         """Mean V, mean min-Q of the data action, and advantage statistics on ``batch``."""
         self._mode(training=False)
         td = self._with_features(self._on_device(batch))
-        with self.loss.value_network_params.to_module(self.loss.value_network):
-            value = self.loss.value_network(td.clone(False))["state_value"].squeeze(-1)
-        q = torch.stack([self._q(td, params) for params in self.loss.qvalue_network_params])
-        chosen = q.min(0).values
+        value = self._value(td["critic_features"])
+        chosen = self._chosen_q(td, self.loss.qvalue_network_params).min(0).values
         advantage = chosen - value
         return {"value_mean": value.mean().item(), "q_mean": chosen.mean().item(),
                 "advantage_mean": advantage.mean().item(),
@@ -366,20 +414,13 @@ class IQLLearner:
             log_prob = loss.actor_network.get_dist(td).log_prob(td["action"])
         value = self._value(td["critic_features"])
         if self.iql.advantage_steps > 1:
-            advantage = self._nstep_advantage(td, batch)
+            advantage = self._nstep_advantage(batch, value)
         else:
-            advantage = torch.stack([self._q(td, params) for params in
-                                     loss.target_qvalue_network_params]).min(0).values - value
+            advantage = (self._chosen_q(td, loss.target_qvalue_network_params).min(0).values
+                         - value)
         terms = {"advantage": advantage, "value": value, "log_prob": log_prob,
                  "weight": torch.exp(advantage * loss.temperature).clamp_max(100)}
         return {k: v.cpu() for k, v in terms.items()}
-
-    def _q(self, td: TensorDict, params) -> torch.Tensor:
-        with params.to_module(self.loss.qvalue_network):
-            out = self.loss.qvalue_network(td.clone(False))["state_action_value"]
-        if out.shape[-1] == 1:  # continuous: Q(s, a) already
-            return out.squeeze(-1)
-        return out.gather(-1, td["action"].long().unsqueeze(-1)).squeeze(-1)
 
     @torch.no_grad()
     def values(self, batch: TensorDict) -> torch.Tensor:

@@ -72,6 +72,38 @@ def test_torchrl_clips_the_advantage_weight_at_100():
             params["module", "4", "bias"].data.fill_(10.0)
     loss, _ = learner.loss.actor_loss(td)
     assert loss.item() == pytest.approx((-100.0 * log_prob).mean().item(), rel=1e-5)
+    learner._mode(training=False)
+    fused = learner.losses(batch)["loss_actor"]  # boss's own assembly clips the same way
+    assert fused.item() == pytest.approx((-100.0 * log_prob).mean().item(), rel=1e-5)
+
+
+@pytest.mark.parametrize("scene", ["household", "jaco"])
+@pytest.mark.parametrize("imitate", ["all", "successful"])
+def test_the_fused_losses_equal_torchrl_s_three_loss_calls(scene, imitate):
+    """``losses`` computes the target Q heads and V(s) once for all three terms; without
+    dropout (the one thing the shared evaluation changes) it must be TorchRL's loss, for
+    both action spaces, after some training (so the heads are not at their initial values)."""
+    torch.manual_seed(0)
+    learner = IQLLearner.of(scene, TINY, IQLConfig(imitate=imitate))
+    batch = household_batch(32) if scene == "household" else _jaco_batch(
+        32, torch.Generator().manual_seed(0))
+    batch["label_success"] = (torch.arange(32) % 3 > 0).float()
+    for _ in range(5):
+        learner.update(batch)
+    learner._mode(training=False)
+    fused, reference = learner.losses(batch), learner.torchrl_losses(batch)
+    for key, value in reference.items():
+        assert fused[key].item() == pytest.approx(value.item(), rel=1e-5, abs=1e-6), key
+    # and so are the gradients (TorchRL's continuous value loss differentiates its
+    # expectile target min Q_target(s, a) into the shared trunk; boss keeps that, see README)
+    grads = []
+    for terms in (fused, reference):
+        learner.optimizer.zero_grad(set_to_none=True)
+        sum(terms.values()).backward()
+        grads.append({id(p): p.grad.clone() for p in learner._params if p.grad is not None})
+    assert grads[0].keys() == grads[1].keys()
+    for key, grad in grads[0].items():
+        assert torch.allclose(grad, grads[1][key], rtol=1e-4, atol=1e-6)
 
 
 def test_discrete_updates_reduce_the_losses():
