@@ -20,9 +20,12 @@
 * **learner groups** (``--num-learners N``): measured here, one update split into what N ranks
   share (losses, forward and backward) and what each does whole (optimiser step, Polyak
   update) beside the replay's sample, and a gloo all-reduce of the real gradient size between
-  2 and 4 processes on loopback; emulated, rank 0 spending its serial part and its 1/N of the
-  shared part while N-1 peer actors on a node of their own spend theirs, then the measured
-  all-reduce; modelled across nodes as a ring all-reduce over the assumed 10 Gbit/s link.
+  2 and 4 processes on loopback, and real updates of 2 ranks whose gradient sums run after
+  the backward (one bucket) or bucket by bucket during it (as runs do); emulated, rank 0
+  spending its serial part and its 1/N of the shared part while N-1 peer actors on a node of
+  their own spend theirs, then what the backward does not hide of the measured all-reduce
+  (the overlap model, checked against the real 2-rank updates); modelled across nodes as a
+  ring all-reduce over the assumed 10 Gbit/s link.
 
 Prints one JSON object. Usage:
 python benchmarks/scale.py --checkpoint CKPT [--real-env-steps 3000] [--measure-s 25]
@@ -246,12 +249,7 @@ def _first_answer(out, processes, timeout_s: float = 600.0):
     raise TimeoutError("the all-reduce ranks did not answer")
 
 
-def measure_update_split(checkpoint: Path, dataset: Path | None = None, repeats: int = 20
-                         ) -> dict:
-    """One learner update of ``checkpoint``'s networks at its batch size on this machine,
-    split into what N ranks share (losses, forward and backward on their rows) and what each
-    does whole (the optimiser step and the Polyak update), beside the replay's sample; and
-    the bytes of the gradients and of a batch."""
+def _load_for_update(checkpoint: Path, dataset: Path | None):
     import torch
 
     from boss.data.dataset import SkillDataset
@@ -264,16 +262,31 @@ def measure_update_split(checkpoint: Path, dataset: Path | None = None, repeats:
     replay = MixedReplay(SkillDataset.load(dataset or config.dataset.path),
                          LanguageTable(LanguageEmbedder(default_cache_dir())),
                          config.iql.batch_size, config.network.history)
+    return learner, replay
+
+
+def _median_ms(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return 1000 * float(np.median(times))
+
+
+def measure_update_split(checkpoint: Path, dataset: Path | None = None, repeats: int = 20
+                         ) -> dict:
+    """One learner update of ``checkpoint``'s networks at its batch size on this machine,
+    split into what N ranks share (losses, forward and backward on their rows; the backward
+    timed apart: the window an overlapped all-reduce has) and what each does whole (the
+    optimiser step and the Polyak update), beside the replay's sample; and the bytes of the
+    gradients and of a batch."""
+    learner, replay = _load_for_update(checkpoint, dataset)
     batch = replay.sample()
     learner.update(batch)  # warm-up; the optimiser's state exists from here
 
-    def timed(fn) -> float:
-        times = []
-        for _ in range(repeats):
-            start = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - start)
-        return 1000 * float(np.median(times))
+    def forward():
+        learner.losses(batch)
 
     def gradients():
         terms = learner.losses(batch)
@@ -284,12 +297,81 @@ def measure_update_split(checkpoint: Path, dataset: Path | None = None, repeats:
         learner.optimizer.step()
         learner.target_updater.step()
 
-    sample_ms, gradients_ms, step_ms = timed(replay.sample), timed(gradients), timed(step)
+    sample_ms, forward_ms = _median_ms(replay.sample, repeats), _median_ms(forward, repeats)
+    gradients_ms, step_ms = _median_ms(gradients, repeats), _median_ms(step, repeats)
+    total = sample_ms + gradients_ms + step_ms
     return {"sample_ms": round(sample_ms, 2), "gradients_ms": round(gradients_ms, 2),
-            "step_ms": round(step_ms, 2),
-            "gradient_share": round(gradients_ms / (sample_ms + gradients_ms + step_ms), 3),
+            "forward_ms": round(forward_ms, 2), "step_ms": round(step_ms, 2),
+            "gradient_share": round(gradients_ms / total, 3),
+            "backward_share": round(max(gradients_ms - forward_ms, 0.0) / total, 3),
             "gradient_bytes": 4 * learner.num_parameters(),
             "batch_bytes": len(pickle.dumps(batch))}
+
+
+def _group_rank(rank: int, init_method: str, checkpoint: Path, dataset: Path | None,
+                batches_file: str, bucket_bytes: int, out) -> None:
+    """One of 2 real learner ranks: its update on its half of each batch, alone, then in a
+    group whose gradient sum does not overlap the backward (one bucket), then one whose does."""
+    import torch
+
+    from learner.group import GradientGroup, shard
+
+    learner, _ = _load_for_update(checkpoint, dataset)
+    batches = [shard(b, rank, 2) for b in torch.load(batches_file, weights_only=False)]
+    group = GradientGroup(rank, 2, init_method, bucket_bytes=bucket_bytes)
+    result = {"buckets_bytes": bucket_bytes}
+
+    def run(label: str, use_group: bool) -> None:
+        times = []
+        for batch in batches * 2:
+            torch.distributed.barrier()  # both ranks start each update together
+            start = time.perf_counter()
+            learner.update(batch, group if use_group else None)
+            times.append(time.perf_counter() - start)
+        result[label] = round(1000 * float(np.median(times[3:])), 2)
+
+    run("alone_ms", False)
+    group.bucket_bytes = 4 * learner.num_parameters()  # one bucket: summed after the backward
+    run("one_bucket_ms", True)
+    learner._overlap.close()
+    learner._overlap, group.bucket_bytes = None, bucket_bytes
+    run("overlapped_ms", True)
+    result["overlapped_buckets"] = len(learner._overlap.buckets)
+    if rank == 0:
+        out.put(result)
+    group.close()
+
+
+def measure_group_overlap(checkpoint: Path, dataset: Path | None = None, updates: int = 15,
+                          bucket_bytes: int = 1 << 20) -> dict:
+    """Real updates of 2 learner ranks (1 thread each, on loopback): the ms per update of a
+    rank alone on its half batch, in a group summing its gradients after the backward (one
+    bucket), and in one summing them bucket by bucket during it (what runs use). On 2 cores
+    the communication has no core of its own, so the overlap can hide less here than on a
+    node with cores to spare."""
+    import torch
+    import torch.multiprocessing as mp
+
+    from learner.group import free_port
+
+    _, replay = _load_for_update(checkpoint, dataset)
+    context = mp.get_context("spawn")
+    with tempfile.TemporaryDirectory() as tmp:
+        batches_file = str(Path(tmp) / "batches.pt")
+        torch.save([replay.sample() for _ in range(updates)], batches_file)
+        out = context.Queue()
+        init = f"tcp://127.0.0.1:{free_port()}"
+        ranks = [context.Process(target=_group_rank, args=(r, init, checkpoint, dataset,
+                                                            batches_file, bucket_bytes, out))
+                 for r in (0, 1)]
+        for p in ranks:
+            p.start()
+        result = _first_answer(out, ranks)
+        for p in ranks:
+            p.join(timeout=60)
+    result["exposed_one_bucket_ms"] = round(result["one_bucket_ms"] - result["alone_ms"], 2)
+    result["exposed_overlapped_ms"] = round(result["overlapped_ms"] - result["alone_ms"], 2)
+    return result
 
 
 @dataclass(frozen=True)
@@ -297,12 +379,16 @@ class GroupCosts:
     """What a learner group (``--num-learners N``) changes, measured on this machine: the
     share of a learner's per-update CPU time that N ranks split (the forward and backward
     pass on their rows), a gloo all-reduce of the gradients between N processes on loopback
-    (ms per world size), and the bytes of the gradients and of the rows sent to the peers."""
+    (ms per world size), and the bytes of the gradients and of the rows sent to the peers;
+    for the all-reduce that overlaps the backward pass (``learner.group``), the backward's
+    share of the update and the number of gradient buckets (1: no overlap)."""
 
     gradient_share: float
     allreduce_ms: dict[int, float]
     gradient_bytes: int
     batch_bytes: int
+    backward_share: float = 0.0
+    buckets: int = 1
 
 
 def allreduce_ms(group: GroupCosts, learners: int, nodes: int,
@@ -321,15 +407,47 @@ def allreduce_ms(group: GroupCosts, learners: int, nodes: int,
     return 1000 * (ring + rows) / nic_bytes_per_s
 
 
+def exposed_allreduce_ms(costs: Costs, group: GroupCosts, learners: int, nodes: int = 1,
+                         nic_bytes_per_s: float = NIC_BYTES_PER_S) -> float:
+    """The part of the all-reduce the backward pass does not hide. The buckets' sums run one
+    after another beside the backward from the moment the first bucket is full (about
+    1/buckets into it); what is left when it ends is waited for, and the last bucket, full
+    only at its end, always is."""
+    total = allreduce_ms(group, learners, nodes, nic_bytes_per_s)
+    if learners == 1 or group.buckets <= 1:
+        return total
+    backward = costs.learner_ms_per_update * group.backward_share / learners
+    window = backward * (1 - 1 / group.buckets)
+    return max(total / group.buckets, total - window)
+
+
 def learner_ms_per_update(costs: Costs, group: GroupCosts | None, learners: int,
                           nodes: int = 1, nic_bytes_per_s: float = NIC_BYTES_PER_S) -> float:
-    """Rank 0's time per update: its serial part, its 1/N of the shared part, the
-    all-reduce."""
+    """Rank 0's time per update: its serial part, its 1/N of the shared part, the part of
+    the all-reduce its backward pass does not hide."""
     if learners == 1 or group is None:
         return costs.learner_ms_per_update
     shared = costs.learner_ms_per_update * group.gradient_share
     return (costs.learner_ms_per_update - shared + shared / learners
-            + allreduce_ms(group, learners, nodes, nic_bytes_per_s))
+            + exposed_allreduce_ms(costs, group, learners, nodes, nic_bytes_per_s))
+
+
+def overlap_check(measured_group: dict) -> dict:
+    """The overlap model at 2 ranks against the real 2-rank updates of
+    :func:`measure_group_overlap`, on the update that was timed there (1 thread)."""
+    g = measured_group
+    one_thread = Costs(worker_ms_per_env_step=0.0,
+                       learner_ms_per_update=g["sample_ms"] + g["gradients_ms"] + g["step_ms"],
+                       llm_ms_per_call=0.0, llm_calls_per_episode=0.0, env_steps_per_episode=1,
+                       updates_per_episode=1, envs_per_worker=1, weights_bytes=0,
+                       episode_bytes=0)
+    group = GroupCosts(g["gradient_share"], {int(k): v for k, v in g["allreduce_ms"].items()},
+                       g["gradient_bytes"], g["batch_bytes"], g["backward_share"],
+                       g["overlap"]["overlapped_buckets"])
+    return {"model_exposed_ms": round(exposed_allreduce_ms(one_thread, group, 2), 2),
+            "measured_exposed_ms": g["overlap"]["exposed_overlapped_ms"],
+            "model_one_bucket_ms": group.allreduce_ms[2],
+            "measured_one_bucket_ms": g["overlap"]["exposed_one_bucket_ms"]}
 
 
 # --- model -----------------------------------------------------------------------------------
@@ -427,8 +545,8 @@ def _emulation_actors():
 
         def _update(self) -> None:
             """One update: alone, the calibrated cost; in a group of N, rank 0's serial part,
-            its 1/N of the shared part while each peer spends its own, then the all-reduce
-            measured for N ranks on loopback."""
+            its 1/N of the shared part while each peer spends its own, then what the
+            backward does not hide of the all-reduce measured for N ranks on loopback."""
             cost = self.costs.learner_ms_per_update
             if not self.peers:
                 spend(cost, self.busy)
@@ -439,7 +557,7 @@ def _emulation_actors():
             pending = [peer.answer.remote(shared, self.busy) for peer in self.peers]
             spend(shared, self.busy)
             ray.get(pending)
-            spend(allreduce_ms(self.group, learners, nodes=1), self.busy)
+            spend(exposed_allreduce_ms(self.costs, self.group, learners), self.busy)
 
         def _train(self) -> None:
             while self.limiter.sample(self.rows_per_batch):
@@ -695,15 +813,17 @@ def main() -> None:
     costs = calibrate(measured["runs"][1], measured["weights_bytes"], measured["episode_bytes"],
                       PracticeBudget.envs_per_worker)
     fast_learner = replace(costs, learner_ms_per_update=costs.learner_ms_per_update / 10)
-    if "group" not in measured:  # the learner group's costs, measured on this machine
+    if "overlap" not in measured.get("group", {}):  # the group's costs, measured here
         split = measure_update_split(args.checkpoint, args.dataset)
         measured["group"] = {**split, "allreduce_ms": measure_allreduce(
-            split["gradient_bytes"] // 4)}
+            split["gradient_bytes"] // 4),
+            "overlap": measure_group_overlap(args.checkpoint, args.dataset)}
         if args.out:
             (Path(args.out) / "measured.json").write_text(json.dumps({"measured": measured}))
     g = measured["group"]
     group = GroupCosts(g["gradient_share"], {int(k): v for k, v in g["allreduce_ms"].items()},
-                       g["gradient_bytes"], g["batch_bytes"])
+                       g["gradient_bytes"], g["batch_bytes"], g["backward_share"],
+                       g["overlap"]["overlapped_buckets"])
     if args.model_only:
         emulated = None
     else:
@@ -720,6 +840,7 @@ def main() -> None:
                                                               group=group)
                      for n in (1, 2, 4)},
                   "learner_group": asdict(group),
+                  "overlap_check_2_ranks": overlap_check(g),
                   "nic_bytes_per_s_assumed": NIC_BYTES_PER_S}}))
 
 

@@ -24,6 +24,7 @@ Ray stays out of this module: the ranks other than 0 are reached through a
 from __future__ import annotations
 
 import contextlib
+import functools
 import socket
 from collections.abc import Sequence
 from datetime import timedelta
@@ -54,24 +55,142 @@ class GradientGroup:
     """This process's rank in a ``torch.distributed`` process group of learner ranks."""
 
     def __init__(self, rank: int, world_size: int, init_method: str, backend: str = "gloo",
-                 timeout_s: float = 120.0):
+                 timeout_s: float = 120.0, bucket_bytes: int = 1 << 20):
         if world_size < 2:
             raise ValueError("a gradient group needs at least 2 ranks")
+        if bucket_bytes < 1:
+            raise ValueError(f"bucket_bytes must be positive, got {bucket_bytes}")
         self.rank, self.world_size = rank, world_size
+        self.bucket_bytes = bucket_bytes  # of one overlapped all-reduce of gradients
         dist.init_process_group(backend, init_method=init_method, rank=rank,
                                 world_size=world_size, timeout=timedelta(seconds=timeout_s))
 
     def all_reduce_sum(self, tensor: torch.Tensor) -> torch.Tensor:
         """``tensor`` summed over the ranks, in place; a lost rank raises GroupFailed."""
+        return self.start_sum(tensor).wait()
+
+    def start_sum(self, tensor: torch.Tensor) -> PendingSum:
+        """Start summing ``tensor`` over the ranks in place; the sum is there after
+        :meth:`PendingSum.wait`. Every rank must start its sums in the same order."""
         try:
-            dist.all_reduce(tensor, op=dist.ReduceOp.SUM)
+            return PendingSum(tensor, dist.all_reduce(tensor, op=dist.ReduceOp.SUM,
+                                                      async_op=True))
         except (RuntimeError, dist.DistBackendError) as err:
             raise GroupFailed(f"the gradient all-reduce failed: {err}") from err
+
+    def broadcast(self, tensor: torch.Tensor) -> torch.Tensor:
+        """``tensor`` as rank 0 has it, on every rank (in place)."""
+        try:
+            dist.broadcast(tensor, src=0)
+        except (RuntimeError, dist.DistBackendError) as err:
+            raise GroupFailed(f"a broadcast to the group failed: {err}") from err
         return tensor
 
     def close(self) -> None:
         if dist.is_initialized():
             dist.destroy_process_group()
+
+
+class PendingSum:
+    """An all-reduce under way."""
+
+    def __init__(self, tensor: torch.Tensor, work):
+        self.tensor, self.work = tensor, work
+
+    def wait(self) -> torch.Tensor:
+        try:
+            self.work.wait()
+        except (RuntimeError, dist.DistBackendError) as err:
+            raise GroupFailed(f"the gradient all-reduce failed: {err}") from err
+        return self.tensor
+
+
+class OverlappedGradientSum:
+    """Gradients summed over the group while the backward pass still runs (what DDP's
+    reducer does, for a learner whose losses do not go through one module's forward).
+
+    The parameters are packed into buckets of about ``bucket_bytes`` in the order their
+    gradients become ready; as soon as a bucket's last gradient is accumulated (a
+    post-accumulate-grad hook), its all-reduce starts, and the rest of the backward pass runs
+    beside it. Buckets start strictly in order on every rank, so the ranks' collectives always
+    match even when one rank's gradients arrive in another order (or not at all: a shard
+    without actor rows leaves the actor's gradients out; they count as zeros). The order is
+    recorded in the first backward pass and taken from rank 0, so every rank buckets alike.
+    ``started_in_backward`` counts the buckets of the last pass that started before it ended."""
+
+    def __init__(self, group: GradientGroup, params: Sequence[torch.Tensor]):
+        self.group, self.params, self.bucket_bytes = group, list(params), group.bucket_bytes
+        self.buckets: list[list[int]] | None = None
+        self._arrival: list[int] = []
+        self._active = False
+        self._hooks = [p.register_post_accumulate_grad_hook(functools.partial(self._ready, i))
+                       for i, p in enumerate(self.params)]
+
+    def backward(self, loss: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+        """``loss.backward()`` with every parameter's gradient summed over the group (in
+        ``.grad``); returns ``values`` (a small tensor, e.g. the loss terms) summed too."""
+        self._pending: list[tuple[list[int], PendingSum]] = []
+        self._next = 0
+        self.started_in_backward = 0
+        if self.buckets is not None:
+            self._missing = [len(bucket) for bucket in self.buckets]
+        self._active = True
+        try:
+            loss.backward()
+        finally:
+            self._active = False
+        if self.buckets is None:
+            self._make_buckets()
+        while self._next < len(self.buckets):  # what did not arrive counts as zeros
+            self._start(self._next)
+        summed = self.group.start_sum(values)
+        for bucket, pending in self._pending:
+            flat, offset = pending.wait(), 0
+            for i in bucket:
+                p = self.params[i]
+                p.grad = flat[offset:offset + p.numel()].view_as(p)
+                offset += p.numel()
+        return summed.wait()
+
+    def _ready(self, index: int, _param: torch.Tensor) -> None:
+        if not self._active:
+            return
+        if self.buckets is None:  # the first pass: learn the order
+            self._arrival.append(index)
+            return
+        self._missing[self._bucket_of[index]] -= 1
+        while self._next < len(self.buckets) and self._missing[self._next] == 0:
+            self._start(self._next)
+            self.started_in_backward += 1
+
+    def _start(self, k: int) -> None:
+        bucket = self.buckets[k]
+        grads = [self.params[i].grad for i in bucket]
+        flat = torch.cat([(g if g is not None else torch.zeros_like(self.params[i])).reshape(-1)
+                          for g, i in zip(grads, bucket, strict=True)])
+        self._pending.append((bucket, self.group.start_sum(flat)))
+        self._next = k + 1
+
+    def _make_buckets(self) -> None:
+        """Buckets from rank 0's arrival order (parameters that got no gradient go last)."""
+        seen = set(self._arrival)
+        order = torch.tensor(self._arrival + [i for i in range(len(self.params))
+                                              if i not in seen], dtype=torch.int64)
+        order = self.group.broadcast(order.to(self.params[0].device)).tolist()
+        self.buckets, current, size = [], [], 0
+        for i in order:
+            current.append(i)
+            size += self.params[i].numel() * self.params[i].element_size()
+            if size >= self.bucket_bytes:
+                self.buckets.append(current)
+                current, size = [], 0
+        if current:
+            self.buckets.append(current)
+        self._bucket_of = {i: k for k, bucket in enumerate(self.buckets) for i in bucket}
+
+    def close(self) -> None:
+        for hook in self._hooks:
+            hook.remove()
 
 
 def shard(batch: TensorDict, rank: int, world_size: int) -> TensorDict:

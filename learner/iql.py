@@ -37,6 +37,7 @@ from boss.config import IQLConfig, NetworkConfig
 from boss.envs.actions import DeltaGripper, MaskedDiscrete
 from boss.envs.scene import Scene, get_scene
 from boss.models.networks import critic_head
+from learner.group import OverlappedGradientSum
 
 
 class NonFiniteLossError(FloatingPointError):
@@ -184,6 +185,7 @@ class IQLLearner:
         self.optimizer = torch.optim.AdamW(self._params, lr=iql.lr,
                                            weight_decay=iql.weight_decay, fused=True)
         self.step = 0
+        self._overlap = None  # a group's gradient sum, made at the first group update
 
     @classmethod
     def of(cls, scene: str | Scene, network: NetworkConfig, iql: IQLConfig,
@@ -351,9 +353,10 @@ class IQLLearner:
         Every loss term is a mean over rows (the actor's a weighted one), so the whole batch's
         term is Σ_k share_k · term_k with share_k = this shard's rows (actor: weights) over
         the group's; the all-reduce of share-scaled gradients is then the whole batch's
-        gradient. (DDP's equal average would be exact only for equal shares.) The loss values
-        travel in the same buffer, so every rank sees the whole batch's losses and refuses a
-        non-finite one together."""
+        gradient. (DDP's equal average would be exact only for equal shares.) The sums run
+        bucket by bucket while the backward pass goes on (:class:`OverlappedGradientSum`);
+        the loss values are summed after them, so every rank sees the whole batch's losses
+        and refuses a non-finite one together."""
         weight = self._actor_weight(batch)
         counts = group.all_reduce_sum(torch.tensor([float(batch.batch_size[0]), weight],
                                                    dtype=torch.float64, device=self.device))
@@ -365,18 +368,16 @@ class IQLLearner:
         if weight > 0:  # a shard without weighted rows adds nothing (its own mean is 0/0)
             scaled["loss_actor"] = terms["loss_actor"] * actor_share
             local = local + scaled["loss_actor"]
-        local.backward()
-        grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in self._params]
         values = torch.stack([scaled.get(k, torch.zeros((), device=self.device)).detach().float()
                               for k in ("loss_qvalue", "loss_value", "loss_actor")])
-        flat = group.all_reduce_sum(torch.cat([g.reshape(-1) for g in grads] + [values]))
-        summed = dict(zip(("loss_qvalue", "loss_value", "loss_actor"),
-                          flat[-3:].unbind(), strict=True))
+        if self._overlap is None or self._overlap.group is not group:  # a new group
+            if self._overlap is not None:
+                self._overlap.close()
+            self._overlap = OverlappedGradientSum(group, self._params)
+        values = self._overlap.backward(local, values)
+        summed = dict(zip(("loss_qvalue", "loss_value", "loss_actor"), values.unbind(),
+                          strict=True))
         self._check_finite(sum(summed.values()), summed)
-        offset = 0
-        for p in self._params:
-            p.grad = flat[offset:offset + p.numel()].view_as(p)
-            offset += p.numel()
         return summed
 
     # --- queries ----------------------------------------------------------------------------

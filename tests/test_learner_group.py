@@ -44,10 +44,12 @@ def _flat(learner: IQLLearner) -> torch.Tensor:
 
 def _rank(rank: int, world_size: int, init_method: str, imitate: str, out) -> None:
     torch.set_num_threads(1)
-    group = GradientGroup(rank, world_size, init_method)
+    # small buckets: many all-reduces, most started while the backward pass runs
+    group = GradientGroup(rank, world_size, init_method, bucket_bytes=16 << 10)
     learner = _learner(imitate)
     metrics = [learner.update(shard(batch, rank, world_size), group) for batch in _batches()]
-    out.put((rank, _flat(learner).numpy(), metrics))  # numpy: pickled, not shared memory
+    overlap = (len(learner._overlap.buckets), learner._overlap.started_in_backward)
+    out.put((rank, _flat(learner).numpy(), metrics, overlap))  # numpy: pickled, not shared
     group.close()
 
 
@@ -62,14 +64,15 @@ def test_two_ranks_on_half_the_rows_take_the_step_one_learner_takes_on_all(imita
     ranks = [context.Process(target=_rank, args=(r, 2, init, imitate, out)) for r in (0, 1)]
     for p in ranks:
         p.start()
-    results = dict((rank, (flat, metrics)) for rank, flat, metrics in
+    results = dict((rank, (flat, metrics, overlap)) for rank, flat, metrics, overlap in
                    (out.get(timeout=300) for _ in ranks))
     for p in ranks:
         p.join(timeout=60)
         assert p.exitcode == 0
     reference = _flat(one)
     for rank in (0, 1):
-        flat, metrics = results[rank]
+        flat, metrics, (buckets, started_in_backward) = results[rank]
+        assert buckets > 3 and started_in_backward > 0  # the sums overlapped the backward
         flat = torch.from_numpy(flat)
         torch.testing.assert_close(flat, reference, rtol=1e-4, atol=1e-5)
         for got, want in zip(metrics, expected, strict=True):  # the whole batch's losses
@@ -78,9 +81,11 @@ def test_two_ranks_on_half_the_rows_take_the_step_one_learner_takes_on_all(imita
     assert not torch.allclose(reference, _flat(_learner(imitate)))
 
 
-def test_a_group_needs_two_ranks():
+def test_a_group_needs_two_ranks_and_positive_buckets():
     with pytest.raises(ValueError, match="at least 2"):
         GradientGroup(0, 1, "tcp://127.0.0.1:1")
+    with pytest.raises(ValueError, match="bucket_bytes must be positive"):
+        GradientGroup(0, 2, "tcp://127.0.0.1:1", bucket_bytes=0)
 
 
 def test_a_shard_takes_every_nth_row():

@@ -79,6 +79,18 @@ def test_a_learner_group_splits_the_shared_part_and_pays_the_all_reduce():
         scale.learner_ms_per_update(COSTS, GROUP, 3)
 
 
+def test_an_overlapped_all_reduce_is_hidden_by_the_backward_up_to_its_last_bucket():
+    overlapped = scale.GroupCosts(gradient_share=0.8, allreduce_ms={2: 3.0, 4: 5.0},
+                                  gradient_bytes=8_000_000, batch_bytes=1_000_000,
+                                  backward_share=0.5, buckets=5)
+    # 4 ranks: a backward of 40 ms * 0.5 / 4 = 5 ms, 4/5 of it beside the sums: 4 ms hidden
+    assert scale.exposed_allreduce_ms(COSTS, overlapped, 4) == pytest.approx(1.0)
+    # 2 ranks: a 10 ms backward hides all but the last of 5 buckets
+    assert scale.exposed_allreduce_ms(COSTS, overlapped, 2) == pytest.approx(3.0 / 5)
+    assert scale.learner_ms_per_update(COSTS, overlapped, 4) == pytest.approx(8 + 8 + 1)
+    assert scale.exposed_allreduce_ms(COSTS, GROUP, 4) == 5.0  # one bucket: nothing hidden
+
+
 def test_a_node_table_gives_every_learner_rank_a_core():
     rows = scale.node_table(COSTS, cores=16, nodes=4, learners=4, group=GROUP)
     assert rows[0]["workers"] == 64 - 4 - 2 and rows[0]["learners"] == 4
@@ -87,3 +99,13 @@ def test_a_node_table_gives_every_learner_rank_a_core():
 def test_the_all_reduce_is_measured_between_processes():
     measured = scale.measure_allreduce(1000, world_sizes=(2,), repeats=3)
     assert set(measured) == {2} and measured[2] > 0
+
+
+def test_real_two_rank_updates_are_timed_alone_one_bucket_and_overlapped(household_checkpoint):
+    measured = scale.measure_group_overlap(household_checkpoint, updates=5, bucket_bytes=4096)
+    assert measured["alone_ms"] > 0 and measured["one_bucket_ms"] > 0
+    assert measured["overlapped_buckets"] > 1
+    assert measured["exposed_overlapped_ms"] == pytest.approx(
+        measured["overlapped_ms"] - measured["alone_ms"], abs=0.01)
+    split = scale.measure_update_split(household_checkpoint, repeats=3)
+    assert 0 < split["backward_share"] < split["gradient_share"] < 1
