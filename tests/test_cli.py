@@ -129,3 +129,10 @@ def test_quickstart_end_to_end(tmp_path):
             assert summary["updates"] > 0 and summary["warmup_episodes"] == 1
             assert list((cells / name / "unseen-0" / f"seed-{seed}" / "train" / "episodes")
                         .glob("*.mcap"))
+    # the household run's logs pass a strict third-party checker, and a browser shows them
+    # (no /frame was logged: the pictures are re-rendered from the logged views)
+    from viewer_check import assert_logs_pass_the_checker, assert_viewer_shows_the_run
+
+    train = cells / "boss" / "unseen-0" / "seed-0" / "train"
+    assert_logs_pass_the_checker(train)
+    assert_viewer_shows_the_run(train, tmp_path / "view", boss)

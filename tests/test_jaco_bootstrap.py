@@ -234,6 +234,7 @@ def test_pretrain_bootstrap_eval_end_to_end_through_the_cli(tmp_path):
     """The issue's tiny pipeline: dataset -> pretrain -> bootstrap (BOSS with the packaged
     LLM) -> zero-shot eval on the four tasks, with and without ProgPrompt."""
     from test_cli import boss
+    from viewer_check import assert_logs_pass_the_checker, assert_viewer_shows_the_run
 
     data, pre, run = tmp_path / "ds", tmp_path / "pre", tmp_path / "run"
     steps = [("dataset", "jaco", "--out", str(data), "--num-trajectories", "10"),
@@ -252,6 +253,10 @@ def test_pretrain_bootstrap_eval_end_to_end_through_the_cli(tmp_path):
     assert json.loads((run / "config.json").read_text())["bootstrap"]["imitate"] == "successful"
     verify = boss("episodes", "verify", str(run))
     assert verify.returncode == 0, verify.stdout + verify.stderr
+    # its logs pass a strict third-party checker, and a browser shows them (the kitchen's
+    # two cameras logged as /frame pictures)
+    assert_logs_pass_the_checker(run)
+    assert_viewer_shows_the_run(run, tmp_path / "view", boss)
     checkpoint = str(run / "checkpoints" / "latest.pt")
     for planner in ("none", "progprompt"):
         result = boss("eval", "--checkpoint", checkpoint, "--floorplan", "jaco", "--planner",

@@ -335,7 +335,8 @@ class Bootstrapper:
             # the prompt lists what was executed: the primitives, also those of a composite
             probs, transcript = self.propose(texts, episode.executed)
             episode.llm_ms += (time.perf_counter() - started) * 1000
-            episode.llm_transcripts.append(transcript)
+            # "t": the step the proposed skill starts at (where a viewer shows the call)
+            episode.llm_transcripts.append({**transcript, "t": episode.length})
             probs = np.asarray(probs, dtype=np.float64) * allowed
             if probs.sum() <= 0:  # all the mass was on the repeat
                 probs = allowed.astype(np.float64)
@@ -424,7 +425,7 @@ class Bootstrapper:
             name, transcript = self.summarize(episode.executed)
             episode.llm_ms += (time.perf_counter() - started) * 1000
             episode.summary = name
-            episode.llm_transcripts.append(transcript)
+            episode.llm_transcripts.append({**transcript, "t": episode.length})
         episode.labels = relabel(episode, episode.summary)
         eligible = episode.outcome == "success" or not self.config.add_only_successful_chains
         if episode.summary and eligible:

@@ -9,7 +9,15 @@ Channels (JSON-encoded, JSON-schema described):
 * ``/skill``: skill events (start, success, timeout) with the skill's annotation;
 * ``/llm``: the LLM transcripts (proposal distributions, summaries);
 * ``/frame``: rendered pictures as ``foxglove.CompressedImage`` (PNG), every ``frame_every``
-  steps, so Foxglove shows them as a video (the kitchen: front and wrist camera side by side).
+  steps, so Foxglove shows them as a video (the kitchen: front and wrist camera side by side);
+* ``/log``: the skill events, LLM calls and outcome as ``foxglove.Log`` lines (Foxglove's Log
+  panel).
+
+Log times are synthetic: an episode plays at one step per ``STEP_NS`` (10 steps/s) from when it
+was written, never before the file's previous message, and its messages are written in
+log-time order; each channel's ``sequence`` counts its messages in the file from 1. Only chunk
+and message indexes are written (the files hold no attachments or metadata, whose empty index
+groups a strict checker refuses), so ``pymcap-cli doctor`` finds no errors.
 
 Files are written with zstd chunks and finished when a chunk of episodes is complete; a file
 cut short by a crash still reads up to its last complete chunk (:func:`read_episodes`). File
@@ -34,9 +42,11 @@ from pathlib import Path
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 
 from boss.envs.scene import get_scene, scene_names, scene_of
+
+STEP_NS = 100_000_000  # log-time spacing of an episode's steps: played back at 10 steps/s
 
 
 def _step_fields() -> dict:
@@ -98,7 +108,23 @@ SCHEMAS = {
         "data": {"type": "string", "contentEncoding": "base64"},
         "format": {"type": "string"}}},
 }
-SCHEMA_NAMES = {"/frame": "foxglove.CompressedImage"}
+SCHEMAS["/log"] = {"type": "object", "title": "foxglove.Log", "properties": {
+    "timestamp": SCHEMAS["/frame"]["properties"]["timestamp"],
+    "level": {"type": "integer", "description": "1 debug, 2 info, 3 warning, 4 error"},
+    "message": {"type": "string"}, "name": {"type": "string"}, "file": {"type": "string"},
+    "line": {"type": "integer"}}}
+SCHEMA_NAMES = {"/frame": "foxglove.CompressedImage", "/log": "foxglove.Log"}
+_INFO, _WARNING = 2, 3  # foxglove.Log levels
+
+
+def _llm_line(transcript: dict) -> str:
+    """One line for a transcript: the name the LLM gave, or its likeliest next skills."""
+    if transcript.get("operation") == "summarize":
+        return f"LLM named the chain: {transcript.get('summary')!r}"
+    distribution = transcript.get("distribution") or {}
+    top = sorted(distribution.items(), key=lambda kv: -kv[1])[:3]
+    return (f"LLM {transcript.get('operation', 'call')}: "
+            + (", ".join(f"{skill!r} {p:.2f}" for skill, p in top) or "no answer"))
 
 
 def _png(image: np.ndarray) -> bytes:
@@ -155,17 +181,23 @@ class EpisodeLogWriter:
         self._writer: Writer | None = None
         self._stream = None
         self._channels: dict[str, int] = {}
+        self._sequence: dict[str, int] = {}
+        self._last_log_time_ns = 0
         self.files: list[Path] = []
 
     def _open(self) -> None:
         path = self.directory / log_file_name(self.worker_id, self.incarnation,
                                               self._file_index)
         self._stream = open(path, "xb")  # noqa: SIM115 (closed in close); never overwrites
-        # small chunks: each episode ends up in complete chunks soon after it is written
+        # small chunks: each episode ends up in complete chunks soon after it is written.
+        # Chunk and message indexes only: the files hold no attachments or metadata, and an
+        # index group with no records would get a summary offset of its own, which strict
+        # checkers (pymcap-cli doctor) refuse.
         self._writer = Writer(self._stream, chunk_size=256 * 1024,
-                              compression=CompressionType.ZSTD)
+                              compression=CompressionType.ZSTD,
+                              index_types=IndexType.CHUNK | IndexType.MESSAGE)
         self._writer.start(profile="boss", library="boss")
-        self._channels = {}
+        self._channels, self._sequence = {}, {}
         for topic, schema in SCHEMAS.items():
             schema_id = self._writer.register_schema(
                 name=SCHEMA_NAMES.get(topic, schema["title"]), encoding="jsonschema",
@@ -175,15 +207,26 @@ class EpisodeLogWriter:
         self.files.append(path)
 
     def _put(self, topic: str, payload: dict, log_time_ns: int) -> None:
+        """One message; ``sequence`` counts the channel's messages in this file from 1."""
+        self._sequence[topic] = self._sequence.get(topic, 0) + 1
         self._writer.add_message(self._channels[topic], log_time=log_time_ns,
-                                 data=json.dumps(payload).encode(), publish_time=log_time_ns)
+                                 data=json.dumps(payload).encode(), publish_time=log_time_ns,
+                                 sequence=self._sequence[topic])
 
     def write(self, episode, episode_id: str, meta: dict) -> None:
         """Log one finished :class:`~boss.bootstrap.Episode` with its ``meta`` (seed, policy
         version, library version, ...)."""
         if self._writer is None:
             self._open()
-        base = time.time_ns()
+        # log times: the episode as if it had been played at one step per STEP_NS from when
+        # it was written (no earlier than the file's last message, so a file's times only
+        # grow); the messages are written in log-time order
+        base = max(time.time_ns(), self._last_log_time_ns + STEP_NS)
+        messages: list[tuple[int, str, dict]] = []
+
+        def at(t: int) -> int:
+            return base + t * STEP_NS
+
         starts = {}
         for segment in episode.segments:
             starts.setdefault(segment.start, segment.annotation)
@@ -192,29 +235,30 @@ class EpisodeLogWriter:
         for t in range(episode.length):
             frame = episode.frames[t]
             if t in starts:
-                self._put("/skill", {"episode_id": episode_id, "t": t, "event": "start",
-                                     "annotation": starts[t]}, base + t)
+                messages.append((at(t), "/skill", {"episode_id": episode_id, "t": t,
+                                                   "event": "start", "annotation": starts[t]}))
             step = {"episode_id": episode_id, "t": t, **_observation_json(frame),
                     "action": _action_json(episode.actions[t]),
                     "action_name": actions.name(episode.actions[t]),
                     "reward": episode.rewards[t], "language": language[t]}
             if episode.masks[t] is not None:
                 step["allowed_actions"] = np.flatnonzero(episode.masks[t]).tolist()
-            self._put("/step", step, base + t)
+            messages.append((at(t), "/step", step))
         for segment in episode.segments:
-            self._put("/skill", {"episode_id": episode_id, "t": segment.end - 1,
-                                 "event": "success" if segment.success else "timeout",
-                                 "annotation": segment.annotation}, base + segment.end - 1)
+            messages.append((at(segment.end - 1), "/skill", {
+                "episode_id": episode_id, "t": segment.end - 1,
+                "event": "success" if segment.success else "timeout",
+                "annotation": segment.annotation}))
         for t, image in episode.images:
-            self._put("/frame", {"timestamp": {"sec": (base + t) // 10**9,
-                                               "nsec": (base + t) % 10**9},
-                                 "frame_id": f"{episode_id}/{t}", "format": "png",
-                                 "data": base64.b64encode(_png(image)).decode()}, base + t)
+            messages.append((at(t), "/frame", {
+                "timestamp": {"sec": at(t) // 10**9, "nsec": at(t) % 10**9},
+                "frame_id": f"{episode_id}/{t}", "format": "png",
+                "data": base64.b64encode(_png(image)).decode()}))
         for transcript in episode.llm_transcripts:
-            self._put("/llm", {"episode_id": episode_id, "transcript": transcript},
-                      base + episode.length)
+            messages.append((at(transcript.get("t", episode.length)), "/llm",
+                             {"episode_id": episode_id, "transcript": transcript}))
         last = episode.frames[episode.length]
-        self._put("/episode", {
+        messages.append((at(episode.length), "/episode", {
             "episode_id": episode_id, "worker_id": self.worker_id,
             "incarnation": self.incarnation,
             "floorplan": episode.floorplan, "chain": episode.chain,
@@ -227,12 +271,37 @@ class EpisodeLogWriter:
             "skill_starts": list(episode.skill_starts),
             "final_observation": _observation_json(last),
             "added_primitives": [str(p) for p in episode.added_primitives],
-            "llm_ms": round(episode.llm_ms, 1), **meta},
-                  base + episode.length)
+            "llm_ms": round(episode.llm_ms, 1), **meta}))
+        messages += self._log_lines(messages, episode_id)
+        for log_time_ns, topic, payload in sorted(messages, key=lambda m: m[0]):  # stable
+            self._put(topic, payload, log_time_ns)
+        self._last_log_time_ns = max(m[0] for m in messages)
         self._writer.flush()  # the episode's chunk reaches the disk: a crash loses no episode
         self._in_file += 1
         if self._in_file >= self.episodes_per_file:
             self.close()
+
+    @staticmethod
+    def _log_lines(messages: list[tuple[int, str, dict]], episode_id: str) -> list:
+        """The episode's skill events, LLM calls and outcome as ``foxglove.Log`` lines (what
+        Foxglove's Log panel lists, at the time each happened)."""
+        lines = []
+        for log_time_ns, topic, payload in messages:
+            if topic == "/skill":
+                level = _WARNING if payload["event"] == "timeout" else _INFO
+                text = f"step {payload['t']}: {payload['event']}: {payload['annotation']}"
+            elif topic == "/llm":
+                level, text = _INFO, _llm_line(payload["transcript"])
+            elif topic == "/episode":
+                level = _INFO if payload["outcome"] == "success" else _WARNING
+                text = (f"episode {payload['outcome']}: return {payload['return']} in "
+                        f"{payload['length']} steps, chain {' -> '.join(payload['chain'])}")
+            else:
+                continue
+            lines.append((log_time_ns, "/log", {
+                "timestamp": {"sec": log_time_ns // 10**9, "nsec": log_time_ns % 10**9},
+                "level": level, "message": text, "name": episode_id, "file": "", "line": 0}))
+        return lines
 
     @staticmethod
     def _language_per_step(episode) -> list[str]:
@@ -414,18 +483,34 @@ def _counts(values) -> dict[str, int]:
     return dict(sorted(counts.items(), key=lambda kv: (len(kv[0]), kv[0])))
 
 
+def read_file_episodes(path: Path) -> dict[str, dict]:
+    """Everything logged in one file, per episode id: ``meta`` (its ``/episode`` record, with
+    the file), ``steps``, ``skills`` (by step), ``llm`` and ``frames``; episodes the file
+    does not hold whole (cut short) are left out."""
+    topics = {"/step": "steps", "/skill": "skills", "/llm": "llm", "/frame": "frames"}
+    parts: dict[str, dict] = {}
+    metas: dict[str, dict] = {}
+    for topic, payload in iter_messages(Path(path)):
+        if topic == "/episode":
+            metas[payload["episode_id"]] = {**payload, "file": str(path)}
+            continue
+        owner = payload.get("episode_id") or payload.get("frame_id", "").split("/")[0]
+        if topic in topics:
+            episode = parts.setdefault(owner, {key: [] for key in topics.values()})
+            episode[topics[topic]].append(payload)
+    out = {}
+    for owner, meta in metas.items():
+        episode = parts.get(owner, {key: [] for key in topics.values()})
+        episode["skills"].sort(key=lambda e: e["t"])
+        out[owner] = {"meta": meta, **episode}
+    return out
+
+
 def read_episode(run_dir: Path, episode_id: str) -> dict:
     """Everything logged for one episode: metadata, steps, skill events, LLM, frames."""
     for meta in read_episodes(run_dir):
         if meta["episode_id"] == episode_id:
-            out = {"meta": meta, "steps": [], "skills": [], "llm": [], "frames": []}
-            topics = {"/step": "steps", "/skill": "skills", "/llm": "llm", "/frame": "frames"}
-            for topic, payload in iter_messages(Path(meta["file"])):
-                owner = payload.get("episode_id") or payload.get("frame_id", "").split("/")[0]
-                if topic in topics and owner == episode_id:
-                    out[topics[topic]].append(payload)
-            out["skills"].sort(key=lambda e: e["t"])
-            return out
+            return read_file_episodes(Path(meta["file"]))[episode_id]
     raise KeyError(f"no episode {episode_id!r} in {run_dir}")
 
 

@@ -602,6 +602,43 @@ class EpisodesExportCommand:
         return 0
 
 
+@dataclass(frozen=True)
+class EpisodesViewCommand:
+    """Write a run's episodes as static HTML pages (an index, a page per episode with a
+    timeline over its steps, the picture, the skill lane and the LLM's transcripts) and
+    optionally serve them on 127.0.0.1."""
+
+    run_dir: Annotated[Path, tyro.conf.Positional]
+    """A `boss bootstrap` run directory."""
+    episode: str | None = None
+    """Only this episode's page (an id from `boss episodes ls`), beside the index."""
+    out: Path | None = None
+    """Where to write the pages (default RUN_DIR/view)."""
+    serve: bool = False
+    """Serve the pages on 127.0.0.1 after writing them, until Ctrl-C."""
+    port: int = 8000
+    """The port of --serve (0: any free one)."""
+
+    def run_command(self) -> int:
+        from boss.episode_log import log_files
+        from boss.episode_view import INDEX, episode_page, serve, write_view
+
+        if not log_files(self.run_dir):
+            raise UserError(f"{self.run_dir} has no episode logs (episodes/*.mcap)")
+        if not 0 <= self.port <= 65535:
+            raise UserError(f"--port must be within 0-65535, got {self.port}")
+        out = self.out or self.run_dir / "view"
+        try:
+            pages = write_view(self.run_dir, out, self.episode)
+        except KeyError as err:
+            raise UserError(err.args[0]) from None
+        first = out / (episode_page(self.episode) if self.episode else INDEX)
+        print(f"wrote {len(pages)} pages into {out}; open {first}")
+        if self.serve:
+            serve(out, self.port)
+        return 0
+
+
 def _read_episode(run_dir: Path, episode_id: str) -> dict:
     from boss.episode_log import log_files, read_episode
 
@@ -621,7 +658,8 @@ class EpisodesCommand:
               | Annotated[EpisodesShowCommand, tyro.conf.subcommand("show")]
               | Annotated[EpisodesStatsCommand, tyro.conf.subcommand("stats")]
               | Annotated[EpisodesVerifyCommand, tyro.conf.subcommand("verify")]
-              | Annotated[EpisodesExportCommand, tyro.conf.subcommand("export")])
+              | Annotated[EpisodesExportCommand, tyro.conf.subcommand("export")]
+              | Annotated[EpisodesViewCommand, tyro.conf.subcommand("view")])
 
     def run_command(self) -> int:
         return self.command.run_command()

@@ -202,6 +202,11 @@ class Scene(Protocol):
         """How a policy pretrained on the dataset of ``manifest`` observes the scene (stored in
         its checkpoint); raises ValueError where ``network`` cannot read that dataset."""
 
+    def picture_of_step(self, step: dict) -> np.ndarray | None:
+        """A picture (RGB) of a logged ``/step`` record, re-rendered from its logged state, or
+        None where that state cannot give one (``boss episodes view`` then shows the logged
+        ``/frame`` pictures only)."""
+
 
 class PackagedScene:
     """The parts of a :class:`Scene` that live in modules of its package named by convention,
@@ -236,6 +241,9 @@ class PackagedScene:
 
     def layouts_text(self, show: str | None) -> str:
         return self._module(self.describe_module).layouts_text(show)
+
+    def picture_of_step(self, step: dict) -> np.ndarray | None:
+        return None  # a scene whose logged state pins its picture says how to draw it
 
 
 @functools.cache

@@ -44,6 +44,14 @@ class HouseholdScene(PackagedScene):
     def owns(self, layout: str) -> bool:
         return layout in F.floorplan_ids("all")
 
+    def picture_of_step(self, step: dict) -> np.ndarray:
+        """The step's egocentric view as the agent saw it (its logged symbolic cells and held
+        object; the agent drawn on the bottom row, the default view)."""
+        from boss.envs.household.render import render_view
+
+        return render_view(np.asarray(step["view"], np.uint8), np.asarray(step["held"], np.uint8),
+                           tile=16)
+
     def layouts(self) -> tuple[str, ...]:
         return F.UNSEEN_IDS
 
