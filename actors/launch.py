@@ -214,6 +214,28 @@ class CpuPlan:
 _started_local_ray = False
 
 
+def _ray_logs_to(path: Path) -> None:
+    """Ray's own log lines (its ``ray`` logger: its warnings, what it says of the cluster)
+    go to ``path`` in the run directory instead of the terminal, where a user sees the
+    progress bar, one-line errors and the final table. Called once Ray is initialised
+    (``ray.init`` resets the logger; with ``configure_logging=False`` it prints nothing)."""
+    import logging
+
+    logger = logging.getLogger("ray")
+    for handler in list(logger.handlers):  # Ray's stderr handler, or an earlier run's file
+        logger.removeHandler(handler)
+        handler.close()
+    handler = logging.FileHandler(path)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    logger.addHandler(handler)
+    logger.propagate = False
+    import ray
+
+    node = getattr(ray._private.worker, "_global_node", None)
+    logger.info("this run's Ray: %s, its own logs in %s", ray.get_runtime_context().gcs_address,
+                node.get_session_dir_path() if node is not None else "its session directory")
+
+
 def _init_ray(address: str | None, allow_unauthenticated: bool = False) -> int | None:
     """Join ``address`` (or $RAY_ADDRESS), or start a local Ray that listens on 127.0.0.1
     only and advertises this machine's cores; returns the local Ray's CPUs (None on a
@@ -240,12 +262,12 @@ def _init_ray(address: str | None, allow_unauthenticated: bool = False) -> int |
     if ray.is_initialized():
         return int(ray.cluster_resources().get("CPU", 0)) if _started_local_ray else None
     if address:
-        ray.init(address=address, log_to_driver=False)
+        ray.init(address=address, log_to_driver=False, configure_logging=False)
         return None
     ray_constants.ENABLE_RAY_CLUSTER = False  # read at ray.init; the variable at import
     # address="local": a fresh instance even if another Ray runs on this machine
     ray.init(address="local", num_cpus=os.cpu_count() or 2, include_dashboard=False,
-             _node_ip_address="127.0.0.1", log_to_driver=False)
+             _node_ip_address="127.0.0.1", log_to_driver=False, configure_logging=False)
     _started_local_ray = True
     return int(ray.cluster_resources().get("CPU", 0))
 
@@ -305,6 +327,7 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
 
     try:
         local_cpus = _init_ray(run.ray_address, run.allow_unauthenticated_ray)
+        _ray_logs_to(out / "ray.log")  # after ray.init, which resets Ray's logger
         return _run(run, loop, llm, dataset, use_llm, previous, attempt, progress, local_cpus)
     except ray.exceptions.RayError as err:
         raise RunError(f"the run failed: {first_line(err)}") from None
@@ -327,11 +350,15 @@ def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset
         run.budget.warmup_episodes, run.budget.learner_mode, run.samples_per_insert,
         run.rate_tolerance_updates, checkpoint, run.imitate, run.advantage_steps, loop.seed,
         run.num_learners, device)
-    llm_args = (LLMArgs(replace(llm, n_threads=cpus.threads(cpus.llm)),
-                        scene_of(loop.floorplan).prompt_context(), run.llm_replicas,
-                        run.llm_timeout_s, run.llm_max_consecutive_failures, cpus.llm,
-                        LLMArgs.texts_of(loop.floorplan, dataset))
-                if use_llm else None)
+    llm_args = None
+    if use_llm:
+        texts = LLMArgs.texts_of(loop.floorplan, dataset)
+        texts_file = out / "llm_skill_texts.json"
+        texts_file.write_text(json.dumps(texts))
+        llm_args = LLMArgs(replace(llm, n_threads=cpus.threads(cpus.llm)),
+                           scene_of(loop.floorplan).prompt_context(), run.llm_replicas,
+                           run.llm_timeout_s, run.llm_max_consecutive_failures, cpus.llm,
+                           texts, texts_file)
     transport = None
     try:
         if run.transport == "local":

@@ -77,6 +77,10 @@ class LLMArgs:
     max_consecutive_failures: int
     num_cpus_per_replica: float
     skill_texts: tuple[str, ...]
+    # the same texts written into the run directory, which every node sees: Ray replicas
+    # read them from there, so their constructor arguments stay small (inlined in the actor's
+    # creation task rather than held in the object store, where a restart could lose them)
+    skill_texts_file: Path | None = None
 
     @staticmethod
     def texts_of(floorplan: str, dataset: Path) -> tuple[str, ...]:
@@ -127,7 +131,7 @@ class RayTransport:
             try:
                 self.pool = LLMPool(llm.config, llm.prompts, llm.num_replicas, llm.timeout_s,
                                     num_cpus_per_replica=llm.num_cpus_per_replica,
-                                    skill_texts=list(llm.skill_texts))
+                                    skill_texts_file=llm.skill_texts_file)
             except BaseException:  # the caller has no transport to shut down yet
                 ray.kill(self.learner_handle)
                 raise

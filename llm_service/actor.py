@@ -10,9 +10,11 @@ it answers or the timeout is spent (then it falls back).
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import ray
 
@@ -30,7 +32,10 @@ class LLMReplica:
 
     def __init__(self, config: LLMConfig, prompts: PromptContext,
                  backend_factory: Callable | None = None,
-                 embedder_factory: Callable | None = None, skill_texts: list[str] | None = None):
+                 embedder_factory: Callable | None = None, skill_texts: list[str] | None = None,
+                 skill_texts_file: str | None = None):
+        if skill_texts_file is not None:  # read here, so a restarted replica reads it again
+            skill_texts = json.loads(Path(skill_texts_file).read_text())
         backend = backend_factory() if backend_factory is not None else None
         embedder = embedder_factory() if embedder_factory is not None else None
         self.service = LLMService(config, backend=backend, embedder=embedder,
@@ -58,15 +63,18 @@ class LLMPool(LLMClient):
                  timeout_s: float = 120.0,
                  backend_factory: Callable | None = None, num_cpus_per_replica: float = 1.0,
                  embedder_factory: Callable | None = None, skill_texts: list[str] | None = None,
-                 max_consecutive_failures: int = 10):
+                 max_consecutive_failures: int = 10, skill_texts_file: Path | None = None):
         if num_replicas < 1:
             raise ValueError(f"num_replicas must be at least 1, got {num_replicas}")
         super().__init__(max_consecutive_failures)
         self.timeout_s = timeout_s
         self.retries = 0  # calls repeated because their replica was restarting
+        # large arguments would live in the object store, which a replica's restart cannot
+        # count on: many texts travel as a file path (``skill_texts_file``) instead
+        file = str(skill_texts_file) if skill_texts_file is not None else None
         self.replicas = [LLMReplica.options(num_cpus=num_cpus_per_replica).remote(
-            replica_config(config, i), prompts, backend_factory, embedder_factory, skill_texts)
-            for i in range(num_replicas)]
+            replica_config(config, i), prompts, backend_factory, embedder_factory, skill_texts,
+            file) for i in range(num_replicas)]
         self._next = 0
 
     def _ask(self, method: str, args: tuple) -> Answer:

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -16,6 +17,19 @@ def boss(*args, cwd=None, timeout=600):
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     return subprocess.run([BOSS, *args], capture_output=True, text=True, cwd=cwd, env=env,
                           timeout=timeout)
+
+
+# what Ray prints of its own: its Python logger's lines, its C++ core's, its workers' output
+RAY_LOG_LINE = re.compile(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3}\s+(DEBUG|INFO|WARNING|ERROR)\s"
+                          r"|\[\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3} [DIWEF] \d+ \d+\]"
+                          r"|\((raylet|pid=\d+|\w+ pid=\d+)\) )")
+
+
+def assert_no_ray_log_line(result) -> None:
+    """A run's terminal output (the progress bar's carriage returns split into lines) holds
+    nothing Ray printed on its own."""
+    lines = (result.stdout + result.stderr).replace("\r", "\n").splitlines()
+    assert [line for line in lines if RAY_LOG_LINE.match(line.strip())] == []
 
 
 @pytest.mark.parametrize("args", [
@@ -110,6 +124,7 @@ def test_quickstart_end_to_end(tmp_path):
                   "--language-hidden", "8", "--llm.model", "smollm2-135m",
                   "--llm.num-samples", "2")
     assert result.returncode == 0, result.stderr[-2000:]
+    assert_no_ray_log_line(result)  # Ray's own lines went to each run's ray.log
     rows = [line for line in result.stdout.splitlines() if line.startswith("| ")]
     for method in ("No Bootstrap", "No Bootstrap (matched)", "BOSS-Rand", "BOSS"):
         assert sum(line.startswith(f"| {method} |") for line in rows) == 2, method  # IQM, mean

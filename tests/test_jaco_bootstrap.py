@@ -233,7 +233,7 @@ def test_boss_bootstrap_jaco_runs_on_ray_and_its_logs_verify(jaco_checkpoint, tm
 def test_pretrain_bootstrap_eval_end_to_end_through_the_cli(tmp_path):
     """The issue's tiny pipeline: dataset -> pretrain -> bootstrap (BOSS with the packaged
     LLM) -> zero-shot eval on the four tasks, with and without ProgPrompt."""
-    from test_cli import boss
+    from test_cli import assert_no_ray_log_line, boss
     from viewer_check import assert_logs_pass_the_checker, assert_viewer_shows_the_run
 
     data, pre, run = tmp_path / "ds", tmp_path / "pre", tmp_path / "run"
@@ -247,6 +247,11 @@ def test_pretrain_bootstrap_eval_end_to_end_through_the_cli(tmp_path):
     for command in steps:
         result = boss(*command, timeout=900)
         assert result.returncode == 0, (command[0], result.stderr[-2000:])
+    # what the user saw of the run on Ray with the LLM: no line Ray printed on its own
+    # (its logger writes to the run's ray.log; the LLM replicas' arguments are small, so
+    # Ray's core no longer warns that a restart could lose them)
+    assert_no_ray_log_line(result)
+    assert "this run's Ray: " in (run / "ray.log").read_text()
     summary = json.loads((run / "summary.json").read_text())
     assert summary["llm"] is not None and summary["llm_failures"] == 0
     # the kitchen's default: the policy imitates only the rows of labels that succeeded

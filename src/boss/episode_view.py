@@ -278,6 +278,7 @@ _STYLE = """
 body { font: 14px/1.4 system-ui, sans-serif; margin: 1.2em; color: #222; }
 h1 { font-size: 1.3em; } table { border-collapse: collapse; }
 th, td { padding: 2px 8px; text-align: left; border-bottom: 1px solid #ddd; }
+#episodes td:first-child { white-space: nowrap; }
 tr.success td:nth-child(5) { color: #137333; } tr.failure td:nth-child(5) { color: #b3261e; }
 .filters label { margin-right: 1.2em; }
 .timeline { display: flex; align-items: center; gap: 1em; margin: 1em 0 .4em; }
