@@ -61,8 +61,8 @@ def test_view_refuses_bad_input_in_one_line(run_dir, tmp_path):  # noqa: F811
     missing = boss("episodes", "view", str(out), "--episode", "nope", "--out",
                    str(tmp_path / "v"))
     assert missing.returncode == 1 and "no episode 'nope'" in missing.stderr
-    port = boss("episodes", "view", str(out), "--port", "70000", "--serve")
-    assert port.returncode == 1 and "--port must be within 0-65535" in port.stderr
+    wrong = boss("episodes", "view", str(out), "--serve", "yes")
+    assert wrong.returncode != 0 and wrong.stdout == ""
 
 
 def test_serve_answers_on_loopback(run_dir, tmp_path):  # noqa: F811
@@ -82,7 +82,10 @@ def test_serve_answers_on_loopback(run_dir, tmp_path):  # noqa: F811
 
     ThreadingHTTPServer.__init__ = remember
     try:
-        thread = threading.Thread(target=episode_view.serve, args=(tmp_path / "view", 0),
+        taken = ThreadingHTTPServer(("127.0.0.1", 0), None)  # serve() must move aside
+        servers.clear()
+        thread = threading.Thread(target=episode_view.serve,
+                                  args=(tmp_path / "view", taken.server_address[1]),
                                   daemon=True)
         thread.start()
         for _ in range(100):
@@ -90,7 +93,8 @@ def test_serve_answers_on_loopback(run_dir, tmp_path):  # noqa: F811
                 break
             threading.Event().wait(0.05)
         host, port = servers[0].server_address[:2]
-        assert host == "127.0.0.1"
+        assert host == "127.0.0.1" and port != taken.server_address[1]
+        taken.server_close()
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/index.html", timeout=10) as page:
             assert b"const EPISODES" in page.read()
     finally:

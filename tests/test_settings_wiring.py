@@ -79,6 +79,9 @@ COMMANDS = {
     ("episodes", "export"): (["run", "e1", "--gif", "a.gif"],
                              {"boss.app.cli:_read_episode": {},
                               "boss.episode_log:export_gif": 3}),
+    ("episodes", "view"): (["run"], {"boss.episode_log:log_files": ["f"],
+                                     "boss.episode_view:write_view": ["p"],
+                                     "boss.episode_view:serve": None}),
 }
 for _scene in ("household", "jaco"):
     COMMANDS[("dataset", _scene)] = (["--out", OUT], {f"scene:{_scene}:generate_dataset": STOP})

@@ -59,9 +59,14 @@ def write_view(run_dir: Path, out: Path, episode_id: str | None = None) -> list[
 
 
 def serve(out: Path, port: int = 8000) -> None:
-    """Serve ``out`` on 127.0.0.1:``port`` until interrupted."""
+    """Serve ``out`` on 127.0.0.1:``port`` (any free port if that one is taken) until
+    interrupted."""
     handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(out))
-    with http.server.ThreadingHTTPServer(("127.0.0.1", port), handler) as server:
+    try:
+        server = http.server.ThreadingHTTPServer(("127.0.0.1", port), handler)
+    except OSError:  # taken
+        server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    with server:
         print(f"viewer at http://127.0.0.1:{server.server_address[1]}/{INDEX}  (Ctrl-C stops)",
               flush=True)
         try:

@@ -615,9 +615,8 @@ class EpisodesViewCommand:
     out: Path | None = None
     """Where to write the pages (default RUN_DIR/view)."""
     serve: bool = False
-    """Serve the pages on 127.0.0.1 after writing them, until Ctrl-C."""
-    port: int = 8000
-    """The port of --serve (0: any free one)."""
+    """Serve the pages on 127.0.0.1 after writing them, until Ctrl-C (port 8000, or a free
+    one if 8000 is taken; the address is printed)."""
 
     def run_command(self) -> int:
         from boss.episode_log import log_files
@@ -625,8 +624,6 @@ class EpisodesViewCommand:
 
         if not log_files(self.run_dir):
             raise UserError(f"{self.run_dir} has no episode logs (episodes/*.mcap)")
-        if not 0 <= self.port <= 65535:
-            raise UserError(f"--port must be within 0-65535, got {self.port}")
         out = self.out or self.run_dir / "view"
         try:
             pages = write_view(self.run_dir, out, self.episode)
@@ -635,7 +632,7 @@ class EpisodesViewCommand:
         first = out / (episode_page(self.episode) if self.episode else INDEX)
         print(f"wrote {len(pages)} pages into {out}; open {first}")
         if self.serve:
-            serve(out, self.port)
+            serve(out)
         return 0
 
 
