@@ -161,17 +161,26 @@ def test_a_replica_serves_the_real_model():
     p.shutdown()
 
 
-@pytest.mark.slow  # ~40 s
-def test_a_gemma_replica_told_the_skill_texts_samples_from_the_cut_vocabulary():
-    """The default bootstrapping path: the driver names the skill texts, the replica builds
-    (or reuses) the cut-vocabulary copy and its proposals and summaries come from it."""
+@pytest.mark.slow  # ~60 s
+def test_a_gemma_replica_told_the_skill_texts_samples_from_the_cut_vocabulary(tmp_path):
+    """The default bootstrapping path: the driver writes the skill texts into the run
+    directory, the replica reads them and builds (or reuses) the cut-vocabulary copy, and its
+    proposals and summaries come from it; a replica killed and restarted by Ray reads them
+    again (its constructor arguments are a path, not texts held in the object store)."""
+    import json
+
+    texts = tmp_path / "llm_skill_texts.json"
+    texts.write_text(json.dumps(LIBRARY))
     p = LLMPool(prompts=PROMPTS,
                 config=LLMConfig(num_samples=3), num_replicas=1, num_cpus_per_replica=0.5,
-                skill_texts=LIBRARY)
+                skill_texts_file=texts)
     answer = p.propose(LIBRARY, ["Pick up the knife."])
     summary = p.summarize(["Pick up the knife.", "Put the knife in the drawer."])
     assert p.failures == 0
-    assert 30_000 < answer.transcript["sample_vocabulary"] < 40_000  # of 262,144
-    assert summary.transcript["attempts"][0]["sample_vocabulary"] == answer.transcript[
-        "sample_vocabulary"]
+    vocabulary = answer.transcript["sample_vocabulary"]
+    assert 30_000 < vocabulary < 40_000  # of 262,144
+    assert summary.transcript["attempts"][0]["sample_vocabulary"] == vocabulary
+    os.kill(ray.get(p.replicas[0].pid.remote()), signal.SIGKILL)
+    again = p.propose(LIBRARY, ["Put the knife in the drawer."])  # a fresh request
+    assert p.failures == 0 and again.transcript["sample_vocabulary"] == vocabulary
     p.shutdown()
