@@ -95,6 +95,9 @@ class BootstrapRunConfig:
     starts one."""
     frame_every: int = 4
     """Render a picture into the episode logs every this many steps (0: none)."""
+    log_values: bool = True
+    """Log V(s, z) of every step, for the language the policy was given (one more critic
+    pass per step on the workers; `boss episodes view` plots it)."""
     episodes_per_file: int = 25
     """Episodes per MCAP file (per worker)."""
     checkpoint_every_s: float = 120.0

@@ -105,7 +105,8 @@ class RolloutWorker:
 
     def __init__(self, worker_id: int, config: BootstrapConfig, checkpoint: Path, learner,
                  llm, run_dir: Path, num_envs: int = 4, frame_every: int = 4,
-                 episodes_per_file: int = 25, num_threads: int = 1, incarnation: int = 0):
+                 episodes_per_file: int = 25, num_threads: int = 1, incarnation: int = 0,
+                 log_values: bool = True):
         torch.set_num_threads(num_threads)
         self.worker_id = worker_id
         self.incarnation = incarnation
@@ -122,7 +123,7 @@ class RolloutWorker:
         loop = Bootstrapper(config, env, learner.library_snapshot(), policy, values,
                             table.lookup, propose, summarize,
                             history=checkpoint_config.network.history,
-                            frame_every=frame_every)
+                            frame_every=frame_every, log_values=log_values)
         self.practice = Practice(loop, learner, load_weights=self.policy.load_acting_state,
                                  on_episode=self._log)
         self.log = EpisodeLogWriter(Path(run_dir) / "episodes", worker_id, episodes_per_file,

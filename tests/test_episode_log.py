@@ -21,6 +21,7 @@ def run_dir(tmp_path_factory):
     script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG}, {(PICK_MUG, HEAT_MUG): "Heat the mug."})
     loop = bootstrapper(script)
     loop.frame_every = 4
+    loop.log_values = True
     episodes = run_episodes(loop, 3)
     out = tmp_path_factory.mktemp("run")
     writer = EpisodeLogWriter(out / "episodes", worker_id=1, episodes_per_file=2)
@@ -68,6 +69,8 @@ def test_episode_records_round_trip(run_dir):
     assert [(e["event"], e["annotation"]) for e in first["skills"]] == [
         ("start", PICK_MUG), ("success", PICK_MUG), ("start", HEAT_MUG), ("success", HEAT_MUG)]
     assert [s["reward"] for s in first["steps"]] == episodes[0].rewards
+    assert [s["value"] for s in first["steps"]] == episodes[0].values
+    assert len(episodes[0].values) == episodes[0].length
     assert len(first["frames"]) == len(range(0, episodes[0].length, 4))
     assert [t["transcript"]["operation"] for t in first["llm"]] == ["propose", "summarize"]
 

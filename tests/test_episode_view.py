@@ -21,6 +21,7 @@ def test_an_episode_page_holds_every_step_a_picture_each_and_the_llm_calls_at_th
     episode = episodes[0]
     assert [s["t"] for s in data["steps"]] == list(range(episode.length))
     assert [s["reward"] for s in data["steps"]] == episode.rewards
+    assert [s["value"] for s in data["steps"]] == episode.values  # V(s, z) per step
     # frames were logged every 4 steps; the household re-renders the others from their state
     assert sorted(map(int, data["pictures"])) == list(range(episode.length))
     assert all(uri.startswith("data:image/png;base64,") for uri in data["pictures"].values())

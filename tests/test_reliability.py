@@ -60,6 +60,7 @@ def test_a_logged_episode_rebuilds_the_rows_the_learner_stored(episodes, tmp_pat
         assert again.labels == original.labels and again.chain == original.chain
         assert again.segments == original.segments and again.added_skill == original.added_skill
         assert again.added_primitives == original.added_primitives
+        assert again.values == original.values  # V(s, z) per step, when logged
         assert [t["operation"] for t in again.llm_transcripts] == [
             t["operation"] for t in original.llm_transcripts]
         for label in original.labels:

@@ -168,6 +168,7 @@ class Episode:
     library_version: int = 0
     llm_ms: float = 0.0  # time spent waiting for the LLM
     images: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (step, RGB frame)
+    values: list[float] = field(default_factory=list)  # V(s_t, z_t) per step, if logged
     task: str | None = None  # the evaluation task's instruction (oracle episodes only)
     episode_id: str = ""  # set by whoever logs it (``w0-i0-00012``: worker, incarnation, index)
     added_primitives: tuple[Hashable, ...] = ()  # of ``added_skill`` (hidden from the agent)
@@ -245,13 +246,15 @@ class Bootstrapper:
 
     def __init__(self, config: BootstrapConfig, env: SkillEnv, library: SkillLibrary,
                  policy: Callable, values: Callable, embed: Callable, propose: Callable,
-                 summarize: Callable, history: int = 1, frame_every: int = 0):
+                 summarize: Callable, history: int = 1, frame_every: int = 0,
+                 log_values: bool = False):
         config.validate()
         self.config, self.env, self.library = config, env, library
         self.policy, self.values, self.embed = policy, values, embed
         self.propose, self.summarize = propose, summarize
         self.history = history
         self.frame_every = frame_every  # render a picture every this many steps (0: never)
+        self.log_values = log_values  # V(s, z) of every step into the episode (for its log)
         # where new composites go: this library, or (Practice) the learner's, which sends
         # the new version back
         self.add_skill = library.add
@@ -360,6 +363,7 @@ class Bootstrapper:
             if self.frame_every and episode.length % self.frame_every == 0:
                 episode.images.append((episode.length, self.env.render(env)))
         actions, mask = self._act()
+        values = self._step_values() if self.log_values else None
         outcome = self.env.step(actions)
         self._frames.push(self.env.observations())
         finished = []
@@ -370,6 +374,8 @@ class Bootstrapper:
                                    else actions[env].copy())
             episode.masks.append(mask[env].copy() if mask is not None else None)
             episode.rewards.append(float(outcome.reward[env]))
+            if values is not None:
+                episode.values.append(round(float(values[env]), 5))
             episode.frames.append(obs)
             if outcome.skill_completed[env]:
                 self._complete_primitive(env)
@@ -378,6 +384,12 @@ class Bootstrapper:
             if self._pending[env] is None:  # chain done, failed or capped
                 finished.append(self._finish(env))
         return finished
+
+    def _step_values(self) -> np.ndarray:
+        """V(s, z) of every env's current observation and the language its policy was
+        given (what the critic thought of the step; it changes nothing the loop does)."""
+        return np.asarray(self.values(self._frames.stacked(), self.embed(self._language)),
+                          np.float64)
 
     def _act(self) -> tuple[np.ndarray, np.ndarray | None]:
         outputs = self.policy(self._frames.stacked(), self.embed(self._language))

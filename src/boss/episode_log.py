@@ -94,7 +94,9 @@ SCHEMAS = {
         "allowed_actions": {"type": "array", "description": "discrete actions: the action "
                             "mask's true indices"},
         "action_name": {"type": "string"},
-        "reward": {"type": "number"}, "language": {"type": "string"}}},
+        "reward": {"type": "number"}, "language": {"type": "string"},
+        "value": {"type": "number", "description": "V(s, z) of the step for its language, "
+                  "under the weights that acted (runs with --log-values)"}}},
     "/skill": {"type": "object", "title": "boss.SkillEvent", "properties": {
         "episode_id": {"type": "string"}, "t": {"type": "integer"},
         "event": {"type": "string", "enum": ["start", "success", "timeout"]},
@@ -243,6 +245,8 @@ class EpisodeLogWriter:
                     "reward": episode.rewards[t], "language": language[t]}
             if episode.masks[t] is not None:
                 step["allowed_actions"] = np.flatnonzero(episode.masks[t]).tolist()
+            if episode.values:
+                step["value"] = episode.values[t]
             messages.append((at(t), "/step", step))
         for segment in episode.segments:
             messages.append((at(segment.end - 1), "/skill", {
@@ -375,6 +379,7 @@ def iter_logged_episodes(path: Path) -> Iterator:
             policy_version=payload.get("policy_version", 0),
             library_version=payload.get("library_version", 0),
             llm_ms=payload.get("llm_ms", 0.0), task=payload.get("task"), episode_id=owner,
+            values=[r["value"] for r in rows] if all("value" in r for r in rows) else [],
             added_primitives=tuple(scene.parse_primitive(p)
                                    for p in payload["added_primitives"]))
 

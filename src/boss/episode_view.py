@@ -7,7 +7,8 @@ step the page shows:
 * the picture: the logged ``/frame`` at or before the step, or one re-rendered from the
   step's logged state where the scene can (:meth:`Scene.picture_of_step`; the household's
   egocentric view);
-* the active skill and its language, the action and the reward;
+* the active skill and its language, the action, the reward and V(s, z) (runs that log it:
+  ``boss bootstrap --log-values``, the default), with V over the episode as a line;
 * the skills as a lane of segments, coloured by outcome, with a marker at the step;
 * the LLM's transcripts, each at the step it was asked.
 
@@ -160,6 +161,7 @@ def _pictures(episode: dict) -> dict[int, str]:
 def _step_row(step: dict) -> dict:
     return {"t": step["t"], "action": step.get("action_name", str(step.get("action"))),
             "reward": step["reward"], "language": step.get("language", ""),
+            "value": step.get("value"),
             "allowed": len(step["allowed_actions"]) if "allowed_actions" in step else None}
 
 
@@ -189,6 +191,7 @@ def episode_html(episode: dict) -> str:
 <div class="timeline"><input id="slider" type="range" min="0" value="0">
 <span id="step-label"></span></div>
 <div id="lane" class="lane"><div id="marker" class="marker"></div></div>
+<svg id="values" class="values" viewBox="0 0 1000 60" preserveAspectRatio="none"></svg>
 <div class="main">
   <div class="picture"><img id="picture" alt="the step's picture"><p id="picture-note"></p></div>
   <table class="step"><tbody>
@@ -196,6 +199,7 @@ def episode_html(episode: dict) -> str:
     <tr><th>language</th><td id="language"></td></tr>
     <tr><th>action</th><td id="action"></td></tr>
     <tr><th>reward</th><td id="reward"></td></tr>
+    <tr><th>V(s, z)</th><td id="value"></td></tr>
     <tr><th>return so far</th><td id="return"></td></tr>
     <tr><th>allowed actions</th><td id="allowed"></td></tr>
   </tbody></table>
@@ -236,6 +240,20 @@ function facts(x) {
                  x.cache_hit ? "cached" : undefined].filter(p => p !== undefined);
   return parts.length ? "(" + parts.map(esc).join(", ") + ")" : "";
 }
+const logged = steps.filter(s => s.value !== null && s.value !== undefined);
+const chart = document.getElementById("values");
+if (logged.length) {  // V(s, z) over the episode, the step marked
+  const vs = logged.map(s => s.value), lo = Math.min(...vs), hi = Math.max(...vs);
+  const y = v => 55 - 50 * (hi > lo ? (v - lo) / (hi - lo) : 0.5);
+  const x = t => 1000 * (t + 0.5) / length;
+  chart.innerHTML = `<polyline fill="none" stroke="#1565c0" stroke-width="2"
+    vector-effect="non-scaling-stroke" points="${logged.map(s => x(s.t) + "," + y(s.value))
+    .join(" ")}"/><line id="value-marker" y1="0" y2="60" stroke="#111"
+    vector-effect="non-scaling-stroke"/>
+    <title>V(s, z): ${lo.toFixed(3)} to ${hi.toFixed(3)}</title>`;
+} else {
+  chart.style.display = "none";
+}
 function segmentAt(t) { return segs.find(s => s.start <= t && t < s.end); }
 function show(t) {
   t = Math.max(0, Math.min(length - 1, t));
@@ -247,6 +265,11 @@ function show(t) {
   document.getElementById("language").textContent = step.language || "-";
   document.getElementById("action").textContent = step.action;
   document.getElementById("reward").textContent = step.reward;
+  document.getElementById("value").textContent =
+    step.value === null || step.value === undefined ? "not logged" : step.value.toFixed(4);
+  const vm = document.getElementById("value-marker");
+  if (vm) { vm.setAttribute("x1", 1000 * (t + 0.5) / length);
+            vm.setAttribute("x2", 1000 * (t + 0.5) / length); }
   document.getElementById("return").textContent =
     steps.slice(0, t + 1).reduce((a, s) => a + s.reward, 0);
   document.getElementById("allowed").textContent = step.allowed ?? "-";
@@ -293,6 +316,7 @@ tr.success td:nth-child(5) { color: #137333; } tr.failure td:nth-child(5) { colo
   font-size: 12px; line-height: 24px; padding: 0 4px; box-sizing: border-box; cursor: pointer;
   border-right: 2px solid #fff; color: #fff; }
 .segment.success { background: #2e7d32; } .segment.failure { background: #c62828; }
+.values { width: 100%; height: 60px; background: #f7f9fc; margin-bottom: 1em; }
 .marker { position: absolute; top: 0; width: 2px; height: 28px; background: #111; z-index: 2; }
 .main { display: flex; gap: 2em; align-items: flex-start; }
 .picture img { width: 336px; image-rendering: pixelated; border: 1px solid #ccc; }
