@@ -5,7 +5,9 @@ of both scenes are viewed in their end-to-end tests (test_cli.py, test_jaco_boot
 import json
 import re
 import urllib.request
+from pathlib import Path
 
+import pytest
 from test_cli import boss
 from test_episode_log import run_dir  # noqa: F401 (the fixture: 3 logged household episodes)
 from viewer_check import assert_viewer_shows_the_run
@@ -102,3 +104,20 @@ def test_serve_answers_on_loopback(run_dir, tmp_path):  # noqa: F811
         ThreadingHTTPServer.__init__ = original
         for server in servers:
             server.shutdown()
+
+
+@pytest.mark.slow  # ~3 min: a real run long enough for the shipped policy to chain skills
+def test_a_real_boss_run_s_pages_show_the_llm_at_the_steps_it_was_asked(household_dataset,
+                                                                          tmp_path):
+    """The shipped policy practising with the packaged Gemma for 800 steps completes
+    primitives, so the LLM is asked for next skills and names: the browser must show those
+    transcripts on a page of that real run (the tiny end-to-end runs may make no LLM call)."""
+    shipped = Path(__file__).resolve().parents[1] / "src/boss/pretrained/household-60k.pt"
+    run = tmp_path / "run"
+    result = boss("bootstrap", "household", "--checkpoint", str(shipped), "--dataset",
+                  str(household_dataset), "--out", str(run), "--num-env-steps", "800",
+                  "--num-workers", "1", "--warmup-episodes", "5", "--frame-every", "0",
+                  timeout=900)
+    assert result.returncode == 0, result.stderr[-2000:]
+    seen = assert_viewer_shows_the_run(run, tmp_path / "view", boss, expect_llm=True)
+    assert seen["llm_shown"]
