@@ -249,7 +249,9 @@ def _first_answer(out, processes, timeout_s: float = 600.0):
     raise TimeoutError("the all-reduce ranks did not answer")
 
 
-def _load_for_update(checkpoint: Path, dataset: Path | None):
+def _load_for_update(checkpoint: Path, dataset: Path | None, replay: bool = True):
+    """``checkpoint``'s learner on 1 thread, and (``replay``) a replay of its offline data
+    to sample batches from (which loads the sentence model)."""
     import torch
 
     from boss.data.dataset import SkillDataset
@@ -259,10 +261,11 @@ def _load_for_update(checkpoint: Path, dataset: Path | None):
 
     torch.set_num_threads(1)
     learner, config = load_learner(checkpoint)
-    replay = MixedReplay(SkillDataset.load(dataset or config.dataset.path),
-                         LanguageTable(LanguageEmbedder(default_cache_dir())),
-                         config.iql.batch_size, config.network.history)
-    return learner, replay
+    if not replay:
+        return learner, None
+    return learner, MixedReplay(SkillDataset.load(dataset or config.dataset.path),
+                                LanguageTable(LanguageEmbedder(default_cache_dir())),
+                                config.iql.batch_size, config.network.history)
 
 
 def _median_ms(fn, repeats: int) -> float:
@@ -316,7 +319,7 @@ def _group_rank(rank: int, init_method: str, checkpoint: Path, dataset: Path | N
 
     from learner.group import GradientGroup, shard
 
-    learner, _ = _load_for_update(checkpoint, dataset)
+    learner, _ = _load_for_update(checkpoint, dataset, replay=False)  # batches come from a file
     batches = [shard(b, rank, 2) for b in torch.load(batches_file, weights_only=False)]
     group = GradientGroup(rank, 2, init_method, bucket_bytes=bucket_bytes)
     result = {"buckets_bytes": bucket_bytes}
@@ -390,6 +393,14 @@ class GroupCosts:
     backward_share: float = 0.0
     buckets: int = 1
 
+    @classmethod
+    def of(cls, measured: dict) -> GroupCosts:
+        """From the ``measured["group"]`` part of an output (or its measured.json)."""
+        return cls(measured["gradient_share"],
+                   {int(k): v for k, v in measured["allreduce_ms"].items()},
+                   measured["gradient_bytes"], measured["batch_bytes"],
+                   measured["backward_share"], measured["overlap"]["overlapped_buckets"])
+
 
 def allreduce_ms(group: GroupCosts, learners: int, nodes: int,
                  nic_bytes_per_s: float = NIC_BYTES_PER_S) -> float:
@@ -441,9 +452,7 @@ def overlap_check(measured_group: dict) -> dict:
                        llm_ms_per_call=0.0, llm_calls_per_episode=0.0, env_steps_per_episode=1,
                        updates_per_episode=1, envs_per_worker=1, weights_bytes=0,
                        episode_bytes=0)
-    group = GroupCosts(g["gradient_share"], {int(k): v for k, v in g["allreduce_ms"].items()},
-                       g["gradient_bytes"], g["batch_bytes"], g["backward_share"],
-                       g["overlap"]["overlapped_buckets"])
+    group = GroupCosts.of(g)
     return {"model_exposed_ms": round(exposed_allreduce_ms(one_thread, group, 2), 2),
             "measured_exposed_ms": g["overlap"]["exposed_overlapped_ms"],
             "model_one_bucket_ms": group.allreduce_ms[2],
@@ -821,9 +830,7 @@ def main() -> None:
         if args.out:
             (Path(args.out) / "measured.json").write_text(json.dumps({"measured": measured}))
     g = measured["group"]
-    group = GroupCosts(g["gradient_share"], {int(k): v for k, v in g["allreduce_ms"].items()},
-                       g["gradient_bytes"], g["batch_bytes"], g["backward_share"],
-                       g["overlap"]["overlapped_buckets"])
+    group = GroupCosts.of(g)
     if args.model_only:
         emulated = None
     else:

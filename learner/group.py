@@ -119,7 +119,7 @@ class OverlappedGradientSum:
     ``started_in_backward`` counts the buckets of the last pass that started before it ended."""
 
     def __init__(self, group: GradientGroup, params: Sequence[torch.Tensor]):
-        self.group, self.params, self.bucket_bytes = group, list(params), group.bucket_bytes
+        self.group, self.params = group, list(params)
         self.buckets: list[list[int]] | None = None
         self._arrival: list[int] = []
         self._active = False
@@ -181,7 +181,7 @@ class OverlappedGradientSum:
         for i in order:
             current.append(i)
             size += self.params[i].numel() * self.params[i].element_size()
-            if size >= self.bucket_bytes:
+            if size >= self.group.bucket_bytes:
                 self.buckets.append(current)
                 current, size = [], 0
         if current:

@@ -261,13 +261,19 @@ class IQLLearner:
         ``actor_loss`` called one by one (1-step advantage only): the reference that
         :meth:`losses` is tested against and that ``benchmarks/learner_speed.py`` times."""
         td = self._with_features(self._on_device(batch))
+        return {"loss_qvalue": self.loss.qvalue_loss(td)[0],
+                "loss_value": self.loss.value_loss(td)[0],
+                "loss_actor": self.loss.actor_loss(self._actor_td(td))[0]}
+
+    def _actor_td(self, td: TensorDict) -> TensorDict:
+        """What the actor loss reads: the critic features detached (the actor loss never
+        trains the critic) and, with ``imitate = "successful"``, each row's weight."""
         actor_td = td.clone(recurse=False)
         actor_td["critic_features"] = td["critic_features"].detach()
         if self.iql.imitate == "successful" and "label_success" in td.keys():
+            # TorchRL's weighted mean: sum(w * loss) / sum(w); offline rows always weigh 1
             actor_td["priority_weight"] = td["label_success"].float()
-        return {"loss_qvalue": self.loss.qvalue_loss(td)[0],
-                "loss_value": self.loss.value_loss(td)[0],
-                "loss_actor": self.loss.actor_loss(actor_td)[0]}
+        return actor_td
 
     def _actor_loss(self, td: TensorDict, batch: TensorDict, min_q_target: torch.Tensor,
                     value: torch.Tensor) -> torch.Tensor:
@@ -276,11 +282,7 @@ class IQLLearner:
         The policy sees the critic features detached (the actor loss never trains the critic);
         with ``imitate = "successful"`` rows of failed labels weigh 0."""
         loss = self.loss
-        actor_td = td.clone(recurse=False)
-        actor_td["critic_features"] = td["critic_features"].detach()
-        if self.iql.imitate == "successful" and "label_success" in td.keys():
-            # TorchRL's weighted mean: sum(w * loss) / sum(w); offline rows always weigh 1
-            actor_td["priority_weight"] = td["label_success"].float()
+        actor_td = self._actor_td(td)
         with loss.actor_network_params.to_module(loss.actor_network):
             log_prob = loss.actor_network.get_dist(actor_td).log_prob(actor_td["action"])
         if self.iql.advantage_steps > 1:

@@ -362,8 +362,11 @@ class Bootstrapper:
             episode = self._episodes[env]
             if self.frame_every and episode.length % self.frame_every == 0:
                 episode.images.append((episode.length, self.env.render(env)))
-        actions, mask = self._act()
-        values = self._step_values() if self.log_values else None
+        obs, language = self._frames.stacked(), self.embed(self._language)
+        actions, mask = self._act(obs, language)
+        # V(s, z) of the step (what the critic thought; it changes nothing the loop does)
+        values = (np.asarray(self.values(obs, language), np.float64) if self.log_values
+                  else None)
         outcome = self.env.step(actions)
         self._frames.push(self.env.observations())
         finished = []
@@ -385,14 +388,8 @@ class Bootstrapper:
                 finished.append(self._finish(env))
         return finished
 
-    def _step_values(self) -> np.ndarray:
-        """V(s, z) of every env's current observation and the language its policy was
-        given (what the critic thought of the step; it changes nothing the loop does)."""
-        return np.asarray(self.values(self._frames.stacked(), self.embed(self._language)),
-                          np.float64)
-
-    def _act(self) -> tuple[np.ndarray, np.ndarray | None]:
-        outputs = self.policy(self._frames.stacked(), self.embed(self._language))
+    def _act(self, obs: dict, language) -> tuple[np.ndarray, np.ndarray | None]:
+        outputs = self.policy(obs, language)
         mask = self.env.action_mask()  # None where actions are continuous
         explore = self.rng.random(self.env.num_envs) < self.config.epsilon
         actions = self.env.actions.choose(outputs, mask, greedy=False, generator=self.torch_rng)

@@ -129,7 +129,8 @@ def _llm_line(transcript: dict) -> str:
             + (", ".join(f"{skill!r} {p:.2f}" for skill, p in top) or "no answer"))
 
 
-def _png(image: np.ndarray) -> bytes:
+def png_bytes(image: np.ndarray) -> bytes:
+    """``image`` (RGB) as PNG bytes."""
     from PIL import Image
 
     buffer = io.BytesIO()
@@ -257,7 +258,7 @@ class EpisodeLogWriter:
             messages.append((at(t), "/frame", {
                 "timestamp": {"sec": at(t) // 10**9, "nsec": at(t) % 10**9},
                 "frame_id": f"{episode_id}/{t}", "format": "png",
-                "data": base64.b64encode(_png(image)).decode()}))
+                "data": base64.b64encode(png_bytes(image)).decode()}))
         for transcript in episode.llm_transcripts:
             messages.append((at(transcript.get("t", episode.length)), "/llm",
                              {"episode_id": episode_id, "transcript": transcript}))

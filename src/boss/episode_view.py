@@ -23,14 +23,13 @@ import base64
 import functools
 import html
 import http.server
-import io
 import json
 from pathlib import Path
 
 import numpy as np
 
 from boss.envs.scene import scene_of
-from boss.episode_log import read_episodes, read_file_episodes
+from boss.episode_log import png_bytes, read_episodes, read_file_episodes
 
 INDEX = "index.html"
 
@@ -135,11 +134,8 @@ draw();
 # --- an episode ------------------------------------------------------------------------------
 
 def _png_data_uri(image: np.ndarray) -> str:
-    from PIL import Image
-
-    buffer = io.BytesIO()
-    Image.fromarray(np.asarray(image, np.uint8)).save(buffer, format="PNG", optimize=True)
-    return "data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode()
+    return ("data:image/png;base64,"
+            + base64.b64encode(png_bytes(np.asarray(image, np.uint8))).decode())
 
 
 def _pictures(episode: dict) -> dict[int, str]:
