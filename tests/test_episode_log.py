@@ -88,7 +88,7 @@ def test_a_truncated_file_reads_up_to_its_last_complete_chunk(run_dir, tmp_path)
 
 
 def test_episodes_commands(run_dir, tmp_path):
-    out, _ = run_dir
+    out, episodes = run_dir
     listing = boss("episodes", "ls", str(out))
     assert listing.returncode == 0, listing.stderr
     assert len(listing.stdout.strip().splitlines()) == 4 and "w1-00002" in listing.stdout
@@ -98,6 +98,8 @@ def test_episodes_commands(run_dir, tmp_path):
     export = boss("episodes", "export", str(out), "w1-00000", "--gif", str(gif))
     assert export.returncode == 0, export.stderr
     assert gif.read_bytes()[:6] == b"GIF89a"
+    # a picture per step (replayed from the logged start), not only the logged frames
+    assert f"({episodes[0].length} frames)" in export.stdout
     missing = boss("episodes", "show", str(out), "nope")
     assert missing.returncode == 1 and "no episode 'nope'" in missing.stderr
     empty = boss("episodes", "ls", str(tmp_path))

@@ -12,7 +12,7 @@ from test_cli import boss
 from test_episode_log import run_dir  # noqa: F401 (the fixture: 3 logged household episodes)
 from viewer_check import assert_viewer_shows_the_run
 
-from boss.episode_log import read_episode
+from boss.episode_log import png_bytes, read_episode
 from boss.episode_view import episode_data, write_view
 
 
@@ -24,14 +24,58 @@ def test_an_episode_page_holds_every_step_a_picture_each_and_the_llm_calls_at_th
     assert [s["t"] for s in data["steps"]] == list(range(episode.length))
     assert [s["reward"] for s in data["steps"]] == episode.rewards
     assert [s["value"] for s in data["steps"]] == episode.values  # V(s, z) per step
-    # frames were logged every 4 steps; the household re-renders the others from their state
+    # frames were logged every 4 steps; the others are re-rendered by replaying the episode
+    # from its logged start, and every replayed observation equals the logged one
     assert sorted(map(int, data["pictures"])) == list(range(episode.length))
+    assert data["replay"] == {"replayed": True, "diverged_at": None}
     assert all(uri.startswith("data:image/png;base64,") for uri in data["pictures"].values())
     assert [(s["annotation"], s["success"]) for s in data["segments"]] == [
         (s.annotation, s.success) for s in episode.segments]
     # the proposal at the step its skill started, the summary at the end
     assert [(x["operation"], x["t"]) for x in data["llm"]] == [
         ("propose", episode.segments[1].start), ("summarize", episode.length)]
+
+
+def test_a_replay_redraws_the_logged_frames_exactly_and_says_where_a_log_leaves_it(
+        run_dir):  # noqa: F811
+    """The replayed pictures at the logged frames' steps are those frames, byte for byte
+    (the map beside the agent's view); an episode whose actions no longer lead to its logged
+    observations keeps its pictures up to there and says where it diverged."""
+    import base64
+    import copy
+
+    from boss.envs.scene import scene_of
+
+    out, episodes = run_dir
+    logged = read_episode(out, "w1-00000")
+    meta, steps = logged["meta"], sorted(logged["steps"], key=lambda s: s["t"])
+    assert meta["start_state"] == episodes[0].start_state and "start" in meta["start_state"]
+    scene = scene_of(meta["floorplan"])
+    replayed = [picture for _, picture in scene.replay(
+        meta["floorplan"], meta["start_state"], [s["action"] for s in steps])]
+    assert len(replayed) == len(steps) + 1  # before every action, and after the last
+    frames = {int(f["frame_id"].rsplit("/", 1)[1]): base64.b64decode(f["data"])
+              for f in logged["frames"]}
+    assert len(frames) >= 2
+    for t, png in frames.items():
+        assert png_bytes(replayed[t]) == png
+    view = scene.picture_of_step(steps[0])  # the agent's view alone
+    assert replayed[0].shape[1] > view.shape[1]  # the map beside it
+    sparse = episode_data(logged, picture_every=3)  # every step replayed, every 3rd drawn
+    assert set(map(int, sparse["pictures"])) == {t for t in range(len(steps))
+                                                  if t % 3 == 0 or t in frames}
+
+    bent = copy.deepcopy(logged)
+    moved = next(t for t in range(len(steps) - 1)
+                 if steps[t]["action_name"] in ("move_ahead", "rotate_left", "rotate_right"))
+    turn = {"rotate_left": "rotate_right"}.get(steps[moved]["action_name"], "rotate_left")
+    bent_steps = sorted(bent["steps"], key=lambda s: s["t"])
+    bent_steps[moved]["action"] = next(a for a in range(scene.actions.num_actions)
+                                       if scene.actions.name(a) == turn)
+    data = episode_data(bent)
+    assert data["replay"] == {"replayed": True, "diverged_at": moved + 1}
+    shown = set(map(int, data["pictures"]))
+    assert shown == set(range(moved + 1)) | set(frames)
 
 
 def test_the_viewer_is_self_contained_and_filters_by_worker_outcome_library(run_dir,  # noqa: F811

@@ -234,7 +234,11 @@ def test_pretrain_bootstrap_eval_end_to_end_through_the_cli(tmp_path):
     """The issue's tiny pipeline: dataset -> pretrain -> bootstrap (BOSS with the packaged
     LLM) -> zero-shot eval on the four tasks, with and without ProgPrompt."""
     from test_cli import assert_no_ray_log_line, boss
-    from viewer_check import assert_logs_pass_the_checker, assert_viewer_shows_the_run
+    from viewer_check import (
+        assert_logs_pass_the_checker,
+        assert_replay_redraws_the_logged_frames,
+        assert_viewer_shows_the_run,
+    )
 
     data, pre, run = tmp_path / "ds", tmp_path / "pre", tmp_path / "run"
     steps = [("dataset", "jaco", "--out", str(data), "--num-trajectories", "10"),
@@ -262,6 +266,8 @@ def test_pretrain_bootstrap_eval_end_to_end_through_the_cli(tmp_path):
     # two cameras logged as /frame pictures)
     assert_logs_pass_the_checker(run)
     assert_viewer_shows_the_run(run, tmp_path / "view", boss)
+    # MuJoCo replays the logged actions to the logged cameras' pictures, byte for byte
+    assert_replay_redraws_the_logged_frames(run)
     checkpoint = str(run / "checkpoints" / "latest.pt")
     for planner in ("none", "progprompt"):
         result = boss("eval", "--checkpoint", checkpoint, "--floorplan", "jaco", "--planner",
@@ -311,3 +317,34 @@ def test_boss_report_jaco_compares_methods_with_success_by_task_length(jaco_chec
     assert wrong.returncode == 1
     assert "--floorplans unseen-0 is a layout of the household: run `boss report household`" \
         in wrong.stderr
+
+
+@pytest.mark.slow  # ~7 min: a policy that picks the bowl needs a real (if short) pretraining
+def test_a_real_kitchen_run_s_pages_show_the_cameras_and_the_llm_at_its_steps(tmp_path):
+    """The tiny end-to-end run's 10-update policy completes no primitive, so its kitchen
+    pages may hold no LLM call. A policy pretrained on 1,500 trajectories for 6,000 updates
+    (~5 min) picks the bowl in the held-out arrangement about half the time, so BOSS asks the
+    packaged Gemma for a next skill and a name; a browser must show those transcripts, and
+    the cameras of every step re-rendered from the logs alone (no /frame logged)."""
+    from test_cli import boss
+    from viewer_check import assert_logs_pass_the_checker, assert_viewer_shows_the_run
+
+    data, pre, run = tmp_path / "ds", tmp_path / "pre", tmp_path / "run"
+    steps = [("dataset", "jaco", "--out", str(data), "--num-trajectories", "1500"),
+             ("pretrain", "--dataset", str(data), "--out", str(pre), "--num-updates", "6000",
+              "--batch-size", "256", "--checkpoint-every", "6000"),
+             # no updates (warm-up never ends) and no random actions: the shortest run in
+             # which the pretrained policy chains (2,000 steps, ~45 s)
+             ("bootstrap", "jaco", "--checkpoint", str(pre / "checkpoints" / "latest.pt"),
+              "--out", str(run), "--num-env-steps", "2000", "--num-workers", "1",
+              "--envs-per-worker", "4", "--warmup-episodes", "1000", "--epsilon", "0",
+              "--first-skill-rule", "softmax", "--first-skill-temperature", "0.1",
+              "--frame-every", "0")]
+    for command in steps:
+        result = boss(*command, timeout=900)
+        assert result.returncode == 0, (command[0], result.stderr[-2000:])
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["llm"] is not None and summary["llm_failures"] == 0
+    assert_logs_pass_the_checker(run)
+    seen = assert_viewer_shows_the_run(run, tmp_path / "view", boss, expect_llm=True)
+    assert seen["llm_shown"]

@@ -78,7 +78,7 @@ COMMANDS = {
                                            "boss.app.cli:episode_text": "text"}),
     ("episodes", "export"): (["run", "e1", "--gif", "a.gif"],
                              {"boss.app.cli:_read_episode": {},
-                              "boss.episode_log:export_gif": 3}),
+                              "boss.episode_view:export_gif": 3}),
     ("episodes", "view"): (["run"], {"boss.episode_log:log_files": ["f"],
                                      "boss.episode_view:write_view": ["p"],
                                      "boss.episode_view:serve": None}),

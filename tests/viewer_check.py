@@ -84,9 +84,14 @@ def assert_viewer_shows_the_run(run_dir: Path, out: Path, boss, expect_llm: bool
     page = max(candidates, key=lambda p: len(data(p)["steps"]))
     episode = data(page)
     t = len(episode["steps"]) // 2
+    # every step has a picture of its own: logged, or re-rendered by replaying the episode
+    # from its logged start, whose observations all equal the logged ones
+    assert episode["replay"] == {"replayed": True, "diverged_at": None}
+    assert sorted(map(int, episode["pictures"])) == list(range(len(episode["steps"])))
     dom, shot = browser(page.as_uri() + f"#t={t}", out / "episode.png")
     assert f"step {t} of {len(episode['steps'])}" in dom
     assert re.search(r'<img id="picture"[^>]* src="data:image/png;base64,', dom)
+    assert f'<p id="picture-note">step {t}</p>' in dom
     assert len(re.findall(r'<div class="segment (success|failure)"', dom)) == len(
         episode["segments"]) > 0
     if expect_llm:
@@ -98,3 +103,28 @@ def assert_viewer_shows_the_run(run_dir: Path, out: Path, boss, expect_llm: bool
     assert shot.std() > 10
     return {"index": out / "index.png", "episode": out / "episode.png", "page": page,
             "llm_shown": expect_llm}
+
+
+def assert_replay_redraws_the_logged_frames(run_dir: Path) -> int:
+    """Replaying a real run's episodes from their logged start states gives the logged
+    ``/frame`` pictures byte for byte (so the re-rendered steps between them show what the
+    run saw). Returns how many frames were compared."""
+    import base64
+
+    from boss.envs.scene import scene_of
+    from boss.episode_log import png_bytes, read_episodes, read_file_episodes
+
+    compared = 0
+    for file in dict.fromkeys(m["file"] for m in read_episodes(run_dir)):
+        for episode in read_file_episodes(Path(file)).values():
+            meta = episode["meta"]
+            steps = sorted(episode["steps"], key=lambda s: s["t"])
+            replay = list(scene_of(meta["floorplan"]).replay(
+                meta["floorplan"], meta["start_state"], [s["action"] for s in steps]))
+            for frame in episode["frames"]:
+                t = int(frame["frame_id"].rsplit("/", 1)[1])
+                assert png_bytes(replay[t][1]) == base64.b64decode(frame["data"]), (
+                    meta["episode_id"], t)
+                compared += 1
+    assert compared > 0
+    return compared

@@ -172,6 +172,7 @@ class Episode:
     task: str | None = None  # the evaluation task's instruction (oracle episodes only)
     episode_id: str = ""  # set by whoever logs it (``w0-i0-00012``: worker, incarnation, index)
     added_primitives: tuple[Hashable, ...] = ()  # of ``added_skill`` (hidden from the agent)
+    start_state: dict = field(default_factory=dict)  # what replays it (SkillEnv.start_state)
 
     @property
     def language_spans(self) -> list[tuple[str, int, int]]:
@@ -288,6 +289,7 @@ class Bootstrapper:
                           task=task.instruction if oracle else None)
         episode.policy_version = self.policy_version
         episode.library_version = self.library.version
+        episode.start_state = self.env.start_state(env)
         episode.first_skill_probs = {t: round(float(p), 5)
                                      for t, p in zip(self.library.texts, probs, strict=True)}
         episode.first_skill = self._diagnostics(task.start, values, probs)

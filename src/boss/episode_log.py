@@ -276,6 +276,7 @@ class EpisodeLogWriter:
             "skill_starts": list(episode.skill_starts),
             "final_observation": _observation_json(last),
             "added_primitives": [str(p) for p in episode.added_primitives],
+            "start_state": episode.start_state,
             "llm_ms": round(episode.llm_ms, 1), **meta}))
         messages += self._log_lines(messages, episode_id)
         for log_time_ns, topic, payload in sorted(messages, key=lambda m: m[0]):  # stable
@@ -362,8 +363,8 @@ def iter_logged_episodes(path: Path) -> Iterator:
         if len(rows) != payload["length"] or "final_observation" not in payload:
             continue  # written before logs held whole episodes, or cut
         scene = scene_of(payload["floorplan"])
-        frames = [_observation(r, scene) for r in rows] + [
-            _observation(payload["final_observation"], scene)]
+        frames = [observation_of(r, scene) for r in rows] + [
+            observation_of(payload["final_observation"], scene)]
         masks = [scene.actions.mask_of(r["allowed_actions"]) if "allowed_actions" in r
                  else None for r in rows]
         first = payload.get("first_skill")
@@ -382,7 +383,8 @@ def iter_logged_episodes(path: Path) -> Iterator:
             llm_ms=payload.get("llm_ms", 0.0), task=payload.get("task"), episode_id=owner,
             values=[r["value"] for r in rows] if all("value" in r for r in rows) else [],
             added_primitives=tuple(scene.parse_primitive(p)
-                                   for p in payload["added_primitives"]))
+                                   for p in payload["added_primitives"]),
+            start_state=payload.get("start_state", {}))
 
 
 def _observation_json(frame: dict[str, np.ndarray]) -> dict:
@@ -390,7 +392,7 @@ def _observation_json(frame: dict[str, np.ndarray]) -> dict:
     return {k: np.asarray(v).tolist() for k, v in frame.items()}
 
 
-def _observation(record: dict, scene) -> dict[str, np.ndarray]:
+def observation_of(record: dict, scene) -> dict[str, np.ndarray]:
     """The scene's observation keys of a logged record, with the dtypes its simulator
     gives them."""
     obs = {}
@@ -518,15 +520,3 @@ def read_episode(run_dir: Path, episode_id: str) -> dict:
         if meta["episode_id"] == episode_id:
             return read_file_episodes(Path(meta["file"]))[episode_id]
     raise KeyError(f"no episode {episode_id!r} in {run_dir}")
-
-
-def export_gif(episode: dict, path: Path, frame_ms: int = 120) -> int:
-    """Write the episode's frames as an animated GIF; returns the number of frames."""
-    from PIL import Image
-
-    frames = [Image.open(io.BytesIO(base64.b64decode(f["data"]))).convert("RGB")
-              for f in episode["frames"]]
-    if not frames:
-        raise ValueError("the episode has no frames (it was logged with frame_every=0)")
-    frames[0].save(path, save_all=True, append_images=frames[1:], duration=frame_ms, loop=0)
-    return len(frames)

@@ -4,9 +4,10 @@ One index page lists the run's episodes, with filters by worker, outcome, librar
 chain text. There is one page per episode, with a timeline slider over its steps. At each
 step the page shows:
 
-* the picture: the logged ``/frame`` at or before the step, or one re-rendered from the
-  step's logged state where the scene can (:meth:`Scene.picture_of_step`; the household's
-  egocentric view);
+* the picture: the logged ``/frame`` of the step, or one re-rendered by playing the episode
+  again from its logged start state with its logged actions (:meth:`Scene.replay`: the
+  household's map beside the agent's view, the kitchen's two cameras), checked step by step
+  against the logged observations;
 * the active skill and its language, the action, the reward and V(s, z) (runs that log it:
   ``boss bootstrap --log-values``, the default), with V over the episode as a line;
 * the skills as a lane of segments, coloured by outcome, with a marker at the step;
@@ -20,16 +21,18 @@ same. ``--serve`` serves the folder on 127.0.0.1.
 from __future__ import annotations
 
 import base64
+import contextlib
 import functools
 import html
 import http.server
+import io
 import json
 from pathlib import Path
 
 import numpy as np
 
 from boss.envs.scene import scene_of
-from boss.episode_log import png_bytes, read_episodes, read_file_episodes
+from boss.episode_log import observation_of, png_bytes, read_episodes, read_file_episodes
 
 INDEX = "index.html"
 
@@ -39,9 +42,11 @@ def episode_page(episode_id: str) -> str:
     return f"episodes/{episode_id}.html"
 
 
-def write_view(run_dir: Path, out: Path, episode_id: str | None = None) -> list[Path]:
+def write_view(run_dir: Path, out: Path, episode_id: str | None = None,
+               picture_every: int = 1) -> list[Path]:
     """Write the viewer of ``run_dir``'s episode logs into ``out``: the index and every
-    episode's page (only ``episode_id``'s, if given). Returns the pages written."""
+    episode's page (only ``episode_id``'s, if given), with a re-rendered picture every
+    ``picture_every`` steps. Returns the pages written."""
     metas = read_episodes(run_dir)
     if episode_id is not None and episode_id not in {m["episode_id"] for m in metas}:
         raise KeyError(f"no episode {episode_id!r} in {run_dir}")
@@ -53,7 +58,7 @@ def write_view(run_dir: Path, out: Path, episode_id: str | None = None) -> list[
         for owner, episode in read_file_episodes(Path(file)).items():
             if episode_id is None or owner == episode_id:
                 page = out / episode_page(owner)
-                page.write_text(episode_html(episode))
+                page.write_text(episode_html(episode, picture_every))
                 pages.append(page)
     return pages
 
@@ -133,25 +138,41 @@ draw();
 
 # --- an episode ------------------------------------------------------------------------------
 
-def _png_data_uri(image: np.ndarray) -> str:
-    return ("data:image/png;base64,"
-            + base64.b64encode(png_bytes(np.asarray(image, np.uint8))).decode())
+def episode_pictures(episode: dict, picture_every: int = 1) -> tuple[dict[int, bytes], dict]:
+    """Step -> PNG picture, and how the pictures were made. The logged ``/frame`` pictures are
+    kept; every other step is re-rendered by playing the episode again from its logged start
+    state with its logged actions (:meth:`Scene.replay`) for as long as the replayed
+    observations equal the logged ones. Logs without a start state get what their step
+    records alone give (:meth:`Scene.picture_of_step`)."""
+    pictures = {int(frame["frame_id"].rsplit("/", 1)[1]): base64.b64decode(frame["data"])
+                for frame in episode["frames"]}
+    meta = episode["meta"]
+    scene = scene_of(meta["floorplan"])
+    steps = sorted(episode["steps"], key=lambda s: s["t"])
+    if not meta.get("start_state"):
+        for step in steps:
+            if step["t"] not in pictures:
+                picture = scene.picture_of_step(step)
+                if picture is not None:
+                    pictures[step["t"]] = png_bytes(picture)
+        return pictures, {"replayed": False, "diverged_at": None}
+    diverged_at = None
+    replay = scene.replay(meta["floorplan"], meta["start_state"], [s["action"] for s in steps],
+                          picture_every)
+    with contextlib.closing(replay):
+        # (the replay also yields the state after the last action: not a step, left out)
+        for step, (observation, picture) in zip(steps, replay, strict=False):
+            if not _same_observation(observation, observation_of(step, scene)):
+                diverged_at = step["t"]  # a picture from here on would show another episode
+                break
+            if picture is not None and step["t"] not in pictures:
+                pictures[step["t"]] = png_bytes(np.asarray(picture, np.uint8))
+    return pictures, {"replayed": True, "diverged_at": diverged_at}
 
 
-def _pictures(episode: dict) -> dict[int, str]:
-    """Step -> picture: the logged frames, and where the scene re-renders logged state, one
-    for every step that has no logged frame."""
-    pictures = {}
-    for frame in episode["frames"]:
-        t = int(frame["frame_id"].rsplit("/", 1)[1])
-        pictures[t] = f"data:image/{frame['format']};base64,{frame['data']}"
-    scene = scene_of(episode["meta"]["floorplan"])
-    for step in episode["steps"]:
-        if step["t"] not in pictures:
-            picture = scene.picture_of_step(step)
-            if picture is not None:
-                pictures[step["t"]] = _png_data_uri(picture)
-    return pictures
+def _same_observation(replayed: dict[str, np.ndarray], logged: dict[str, np.ndarray]) -> bool:
+    return replayed.keys() >= logged.keys() and all(
+        np.array_equal(replayed[k], v) for k, v in logged.items())
 
 
 def _step_row(step: dict) -> dict:
@@ -161,19 +182,22 @@ def _step_row(step: dict) -> dict:
             "allowed": len(step["allowed_actions"]) if "allowed_actions" in step else None}
 
 
-def episode_data(episode: dict) -> dict:
+def episode_data(episode: dict, picture_every: int = 1) -> dict:
     """What an episode's page shows, as JSON values."""
     meta = episode["meta"]
     steps = sorted(episode["steps"], key=lambda s: s["t"])
     llm = [{"t": entry["transcript"].get("t", meta["length"]), **entry["transcript"]}
            for entry in episode["llm"]]
+    pictures, replay = episode_pictures(episode, picture_every)
     return {"meta": {k: v for k, v in meta.items() if k not in ("final_observation", "file")},
             "steps": [_step_row(s) for s in steps], "segments": meta["segments"],
             "skills": episode["skills"], "llm": sorted(llm, key=lambda x: x["t"]),
-            "pictures": {str(t): uri for t, uri in sorted(_pictures(episode).items())}}
+            "pictures": {str(t): "data:image/png;base64," + base64.b64encode(png).decode()
+                         for t, png in sorted(pictures.items())},
+            "replay": replay}
 
 
-def episode_html(episode: dict) -> str:
+def episode_html(episode: dict, picture_every: int = 1) -> str:
     meta = episode["meta"]
     title = f"{meta['episode_id']}: {' -> '.join(meta['chain'])}"
     return _page(title, f"""
@@ -202,7 +226,7 @@ def episode_html(episode: dict) -> str:
 </div>
 <h2>LLM</h2>
 <div id="llm"></div>
-""", "const EPISODE = " + _json(episode_data(episode)) + ";\n" + _EPISODE_JS)
+""", "const EPISODE = " + _json(episode_data(episode, picture_every)) + ";\n" + _EPISODE_JS)
 
 
 _EPISODE_JS = r"""
@@ -272,8 +296,12 @@ function show(t) {
   const at = pictureSteps.filter(p => p <= t).pop();
   const img = document.getElementById("picture");
   if (at === undefined) { img.removeAttribute("src"); } else { img.src = EPISODE.pictures[at]; }
+  const replay = EPISODE.replay;
   document.getElementById("picture-note").textContent = at === undefined ?
-    "no picture logged yet" : (at === t ? `step ${t}` : `logged at step ${at}`);
+    "no picture logged yet" : (at === t ? `step ${t}` : `picture of step ${at}`) +
+    (replay.replayed && replay.diverged_at !== null && t >= replay.diverged_at ?
+     ` (the replay left the logged observations at step ${replay.diverged_at}; ` +
+     "from there on only logged frames are shown)" : "");
   document.getElementById("marker").style.left = (100 * (t + 0.5) / length) + "%";
   document.querySelectorAll(".llm").forEach(d => {
     d.classList.toggle("current", Number(d.dataset.t) === t);
@@ -334,3 +362,18 @@ def _page(title: str, body: str, script: str) -> str:
 <script>{_ESCAPE_JS}{script}</script>
 </body></html>
 """
+
+
+def export_gif(episode: dict, path: Path, frame_ms: int = 120) -> int:
+    """Write the episode's pictures as an animated GIF, one per step where the episode can
+    be replayed (as ``boss episodes view`` draws them), else its logged frames; returns the
+    number of frames."""
+    from PIL import Image
+
+    pictures, _ = episode_pictures(episode)
+    frames = [Image.open(io.BytesIO(png)).convert("RGB") for _, png in sorted(pictures.items())]
+    if not frames:
+        raise ValueError("the episode has no pictures: it was logged with frame_every=0 "
+                         "before episodes logged their start state")
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=frame_ms, loop=0)
+    return len(frames)

@@ -591,7 +591,7 @@ class EpisodesExportCommand:
     """Milliseconds per frame."""
 
     def run_command(self) -> int:
-        from boss.episode_log import export_gif
+        from boss.episode_view import export_gif
 
         episode = _read_episode(self.run_dir, self.episode_id)
         try:
@@ -617,16 +617,23 @@ class EpisodesViewCommand:
     serve: bool = False
     """Serve the pages on 127.0.0.1 after writing them, until Ctrl-C (port 8000, or a free
     one if 8000 is taken; the address is printed)."""
+    picture_every: int = 1
+    """Re-render a picture every this many steps; between them a page shows the last one.
+    Every step is still replayed and checked. A household picture is ~2 KB, a kitchen one
+    ~6 KB and ~20 ms to render, so a long kitchen run's pages are smaller and quicker with
+    a few steps between pictures."""
 
     def run_command(self) -> int:
         from boss.episode_log import log_files
         from boss.episode_view import INDEX, episode_page, serve, write_view
 
+        if self.picture_every < 1:
+            raise UserError(f"--picture-every must be at least 1, got {self.picture_every}")
         if not log_files(self.run_dir):
             raise UserError(f"{self.run_dir} has no episode logs (episodes/*.mcap)")
         out = self.out or self.run_dir / "view"
         try:
-            pages = write_view(self.run_dir, out, self.episode)
+            pages = write_view(self.run_dir, out, self.episode, self.picture_every)
         except KeyError as err:
             raise UserError(err.args[0]) from None
         first = out / (episode_page(self.episode) if self.episode else INDEX)

@@ -21,7 +21,7 @@ import functools
 import hashlib
 import importlib
 import json
-from collections.abc import Hashable, Sequence
+from collections.abc import Hashable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -202,10 +202,17 @@ class Scene(Protocol):
         """How a policy pretrained on the dataset of ``manifest`` observes the scene (stored in
         its checkpoint); raises ValueError where ``network`` cannot read that dataset."""
 
+    def replay(self, layout: str, start_state: dict, actions: Sequence, picture_every: int = 1
+               ) -> Iterator[tuple[dict[str, np.ndarray], np.ndarray | None]]:
+        """Play a logged episode again in a fresh env of ``layout``: from its ``start_state``
+        (:meth:`SkillEnv.start_state`), one logged action after another. Yields (observation,
+        RGB picture) before every action and once after the last; the picture is drawn every
+        ``picture_every`` steps and None between (``boss episodes view`` re-renders the steps
+        this way, and compares each observation with the logged one)."""
+
     def picture_of_step(self, step: dict) -> np.ndarray | None:
-        """A picture (RGB) of a logged ``/step`` record, re-rendered from its logged state, or
-        None where that state cannot give one (``boss episodes view`` then shows the logged
-        ``/frame`` pictures only)."""
+        """A picture (RGB) of a logged ``/step`` record from that record alone, or None where
+        it cannot give one (for logs written before episodes logged their start state)."""
 
 
 class PackagedScene:

@@ -52,6 +52,10 @@ class SkillEnv(Protocol):
     def reset(self, env: int, start: int) -> None:
         """Put ``env`` in start state ``start`` with an empty chain of skills."""
 
+    def start_state(self, env: int) -> dict:
+        """What put ``env`` where its current episode began, as JSON values: with the logged
+        actions, :meth:`Scene.replay` plays the episode again from it."""
+
     def observation(self, env: int) -> dict[str, np.ndarray]:
         """A copy of ``env``'s current observation, one array per observation key."""
 

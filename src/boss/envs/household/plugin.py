@@ -46,11 +46,27 @@ class HouseholdScene(PackagedScene):
 
     def picture_of_step(self, step: dict) -> np.ndarray:
         """The step's egocentric view as the agent saw it (its logged symbolic cells and held
-        object; the agent drawn on the bottom row, the default view)."""
+        object; the agent drawn on the bottom row, the default view): no map, which needs
+        the episode's start (:meth:`replay`)."""
         from boss.envs.household.render import render_view
 
         return render_view(np.asarray(step["view"], np.uint8), np.asarray(step["held"], np.uint8),
                            tile=16)
+
+    def replay(self, layout: str, start_state: dict, actions: Sequence, picture_every: int = 1):
+        from boss.envs.household.render import render_world
+
+        task = suite_floorplan(layout).tasks[start_state["start"]]
+        world = HouseholdWorld(1, max_steps_per_skill=10**9,
+                               **(start_state.get("observation") or {}))
+        world.load(0, F.get_floorplan(layout), task.arrangement, task.start, skills=())
+        for t, action in enumerate([*actions, None]):
+            # the whole floorplan (with the agent, and what closed furniture holds) beside
+            # the agent's view
+            yield ({k: world.obs[k][0].copy() for k in OBS_KEYS},
+                   render_world(world, 0) if t % picture_every == 0 else None)
+            if action is not None:
+                world.step(np.array([action]))
 
     def layouts(self) -> tuple[str, ...]:
         return F.UNSEEN_IDS

@@ -30,6 +30,8 @@ class HouseholdSkillEnv:
         self.world = HouseholdWorld(num_envs, max_steps_per_skill=max_steps_per_primitive,
                                     **observation)
         self.num_envs = num_envs
+        self.observation_settings = observation
+        self._starts = [0] * num_envs
         self._expert_world = HouseholdWorld(1, max_steps_per_skill=max_steps_per_primitive)
         self._completable = functools.lru_cache(maxsize=None)(self._expert_completes)
 
@@ -43,6 +45,11 @@ class HouseholdSkillEnv:
     def reset(self, env: int, start: int) -> None:
         task = self.entry.tasks[start]
         self.world.load(env, self.plan, task.arrangement, task.start, skills=())
+        self._starts[env] = start
+
+    def start_state(self, env: int) -> dict:
+        # the start task's arrangement and pose, and how the agent sees
+        return {"start": self._starts[env], "observation": self.observation_settings}
 
     def observation(self, env: int) -> dict[str, np.ndarray]:
         return {k: self.world.obs[k][env].copy() for k in OBS_KEYS}

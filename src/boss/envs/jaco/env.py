@@ -26,7 +26,7 @@ from gymnasium import spaces
 from boss.envs.jaco import scene as S
 from boss.envs.jaco.expert import JacoExpert
 from boss.envs.jaco.language import annotate
-from boss.envs.jaco.skills import Contacts, JacoSkill, bowl_state, detect, grasped
+from boss.envs.jaco.skills import BowlState, Contacts, JacoSkill, bowl_state, detect, grasped
 from boss.envs.jaco.world import MAX_DELTA_M, JacoWorld
 from boss.models.image_features import FEATURE_DIM, shared_image_features
 
@@ -100,13 +100,8 @@ class JacoKitchenEnv(gym.Env):
     def step(self, action):
         if self.completed >= len(self.skills):
             raise RuntimeError("no skill to practise: the chain is done (append_skill adds one)")
-        delta = np.asarray(action["delta"], dtype=float)
-        gripper = int(action["gripper"])
-        if delta.shape != (3,) or not np.all(np.isfinite(delta)) or gripper not in (0, 1, 2):
-            raise ValueError(f"bad action {action!r}: delta is 3 finite floats, gripper 0-2")
-        self.world.step(np.clip(delta, -1, 1) * MAX_DELTA_M, gripper)
+        obs, state = self.move(action)
         self.steps_on_skill += 1
-        state = bowl_state(self.world, self.contacts)
         done_skill = detect(self.skills[self.completed], self.world, state)
         if done_skill:
             self.completed += 1
@@ -119,7 +114,18 @@ class JacoKitchenEnv(gym.Env):
         info = self._info(state, done_skill)
         info["executing_completed"] = (self.executing is not None
                                        and detect(self.executing, self.world, state))
-        return self._obs(state), float(done_skill), terminated, truncated, info
+        return obs, float(done_skill), terminated, truncated, info
+
+    def move(self, action) -> tuple[dict, BowlState]:
+        """A step's physics alone, without the chain's bookkeeping (what replaying logged
+        actions needs): the observation after it and the bowl's state."""
+        delta = np.asarray(action["delta"], dtype=float)
+        gripper = int(action["gripper"])
+        if delta.shape != (3,) or not np.all(np.isfinite(delta)) or gripper not in (0, 1, 2):
+            raise ValueError(f"bad action {action!r}: delta is 3 finite floats, gripper 0-2")
+        self.world.step(np.clip(delta, -1, 1) * MAX_DELTA_M, gripper)
+        state = bowl_state(self.world, self.contacts)
+        return self._obs(state), state
 
     def append_skill(self, skill: JacoSkill | str) -> None:
         """Reward ``skill`` after the ones already in the chain."""

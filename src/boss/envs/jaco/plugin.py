@@ -77,6 +77,25 @@ class KitchenScene(PackagedScene):
         check_layout(layout)
         return JacoSkillEnv(num_envs, max_steps_per_primitive, seed, layout=layout)
 
+    def replay(self, layout: str, start_state: dict, actions: Sequence, picture_every: int = 1):
+        from boss.envs.jaco.batch import action_dict
+        from boss.envs.jaco.env import JacoKitchenEnv
+        from boss.envs.jaco.skill_env import camera_pair
+
+        check_layout(layout)
+        kitchen = JacoKitchenEnv(ARRANGEMENT_OF[layout])
+        obs, _ = kitchen.reset(seed=start_state["seed"],
+                               options={"skills": [], "arrangement": ARRANGEMENT_OF[layout]})
+        try:
+            for t, action in enumerate([*actions, None]):
+                yield ({k: obs[k] for k in OBS_KEYS},
+                       camera_pair(kitchen, start_state["image_size"])
+                       if t % picture_every == 0 else None)
+                if action is not None:
+                    obs, _ = kitchen.move(action_dict(np.asarray(action, np.float32)))
+        finally:
+            kitchen.close()
+
     def initial_library(self, layout: str) -> list[tuple[str, Hashable]]:
         from boss.envs.jaco.tasks import skill_library
 

@@ -17,6 +17,12 @@ from boss.envs.jaco.tasks import arrangement_of, skill_library, tasks_in
 from boss.envs.skill_env import PractiseTask, StepResult
 
 
+def camera_pair(kitchen, size: int) -> np.ndarray:
+    """A kitchen's front and wrist cameras side by side (the episode logs' picture)."""
+    return np.concatenate([kitchen.render_camera("front", size),
+                           kitchen.render_camera("wrist", size)], axis=1)
+
+
 class JacoSkillEnv:
     actions = ACTIONS
 
@@ -28,6 +34,7 @@ class JacoSkillEnv:
         self.batch = JacoBatch(num_envs, self.arrangement, max_steps_per_primitive)
         self.rng = np.random.default_rng(seed)
         self.image_size = image_size
+        self._seeds = [0] * num_envs
         self._completable = functools.lru_cache(maxsize=None)(self._expert_completes)
 
     def initial_library(self) -> list[tuple[str, JacoSkill]]:
@@ -38,7 +45,12 @@ class JacoSkillEnv:
                 for t in tasks_in(self.layout)]
 
     def reset(self, env: int, start: int) -> None:
-        self.batch.reset(env, [], self.arrangement, seed=int(self.rng.integers(2**31)))
+        self._seeds[env] = int(self.rng.integers(2**31))
+        self.batch.reset(env, [], self.arrangement, seed=self._seeds[env])
+
+    def start_state(self, env: int) -> dict:
+        # the reset's seed draws the jitter (none in a held-out arrangement) and the language
+        return {"seed": self._seeds[env], "image_size": self.image_size}
 
     def observation(self, env: int) -> dict[str, np.ndarray]:
         return {k: self.batch.obs[k][env].copy() for k in OBS_KEYS}
@@ -61,9 +73,7 @@ class JacoSkillEnv:
 
     def render(self, env: int) -> np.ndarray:
         """The front and the wrist camera side by side."""
-        kitchen = self.batch.envs[env]
-        return np.concatenate([kitchen.render_camera("front", self.image_size),
-                               kitchen.render_camera("wrist", self.image_size)], axis=1)
+        return camera_pair(self.batch.envs[env], self.image_size)
 
     def completable(self, start: int, primitives: Sequence[JacoSkill]) -> bool:
         return self._completable(tuple(primitives))
