@@ -34,6 +34,7 @@ def test_an_episode_page_holds_every_step_a_picture_each_and_the_llm_calls_at_th
     # the proposal at the step its skill started, the summary at the end
     assert [(x["operation"], x["t"]) for x in data["llm"]] == [
         ("propose", episode.segments[1].start), ("summarize", episode.length)]
+    assert data["llm"][0]["chosen"] == episode.chain[1]  # what the loop drew from it
 
 
 def test_a_replay_redraws_the_logged_frames_exactly_and_says_where_a_log_leaves_it(

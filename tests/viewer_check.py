@@ -97,6 +97,8 @@ def assert_viewer_shows_the_run(run_dir: Path, out: Path, boss, expect_llm: bool
     if expect_llm:
         shown = re.findall(r'<details class="llm[^"]*" id="llm-\d+"', dom)  # not the script's
         assert len(shown) == len(episode["llm"]) > 0
+        if any("chosen" in x for x in episode["llm"]):  # the skill drawn from a proposal
+            assert "; drew <b>" in dom
     if any(s["value"] is not None for s in episode["steps"]):  # V(s, z) logged: its line
         assert re.search(r'<svg id="values"[^>]*>\s*<polyline', dom)
         assert f'<td id="value">{episode["steps"][t]["value"]:.4f}</td>' in dom

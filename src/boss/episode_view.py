@@ -186,12 +186,16 @@ def episode_data(episode: dict, picture_every: int = 1) -> dict:
     """What an episode's page shows, as JSON values."""
     meta = episode["meta"]
     steps = sorted(episode["steps"], key=lambda s: s["t"])
-    llm = [{"t": entry["transcript"].get("t", meta["length"]), **entry["transcript"]}
-           for entry in episode["llm"]]
+    llm = sorted(({"t": entry["transcript"].get("t", meta["length"]), **entry["transcript"]}
+                  for entry in episode["llm"]), key=lambda x: x["t"])
+    proposals = [x for x in llm if x.get("operation") == "propose"]
+    for k, proposal in enumerate(proposals):  # the k-th proposal chose the chain's (k+2)-th skill
+        if k + 1 < len(meta["chain"]):
+            proposal["chosen"] = meta["chain"][k + 1]
     pictures, replay = episode_pictures(episode, picture_every)
     return {"meta": {k: v for k, v in meta.items() if k not in ("final_observation", "file")},
             "steps": [_step_row(s) for s in steps], "segments": meta["segments"],
-            "skills": episode["skills"], "llm": sorted(llm, key=lambda x: x["t"]),
+            "skills": episode["skills"], "llm": llm,
             "pictures": {str(t): "data:image/png;base64," + base64.b64encode(png).decode()
                          for t, png in sorted(pictures.items())},
             "replay": replay}
@@ -247,13 +251,19 @@ segs.forEach((s, i) => {
 });
 document.getElementById("llm").innerHTML = EPISODE.llm.length ? EPISODE.llm.map((x, i) => `
   <details class="llm" id="llm-${i}" data-t="${x.t}"><summary>step ${x.t}: ${esc(x.operation)}
-  ${x.summary ? "&rarr; <b>" + esc(x.summary) + "</b>" : topChoices(x)} ${facts(x)}</summary>
+  ${x.summary ? "&rarr; <b>" + esc(x.summary) + "</b>" : topChoices(x)} ${chosen(x)}
+  ${facts(x)}</summary>
   <pre>${esc(JSON.stringify(x, null, 1))}</pre></details>`).join("")
   : "<p>No LLM call in this episode.</p>";
 function topChoices(x) {  // a proposal's likeliest next skills
   const top = Object.entries(x.distribution || {}).sort((a, b) => b[1] - a[1]).slice(0, 3);
   return top.length ? "&rarr; " + top.map(([s, p]) => `${esc(s)} ${p.toFixed(2)}`).join(", ")
     : "";
+}
+function chosen(x) {  // the skill the loop drew from the proposal's distribution
+  if (x.chosen === undefined) return "";
+  const p = (x.distribution || {})[x.chosen];
+  return `; drew <b>${esc(x.chosen)}</b>` + (p === undefined ? "" : ` (${p.toFixed(2)})`);
 }
 function facts(x) {
   const parts = [x.model, x.latency_ms !== undefined ? x.latency_ms + " ms" : undefined,
