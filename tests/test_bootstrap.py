@@ -453,11 +453,15 @@ def test_the_async_learner_counts_concurrent_ingests_and_resumes_a_limiter_that_
         return OnlineLearner(household_checkpoint, None, SkillLibrary.initial("unseen-0"),
                              updates_per_episode=3, mode="async", **kwargs)
 
-    collector = learner()
+    # the episodes come from a learner that does not train, so how many fit in the budget does
+    # not hang on when a background update lands
+    collector = OnlineLearner(household_checkpoint, None, SkillLibrary.initial("unseen-0"),
+                              updates_per_episode=0)
     seen = []
-    practise(_random_chaining_with(collector), collector, num_env_steps=240,
+    practise(_random_chaining_with(collector), collector, num_env_steps=360,
              on_episode=lambda episode, index, steps: seen.append(episode))
     collector.finish()
+    assert len(seen) >= 5, f"the test needs 5 episodes, practice gave {len(seen)}"
     online = learner(samples_per_insert=2.0)
     threads = [threading.Thread(target=online.ingest, args=(e,)) for e in seen[:4]]
     for thread in threads:
