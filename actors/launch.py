@@ -9,8 +9,9 @@ threads of this process instead (``actors.transport``).
 
 Run directory: ``config.json``, ``checkpoints/latest.pt`` (with its replay folder beside it),
 ``tensorboard/``, ``library.json`` (final), ``library_history.jsonl`` (one line per observed
-library version), ``episodes/worker*.mcap``, ``summary.json``. A resumed run adds
-``config-attemptNN.json`` and ``library_history-NN.jsonl``: files an earlier attempt wrote are
+library version), ``episodes/worker*.mcap``, ``ray.log`` (Ray's own log lines),
+``summary.json``. A resumed run adds ``config-attemptNN.json``, ``library_history-NN.jsonl``
+and ``ray-NN.log``: files an earlier attempt wrote are
 never changed, only the checkpoint, ``library.json`` and ``summary.json`` (the run's current
 state) are replaced, atomically or at the end.
 
@@ -330,7 +331,9 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
 
     try:
         local_cpus = _init_ray(run.ray_address, run.allow_unauthenticated_ray)
-        _ray_logs_to(out / "ray.log")  # after ray.init, which resets Ray's logger
+        # after ray.init, which resets Ray's logger; a resumed attempt writes a log of its own,
+        # so the files an earlier attempt wrote stay as they were
+        _ray_logs_to(out / ("ray.log" if attempt == 0 else f"ray-{attempt:02d}.log"))
         return _run(run, loop, llm, dataset, use_llm, previous, attempt, progress, local_cpus)
     except ray.exceptions.RayError as err:
         raise RunError(f"the run failed: {first_line(err)}") from None

@@ -24,13 +24,20 @@ FAST_RUN = ["--num-workers", "2", "--envs-per-worker", "2", "--updates-per-episo
             "--warmup-episodes", "0", "--max-steps-per-primitive", "20", "--frame-every", "0",
             "--next-skill", "random", "--no-llm", "--checkpoint-every-s", "3",
             "--episodes-per-file", "4"]
+# a run a fault is injected into: its workers must still be running once episodes are logged
+# and a periodic checkpoint is written, on a busy machine or an idle one (600 steps took about
+# a minute on a busy 2-core machine and 7 s on the same machine idle, where the run had ended
+# before its first periodic checkpoint, so there was no worker left to kill)
+MID_RUN_STEPS = 1500
+MID_RUN = [*FAST_RUN[:FAST_RUN.index("--checkpoint-every-s") + 1], "1",
+           *FAST_RUN[FAST_RUN.index("--checkpoint-every-s") + 2:]]
 
 
-def _start(checkpoint, run, steps, *extra):
+def _start(checkpoint, run, steps, *extra, flags=FAST_RUN):
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "PYTHONPATH": f"{ROOT / 'src'}:{ROOT}"}
     return subprocess.Popen(
         [sys.executable, "-m", "boss.app.cli", "bootstrap", "household", "--checkpoint",
-         str(checkpoint), "--out", str(run), "--num-env-steps", str(steps), *FAST_RUN, *extra],
+         str(checkpoint), "--out", str(run), "--num-env-steps", str(steps), *flags, *extra],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True)
 
@@ -87,10 +94,10 @@ def _reap(pids: list[int], timeout_s: float = 20) -> None:
 
 def _signal_mid_run(checkpoint, run: Path, actor: str, sig: int, episodes: int, *extra
                     ) -> tuple[int, str, list[int]]:
-    """Start a 600-step run, wait for ``episodes`` logged episodes and a checkpoint, send
+    """Start a MID_RUN_STEPS run, wait for ``episodes`` logged episodes and a checkpoint, send
     ``sig`` to the first process whose command line names ``actor``, let the run end; returns
     its exit status, its stderr and the matching processes found."""
-    proc = _start(checkpoint, run, 600, *extra)
+    proc = _start(checkpoint, run, MID_RUN_STEPS, *extra, flags=MID_RUN)
     try:
         _wait_for_episodes(run, proc, episodes)
         found = [pid for pid, cmd in _descendants(proc.pid) if actor in cmd]
@@ -129,8 +136,8 @@ def test_a_rollout_worker_killed_mid_run_is_restarted_and_the_run_completes(
     summary = json.loads((run / "summary.json").read_text())
     assert summary["status"] == "complete" and summary["worker_restarts"] == 1
     assert summary["episodes_lost_in_progress"] == 2  # the killed worker's two households
-    # the budget counts stored steps: each worker's share of 600 minus what was unfinished
-    assert summary["env_steps_in_finished_episodes"] >= 600 - 4 * 2 * 20 * 3
+    # the budget counts stored steps: each worker's share minus what was unfinished
+    assert summary["env_steps_in_finished_episodes"] >= MID_RUN_STEPS - 4 * 2 * 20 * 3
     incarnations = {(e["worker_id"], e["incarnation"]) for e in read_episodes(run)}
     assert {w for w, _ in incarnations} == {0, 1}
     assert {i for _, i in incarnations} == {0, 1}, incarnations  # the restarted one logged
@@ -142,7 +149,8 @@ def test_a_rollout_worker_killed_mid_run_is_restarted_and_the_run_completes(
 def test_a_worker_failing_again_and_again_stops_the_run_with_one_line_and_a_checkpoint(
         household_checkpoint, tmp_path):
     run = tmp_path / "run"
-    proc = _start(household_checkpoint, run, 600, "--max-worker-restarts", "1")
+    proc = _start(household_checkpoint, run, MID_RUN_STEPS, "--max-worker-restarts", "1",
+                  flags=MID_RUN)
     try:
         _wait_for_episodes(run, proc, 2)
         first = {pid for pid, cmd in _descendants(proc.pid) if "ray::RolloutWorker" in cmd}
@@ -188,7 +196,7 @@ def test_a_learner_killed_mid_run_comes_back_from_its_checkpoint_and_the_run_com
     assert code == 0, stderr[-3000:]
     summary = json.loads((run / "summary.json").read_text())
     assert summary["learner_restarts"] == 1 and summary["worker_restarts"] == 0
-    assert summary["env_steps_in_finished_episodes"] >= 600 - 2 * 2 * 20 * 3
+    assert summary["env_steps_in_finished_episodes"] >= MID_RUN_STEPS - 2 * 2 * 20 * 3
     result = _verify(run)  # every logged episode stored once, counters agree
     assert result["episodes_stored"] == result["episodes_logged"] == summary["episodes"]
 
@@ -206,7 +214,7 @@ def test_a_learner_rank_killed_mid_run_restarts_the_group_from_its_checkpoint(
     summary = json.loads((run / "summary.json").read_text())
     assert summary["learner_restarts"] == 1 and summary["worker_restarts"] == 0
     assert summary["num_learners"] == 2
-    assert summary["env_steps_in_finished_episodes"] >= 600 - 2 * 2 * 20 * 3
+    assert summary["env_steps_in_finished_episodes"] >= MID_RUN_STEPS - 2 * 2 * 20 * 3
     result = _verify(run)
     assert result["episodes_stored"] == result["episodes_logged"] == summary["episodes"]
 
@@ -215,10 +223,10 @@ def test_a_learner_rank_killed_mid_run_restarts_the_group_from_its_checkpoint(
 def test_a_killed_driver_resumes_to_the_total_budget_without_changing_earlier_files(
         household_checkpoint, tmp_path):
     run = tmp_path / "run"
-    proc = _start(household_checkpoint, run, 600)
+    proc = _start(household_checkpoint, run, MID_RUN_STEPS, flags=MID_RUN)
     try:
         _wait_for_episodes(run, proc, 6)
-        time.sleep(3.5)  # past a periodic checkpoint, so some episodes are only in the logs
+        time.sleep(1.5)  # past a periodic checkpoint, so some episodes are only in the logs
         ray_processes = [pid for pid, _ in _descendants(proc.pid)]
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
@@ -228,13 +236,13 @@ def test_a_killed_driver_resumes_to_the_total_budget_without_changing_earlier_fi
     assert any(name.startswith("episodes/") for name in before)
     resumed = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
                    str(run),
-                   "--num-env-steps", "600", "--resume", *FAST_RUN, timeout=600)
+                   "--num-env-steps", str(MID_RUN_STEPS), "--resume", *MID_RUN, timeout=600)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     after = _hashes(run)
     assert {k: after.get(k) for k in before} == before  # nothing the crashed attempt wrote changed
     summary = json.loads((run / "summary.json").read_text())
     assert summary["attempt"] == 1 and summary["status"] == "complete"
-    assert summary["env_steps_in_finished_episodes"] >= 600 - 2 * 2 * 20 * 3
+    assert summary["env_steps_in_finished_episodes"] >= MID_RUN_STEPS - 2 * 2 * 20 * 3
     assert summary["env_steps_stored_before"] > 0
     assert (run / "config-attempt01.json").exists()
     result = _verify(run)
@@ -243,7 +251,8 @@ def test_a_killed_driver_resumes_to_the_total_budget_without_changing_earlier_fi
     stored = result["episodes_stored"]
     again = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
                  str(run),
-                 "--num-env-steps", "600", "--resume-auto", *FAST_RUN, timeout=600)
+                 "--num-env-steps", str(MID_RUN_STEPS), "--resume-auto", *MID_RUN,
+                 timeout=600)
     assert again.returncode == 0, again.stderr[-3000:]
     assert _verify(run)["episodes_stored"] == stored
     assert json.loads((run / "summary.json").read_text())["env_steps"] == 0
