@@ -86,6 +86,10 @@ def pretrain(dataset_dir: Path, out: Path, network: NetworkConfig, iql: IQLConfi
     dataset = SkillDataset.load(dataset_dir)
     torch.set_num_threads(config.num_threads)
     resolved = run_config(dataset, network, iql, config)
+    # seeded before the networks are built, so the seed fixes their initialisation too (a
+    # resume restores the saved generator state below)
+    torch.manual_seed(config.seed)
+    np.random.seed(config.seed)
     learner = new_learner(resolved)
     if resume:
         payload = load_checkpoint(checkpoint_path)
@@ -96,16 +100,13 @@ def pretrain(dataset_dir: Path, out: Path, network: NetworkConfig, iql: IQLConfi
                          checkpoint_path)
         learner.load_state_dict(payload["learner"])
         restore_rng_state(payload["rng"])
-    else:
-        if init_from is not None:
-            payload = load_checkpoint(init_from)
-            saved = trained_config(payload, Path(init_from))
-            _check_scene(saved, resolved, Path(init_from))
-            check_compatible(asdict(saved.network), asdict(network), RESUME_MUST_MATCH,
-                             Path(init_from))
-            learner.load_state_dict(payload["learner"])
-        torch.manual_seed(config.seed)
-        np.random.seed(config.seed)
+    elif init_from is not None:
+        payload = load_checkpoint(init_from)
+        saved = trained_config(payload, Path(init_from))
+        _check_scene(saved, resolved, Path(init_from))
+        check_compatible(asdict(saved.network), asdict(network), RESUME_MUST_MATCH,
+                         Path(init_from))
+        learner.load_state_dict(payload["learner"])
     if learner.step >= config.num_updates:
         raise ValueError(f"the checkpoint is already at update {learner.step}; raise "
                          f"--num-updates above it to train further")

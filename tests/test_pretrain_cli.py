@@ -125,3 +125,29 @@ def test_jaco_pretrain_resume_and_evaluate_skills(jaco_dataset, household_datase
                       "--max-steps-per-skill", "4", "--floorplans", "validation", "--json")
     assert validation.returncode == 0, validation.stderr
     assert json.loads(validation.stdout)["arrangements"] == ["val"]
+
+
+def test_the_seed_fixes_the_initial_weights_and_so_the_whole_run(household_dataset, tmp_path):
+    """Two runs with one seed write the same weights; the seed used to be set only after the
+    networks were built, so their initialisation (and every update after it) differed."""
+    import torch
+    from tiny import TINY_NETWORK
+
+    from boss.config import IQLConfig, NetworkConfig, PretrainConfig
+    from learner.pretrain import pretrain as train
+
+    def weights(name: str, seed: int) -> dict:
+        out = tmp_path / name
+        train(household_dataset, out, NetworkConfig(**TINY_NETWORK), IQLConfig(batch_size=16),
+              PretrainConfig(num_updates=3, checkpoint_every=3, num_threads=1, seed=seed),
+              progress=False)
+        return torch.load(out / "checkpoints" / "latest.pt", weights_only=False)["learner"]
+
+    def equal(a, b) -> bool:
+        if isinstance(a, dict):
+            return a.keys() == b.keys() and all(equal(a[k], b[k]) for k in a)
+        return torch.equal(a, b) if torch.is_tensor(a) else a == b
+
+    first = weights("a", 0)
+    assert equal(first, weights("b", 0))
+    assert not equal(first["critic_trunk"], weights("c", 1)["critic_trunk"])
