@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Literal
 
-from actors.supervisor import RunError, Supervisor, first_line
+from actors.supervisor import RunError, Supervisor, attempt_file, first_line
 from boss.config import (
     BootstrapConfig,
     ImitateRows,
@@ -331,9 +331,8 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
 
     try:
         local_cpus = _init_ray(run.ray_address, run.allow_unauthenticated_ray)
-        # after ray.init, which resets Ray's logger; a resumed attempt writes a log of its own,
-        # so the files an earlier attempt wrote stay as they were
-        _ray_logs_to(out / ("ray.log" if attempt == 0 else f"ray-{attempt:02d}.log"))
+        # after ray.init, which resets Ray's logger
+        _ray_logs_to(out / attempt_file("ray.log", attempt))
         return _run(run, loop, llm, dataset, use_llm, previous, attempt, progress, local_cpus)
     except ray.exceptions.RayError as err:
         raise RunError(f"the run failed: {first_line(err)}") from None

@@ -40,6 +40,15 @@ def root_cause(err: BaseException) -> BaseException:
     return root_cause(cause) if isinstance(cause, BaseException) and cause is not err else err
 
 
+def attempt_file(name: str, attempt: int) -> str:
+    """The file an attempt of a run writes ``name``'s lines to: ``name`` itself for the first,
+    ``stem-NN.suffix`` for resumed attempt NN, so no attempt changes an earlier one's file."""
+    if attempt == 0:
+        return name
+    stem, dot, suffix = name.partition(".")
+    return f"{stem}-{attempt:02d}{dot}{suffix}"
+
+
 def worker_seed(seed: int, worker: int, incarnation: int) -> int:
     """A worker incarnation's seed: the first incarnation keeps the seed runs always had, a
     restarted one gets a fresh stream."""
@@ -121,10 +130,8 @@ class Recorder:
         from torch.utils.tensorboard import SummaryWriter
         from tqdm import tqdm
 
-        history = ("library_history.jsonl" if self.attempt == 0
-                   else f"library_history-{self.attempt:02d}.jsonl")
         self.writer = SummaryWriter(str(self.out / "tensorboard"))
-        self.history = (self.out / history).open("a")
+        self.history = (self.out / attempt_file("library_history.jsonl", self.attempt)).open("a")
         self.bar = tqdm(total=self.num_env_steps,
                         initial=min(self.stored_before, self.num_env_steps), unit="step",
                         disable=not self.progress, desc="bootstrap", dynamic_ncols=True)

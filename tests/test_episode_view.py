@@ -13,7 +13,7 @@ from test_episode_log import run_dir  # noqa: F401 (the fixture: 3 logged househ
 from viewer_check import assert_viewer_shows_the_run
 
 from boss.episode_log import png_bytes, read_episode
-from boss.episode_view import episode_data, write_view
+from boss.episode_view import episode_data, logged_pictures, replay_of, write_view
 
 
 def test_an_episode_page_holds_every_step_a_picture_each_and_the_llm_calls_at_their_steps(
@@ -42,7 +42,6 @@ def test_a_replay_redraws_the_logged_frames_exactly_and_says_where_a_log_leaves_
     """The replayed pictures at the logged frames' steps are those frames, byte for byte
     (the map beside the agent's view); an episode whose actions no longer lead to its logged
     observations keeps its pictures up to there and says where it diverged."""
-    import base64
     import copy
 
     from boss.envs.scene import scene_of
@@ -52,11 +51,9 @@ def test_a_replay_redraws_the_logged_frames_exactly_and_says_where_a_log_leaves_
     meta, steps = logged["meta"], sorted(logged["steps"], key=lambda s: s["t"])
     assert meta["start_state"] == episodes[0].start_state and "start" in meta["start_state"]
     scene = scene_of(meta["floorplan"])
-    replayed = [picture for _, picture in scene.replay(
-        meta["floorplan"], meta["start_state"], [s["action"] for s in steps])]
+    replayed = [picture for _, picture in replay_of(logged)]
     assert len(replayed) == len(steps) + 1  # before every action, and after the last
-    frames = {int(f["frame_id"].rsplit("/", 1)[1]): base64.b64decode(f["data"])
-              for f in logged["frames"]}
+    frames = logged_pictures(logged)
     assert len(frames) >= 2
     for t, png in frames.items():
         assert png_bytes(replayed[t]) == png

@@ -20,17 +20,22 @@ from test_cli import boss
 from boss.episode_log import read_episodes
 
 ROOT = Path(__file__).resolve().parents[1]
-FAST_RUN = ["--num-workers", "2", "--envs-per-worker", "2", "--updates-per-episode", "2",
+
+
+def _run_flags(checkpoint_every_s: int) -> list[str]:
+    return ["--num-workers", "2", "--envs-per-worker", "2", "--updates-per-episode", "2",
             "--warmup-episodes", "0", "--max-steps-per-primitive", "20", "--frame-every", "0",
-            "--next-skill", "random", "--no-llm", "--checkpoint-every-s", "3",
-            "--episodes-per-file", "4"]
+            "--next-skill", "random", "--no-llm", "--checkpoint-every-s",
+            str(checkpoint_every_s), "--episodes-per-file", "4"]
+
+
+FAST_RUN = _run_flags(checkpoint_every_s=3)
 # a run a fault is injected into: its workers must still be running once episodes are logged
 # and a periodic checkpoint is written, on a busy machine or an idle one (600 steps took about
 # a minute on a busy 2-core machine and 7 s on the same machine idle, where the run had ended
 # before its first periodic checkpoint, so there was no worker left to kill)
 MID_RUN_STEPS = 1500
-MID_RUN = [*FAST_RUN[:FAST_RUN.index("--checkpoint-every-s") + 1], "1",
-           *FAST_RUN[FAST_RUN.index("--checkpoint-every-s") + 2:]]
+MID_RUN = _run_flags(checkpoint_every_s=1)
 
 
 def _start(checkpoint, run, steps, *extra, flags=FAST_RUN):

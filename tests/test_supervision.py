@@ -6,7 +6,7 @@ import threading
 
 import pytest
 
-from actors.supervisor import Budget, first_line, worker_seed
+from actors.supervisor import Budget, attempt_file, first_line, worker_seed
 from actors.transport import WorkerFailed
 from learner.ledger import EpisodeLedger
 
@@ -227,3 +227,9 @@ def test_a_hung_worker_is_killed_on_ray_and_stops_a_local_run(tmp_path):
         else:
             with pytest.raises(RunError, match="cannot kill a hung worker thread"):
                 supervisor._watchdog({})
+
+
+def test_each_resumed_attempt_writes_files_of_its_own():
+    assert attempt_file("ray.log", 0) == "ray.log"
+    assert attempt_file("ray.log", 1) == "ray-01.log"
+    assert attempt_file("library_history.jsonl", 12) == "library_history-12.jsonl"

@@ -111,22 +111,15 @@ def assert_replay_redraws_the_logged_frames(run_dir: Path) -> int:
     """Replaying a real run's episodes from their logged start states gives the logged
     ``/frame`` pictures byte for byte (so the re-rendered steps between them show what the
     run saw). Returns how many frames were compared."""
-    import base64
-
-    from boss.envs.scene import scene_of
     from boss.episode_log import png_bytes, read_episodes, read_file_episodes
+    from boss.episode_view import logged_pictures, replay_of
 
     compared = 0
     for file in dict.fromkeys(m["file"] for m in read_episodes(run_dir)):
         for episode in read_file_episodes(Path(file)).values():
-            meta = episode["meta"]
-            steps = sorted(episode["steps"], key=lambda s: s["t"])
-            replay = list(scene_of(meta["floorplan"]).replay(
-                meta["floorplan"], meta["start_state"], [s["action"] for s in steps]))
-            for frame in episode["frames"]:
-                t = int(frame["frame_id"].rsplit("/", 1)[1])
-                assert png_bytes(replay[t][1]) == base64.b64decode(frame["data"]), (
-                    meta["episode_id"], t)
+            replay = list(replay_of(episode))
+            for t, png in logged_pictures(episode).items():
+                assert png_bytes(replay[t][1]) == png, (episode["meta"]["episode_id"], t)
                 compared += 1
     assert compared > 0
     return compared

@@ -138,14 +138,29 @@ draw();
 
 # --- an episode ------------------------------------------------------------------------------
 
+def logged_pictures(episode: dict) -> dict[int, bytes]:
+    """Step -> PNG of the episode's logged ``/frame`` pictures."""
+    return {int(frame["frame_id"].rsplit("/", 1)[1]): base64.b64decode(frame["data"])
+            for frame in episode["frames"]}
+
+
+def replay_of(episode: dict, picture_every: int = 1):
+    """The episode played again from its logged start state with its logged actions
+    (:meth:`Scene.replay`): (observation, picture or None) before every step and after the
+    last."""
+    meta = episode["meta"]
+    steps = sorted(episode["steps"], key=lambda s: s["t"])
+    return scene_of(meta["floorplan"]).replay(meta["floorplan"], meta["start_state"],
+                                              [s["action"] for s in steps], picture_every)
+
+
 def episode_pictures(episode: dict, picture_every: int = 1) -> tuple[dict[int, bytes], dict]:
     """Step -> PNG picture, and how the pictures were made. The logged ``/frame`` pictures are
     kept; every other step is re-rendered by playing the episode again from its logged start
     state with its logged actions (:meth:`Scene.replay`) for as long as the replayed
     observations equal the logged ones. Logs without a start state get what their step
     records alone give (:meth:`Scene.picture_of_step`)."""
-    pictures = {int(frame["frame_id"].rsplit("/", 1)[1]): base64.b64decode(frame["data"])
-                for frame in episode["frames"]}
+    pictures = logged_pictures(episode)
     meta = episode["meta"]
     scene = scene_of(meta["floorplan"])
     steps = sorted(episode["steps"], key=lambda s: s["t"])
@@ -157,8 +172,7 @@ def episode_pictures(episode: dict, picture_every: int = 1) -> tuple[dict[int, b
                     pictures[step["t"]] = png_bytes(picture)
         return pictures, {"replayed": False, "diverged_at": None}
     diverged_at = None
-    replay = scene.replay(meta["floorplan"], meta["start_state"], [s["action"] for s in steps],
-                          picture_every)
+    replay = replay_of(episode, picture_every)
     with contextlib.closing(replay):
         # (the replay also yields the state after the last action: not a step, left out)
         for step, (observation, picture) in zip(steps, replay, strict=False):
