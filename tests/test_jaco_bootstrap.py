@@ -323,11 +323,11 @@ def test_boss_report_jaco_compares_methods_with_success_by_task_length(jaco_chec
 def test_a_real_kitchen_run_s_pages_show_the_cameras_and_the_llm_at_its_steps(tmp_path):
     """The tiny end-to-end run's 10-update policy completes no primitive, so its kitchen
     pages may hold no LLM call. A policy pretrained on 1,500 trajectories for 6,000 updates
-    picks the bowl in the held-out arrangement now and then (seed 0: 2 of 12 sampled
-    episodes, 0 of 12 greedy; another initialisation 45 %), so in 6,000 steps of practice
-    (~36 episodes that start with the pick) BOSS asks the packaged Gemma for a next skill
-    and a name; a browser must show those transcripts, and the cameras of every step
-    re-rendered from the logs alone (no /frame logged)."""
+    picks the bowl in the validation arrangement now and then (seed 0: 4 of 12 sampled
+    episodes of `eval-skills --floorplans validation`), so in 6,000 steps of practice on
+    jaco-val (~37 episodes that start with the pick) BOSS asks the packaged Gemma for a next
+    skill and a name; a browser must show those transcripts, and the cameras of every step
+    re-rendered from the logs alone (no /frame logged). The held-out `jaco` is not used."""
     from test_cli import boss
     from viewer_check import assert_logs_pass_the_checker, assert_viewer_shows_the_run
 
@@ -335,10 +335,11 @@ def test_a_real_kitchen_run_s_pages_show_the_cameras_and_the_llm_at_its_steps(tm
     steps = [("dataset", "jaco", "--out", str(data), "--num-trajectories", "1500"),
              ("pretrain", "--dataset", str(data), "--out", str(pre), "--num-updates", "6000",
               "--batch-size", "256", "--checkpoint-every", "6000"),
-             # no updates (warm-up never ends) and no random actions; at 1 pick in 6 no
-             # chain in 36 tries happens about once in 700 runs
+             # no updates (warm-up never ends) and no random actions; at 1 pick in 3, 37
+             # tries that all fail happen less than once in a million runs
              ("bootstrap", "jaco", "--checkpoint", str(pre / "checkpoints" / "latest.pt"),
-              "--out", str(run), "--num-env-steps", "6000", "--num-workers", "1",
+              "--out", str(run), "--floorplan", "jaco-val", "--num-env-steps", "6000",
+              "--num-workers", "1",
               "--envs-per-worker", "4", "--warmup-episodes", "1000", "--epsilon", "0",
               "--first-skill-rule", "softmax", "--first-skill-temperature", "0.1",
               "--frame-every", "0")]
