@@ -63,8 +63,9 @@ class BootstrapRunConfig:
     updates_per_episode: int = 15
     """IQL updates per collected episode (the paper's 15)."""
     samples_per_insert: float | None = None
-    """Async: online rows sampled per online row stored (default: derived from the warm-up
-    episodes so that training averages --updates-per-episode per episode)."""
+    """Async: pace the learner in online rows instead, this many online rows sampled per online
+    row stored (default: none; the learner counts episodes and takes exactly
+    --updates-per-episode updates per episode)."""
     rate_tolerance_updates: float = 30.0
     """Async: how many updates the learner may run ahead of or behind that ratio before
     sampling or storing waits (Reverb's error_buffer, counted in updates)."""
@@ -80,6 +81,10 @@ class BootstrapRunConfig:
     num_learners: int = 1
     """Learner ranks (Ray actors): every IQL update is shared, each rank's gradients on
     1/N of the batch, all-reduced (learner/group.py); 1: one learner, as before."""
+    learner_threads: int | None = None
+    """Torch threads of each learner rank (default: on a local Ray, the machine's cores, since
+    workers there mostly wait for the learner (benchmarks/practice_speed.py); on a cluster,
+    the CPUs the rank reserves)."""
     learner_device: Literal["auto", "cpu", "cuda"] = "auto"
     """Where the learner ranks update: cuda (one GPU each), cpu, or auto (cuda when the Ray
     cluster, or with --transport local this machine, has a GPU per learner)."""
@@ -153,6 +158,8 @@ class BootstrapRunConfig:
             raise ValueError("llm_max_consecutive_failures must be at least 1")
         if self.num_learners < 1:
             raise ValueError(f"num_learners must be at least 1, got {self.num_learners}")
+        if self.learner_threads is not None and self.learner_threads < 1:
+            raise ValueError(f"learner_threads must be at least 1, got {self.learner_threads}")
         if self.transport == "local" and self.num_learners > 1:
             raise ValueError("--transport local runs one learner; --num-learners needs Ray")
         if self.transport == "local" and self.ray_address:
@@ -181,6 +188,19 @@ class CpuPlan:
     @staticmethod
     def threads(cpus: float) -> int:
         return max(1, int(cpus + 1e-9))
+
+    @staticmethod
+    def learner_threads(run: BootstrapRunConfig, learner_cpus: float,
+                        local_cpus: int | None) -> int:
+        """Torch threads per learner rank: ``--learner-threads``, else on a local Ray the
+        machine's cores over the ranks (the update binds a run; the workers' threads wait on
+        the rate limiter most of the time, so the learner takes the cores they leave), else
+        its reservation."""
+        if run.learner_threads is not None:
+            return run.learner_threads
+        if local_cpus is not None:
+            return max(1, local_cpus // run.num_learners)
+        return CpuPlan.threads(learner_cpus)
 
     @classmethod
     def for_run(cls, run: BootstrapRunConfig, llm: LLMConfig, use_llm: bool,
@@ -351,7 +371,8 @@ def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset
     checkpoint = out / "checkpoints" / "latest.pt"
     learner = LearnerArgs(
         run.checkpoint, dataset, loop.floorplan, run.updates_per_episode,
-        cpus.threads(cpus.learner), checkpoint if previous is not None else None,
+        CpuPlan.learner_threads(run, cpus.learner, local_cpus),
+        checkpoint if previous is not None else None,
         run.budget.warmup_episodes, run.budget.learner_mode, run.samples_per_insert,
         run.rate_tolerance_updates, checkpoint, run.imitate, run.advantage_steps, loop.seed,
         run.num_learners, device)
@@ -550,6 +571,8 @@ def _summarise(transport, run: BootstrapRunConfig, loop: BootstrapConfig,
         "updates_per_trained_episode": stats["updates_per_trained_episode"],
         "samples_per_insert": stats["samples_per_insert"],
         "samples_per_insert_achieved": stats["samples_per_insert_achieved"],
+        "learner_threads": stats.get("learner_threads"),
+        "learner_seconds": stats.get("learner_seconds"),
         "limiter_wait_s": {"insert": stats["limiter_insert_wait_s"],
                            "sample": stats["limiter_sample_wait_s"]},
         "policy_lag_mean": stats["policy_lag_mean"],

@@ -44,8 +44,9 @@ class LearnerPeer:
         self.learner.update(batch, self.gradients)
 
     def weights(self) -> dict:
-        """The networks (what a test compares with rank 0's)."""
-        return self.learner.acting_state()
+        """The networks, every head's (what a test compares with rank 0's)."""
+        state = self.learner.state_dict()
+        return {"loss": state["loss"], "critic_trunk": state["critic_trunk"]}
 
 
 class _RayPeerHandles:

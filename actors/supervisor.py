@@ -152,10 +152,11 @@ class Recorder:
         bar.n = min(stats["env_steps"], self.num_env_steps)
         if stats["samples_per_insert"] is not None and not self._announced:
             self._announced = True
-            self.message(f"learner: async from episode {stats['episodes']}, "
-                         f"{stats['samples_per_insert']} samples per insert (online rows; "
-                         f"~{self.updates_per_episode} updates per episode), tolerance "
-                         f"{self.rate_tolerance_updates:g} updates")
+            ratio = (f"{stats['samples_per_insert']:g} updates per episode"
+                     if stats.get("limiter_unit") == "episodes" else
+                     f"{stats['samples_per_insert']} samples per insert (online rows)")
+            self.message(f"learner: async from episode {stats['episodes']}, {ratio}, "
+                         f"tolerance {self.rate_tolerance_updates:g} updates")
         bar.set_postfix(episodes=stats["episodes"], skills=stats["library_size"],
                         upd_s=stats["updates_per_s"], lag=stats["policy_lag_mean"],
                         llm_ms=stats["llm_ms_per_episode"])

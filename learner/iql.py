@@ -50,6 +50,7 @@ class _Parts:
     critic_trunk: nn.Module
     loss: IQLLoss
     critic_in_keys: tuple[str, ...]
+    gripper_weights: torch.Tensor | None = None  # HybridAction's, for a DeltaGripper space
 
 
 def _discrete_parts(scene: Scene, network: NetworkConfig, iql: IQLConfig) -> _Parts:
@@ -144,7 +145,7 @@ def _delta_gripper_parts(scene: Scene, network: NetworkConfig, iql: IQLConfig,
                              in_keys=["critic_features"], out_keys=["state_value"])
     loss = IQLLoss(actor, qvalue, value, num_qvalue_nets=2, loss_function=iql.q_loss,
                    temperature=iql.beta, expectile=iql.expectile)
-    return _Parts(policy, trunk, loss, in_keys)
+    return _Parts(policy, trunk, loss, in_keys, weights)
 
 
 def _on_cpu(state):
@@ -165,6 +166,43 @@ def inverse_frequency_weights(counts: list[int]) -> tuple[float, ...]:
     return tuple(round(total / (present * max(int(c), 1)), 6) for c in counts)
 
 
+# --- the critic heads as plain tensor functions ------------------------------------------------
+# TorchRL keeps the heads' parameters in TensorDictParams ([K, ...] for the K Q heads) and calls
+# the heads by swapping them into a module under vmap; the update reads the same parameters and
+# runs the heads as a few tensor ops instead (one matmul for the first layer of all K heads, the
+# output row of the data action only), which is the same function with a fraction of the calls.
+
+
+def _head_tensors(params, prefix: tuple[str, ...]) -> tuple[torch.Tensor, ...]:
+    """(w1, b1, norm weight, norm bias, w2, b2) of a :func:`critic_head` (Linear, LayerNorm,
+    ReLU, Dropout, Linear) in ``params`` under ``prefix``, stacked [K, ...] for K heads."""
+    def get(index: str, name: str) -> torch.Tensor:
+        return params.get((*prefix, index, name))
+
+    return (get("0", "weight"), get("0", "bias"), get("1", "weight"), get("1", "bias"),
+            get("4", "weight"), get("4", "bias"))
+
+
+def _hidden(x: torch.Tensor, w1, b1, norm_w, norm_b, dropout: float, training: bool
+            ) -> torch.Tensor:
+    """The first layer, LayerNorm, ReLU and dropout of K stacked heads on one input:
+    x [B, D], w1 [K, H, D] -> [B, K, H]."""
+    k, h, d = w1.shape
+    hidden = nn.functional.linear(x, w1.reshape(k * h, d), b1.reshape(k * h)).view(-1, k, h)
+    hidden = nn.functional.layer_norm(hidden, (h,)) * norm_w + norm_b
+    return nn.functional.dropout(torch.relu(hidden), dropout, training)
+
+
+def _chosen_output(hidden: torch.Tensor, w2: torch.Tensor, b2: torch.Tensor,
+                   index: torch.Tensor | None) -> torch.Tensor:
+    """The heads' output unit ``index`` [B] of each row (all K heads), or their only unit:
+    hidden [B, K, H], w2 [K, O, H] -> [K, B]."""
+    if index is None:  # one output unit (V, or Q(s, a) of a continuous action)
+        return torch.einsum("bkh,kh->kb", hidden, w2[:, 0]) + b2[:, :1]
+    rows = w2[:, index]  # [K, B, H]: only the data action's row of each head
+    return torch.einsum("bkh,kbh->kb", hidden, rows) + b2[:, index]
+
+
 class IQLLearner:
     """Language-conditioned IQL. Build with :meth:`of`."""
 
@@ -176,6 +214,7 @@ class IQLLearner:
         self.critic_trunk = parts.critic_trunk.to(self.device)
         self.loss = parts.loss.to(self.device)  # its parameters, the policy's among them
         self.critic_in_keys = parts.critic_in_keys
+        self._gripper_weights = parts.gripper_weights
         self.loss.make_value_estimator(gamma=iql.gamma)
         self.target_updater = SoftUpdate(self.loss, tau=iql.polyak)
         # each parameter once (a group's all-reduce packs their gradients in this order)
@@ -186,6 +225,13 @@ class IQLLearner:
                                            weight_decay=iql.weight_decay, fused=True)
         self.step = 0
         self._overlap = None  # a group's gradient sum, made at the first group update
+        self._training: bool | None = None  # the networks' mode, once _mode has set it
+        self._discrete = isinstance(self.loss, DiscreteIQLLoss)
+        self._q_prefix = ("module",) if self._discrete else ("module", "head")
+        self._head_dropout = next(m.p for m in self.loss.value_network.modules()
+                                  if isinstance(m, nn.Dropout))
+        self._num_commands = (None if self._discrete
+                              else self.loss.qvalue_network.module.num_commands)
 
     @classmethod
     def of(cls, scene: str | Scene, network: NetworkConfig, iql: IQLConfig,
@@ -225,36 +271,55 @@ class IQLLearner:
 
     def losses(self, batch: TensorDict) -> dict[str, torch.Tensor]:
         """The three IQL loss terms on ``batch`` (differentiable): TorchRL's ``qvalue_loss``,
-        ``value_loss`` and ``actor_loss``, computed together so that what they share is
-        computed once. Called one by one, the three evaluate the target Q heads twice and V(s)
-        twice (once with gradient, once without); here min Q_target(s, a) serves both the
-        expectile and the advantage, and the advantage's V(s) is the value loss's, detached
-        (``benchmarks/learner_speed.py`` measures the difference; without dropout the terms
-        equal TorchRL's, which ``tests/test_learner.py`` checks)."""
+        ``value_loss`` and ``actor_loss``, computed together from plain tensors. Called one
+        by one, TorchRL's three evaluate the target Q heads twice and V(s) twice (once with
+        gradient, once without) and each clones the batch and swaps the heads' parameters into
+        modules; here the trunk runs once on s and once on s', min Q_target(s, a) serves both
+        the expectile and the advantage, the advantage's V(s) is the value loss's, detached,
+        and the heads read their parameters where TorchRL keeps them (:func:`_hidden`,
+        :func:`_chosen_output`). ``benchmarks/learner_speed.py`` measures the difference;
+        without dropout the terms and their gradients equal TorchRL's, which
+        ``tests/test_learner.py`` checks."""
         loss = self.loss
         batch = self._on_device(batch)
-        td = self._with_features(batch)
+        keys = self.critic_in_keys
+        features = self.critic_trunk(*(batch[k] for k in keys))
+        action = batch["action"]
+        with torch.no_grad():
+            next_features = self.critic_trunk(*(batch["next", k] for k in keys))
+            reward, terminated = batch["next", "reward"], batch["next", "terminated"]
+            next_value = self._value(next_features, loss.target_value_network_params)
+            # TorchRL's TD(0): r + γ (1 - terminated) V(s')
+            q_target = (reward.squeeze(-1) + loss.value_estimator.gamma
+                        * (1.0 - terminated.squeeze(-1).float()) * next_value)
         # As TorchRL's losses do: the discrete one evaluates min Q_target(s, a) for the
         # expectile without gradient; the continuous one with it, which through the target
         # heads reaches the shared critic trunk (README, "Departures": kept until the kitchen
         # is revalidated without it)
-        with torch.set_grad_enabled(not isinstance(loss, DiscreteIQLLoss)):
-            min_q_target = self._chosen_q(td, loss.target_qvalue_network_params).min(0).values
-        with torch.no_grad():
-            q_target = loss.value_estimator.value_estimate(
-                td.select("next", *self.critic_in_keys, "action", strict=False),
-                target_params=loss.target_value_network_params).squeeze(-1)
-        q = self._chosen_q(td, loss.qvalue_network_params)  # [num Q heads, B]
-        weights = loss._maybe_get_priority_weight(td)  # TorchRL's reduction and its weights
-        q_loss = loss._reduce_loss(
-            distance_loss(q, q_target.expand_as(q), loss_function=loss.loss_function).sum(0),
-            tensordict=td, weights=weights)
-        value = self._value(td["critic_features"])
-        v_loss = loss._reduce_loss(loss.loss_value_diff(min_q_target - value, loss.expectile),
-                                   tensordict=td, weights=weights)
+        with torch.set_grad_enabled(not self._discrete):
+            min_q_target = self._q(features, action,
+                                   loss.target_qvalue_network_params).min(0).values
+        q = self._q(features, action, loss.qvalue_network_params)  # [num Q heads, B]
+        q_loss = distance_loss(q, q_target.expand_as(q), loss_function=loss.loss_function
+                               ).sum(0).mean()
+        value = self._value(features)
+        v_loss = loss.loss_value_diff(min_q_target - value, loss.expectile).mean()
         return {"loss_qvalue": q_loss, "loss_value": v_loss,
-                "loss_actor": self._actor_loss(td, batch, min_q_target.detach(),
-                                               value.detach())}
+                "loss_actor": self._actor_loss(batch, min_q_target.detach(), value.detach())}
+
+    def _q(self, features: torch.Tensor, action: torch.Tensor, params) -> torch.Tensor:
+        """Q(s, a) of the data action under every Q head of ``params`` (the online or the
+        target heads, [K, ...]): [K, B]."""
+        w1, b1, norm_w, norm_b, w2, b2 = _head_tensors(params, self._q_prefix)
+        if self._discrete:
+            hidden = _hidden(features, w1, b1, norm_w, norm_b, self._head_dropout,
+                             self.loss.qvalue_network.training)
+            return _chosen_output(hidden, w2, b2, action.long())
+        command = nn.functional.one_hot(action[..., 3].long(), self._num_commands)
+        x = torch.cat([features, action[..., :3], command.to(features.dtype)], -1)
+        hidden = _hidden(x, w1, b1, norm_w, norm_b, self._head_dropout,
+                         self.loss.qvalue_network.training)
+        return _chosen_output(hidden, w2, b2, None)
 
     def torchrl_losses(self, batch: TensorDict) -> dict[str, torch.Tensor]:
         """The same three terms from TorchRL's own ``qvalue_loss``, ``value_loss`` and
@@ -275,23 +340,37 @@ class IQLLearner:
             actor_td["priority_weight"] = td["label_success"].float()
         return actor_td
 
-    def _actor_loss(self, td: TensorDict, batch: TensorDict, min_q_target: torch.Tensor,
+    def _actor_loss(self, batch: TensorDict, min_q_target: torch.Tensor,
                     value: torch.Tensor) -> torch.Tensor:
-        """-exp(β·A) log π(a|s,z), A clipped and the rows reduced as TorchRL's actor loss
-        does; A = min Q_target - V, or with ``advantage_steps = n > 1`` the n-step advantage.
-        The policy sees the critic features detached (the actor loss never trains the critic);
-        with ``imitate = "successful"`` rows of failed labels weigh 0."""
-        loss = self.loss
-        actor_td = self._actor_td(td)
-        with loss.actor_network_params.to_module(loss.actor_network):
-            log_prob = loss.actor_network.get_dist(actor_td).log_prob(actor_td["action"])
+        """-exp(β·A) log π(a|s,z), A clipped at 100 and the rows reduced as TorchRL's actor
+        loss does; A = min Q_target - V, or with ``advantage_steps = n > 1`` the n-step
+        advantage. The policy has its own encoder (the actor loss never trains the critic);
+        with ``imitate = "successful"`` rows of failed labels weigh
+        0 (TorchRL's weighted mean: sum(w * loss) / sum(w); offline rows always weigh 1)."""
+        log_prob = self._log_prob(batch)
         if self.iql.advantage_steps > 1:
             advantage = self._nstep_advantage(batch, value)
         else:
             advantage = min_q_target - value
-        weight = torch.exp(advantage * loss.temperature).clamp_max(100)
-        return loss._reduce_loss(-(weight * log_prob), tensordict=actor_td,
-                                 weights=loss._maybe_get_priority_weight(actor_td))
+        weight = torch.exp(advantage * self.loss.temperature).clamp_max(100)
+        terms = -(weight * log_prob)
+        if self.iql.imitate == "successful" and "label_success" in batch.keys():
+            rows = batch["label_success"].to(terms.dtype)
+            return (terms * rows).sum() / rows.sum()
+        return terms.mean()
+
+    def _log_prob(self, batch: TensorDict) -> torch.Tensor:
+        """log π(a|s,z) of the data action: the masked categorical's (TorchRL's
+        MaskedCategorical: masked logits at -inf, cross-entropy), or :class:`HybridAction`'s."""
+        inputs = [batch[k] for k in self.critic_in_keys]
+        if self._discrete:
+            logits = self.policy(*inputs).masked_fill(~batch["action_mask"], float("-inf"))
+            log_prob = -nn.functional.cross_entropy(logits, batch["action"].long(),
+                                                    reduction="none")
+            return torch.where(torch.isfinite(log_prob), log_prob, float("-inf"))
+        loc, scale, gripper_logits = self.policy(*inputs)
+        return HybridAction(loc, scale, gripper_logits,
+                            self._gripper_weights).log_prob(batch["action"])
 
     @torch.no_grad()
     def _nstep_advantage(self, batch: TensorDict, value: torch.Tensor) -> torch.Tensor:
@@ -314,10 +393,15 @@ class IQLLearner:
         action = td["action"].long().unsqueeze(-1).expand(out.shape[0], -1, 1)
         return out.gather(-1, action).squeeze(-1)
 
-    def _value(self, features: torch.Tensor) -> torch.Tensor:
-        td = TensorDict({"critic_features": features}, batch_size=features.shape[:1])
-        with self.loss.value_network_params.to_module(self.loss.value_network):
-            return self.loss.value_network(td)["state_value"].squeeze(-1)
+    def _value(self, features: torch.Tensor, params=None) -> torch.Tensor:
+        """V(s, z) from the critic's features under ``params`` (default: the online V head):
+        [B]."""
+        params = self.loss.value_network_params if params is None else params
+        w1, b1, norm_w, norm_b, w2, b2 = (t.unsqueeze(0) for t in _head_tensors(params,
+                                                                                 ("module",)))
+        hidden = _hidden(features, w1, b1, norm_w, norm_b, self._head_dropout,
+                         self.loss.value_network.training)
+        return _chosen_output(hidden, w2, b2, None)[0]
 
     def update(self, batch: TensorDict, group=None) -> dict[str, float]:
         """One gradient step on ``batch``; returns the losses as floats. With ``group`` (a
@@ -386,10 +470,14 @@ class IQLLearner:
 
     def _mode(self, training: bool) -> None:
         """Dropout on for updates, off for queries. TorchRL's loss keeps its networks out of
-        its module tree, so each one is switched explicitly."""
+        its module tree, so each one is switched explicitly; only when the mode changes (a
+        switch walks every submodule, which cost a worker's step more than its V query)."""
+        if self._training is training:
+            return
         for net in (self.loss.actor_network, self.loss.qvalue_network, self.loss.value_network,
                     self.critic_trunk):
             net.train(training)
+        self._training = training
 
     @torch.no_grad()
     def critic_stats(self, batch: TensorDict) -> dict[str, float]:
@@ -462,17 +550,29 @@ class IQLLearner:
             group["lr"], group["weight_decay"] = self.iql.lr, self.iql.weight_decay
         self.step = int(state["step"])
 
+    # what a rollout worker acts with and queries: π and V(s, z) (on the critic trunk); the Q
+    # heads and their targets (two fifths of the loss's weights) stay with the learner
+    _ACTING_PARTS = ("actor_network_params", "value_network_params")
+
     def acting_state(self) -> dict:
-        """What a rollout worker needs to act and to query V: the networks, no optimiser; CPU
-        tensors (what is published goes to CPU workers)."""
-        return self._cpu({"loss": self.loss.state_dict(),
-                          "critic_trunk": self.critic_trunk.state_dict(), "step": self.step})
+        """What a rollout worker needs to act and to query V: the policy, the critic trunk and
+        the V head (no Q heads, no optimiser); CPU tensors (what is published goes to CPU
+        workers)."""
+        loss = {k: v for k, v in self.loss.state_dict().items()
+                if k.split(".", 1)[0] in self._ACTING_PARTS}
+        return self._cpu({"loss": loss, "critic_trunk": self.critic_trunk.state_dict(),
+                          "step": self.step})
 
     def _cpu(self, state: dict) -> dict:
         return state if self.device.type == "cpu" else _on_cpu(state)
 
     def load_acting_state(self, state: dict) -> None:
-        self.loss.load_state_dict(state["loss"])
+        """Load :meth:`acting_state` (the Q heads keep what they hold: a worker never reads
+        them)."""
+        missing = self.loss.load_state_dict(state["loss"], strict=False).missing_keys
+        acting = [k for k in missing if k.split(".", 1)[0] in self._ACTING_PARTS]
+        if acting:
+            raise KeyError(f"an acting state without {acting[0]}")
         self.critic_trunk.load_state_dict(state["critic_trunk"])
         self.step = int(state["step"])
 

@@ -139,6 +139,7 @@ class OnlineLearner:
                 "incarnation_token": self.incarnation_token,
                 "steps_by_worker": self.ledger.steps_by_worker(),
                 "library_version": library.version, "library_size": len(library.skills),
+                "learner_threads": torch.get_num_threads(),
                 **self.run_stats.as_dict()}
 
     # --- checkpoints ------------------------------------------------------------------------

@@ -1,12 +1,17 @@
 """How fast the learner samples relative to how fast workers insert: Reverb's SampleToInsertRatio.
 
-Counted in online replay rows: every ingested transition is one insert, every online row in a
-training batch one sample. The limiter keeps
+The learner counts in one of two units (``unit``): ``episodes`` (every stored episode is one
+insert, every update one sample: ``samples_per_insert`` is updates per episode, the paper's
+15) or ``rows`` (every stored online transition is one insert, every online row of a training
+batch one sample). The limiter keeps
 
     error = inserts * samples_per_insert - samples
 
 inside ``[-error_buffer, +error_buffer]``: the learner waits when it has sampled its share
 (error would drop below the band) and inserts wait when the learner lags (error above it).
+Counted in episodes the band is one-sided below: the learner never runs ahead of the ratio
+(error stays >= 0), so a finished run has had exactly ``samples_per_insert`` updates per
+episode, not up to ``error_buffer`` more.
 Unlike Reverb there is no ``min_size_to_sample`` stage: the warm-up is counted in episodes by
 the learner, which only starts the limiter once it is over, so the skipped updates are not
 caught up. An insert is admitted when the band holds *before* it (an episode is inserted
@@ -24,12 +29,20 @@ import threading
 import time
 
 
+UNITS = ("episodes", "rows")
+
+
 class SampleToInsertRatio:
-    def __init__(self, samples_per_insert: float, error_buffer: float):
+    def __init__(self, samples_per_insert: float, error_buffer: float, unit: str = "rows"):
         if not (math.isfinite(samples_per_insert) and samples_per_insert > 0):
             raise ValueError(f"samples_per_insert must be positive, not {samples_per_insert}")
         if not (math.isfinite(error_buffer) and error_buffer >= 0):
             raise ValueError(f"error_buffer must be >= 0, not {error_buffer}")
+        if unit not in UNITS:
+            raise ValueError(f"unit must be one of {', '.join(UNITS)}, not {unit!r}")
+        self.unit = unit
+        # how far the learner may run ahead of the ratio (see the module's docstring)
+        self.ahead_buffer = 0.0 if unit == "episodes" else float(error_buffer)
         self.samples_per_insert = float(samples_per_insert)
         self.error_buffer = float(error_buffer)
         self.inserts = 0
@@ -49,7 +62,7 @@ class SampleToInsertRatio:
         return self.error <= self.error_buffer
 
     def can_sample(self, num_samples: int) -> bool:
-        return self.error - num_samples >= -self.error_buffer
+        return self.error - num_samples >= -self.ahead_buffer
 
     def owed_samples(self) -> int:
         """Samples the ratio asks for that have not been taken yet."""
@@ -94,7 +107,7 @@ class SampleToInsertRatio:
     # --- state ------------------------------------------------------------------------------
 
     def state_dict(self) -> dict:
-        return {"samples_per_insert": self.samples_per_insert,
+        return {"samples_per_insert": self.samples_per_insert, "unit": self.unit,
                 "error_buffer": self.error_buffer, "inserts": self.inserts,
                 "samples": self.samples}
 
@@ -102,10 +115,13 @@ class SampleToInsertRatio:
         with self._condition:
             self.samples_per_insert = float(state["samples_per_insert"])
             self.error_buffer = float(state["error_buffer"])
+            self.unit = state.get("unit", "rows")  # checkpoints before units counted rows
+            self.ahead_buffer = 0.0 if self.unit == "episodes" else self.error_buffer
             self.inserts, self.samples = int(state["inserts"]), int(state["samples"])
             self._condition.notify_all()
 
     def __repr__(self) -> str:
         return (f"SampleToInsertRatio(samples_per_insert={self.samples_per_insert:.3f}, "
+                f"unit={self.unit!r}, "
                 f"error_buffer={self.error_buffer:.0f}, inserts={self.inserts}, "
                 f"samples={self.samples})")

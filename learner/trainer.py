@@ -7,10 +7,12 @@ episodes (the paper's 50 initial rollouts) have been stored:
 * ``mode="sync"``: ``updates_per_episode`` updates (the paper's 15) inside every
   :meth:`Trainer.store`; the caller waits for them.
 * ``mode="async"`` (default of a run): a training thread updates continuously, paced by a
-  :class:`~learner.rate_limiter.SampleToInsertRatio` counted in online rows. Its ratio defaults
-  to ``updates_per_episode * online rows per batch / mean rows per episode`` over the warm-up
-  episodes, i.e. the same updates per episode on average; storing never waits behind an
-  update, only behind the limiter when the learner lags by more than its tolerance.
+  :class:`~learner.rate_limiter.SampleToInsertRatio` that counts trained episodes as inserts
+  and updates as samples, ``updates_per_episode`` samples per insert: after :meth:`finish`
+  every trained episode has had exactly its updates, however long the episodes grow. (With an
+  explicit ``samples_per_insert`` the limiter counts online rows instead: that many online
+  rows trained on per online row stored.) Storing never waits behind an update, only behind
+  the limiter when the learner lags by more than its tolerance.
 
 Either way a new policy version is published every ``updates_per_episode`` updates: the acting
 weights go through ``publish`` once (``ray.put`` on Ray, a copy in one process) and workers
@@ -77,6 +79,9 @@ class Trainer:
         self.trained_rows = 0  # rows of the episodes after the warm-up
         self.updates = 0
         self.update_seconds = 0.0
+        # where the learner's time goes, in seconds (summary.json's learner_seconds): updates,
+        # drawing batches, relabelling and embedding ingested episodes, publishing weights
+        self.seconds = {"update": 0.0, "sample": 0.0, "relabel": 0.0, "publish": 0.0}
         self.metrics: dict[str, float] = {}
         self.lock = threading.RLock()  # replay and counters
         self.networks = threading.Lock()  # the learner's weights: one update or save at a time
@@ -117,14 +122,17 @@ class Trainer:
         return None if version >= published_version else (published_version, state)
 
     def _publish_version(self) -> None:
+        started = time.perf_counter()
         self.policy_version += 1
         self._updates_at_version[self.policy_version] = self.learner.step
         self._published = (self.policy_version, self._publish(self.learner.acting_state()))
+        self.seconds["publish"] += time.perf_counter() - started
 
     # --- storing and training ---------------------------------------------------------------
 
     def transitions(self, episode: Episode) -> list[TensorDict]:
         """The relabelled trajectories of ``episode`` as replay rows, one part per label."""
+        started = time.perf_counter()
         with self.lock:  # the language table grows here and is read by every batch
             ids = [self.table.add([label.language])[0] for label in episode.labels]
         parts = [TensorDict(labelled_transitions(episode, label, language_id, self.history),
@@ -134,6 +142,7 @@ class Trainer:
         if iql.advantage_steps > 1:
             parts = [label_nstep(part, iql.advantage_steps, iql.gamma, self.replay.obs_keys)
                      for part in parts]
+        self.seconds["relabel"] += time.perf_counter() - started
         return parts
 
     def store(self, episode: Episode, parts: list[TensorDict],
@@ -146,7 +155,7 @@ class Trainer:
         if self.limiter is not None and self._thread is None and not self._finishing:
             self._start_thread()  # a resumed run: its limiter may already wait for samples
         counted = self.limiter is not None
-        if counted and not self.limiter.insert(rows):
+        if counted and not self.limiter.insert(self._inserts_of(rows)):
             raise RuntimeError("the learner stopped while an episode waited to be stored")
         with self.lock:
             for part in parts:
@@ -163,8 +172,8 @@ class Trainer:
             if started_training:
                 self._start_training(rows)
         if training and self.mode == "async" and not counted and not started_training:
-            # stored while another episode created the limiter: count its rows now
-            self.limiter.insert(rows)
+            # stored while another episode created the limiter: count it now
+            self.limiter.insert(self._inserts_of(rows))
         if training and self.mode == "sync":
             self._train_sync()
 
@@ -172,24 +181,52 @@ class Trainer:
         with self.networks:
             started = time.perf_counter()
             for _ in range(self.updates_per_episode):
-                with self.lock:
-                    batch = self.replay.sample()
+                batch = self._sample()
+                update_started = time.perf_counter()
                 self.metrics = self._update(batch)
+                self.seconds["update"] += time.perf_counter() - update_started
                 self.updates += 1
             self.update_seconds += time.perf_counter() - started
             self._publish_version()
 
+    def _sample(self) -> TensorDict:
+        started = time.perf_counter()
+        with self.lock:
+            batch = self.replay.sample()
+        self.seconds["sample"] += time.perf_counter() - started
+        return batch
+
     def _online_rows_per_batch(self) -> int:
         return self.config.iql.batch_size // 2
 
+    def _counts_rows(self) -> bool:
+        """Whether the limiter counts online rows (an explicit ``samples_per_insert``, or a
+        limiter resumed from a checkpoint written when it always did) rather than episodes
+        and updates."""
+        if self.limiter is not None:
+            return self.limiter.unit == "rows"
+        return self.requested_samples_per_insert is not None
+
+    def _inserts_of(self, rows: int) -> int:
+        """What one stored episode of ``rows`` online rows counts as in the limiter."""
+        return rows if self._counts_rows() else 1
+
+    def _samples_per_update(self) -> int:
+        return self._online_rows_per_batch() if self._counts_rows() else 1
+
     def _start_training(self, first_rows: int) -> None:
-        """Create the limiter (ratio derived from the episodes so far unless given; this
-        episode's rows are its first inserts) and start the training thread."""
-        per_batch = self._online_rows_per_batch()
-        ratio = self.requested_samples_per_insert or (
-            self.updates_per_episode * per_batch / (self.online_rows / self.episodes))
-        self.limiter = SampleToInsertRatio(ratio, self.rate_tolerance_updates * per_batch)
-        self.limiter.inserts = first_rows  # the driver announces the ratio (stats)
+        """Create the limiter and start the training thread; this episode is its first
+        insert. By default it counts episodes and updates, ``updates_per_episode`` per
+        episode; with ``samples_per_insert`` it counts online rows at that ratio."""
+        if self._counts_rows():
+            per_batch = self._online_rows_per_batch()
+            self.limiter = SampleToInsertRatio(self.requested_samples_per_insert,
+                                               self.rate_tolerance_updates * per_batch,
+                                               unit="rows")
+        else:
+            self.limiter = SampleToInsertRatio(self.updates_per_episode,
+                                               self.rate_tolerance_updates, unit="episodes")
+        self.limiter.inserts = self._inserts_of(first_rows)  # the driver announces it (stats)
         self._start_thread()
 
     def _start_thread(self) -> None:
@@ -197,19 +234,19 @@ class Trainer:
         self._thread.start()
 
     def _train(self) -> None:
-        per_batch = self._online_rows_per_batch()
+        per_update = self._samples_per_update()
         try:
-            while not (self._finishing and self.limiter.error < per_batch):
-                if not self.limiter.sample(per_batch, timeout_s=0.5):
+            while not (self._finishing and self.limiter.error < per_update):
+                if not self.limiter.sample(per_update, timeout_s=0.5):
                     if self.limiter.closed:
                         return
                     continue
-                with self.lock:
-                    batch = self.replay.sample()
+                batch = self._sample()
                 with self.networks:
                     started = time.perf_counter()
                     metrics = self._update(batch)
                     self.update_seconds += time.perf_counter() - started
+                    self.seconds["update"] += time.perf_counter() - started
                     with self.lock:
                         self.metrics = metrics
                         self.updates += 1
@@ -256,10 +293,12 @@ class Trainer:
                 "updates_per_trained_episode": round(self.updates / trained_episodes, 2)
                 if trained_episodes else 0.0,
                 "samples_per_insert": round(limiter.samples_per_insert, 3) if limiter else None,
+                "limiter_unit": limiter.unit if limiter else None,
                 # what either mode achieved: online rows trained on per online row stored
                 "samples_per_insert_achieved": round(
                     self.updates * self._online_rows_per_batch() / self.trained_rows, 3)
                 if self.trained_rows else 0.0,
+                "learner_seconds": {k: round(v, 2) for k, v in self.seconds.items()},
                 "limiter_insert_wait_s": round(limiter.insert_wait_s, 1) if limiter else 0.0,
                 "limiter_sample_wait_s": round(limiter.sample_wait_s, 1) if limiter else 0.0,
                 **{f"loss/{k}": round(v, 5) for k, v in self.metrics.items()}}

@@ -345,7 +345,7 @@ def test_the_real_llm_proposes_and_names_chains_in_the_loop():
     assert episode.summary in [lab.language for lab in episode.labels]
 
 
-def _random_chaining_with(online) -> Bootstrapper:
+def _random_chaining_with(online, max_steps_per_primitive: int = 40) -> Bootstrapper:
     """BOSS-Rand on two households, acting with ``online``'s policy and library."""
     from boss.bootstrap import learner_callables, no_llm_callables
     from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
@@ -353,7 +353,7 @@ def _random_chaining_with(online) -> Bootstrapper:
     table = LanguageTable(LanguageEmbedder(default_cache_dir()))
     policy_logits, values = learner_callables(online.trainer.learner)
     propose, summarize = no_llm_callables()
-    env = scene_of("unseen-0").skill_env("unseen-0", 2, 40)
+    env = scene_of("unseen-0").skill_env("unseen-0", 2, max_steps_per_primitive)
     return Bootstrapper(BootstrapConfig(floorplan="unseen-0", next_skill="random"), env,
                         online.library_snapshot(), policy_logits, values, table.lookup, propose,
                         summarize)
@@ -418,25 +418,52 @@ def test_practise_with_the_async_learner_trains_what_the_ratio_asks_and_publishe
              on_episode=lambda episode, index, steps: seen.append(episode))
     stats = online.finish()
     limiter = online.trainer.limiter
-    # the ratio was derived from the episodes up to the first trained one: 3 updates per
-    # episode of their mean length, 8 online rows per batch of 16
-    first = seen[:3]
-    mean_rows = sum(lab.end - lab.start for e in first for lab in e.labels) / 3
-    assert limiter.samples_per_insert == pytest.approx(3 * 8 / mean_rows)
-    trained_rows = sum(lab.end - lab.start for e in seen[2:] for lab in e.labels)
-    assert limiter.inserts == trained_rows
-    # after finish the learner owes less than one batch; it may have run ahead of the ratio
-    # by up to the error buffer (the band is symmetric)
-    assert stats["updates"] == limiter.samples // 8 == (
+    # the limiter counts trained episodes (every one after the warm-up) and updates, 3 per
+    # episode; after finish the learner has done exactly what the ratio asks, never more
+    assert (limiter.unit, limiter.samples_per_insert) == ("episodes", 3.0)
+    trained = len(seen) - 2
+    assert limiter.inserts == trained and limiter.error == 0
+    assert stats["updates"] == limiter.samples == 3 * trained == (
         online.trainer.learner.step - HOUSEHOLD_PRETRAIN_UPDATES)
-    assert -limiter.error_buffer <= limiter.error < 8
-    owed_updates = limiter.inserts * limiter.samples_per_insert / 8
-    assert owed_updates - 1 < stats["updates"] <= owed_updates + limiter.error_buffer / 8
+    assert stats["updates_per_trained_episode"] == 3.0
     # a version every 3 updates, and one for the rest at the end; each published once
     assert stats["policy_version"] == -(-stats["updates"] // 3) == len(published) - 1
     assert online.weights_if_newer(stats["policy_version"] - 1) == (
         stats["policy_version"], len(published))
     assert stats["learner_mode"] == "async"
+
+
+def test_the_async_learner_keeps_its_ratio_when_episodes_grow_longer(household_checkpoint):
+    """Episodes that grow longer after the warm-up (chains lengthen as practice goes on) get
+    the same updates each: a ratio derived from the warm-up's rows per episode would have
+    given the longer ones more."""
+    from boss.bootstrap import practise
+    from learner.online import OnlineLearner
+
+    collector = OnlineLearner(household_checkpoint, None, SkillLibrary.initial("unseen-0"),
+                              updates_per_episode=0)
+    short, long = [], []  # primitives that time out after 6 steps, then after 40
+    practise(_random_chaining_with(collector, 6), collector, num_env_steps=24,
+             on_episode=lambda episode, index, steps: short.append(episode))
+    practise(_random_chaining_with(collector, 40), collector, num_env_steps=320,
+             on_episode=lambda episode, index, steps: long.append(episode))
+    collector.finish()
+
+    def rows(episodes):
+        return sum(lab.end - lab.start for e in episodes for lab in e.labels) / len(episodes)
+
+    warmup = 2
+    growing = short[:warmup] + long
+    assert len(long) >= 4 and rows(long) > 3 * rows(short[:warmup]), (
+        "the test needs episodes that grow longer")
+    online = OnlineLearner(household_checkpoint, None, SkillLibrary.initial("unseen-0"),
+                           updates_per_episode=3, warmup_episodes=warmup, mode="async")
+    for episode in growing:
+        online.ingest(episode)
+    stats = online.finish()
+    assert stats["episodes"] == warmup + len(long)
+    assert stats["updates"] == 3 * len(long)
+    assert stats["updates_per_trained_episode"] == 3.0
 
 
 def test_the_async_learner_counts_concurrent_ingests_and_resumes_a_limiter_that_waits(

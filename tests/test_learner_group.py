@@ -37,7 +37,7 @@ def _batches() -> list:
 
 
 def _flat(learner: IQLLearner) -> torch.Tensor:
-    state = learner.acting_state()
+    state = learner.state_dict()
     return torch.cat([v.reshape(-1).float() for part in ("loss", "critic_trunk")
                       for v in state[part].values() if torch.is_tensor(v)])
 

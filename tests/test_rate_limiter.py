@@ -67,6 +67,28 @@ def test_sampling_waits_when_the_learner_is_ahead_and_close_wakes_everyone():
     assert limiter.owed_samples() == 0
 
 
+def test_counted_in_episodes_the_learner_takes_exactly_its_updates_and_never_runs_ahead():
+    limiter = SampleToInsertRatio(samples_per_insert=15, error_buffer=30, unit="episodes")
+    assert limiter.insert(1) and limiter.insert(1) and limiter.insert(1)  # error 45 > 30 now
+    assert not limiter.insert(1, timeout_s=0.05)  # the learner lags by more than 30 updates
+    for _ in range(45):
+        assert limiter.sample(1, timeout_s=0.05)
+    assert limiter.error == 0 and not limiter.can_sample(1)  # no update beyond the ratio
+    assert not limiter.sample(1, timeout_s=0.05) and limiter.samples == 45 == 3 * 15
+    with pytest.raises(ValueError, match="unit must be one of episodes, rows"):
+        SampleToInsertRatio(15, 30, unit="updates")
+
+
+def test_a_limiter_saved_before_units_counts_rows():
+    limiter = SampleToInsertRatio(samples_per_insert=2.0, error_buffer=64, unit="episodes")
+    state = {k: v for k, v in SampleToInsertRatio(2.0, 64).state_dict().items() if k != "unit"}
+    limiter.load_state_dict(state)
+    assert limiter.unit == "rows" and limiter.can_sample(32)  # rows may run ahead: -32 >= -64
+    episodes = SampleToInsertRatio(1.0, 0.0)
+    episodes.load_state_dict(SampleToInsertRatio(15, 30, unit="episodes").state_dict())
+    assert episodes.unit == "episodes" and not episodes.can_sample(1)
+
+
 def test_state_round_trip():
     limiter = SampleToInsertRatio(samples_per_insert=3.5, error_buffer=64)
     limiter.insert(30)

@@ -256,6 +256,9 @@ class Bootstrapper:
         self.history = history
         self.frame_every = frame_every  # render a picture every this many steps (0: never)
         self.log_values = log_values  # V(s, z) of every step into the episode (for its log)
+        # the steps whose V(s, z) is still to be computed: (policy input, language, episode
+        # per env); computed in one batch when an episode finishes (see _log_values)
+        self._unvalued: list[tuple[dict, torch.Tensor, list[Episode]]] = []
         # where new composites go: this library, or (Practice) the learner's, which sends
         # the new version back
         self.add_skill = library.add
@@ -366,9 +369,8 @@ class Bootstrapper:
                 episode.images.append((episode.length, self.env.render(env)))
         obs, language = self._frames.stacked(), self.embed(self._language)
         actions, mask = self._act(obs, language)
-        # V(s, z) of the step (what the critic thought; it changes nothing the loop does)
-        values = (np.asarray(self.values(obs, language), np.float64) if self.log_values
-                  else None)
+        if self.log_values:
+            self._unvalued.append((obs, language, list(self._episodes)))
         outcome = self.env.step(actions)
         self._frames.push(self.env.observations())
         finished = []
@@ -379,8 +381,6 @@ class Bootstrapper:
                                    else actions[env].copy())
             episode.masks.append(mask[env].copy() if mask is not None else None)
             episode.rewards.append(float(outcome.reward[env]))
-            if values is not None:
-                episode.values.append(round(float(values[env]), 5))
             episode.frames.append(obs)
             if outcome.skill_completed[env]:
                 self._complete_primitive(env)
@@ -388,7 +388,26 @@ class Bootstrapper:
                 self._fail_primitive(env)
             if self._pending[env] is None:  # chain done, failed or capped
                 finished.append(self._finish(env))
+        if finished:
+            self._log_values()
         return finished
+
+    def _log_values(self) -> None:
+        """V(s, z) of every step not yet valued (what the critic thought of the state under
+        the language the policy was given; it changes nothing the loop does) into each step's
+        episode, in one batched critic pass. Called when an episode finishes, before
+        :class:`Practice` can load newer weights, so every value is the one the acting weights
+        give; one pass of many rows costs a fraction of one small pass per step."""
+        if not self._unvalued:
+            return
+        obs = {k: torch.cat([o[k] for o, _, _ in self._unvalued]) for k in self._unvalued[0][0]}
+        language = torch.cat([lang for _, lang, _ in self._unvalued])
+        values = np.asarray(self.values(obs, language), np.float64)
+        n = self.env.num_envs
+        for step, (_, _, episodes) in enumerate(self._unvalued):
+            for env, episode in enumerate(episodes):
+                episode.values.append(round(float(values[step * n + env]), 5))
+        self._unvalued = []
 
     def _act(self, obs: dict, language) -> tuple[np.ndarray, np.ndarray | None]:
         outputs = self.policy(obs, language)

@@ -7,6 +7,7 @@ the agent is a red triangle pointing where it faces.
 
 from __future__ import annotations
 
+import functools
 import zlib
 
 import numpy as np
@@ -28,13 +29,20 @@ def _furniture_colour(type_id: int) -> tuple[int, int, int]:
 
 
 def _tile(kind: int, state: int, contents, flags, tile: int) -> np.ndarray:
-    """One cell: kind is the view's first channel, contents are type ids (+1, 0 empty)."""
+    """One cell: kind is the view's first channel, contents are type ids (+1, 0 empty). A
+    map repeats few distinct cells (walls, floor, the same furniture), so each is drawn
+    once and kept (a worker renders a picture every few steps)."""
+    return _drawn_tile(kind, state, tuple(np.asarray(contents).tolist()),
+                       tuple(np.asarray(flags).tolist()), tile)  # read-only: callers copy it
+
+
+@functools.lru_cache(maxsize=4096)
+def _drawn_tile(kind: int, state: int, contents: tuple[int, ...], flags: tuple[int, ...],
+                tile: int) -> np.ndarray:
     img = np.empty((tile, tile, 3), np.uint8)
-    if kind == 0:
-        img[:] = _UNSEEN
-        return img
-    if kind < F.FURNITURE_BASE:
-        img[:] = _BASE[kind]
+    if kind == 0 or kind < F.FURNITURE_BASE:
+        img[:] = _UNSEEN if kind == 0 else _BASE[kind]
+        img.flags.writeable = False
         return img
     type_id = kind - F.FURNITURE_BASE
     colour = np.array(_furniture_colour(type_id))
@@ -58,6 +66,7 @@ def _tile(kind: int, state: int, contents, flags, tile: int) -> np.ndarray:
             square[-1, :] = (80, 200, 255)
         if f & C.CLEANED:
             square[:, 0] = (120, 255, 120)
+    img.flags.writeable = False
     return img
 
 
