@@ -28,7 +28,6 @@ import math
 import threading
 import time
 
-
 UNITS = ("episodes", "rows")
 
 
