@@ -82,9 +82,9 @@ class BootstrapRunConfig:
     """Learner ranks (Ray actors): every IQL update is shared, each rank's gradients on
     1/N of the batch, all-reduced (learner/group.py); 1: one learner, as before."""
     learner_threads: int | None = None
-    """Torch threads of each learner rank (default: on a local Ray, the machine's cores, since
-    workers there mostly wait for the learner (benchmarks/practice_speed.py); on a cluster,
-    the CPUs the rank reserves)."""
+    """Torch threads of each learner rank (default: as many as the CPUs it reserves, at least
+    one: on 2 cores a learner with 2 threads beside 2 workers practised slower than with 1,
+    benchmarks/practice_speed.py)."""
     learner_device: Literal["auto", "cpu", "cuda"] = "auto"
     """Where the learner ranks update: cuda (one GPU each), cpu, or auto (cuda when the Ray
     cluster, or with --transport local this machine, has a GPU per learner)."""
@@ -190,16 +190,10 @@ class CpuPlan:
         return max(1, int(cpus + 1e-9))
 
     @staticmethod
-    def learner_threads(run: BootstrapRunConfig, learner_cpus: float,
-                        local_cpus: int | None) -> int:
-        """Torch threads per learner rank: ``--learner-threads``, else on a local Ray the
-        machine's cores over the ranks (the update binds a run; the workers' threads wait on
-        the rate limiter most of the time, so the learner takes the cores they leave), else
-        its reservation."""
+    def learner_threads(run: BootstrapRunConfig, learner_cpus: float) -> int:
+        """Torch threads per learner rank: ``--learner-threads``, else its reservation."""
         if run.learner_threads is not None:
             return run.learner_threads
-        if local_cpus is not None:
-            return max(1, local_cpus // run.num_learners)
         return CpuPlan.threads(learner_cpus)
 
     @classmethod
@@ -371,7 +365,7 @@ def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset
     checkpoint = out / "checkpoints" / "latest.pt"
     learner = LearnerArgs(
         run.checkpoint, dataset, loop.floorplan, run.updates_per_episode,
-        CpuPlan.learner_threads(run, cpus.learner, local_cpus),
+        CpuPlan.learner_threads(run, cpus.learner),
         checkpoint if previous is not None else None,
         run.budget.warmup_episodes, run.budget.learner_mode, run.samples_per_insert,
         run.rate_tolerance_updates, checkpoint, run.imitate, run.advantage_steps, loop.seed,
@@ -410,23 +404,39 @@ def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset
 
 
 def learner_device(run: BootstrapRunConfig) -> str:
-    """The device the run's learner ranks update on (``--learner-device``, auto resolved);
-    cuda without a GPU for every learner is refused."""
+    """The device the run's learner ranks update on (``--learner-device``, auto resolved).
+    On Ray the first rank is pinned to the driver's node (its replay lives in that node's
+    memory, its checkpoint on that disk; ``actors.transport``), so cuda needs a GPU there and
+    one per further rank anywhere in the cluster; a run that could not be placed is refused
+    (Ray would wait for it forever), and auto then means cpu."""
     if run.transport == "local":
         import torch
 
-        gpus = torch.cuda.device_count()
+        here = cluster = torch.cuda.device_count()
     else:
-        import ray
-
-        gpus = int(ray.cluster_resources().get("GPU", 0))
+        here, cluster = _ray_gpus()
+    fits = here >= 1 and cluster >= run.num_learners
     if run.learner_device == "auto":
-        return "cuda" if gpus >= run.num_learners else "cpu"
-    if run.learner_device == "cuda" and gpus < run.num_learners:
-        raise ValueError(f"--learner-device cuda needs a GPU per learner ({run.num_learners}); "
-                         f"{'this machine' if run.transport == 'local' else 'the cluster'} "
-                         f"has {gpus}")
+        return "cuda" if fits else "cpu"
+    if run.learner_device == "cuda" and not fits:
+        where = "this machine" if run.transport == "local" else "the cluster"
+        if cluster < run.num_learners:
+            raise ValueError(f"--learner-device cuda needs a GPU per learner "
+                             f"({run.num_learners}); {where} has {cluster}")
+        raise ValueError("--learner-device cuda: the first learner runs on the driver's node, "
+                         "which has no GPU (the cluster's are on other nodes); start the run "
+                         "on a GPU node or use --learner-device cpu")
     return run.learner_device
+
+
+def _ray_gpus() -> tuple[int, int]:
+    """(GPUs of the node this driver runs on, GPUs of the whole Ray cluster)."""
+    import ray
+
+    node_id = ray.get_runtime_context().get_node_id()
+    node = next((n for n in ray.nodes() if n["NodeID"] == node_id and n["Alive"]), None)
+    here = int(node["Resources"].get("GPU", 0)) if node else 0
+    return here, int(ray.cluster_resources().get("GPU", 0))
 
 
 def check_shared_storage(out: Path, timeout_s: float = 60.0) -> None:

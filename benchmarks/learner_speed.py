@@ -160,8 +160,11 @@ def trunk_passes_ms(learner: IQLLearner, batch, repeats: int = 30) -> dict:
     runs it, against one pass over s and s' stacked (with gradient for both: autograd cannot
     leave half a batch out of the backward)."""
     keys = learner.critic_in_keys
+    batch = batch.to(learner.device)  # the trunk's device (a CUDA trunk takes no CPU batch)
     now, later = ([batch[k] for k in keys], [batch["next"][k] for k in keys])
     stacked = [torch.cat([a, b]) for a, b in zip(now, later, strict=True)]
+    synchronize = (torch.cuda.synchronize if learner.device.type == "cuda"
+                   else lambda: None)
 
     def two_passes():
         learner.critic_trunk(*now).sum().backward()
@@ -174,8 +177,10 @@ def trunk_passes_ms(learner: IQLLearner, batch, repeats: int = 30) -> dict:
     times = {"two_passes": [], "one_pass": []}
     for i in range(repeats + 3):
         for name, fn in (("two_passes", two_passes), ("one_pass", one_pass)):
+            synchronize()
             start = time.perf_counter()
             fn()
+            synchronize()  # a GPU's kernels run after the call returns
             if i >= 3:
                 times[name].append(1000 * (time.perf_counter() - start))
     learner.optimizer.zero_grad(set_to_none=True)

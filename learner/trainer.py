@@ -133,8 +133,12 @@ class Trainer:
     def transitions(self, episode: Episode) -> list[TensorDict]:
         """The relabelled trajectories of ``episode`` as replay rows, one part per label."""
         started = time.perf_counter()
+        texts = [label.language for label in episode.labels]
+        # new names (every chain's) are embedded outside the replay's lock, which every batch
+        # takes; the table then only grows under it
+        self.table.embedder.embed(texts)
         with self.lock:  # the language table grows here and is read by every batch
-            ids = [self.table.add([label.language])[0] for label in episode.labels]
+            ids = self.table.add(texts)
         parts = [TensorDict(labelled_transitions(episode, label, language_id, self.history),
                             batch_size=[label.end - label.start])
                  for label, language_id in zip(episode.labels, ids, strict=True)]

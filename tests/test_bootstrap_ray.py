@@ -314,3 +314,18 @@ def test_weights_are_served_while_every_workers_ingests_wait_for_the_learner():
             client.drain()
     finally:
         ray.shutdown()
+
+
+@pytest.mark.gpu
+def test_a_cuda_learner_through_ray_trains_and_publishes(household_checkpoint, tmp_path):
+    """`boss bootstrap --learner-device cuda` on a local Ray: the learner actor reserves the
+    GPU, updates there, and the CPU workers act with the weights it publishes."""
+    run = tmp_path / "run"
+    result = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
+                  str(run), "--num-env-steps", "320", "--learner-device", "cuda", *TINY_RUN,
+                  timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["learner_device"] == "cuda" and summary["updates"] > 0
+    versions = [e["policy_version"] for e in read_episodes(run)]
+    assert max(versions) > 0  # weights made on the GPU reached the workers

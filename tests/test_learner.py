@@ -282,3 +282,38 @@ def test_history_frames_come_from_the_same_trajectory(small_dataset):
     rows = history_index(index, transitions["step"][index].long(), 3)
     assert rows.tolist() == [[start] * 3, [start, start, start + 1],
                              [start, start + 1, start + 2]]
+
+
+class _CountingModel:
+    """Stands in for the sentence model: a fixed vector per string, calls counted."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def encode(self, texts, **kwargs):
+        import numpy as np
+
+        self.calls += 1
+        return np.stack([np.full(384, float(len(t)), np.float32) for t in texts])
+
+
+def test_the_language_table_grows_without_copying_and_the_disk_cache_is_written_lazily(
+        tmp_path):
+    """New strings (every chain's name) are embedded once; the table's rows stay where they
+    were (a batch holding ``vectors`` from before keeps its view); the disk cache is rewritten
+    at most every ``save_every_s`` and at the end, not once per string."""
+    from boss.models.language import LanguageEmbedder, LanguageTable
+
+    embedder = LanguageEmbedder(tmp_path, save_every_s=3600)
+    embedder._model = model = _CountingModel()
+    table = LanguageTable(embedder, ["a", "bb"])
+    before = table.vectors
+    ids = [table.add([f"text {i}"])[0] for i in range(40)]
+    assert ids == list(range(2, 42)) and len(table) == 42
+    assert torch.equal(table.vectors[:2], before) and table.vectors[5, 0] == len("text 3")
+    assert table.add(["bb", "text 7"]) == [1, 9] and model.calls == 41  # no new embedding
+    cache = tmp_path / "all-MiniLM-L6-v2.npz"
+    assert not cache.exists()  # 41 new strings, no rewrite yet
+    embedder._save_unsaved()  # what runs at exit
+    again = LanguageEmbedder(tmp_path)
+    assert len(again._cache) == 42 and again.embed(["text 39"])[0, 0] == len("text 39")

@@ -168,6 +168,28 @@ def test_the_learner_device_resolves_auto_and_refuses_cuda_without_a_gpu(tmp_pat
             learner_device(run("cuda", learners=3))
 
 
+def test_on_ray_a_cuda_learner_needs_a_gpu_on_the_driver_s_node(tmp_path, monkeypatch):
+    """The first learner rank is pinned to the driver's node: GPUs elsewhere in the cluster
+    cannot hold it, so auto means cpu there and cuda is refused in one line (not a run that
+    Ray waits on forever)."""
+    import actors.launch as launch
+
+    def run(device, learners=1):
+        return launch.BootstrapRunConfig(checkpoint=tmp_path / "c.pt", out=tmp_path / "r",
+                                         learner_device=device, num_learners=learners)
+
+    monkeypatch.setattr(launch, "_ray_gpus", lambda: (0, 4))  # a CPU head, GPU workers
+    assert launch.learner_device(run("auto")) == "cpu"
+    with pytest.raises(ValueError, match="the first learner runs on the driver's node, which "
+                                         "has no GPU"):
+        launch.learner_device(run("cuda"))
+    monkeypatch.setattr(launch, "_ray_gpus", lambda: (1, 2))
+    assert launch.learner_device(run("auto", learners=2)) == "cuda"
+    assert launch.learner_device(run("auto", learners=3)) == "cpu"
+    with pytest.raises(ValueError, match="needs a GPU per learner \\(3\\); the cluster has 2"):
+        launch.learner_device(run("cuda", learners=3))
+
+
 @pytest.mark.gpu
 def test_a_cuda_learner_takes_the_cpu_learners_steps_and_hands_out_cpu_state():
     torch.manual_seed(0)

@@ -8,7 +8,10 @@ the dataset thousands) and can be kept on disk between runs.
 
 from __future__ import annotations
 
+import atexit
 import os
+import threading
+import time
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -25,16 +28,28 @@ def default_cache_dir() -> Path:
 
 
 class LanguageEmbedder:
-    """Maps strings to L2-normalised 384-d float32 embeddings, each computed once."""
+    """Maps strings to L2-normalised 384-d float32 embeddings, each computed once.
 
-    def __init__(self, cache_dir: Path | None = None, batch_size: int = 256):
+    The disk cache is rewritten at most every ``save_every_s`` seconds (and when the process
+    exits): it holds every string seen, thousands, and rewriting it for each new chain name
+    cost a learner more than embedding the name. An entry lost with a killed process is only
+    computed again. Safe to call from several threads (the learner's ingests)."""
+
+    def __init__(self, cache_dir: Path | None = None, batch_size: int = 256,
+                 save_every_s: float = 60.0):
         self._model = None
         self._batch_size = batch_size
+        self._save_every_s = save_every_s
+        self._saved_at = time.monotonic()
+        self._unsaved = 0
+        self._lock = threading.Lock()
         self._cache: dict[str, np.ndarray] = {}
         self._cache_file = (Path(cache_dir) / f"{MODEL_NAME}.npz") if cache_dir else None
         if self._cache_file is not None and self._cache_file.exists():
             with np.load(self._cache_file, allow_pickle=False) as data:
                 self._cache = dict(zip(data["texts"].tolist(), data["vectors"], strict=True))
+        if self._cache_file is not None:
+            atexit.register(self._save_unsaved)
 
     def _load_model(self):
         if self._model is None:
@@ -50,16 +65,27 @@ class LanguageEmbedder:
         texts = list(texts)
         missing = list(dict.fromkeys(t for t in texts if t not in self._cache))
         if missing:
-            vectors = self._load_model().encode(missing, batch_size=self._batch_size,
-                                                normalize_embeddings=True,
-                                                convert_to_numpy=True, show_progress_bar=False)
-            self._cache.update(zip(missing, vectors.astype(np.float32), strict=True))
-            self.save()
+            with self._lock:
+                missing = [t for t in missing if t not in self._cache]  # another thread's
+                if missing:
+                    vectors = self._load_model().encode(
+                        missing, batch_size=self._batch_size, normalize_embeddings=True,
+                        convert_to_numpy=True, show_progress_bar=False)
+                    self._cache.update(zip(missing, vectors.astype(np.float32), strict=True))
+                    self._unsaved += len(missing)
+                if self._unsaved and time.monotonic() - self._saved_at >= self._save_every_s:
+                    self.save()
         if not texts:
             return torch.zeros(0, EMBEDDING_DIM)
         return torch.from_numpy(np.stack([self._cache[t] for t in texts]))
 
+    def _save_unsaved(self) -> None:
+        if self._unsaved:
+            self.save()
+
     def save(self) -> None:
+        """Write the disk cache now (atomically)."""
+        self._saved_at, self._unsaved = time.monotonic(), 0
         if self._cache_file is None:
             return
         self._cache_file.parent.mkdir(parents=True, exist_ok=True)
@@ -77,7 +103,10 @@ class LanguageTable:
         self.embedder = embedder
         self.texts: list[str] = []
         self._ids: dict[str, int] = {}
-        self.vectors = torch.zeros(0, EMBEDDING_DIM)
+        # rows [0, len) of a buffer that doubles when full: adding a few strings to a table of
+        # thousands copies nothing (``vectors`` is a view; one taken earlier stays valid)
+        self._buffer = torch.zeros(0, EMBEDDING_DIM)
+        self.vectors = self._buffer[:0]
         self.add(texts)
 
     def add(self, texts: Iterable[str]) -> list[int]:
@@ -85,10 +114,17 @@ class LanguageTable:
         texts = list(texts)
         new = [t for t in dict.fromkeys(texts) if t not in self._ids]
         if new:
+            vectors = self.embedder.embed(new)
+            n, total = len(self.texts), len(self.texts) + len(new)
+            if total > len(self._buffer):
+                grown = torch.zeros(max(total, 2 * len(self._buffer)), EMBEDDING_DIM)
+                grown[:n] = self._buffer[:n]
+                self._buffer = grown
+            self._buffer[n:total] = vectors
             for t in new:
                 self._ids[t] = len(self.texts)
                 self.texts.append(t)
-            self.vectors = torch.cat([self.vectors, self.embedder.embed(new)])
+            self.vectors = self._buffer[:total]
         return [self._ids[t] for t in texts]
 
     def lookup(self, texts: Iterable[str]) -> torch.Tensor:

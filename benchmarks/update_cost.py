@@ -1,0 +1,160 @@
+"""What one IQL update costs as a function of its batch: this commit against an older one.
+
+The shipped household policy updates on real batches of its dataset (half offline, half online
+rows being the same layout, all are offline here) at batch sizes 8 ... 512, one thread, each
+size timed in repeated rounds that alternate between the two versions (each version a
+subprocess on this Python's environment with its tree first on ``PYTHONPATH``, so only boss's
+code differs). Per version: the median milliseconds per update at each size and the least-
+squares fit ``t(batch) = a + b * batch`` over the sizes: ``a`` is the part of an update that
+does not grow with the batch (kernel launches, Python and TensorDict bookkeeping, optimiser and
+target updates over the weights, gradients of weight matrices at small batches), ``b`` the
+per-row arithmetic. Also a profile of one update at batch 64 on this commit: the operators that
+take the most time (torch.profiler, self CPU time).
+
+Prints one JSON object; ``fixed_ms_ratio`` is the base's ``a`` over this commit's.
+
+Usage: python benchmarks/update_cost.py --dataset DATASET --base /path/to/worktree
+       [--sizes 8,16,32,64,128,256,512] [--rounds 5] [--threads 1] [--out result.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# what a version's subprocess runs: time `repeats` updates per size after a warm-up
+_TIMER = r"""
+import json, sys, time, torch
+torch.set_num_threads(int(sys.argv[1]))
+from boss.data.dataset import SkillDataset
+from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
+from learner.checkpoint import load_learner
+from learner.replay import MixedReplay
+learner, config = load_learner(sys.argv[2])
+table = LanguageTable(LanguageEmbedder(default_cache_dir()))
+dataset = SkillDataset.load(sys.argv[3])
+torch.manual_seed(0)
+out = {}
+for size in map(int, sys.argv[4].split(",")):
+    replay = MixedReplay(dataset, table, size, config.network.history)
+    batches = [replay.sample() for _ in range(int(sys.argv[5]) + 3)]
+    for batch in batches[:3]:
+        learner.update(batch)
+    times = []
+    for batch in batches[3:]:
+        start = time.perf_counter()
+        learner.update(batch)
+        times.append(1000 * (time.perf_counter() - start))
+    out[size] = sorted(times)[len(times) // 2]
+print(json.dumps(out))
+"""
+
+
+def commit_of(tree: Path) -> str:
+    return subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+
+
+def time_version(tree: Path, args) -> dict[int, float]:
+    env = {**os.environ, "HF_HUB_OFFLINE": "1",
+           "PYTHONPATH": os.pathsep.join([str(tree / "src"), str(tree)])}
+    done = subprocess.run([sys.executable, "-c", _TIMER, str(args.threads), str(args.checkpoint),
+                           str(args.dataset), args.sizes, str(args.repeats)],
+                          cwd=tree, env=env, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"update_cost: timing {tree} failed: "
+                         f"{done.stderr.strip().splitlines()[-1:]}")
+    return {int(k): v for k, v in json.loads(done.stdout.strip().splitlines()[-1]).items()}
+
+
+def fit(times: dict[int, float]) -> tuple[float, float]:
+    """Least squares t = a + b * batch: (a ms, b ms per row)."""
+    xs, ys = list(times), list(times.values())
+    mx, my = statistics.fmean(xs), statistics.fmean(ys)
+    b = sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sum(
+        (x - mx) ** 2 for x in xs)
+    return my - b * mx, b
+
+
+def profile(args) -> list[dict]:
+    """The operators of one update at batch 64 on this commit that take the most time."""
+    import torch
+    from torch.profiler import ProfilerActivity
+    from torch.profiler import profile as torch_profile
+
+    from boss.data.dataset import SkillDataset
+    from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
+    from learner.checkpoint import load_learner
+    from learner.replay import MixedReplay
+
+    torch.set_num_threads(args.threads)
+    learner, config = load_learner(args.checkpoint)
+    table = LanguageTable(LanguageEmbedder(default_cache_dir()))
+    replay = MixedReplay(SkillDataset.load(args.dataset), table, 64, config.network.history)
+    batches = [replay.sample() for _ in range(25)]
+    for batch in batches[:5]:
+        learner.update(batch)
+    with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
+        for batch in batches[5:]:
+            learner.update(batch)
+    events = sorted(prof.key_averages(), key=lambda e: -e.self_cpu_time_total)
+    total = sum(e.self_cpu_time_total for e in events)
+    return [{"op": e.key, "self_ms_per_update": round(e.self_cpu_time_total / 20 / 1000, 3),
+             "share": round(e.self_cpu_time_total / total, 3), "calls_per_update": e.count // 20}
+            for e in events[:15]]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dataset", type=Path, required=True)
+    parser.add_argument("--base", type=Path, required=True, help="a git worktree of the older "
+                        "commit")
+    parser.add_argument("--checkpoint", type=Path,
+                        default=ROOT / "src" / "boss" / "pretrained" / "household-60k.pt")
+    parser.add_argument("--sizes", default="8,16,32,64,128,256,512")
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=15, help="timed updates per size")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args()
+    if not (args.base / "src" / "boss").is_dir():
+        raise SystemExit(f"update_cost: {args.base} is not a boss worktree")
+    if not (args.dataset / "manifest.json").is_file():
+        raise SystemExit(f"update_cost: {args.dataset} is not a boss dataset")
+    trees = {"this": ROOT, "base": args.base.resolve()}
+    rounds: dict[str, list[dict[int, float]]] = {v: [] for v in trees}
+    for r in range(args.rounds):
+        for name in (trees if r % 2 == 0 else reversed(list(trees))):
+            rounds[name].append(time_version(trees[name], args))
+    result = {"command": "python benchmarks/update_cost.py " + shlex.join(sys.argv[1:]),
+              "commit": commit_of(ROOT), "base_commit": commit_of(args.base),
+              "date": time.strftime("%Y-%m-%d"), "threads": args.threads,
+              "cores": os.cpu_count()}
+    for name, runs in rounds.items():
+        medians = {size: round(statistics.median(run[size] for run in runs), 2)
+                   for size in runs[0]}
+        a, b = fit(medians)
+        result[name] = {"ms_per_update": medians, "fixed_ms": round(a, 2),
+                        "ms_per_row": round(b, 4)}
+    result["fixed_ms_ratio"] = round(result["base"]["fixed_ms"] / result["this"]["fixed_ms"], 2)
+    result["ms_per_update_ratio_at_64"] = round(
+        result["base"]["ms_per_update"][64] / result["this"]["ms_per_update"][64], 2)
+    result["profile_at_64"] = profile(args)
+    result["rounds"] = rounds
+    text = json.dumps(result, indent=1)
+    if args.out:
+        args.out.write_text(text + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
