@@ -14,6 +14,7 @@ The worker talks to the learner and the LLM through small clients (:class:`RayLe
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 from dataclasses import asdict
@@ -34,6 +35,7 @@ from boss.envs.scene import scene_of
 from boss.episode_log import EpisodeLogWriter, episode_id
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.checkpoint import load_learner
+from learner.replay import episode_rows
 
 INGEST_GROUP = "ingest"
 MAX_IN_FLIGHT = 2
@@ -106,7 +108,7 @@ class RolloutWorker:
     def __init__(self, worker_id: int, config: BootstrapConfig, checkpoint: Path, learner,
                  llm, run_dir: Path, num_envs: int = 4, frame_every: int = 4,
                  episodes_per_file: int = 25, num_threads: int = 1, incarnation: int = 0,
-                 log_values: bool = True):
+                 log_values: bool = True, advantage_steps: int | None = None):
         torch.set_num_threads(num_threads)
         self.worker_id = worker_id
         self.incarnation = incarnation
@@ -130,6 +132,14 @@ class RolloutWorker:
                                     incarnation)
         self.seed = config.seed
         self.llm_ms = 0.0
+        # what the learner's replay rows need (learner.replay.episode_rows): built here, once,
+        # so the learner's process only stores them
+        self._rows_of = functools.partial(
+            episode_rows, history=checkpoint_config.network.history,
+            # None: the checkpoint's, as the learner's load_learner resolves it
+            advantage_steps=advantage_steps or checkpoint_config.iql.advantage_steps,
+            gamma=checkpoint_config.iql.gamma,
+            obs_keys=tuple(scene_of(config.floorplan).obs_keys))
 
     def _log(self, episode, index: int, env_steps: int) -> None:
         episode.episode_id = episode_id(self.worker_id, self.incarnation, index)
@@ -137,6 +147,8 @@ class RolloutWorker:
             "seed": self.seed, "policy_version": episode.policy_version,
             "library_version": episode.library_version, "worker_env_steps": env_steps})
         episode.images = []  # the log has them; the learner does not need them
+        episode.rows = self._rows_of(episode)
+        episode.frames = []  # in the rows now
         self.llm_ms += episode.llm_ms
 
     def pid(self) -> int:

@@ -279,6 +279,6 @@ def worker_kwargs(index: int, loop, seed: int, incarnation: int, run, num_thread
     return {"worker_id": index, "config": replace(loop, seed=seed),
             "checkpoint": run.checkpoint, "run_dir": run.out,
             "num_envs": run.budget.envs_per_worker, "frame_every": run.frame_every,
-            "log_values": run.log_values,
+            "log_values": run.log_values, "advantage_steps": run.advantage_steps,
             "episodes_per_file": run.episodes_per_file, "num_threads": num_threads,
             "incarnation": incarnation}

@@ -303,12 +303,36 @@ def measure_update_split(checkpoint: Path, dataset: Path | None = None, repeats:
     sample_ms, forward_ms = _median_ms(replay.sample, repeats), _median_ms(forward, repeats)
     gradients_ms, step_ms = _median_ms(gradients, repeats), _median_ms(step, repeats)
     total = sample_ms + gradients_ms + step_ms
+    fixed_ms, per_row_ms, by_rows = _gradient_fit(learner, batch, repeats)
     return {"sample_ms": round(sample_ms, 2), "gradients_ms": round(gradients_ms, 2),
             "forward_ms": round(forward_ms, 2), "step_ms": round(step_ms, 2),
             "gradient_share": round(gradients_ms / total, 3),
+            "gradient_fixed_share": round(min(fixed_ms / total, gradients_ms / total), 3),
+            "gradient_ms_by_rows": by_rows, "gradient_fixed_ms": round(fixed_ms, 2),
+            "gradient_ms_per_row": round(per_row_ms, 4),
             "backward_share": round(max(gradients_ms - forward_ms, 0.0) / total, 3),
             "gradient_bytes": 4 * learner.num_parameters(),
             "batch_bytes": len(pickle.dumps(batch))}
+
+
+def _gradient_fit(learner, batch, repeats: int) -> tuple[float, float, dict[int, float]]:
+    """The losses and their gradients on the first 1/N of ``batch`` for N = 1, 2, 4, 8, timed
+    alone in this process, and the least-squares fit ms = a + b * rows: a rank of N does the
+    gradients of B/N rows, which cost a + b * B/N, not 1/N of the whole batch's."""
+    rows = [len(batch) // n for n in (1, 2, 4, 8) if len(batch) // n >= 2]
+    by_rows = {}
+    for n in rows:
+        part = batch[:n]
+
+        def gradients(part=part):
+            terms = learner.losses(part)
+            learner.optimizer.zero_grad(set_to_none=True)
+            sum(terms.values()).backward()
+
+        by_rows[n] = round(_median_ms(gradients, repeats), 2)
+    xs, ys = np.array(list(by_rows)), np.array(list(by_rows.values()))
+    per_row, fixed = np.polyfit(xs, ys, 1)
+    return max(float(fixed), 0.0), float(per_row), by_rows
 
 
 def _group_rank(rank: int, init_method: str, checkpoint: Path, dataset: Path | None,
@@ -392,6 +416,9 @@ class GroupCosts:
     batch_bytes: int
     backward_share: float = 0.0
     buckets: int = 1
+    # the part of gradient_share that does not shrink with a rank's rows (a in a + b * rows,
+    # fitted alone); 0 in outputs measured before the fit, which split all of it by N
+    gradient_fixed_share: float = 0.0
 
     @classmethod
     def of(cls, measured: dict) -> GroupCosts:
@@ -399,7 +426,8 @@ class GroupCosts:
         return cls(measured["gradient_share"],
                    {int(k): v for k, v in measured["allreduce_ms"].items()},
                    measured["gradient_bytes"], measured["batch_bytes"],
-                   measured["backward_share"], measured["overlap"]["overlapped_buckets"])
+                   measured["backward_share"], measured["overlap"]["overlapped_buckets"],
+                   measured.get("gradient_fixed_share", 0.0))
 
 
 def allreduce_ms(group: GroupCosts, learners: int, nodes: int,
@@ -434,12 +462,13 @@ def exposed_allreduce_ms(costs: Costs, group: GroupCosts, learners: int, nodes: 
 
 def learner_ms_per_update(costs: Costs, group: GroupCosts | None, learners: int,
                           nodes: int = 1, nic_bytes_per_s: float = NIC_BYTES_PER_S) -> float:
-    """Rank 0's time per update: its serial part, its 1/N of the shared part, the part of
-    the all-reduce its backward pass does not hide."""
+    """Rank 0's time per update: its serial part (optimiser, targets, sampling), the
+    gradients of its B/N rows (a + b * B/N: the fixed part a whole, 1/N of the per-row part),
+    the part of the all-reduce its backward pass does not hide."""
     if learners == 1 or group is None:
         return costs.learner_ms_per_update
-    shared = costs.learner_ms_per_update * group.gradient_share
-    return (costs.learner_ms_per_update - shared + shared / learners
+    per_row = costs.learner_ms_per_update * (group.gradient_share - group.gradient_fixed_share)
+    return (costs.learner_ms_per_update - per_row + per_row / learners
             + exposed_allreduce_ms(costs, group, learners, nodes, nic_bytes_per_s))
 
 

@@ -9,7 +9,9 @@ squares fit ``t(batch) = a + b * batch`` over the sizes: ``a`` is the part of an
 does not grow with the batch (kernel launches, Python and TensorDict bookkeeping, optimiser and
 target updates over the weights, gradients of weight matrices at small batches), ``b`` the
 per-row arithmetic. Also a profile of one update at batch 64 on this commit: the operators that
-take the most time (torch.profiler, self CPU time).
+take the most time (torch.profiler, self CPU time); and smaller household networks, untrained,
+their FLOPs and ms per update at batch 64 (``network_candidates_at_64``: what retraining the
+shipped policy at another size would buy).
 
 Prints one JSON object; ``fixed_ms_ratio`` is the base's ``a`` over this commit's.
 
@@ -113,6 +115,47 @@ def profile(args) -> list[dict]:
             for e in events[:15]]
 
 
+CANDIDATES = ({}, {"stride": 2}, {"channels": 16}, {"hidden": 128},
+              {"channels": 16, "stride": 2}, {"hidden": 128, "channels": 16, "stride": 2})
+
+
+def network_candidates(args) -> list[dict]:
+    """Smaller household networks (untrained; what a retrained shipped policy could be): their
+    FLOPs per update at batch 64 (torch.utils.flop_counter, forward and backward), parameters
+    and median ms per update on this commit, beside the shipped network's sizes ({})."""
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from boss.config import IQLConfig, NetworkConfig
+    from boss.data.dataset import SkillDataset
+    from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
+    from learner.iql import IQLLearner
+    from learner.replay import MixedReplay
+
+    torch.set_num_threads(args.threads)
+    table = LanguageTable(LanguageEmbedder(default_cache_dir()))
+    replay = MixedReplay(SkillDataset.load(args.dataset), table, 64, 1)
+    batches = [replay.sample() for _ in range(5 + args.repeats)]
+    rows = []
+    for sizes in CANDIDATES:
+        torch.manual_seed(0)
+        learner = IQLLearner.of("household", NetworkConfig(**sizes), IQLConfig())
+        with FlopCounterMode(display=False) as counter:
+            learner.update(batches[0])
+        for batch in batches[1:5]:
+            learner.update(batch)
+        times = []
+        for batch in batches[5:]:
+            start = time.perf_counter()
+            learner.update(batch)
+            times.append(1000 * (time.perf_counter() - start))
+        rows.append({"network": sizes, "gflop_per_update": round(counter.get_total_flops() / 1e9,
+                                                                 3),
+                     "parameters": learner.num_parameters(),
+                     "ms_per_update": round(statistics.median(times), 2)})
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dataset", type=Path, required=True)
@@ -149,6 +192,7 @@ def main() -> None:
     result["ms_per_update_ratio_at_64"] = round(
         result["base"]["ms_per_update"][64] / result["this"]["ms_per_update"][64], 2)
     result["profile_at_64"] = profile(args)
+    result["network_candidates_at_64"] = network_candidates(args)
     result["rounds"] = rounds
     text = json.dumps(result, indent=1)
     if args.out:

@@ -31,16 +31,15 @@ from typing import Literal
 
 from tensordict import TensorDict
 
-from boss.bootstrap import Episode, labelled_transitions
+from boss.bootstrap import Episode
 from boss.checkpoint import CheckpointError
 from boss.config import ImitateRows
 from boss.data.dataset import SkillDataset
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.checkpoint import load_learner
 from learner.group import GroupFailed
-from learner.nstep import label_nstep
 from learner.rate_limiter import SampleToInsertRatio
-from learner.replay import MixedReplay
+from learner.replay import MixedReplay, episode_rows, with_language_ids
 
 LearnerMode = Literal["async", "sync"]
 
@@ -131,7 +130,9 @@ class Trainer:
     # --- storing and training ---------------------------------------------------------------
 
     def transitions(self, episode: Episode) -> list[TensorDict]:
-        """The relabelled trajectories of ``episode`` as replay rows, one part per label."""
+        """The relabelled trajectories of ``episode`` as replay rows, one part per label: the
+        rows its worker built (``episode.rows``, :func:`~learner.replay.episode_rows`) or,
+        for an episode without them (read back from the logs), built here."""
         started = time.perf_counter()
         texts = [label.language for label in episode.labels]
         # new names (every chain's) are embedded outside the replay's lock, which every batch
@@ -139,13 +140,17 @@ class Trainer:
         self.table.embedder.embed(texts)
         with self.lock:  # the language table grows here and is read by every batch
             ids = self.table.add(texts)
-        parts = [TensorDict(labelled_transitions(episode, label, language_id, self.history),
-                            batch_size=[label.end - label.start])
-                 for label, language_id in zip(episode.labels, ids, strict=True)]
         iql = self.config.iql
-        if iql.advantage_steps > 1:
-            parts = [label_nstep(part, iql.advantage_steps, iql.gamma, self.replay.obs_keys)
-                     for part in parts]
+        parts = episode.rows
+        if parts is None or len(parts) != len(texts) or any(
+                ("nstep_return" in p.keys()) != (iql.advantage_steps > 1) for p in parts):
+            if not episode.frames:
+                raise ValueError(f"episode {episode.episode_id or '?'} came without its "
+                                 "frames and without rows this learner can store (built "
+                                 "with another --advantage-steps?)")
+            parts = episode_rows(episode, self.history, iql.advantage_steps, iql.gamma,
+                                 self.replay.obs_keys)
+        parts = with_language_ids(parts, ids)
         self.seconds["relabel"] += time.perf_counter() - started
         return parts
 

@@ -676,3 +676,36 @@ def test_a_checkpoint_with_a_renamed_setting_fails_with_one_line(household_check
     _, trained = load_learner(household_checkpoint)  # and a good one round-trips into dataclasses
     assert type(trained.network).__name__ == "NetworkConfig"
     assert trained.to_dict() == load_checkpoint(household_checkpoint)["config"]
+
+
+def test_rows_a_worker_builds_are_the_rows_the_learner_would_build(household_checkpoint):
+    """A rollout worker relabels its episodes (learner.replay.episode_rows) and sends the
+    rows without the frames; the learner stores exactly what it would have built itself, and
+    refuses rows built for another --advantage-steps once the frames are gone."""
+    import copy
+
+    from boss.bootstrap import practise
+    from learner.online import OnlineLearner
+    from learner.replay import episode_rows
+
+    online = OnlineLearner(household_checkpoint, None, SkillLibrary.initial("unseen-0"),
+                           updates_per_episode=0)
+    seen = []
+    practise(_random_chaining_with(online), online, num_env_steps=120,
+             on_episode=lambda episode, index, steps: seen.append(episode))
+    episode = max(seen, key=lambda e: len(e.labels))
+    built_here = online.trainer.transitions(copy.deepcopy(episode))
+    sent = copy.deepcopy(episode)
+    sent.rows, sent.frames = episode_rows(sent, history=1), []
+    from_worker = online.trainer.transitions(sent)
+    assert len(from_worker) == len(built_here) == len(episode.labels)
+    for a, b in zip(from_worker, built_here, strict=True):
+        keys = set(a.keys(include_nested=True, leaves_only=True))
+        assert keys == set(b.keys(include_nested=True, leaves_only=True))
+        assert all(torch.equal(a[k], b[k]) for k in keys)
+    other = copy.deepcopy(episode)
+    other.rows = episode_rows(other, history=1, advantage_steps=3,
+                              obs_keys=("view", "held", "direction"))
+    other.frames = []
+    with pytest.raises(ValueError, match="without rows this learner can store"):
+        online.trainer.transitions(other)

@@ -34,8 +34,9 @@ def test_two_workers_through_the_cli_then_resume_and_evaluate(household_checkpoi
     assert result.returncode == 0, result.stderr[-2000:]
     summary = json.loads((run / "summary.json").read_text())
     assert summary["env_steps"] >= 320 and summary["episodes"] >= 4
-    # the default async learner: paced by the derived samples-per-insert ratio
-    assert summary["learner_mode"] == "async" and summary["samples_per_insert"] > 0
+    # the default async learner: paced at exactly --updates-per-episode updates per episode
+    assert summary["learner_mode"] == "async" and summary["samples_per_insert"] == 2.0
+    assert summary["updates_per_trained_episode"] == 2.0
     assert summary["updates"] > 0 and summary["llm_failures"] == 0
     for name in ("config.json", "library.json", "library_history.jsonl",
                  "checkpoints/latest.pt"):

@@ -142,6 +142,8 @@ def test_quickstart_end_to_end(tmp_path):
             summary = json.loads((cells / name / "unseen-0" / f"seed-{seed}" / "train"
                                   / "summary.json").read_text())
             assert summary["updates"] > 0 and summary["warmup_episodes"] == 1
+            # the paper's ratio, exactly: 15 updates per episode after the warm-up
+            assert summary["updates_per_trained_episode"] == 15.0, summary
             assert list((cells / name / "unseen-0" / f"seed-{seed}" / "train" / "episodes")
                         .glob("*.mcap"))
     # the household run's logs pass a strict third-party checker, and a browser shows them

@@ -79,6 +79,15 @@ def test_a_learner_group_splits_the_shared_part_and_pays_the_all_reduce():
         scale.learner_ms_per_update(COSTS, GROUP, 3)
 
 
+def test_a_rank_s_gradients_cost_their_fixed_part_whole_and_a_share_of_the_per_row_part():
+    """N ranks each differentiate B/N rows, which costs a + b * B/N: with a fixed part a of
+    30 % of the update (of the 80 % that is gradients) four ranks save 3/4 of the 50 % per-row
+    part only."""
+    fixed = replace(GROUP, gradient_fixed_share=0.3)
+    assert scale.learner_ms_per_update(COSTS, fixed, 4) == pytest.approx(8 + 12 + 20 / 4 + 5)
+    assert scale.learner_ms_per_update(COSTS, fixed, 1) == 40.0
+
+
 def test_an_overlapped_all_reduce_is_hidden_by_the_backward_up_to_its_last_bucket():
     overlapped = scale.GroupCosts(gradient_share=0.8, allreduce_ms={2: 3.0, 4: 5.0},
                                   gradient_bytes=8_000_000, batch_bytes=1_000_000,
@@ -109,3 +118,6 @@ def test_real_two_rank_updates_are_timed_alone_one_bucket_and_overlapped(househo
         measured["overlapped_ms"] - measured["alone_ms"], abs=0.01)
     split = scale.measure_update_split(household_checkpoint, repeats=3)
     assert 0 < split["backward_share"] < split["gradient_share"] < 1
+    assert 0 <= split["gradient_fixed_share"] <= split["gradient_share"]
+    rows = split["gradient_ms_by_rows"]
+    assert list(rows) == sorted(rows, reverse=True) and len(rows) >= 3

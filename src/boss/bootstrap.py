@@ -173,6 +173,9 @@ class Episode:
     episode_id: str = ""  # set by whoever logs it (``w0-i0-00012``: worker, incarnation, index)
     added_primitives: tuple[Hashable, ...] = ()  # of ``added_skill`` (hidden from the agent)
     start_state: dict = field(default_factory=dict)  # what replays it (SkillEnv.start_state)
+    # its labels' replay rows, built by the worker that collected it (learner.replay's
+    # episode_rows); None until then, and for an episode read back from the logs
+    rows: list | None = None
 
     @property
     def language_spans(self) -> list[tuple[str, int, int]]:
