@@ -19,10 +19,12 @@
 
 * **learner groups** (``--num-learners N``): measured here, one update split into what N ranks
   share (losses, forward and backward) and what each does whole (optimiser step, Polyak
-  update) beside the replay's sample, and a gloo all-reduce of the real gradient size between
+  update) beside the replay's sample; the shared part timed alone at B, B/2, B/4 and B/8 rows
+  and fitted as a + b * rows (a rank of N pays a + b * B/N: the fixed part a does not shrink
+  with N), and a gloo all-reduce of the real gradient size between
   2 and 4 processes on loopback, and real updates of 2 ranks whose gradient sums run after
   the backward (one bucket) or bucket by bucket during it (as runs do); emulated, rank 0
-  spending its serial part and its 1/N of the shared part while N-1 peer actors on a node of
+  spending its serial part and a + b * B/N of the shared part while N-1 peer actors on a node of
   their own spend theirs, then what the backward does not hide of the measured all-reduce
   (the overlap model, checked against the real 2-rank updates); modelled across nodes as a
   ring all-reduce over the assumed 10 Gbit/s link.
@@ -583,17 +585,20 @@ def _emulation_actors():
 
         def _update(self) -> None:
             """One update: alone, the calibrated cost; in a group of N, rank 0's serial part,
-            its 1/N of the shared part while each peer spends its own, then what the
-            backward does not hide of the all-reduce measured for N ranks on loopback."""
+            then the gradients of its B/N rows (the fixed part whole, 1/N of the per-row part)
+            while each peer spends the same for its rows, then what the backward does not
+            hide of the all-reduce measured for N ranks on loopback."""
             cost = self.costs.learner_ms_per_update
             if not self.peers:
                 spend(cost, self.busy)
                 return
             learners = len(self.peers) + 1
-            shared = cost * self.group.gradient_share / learners
-            spend(cost * (1 - self.group.gradient_share), self.busy)
-            pending = [peer.answer.remote(shared, self.busy) for peer in self.peers]
-            spend(shared, self.busy)
+            group = self.group
+            rank_rows = cost * (group.gradient_fixed_share + (
+                group.gradient_share - group.gradient_fixed_share) / learners)
+            spend(cost * (1 - group.gradient_share), self.busy)
+            pending = [peer.answer.remote(rank_rows, self.busy) for peer in self.peers]
+            spend(rank_rows, self.busy)
             ray.get(pending)
             spend(exposed_allreduce_ms(self.costs, self.group, learners), self.busy)
 
@@ -681,12 +686,14 @@ class Emulation:
         import ray
         from ray.cluster_utils import Cluster
 
-        # custom resources keep workers and replicas off the head and the learner on it
-        self.cluster = Cluster(initialize_head=True,
-                               head_node_args={"num_cpus": 1, "resources": {"learner": 1}})
+        # custom resources keep workers and replicas off the head and the learner on it; every
+        # node on loopback (Ray would take the machine's own interface address otherwise)
+        loopback = {"node_ip_address": "127.0.0.1"}
+        self.cluster = Cluster(initialize_head=True, head_node_args={
+            "num_cpus": 1, "resources": {"learner": 1}, **loopback})
         for _ in range(2):
-            self.cluster.add_node(num_cpus=12, resources={"rollout": 12})
-        self.cluster.add_node(num_cpus=3, resources={"learner_peer": 3})
+            self.cluster.add_node(num_cpus=12, resources={"rollout": 12}, **loopback)
+        self.cluster.add_node(num_cpus=3, resources={"learner_peer": 3}, **loopback)
         ray.init(address=self.cluster.address, include_dashboard=False,
                  runtime_env={"env_vars": {"PYTHONPATH": os.environ.get("PYTHONPATH", "")}})
         self.cluster.wait_for_nodes()
