@@ -686,14 +686,12 @@ class Emulation:
         import ray
         from ray.cluster_utils import Cluster
 
-        # custom resources keep workers and replicas off the head and the learner on it; every
-        # node on loopback (Ray would take the machine's own interface address otherwise)
-        loopback = {"node_ip_address": "127.0.0.1"}
-        self.cluster = Cluster(initialize_head=True, head_node_args={
-            "num_cpus": 1, "resources": {"learner": 1}, **loopback})
+        # custom resources keep workers and replicas off the head and the learner on it
+        self.cluster = Cluster(initialize_head=True,
+                               head_node_args={"num_cpus": 1, "resources": {"learner": 1}})
         for _ in range(2):
-            self.cluster.add_node(num_cpus=12, resources={"rollout": 12}, **loopback)
-        self.cluster.add_node(num_cpus=3, resources={"learner_peer": 3}, **loopback)
+            self.cluster.add_node(num_cpus=12, resources={"rollout": 12})
+        self.cluster.add_node(num_cpus=3, resources={"learner_peer": 3})
         ray.init(address=self.cluster.address, include_dashboard=False,
                  runtime_env={"env_vars": {"PYTHONPATH": os.environ.get("PYTHONPATH", "")}})
         self.cluster.wait_for_nodes()
