@@ -49,7 +49,7 @@ def test_malformed_arguments_exit_2_with_one_line(args, tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["tasks", "household", "--floorplan", "unseen-7"], "has no evaluation tasks"),
+    (["tasks", "household", "--floorplan", "unseen-7"], "has no tasks"),
     (["floorplans", "household", "--show", "train-99"], "unknown floorplan id"),
     (["dataset", "household", "--out", "d", "--num-trajectories", "0"], "at least 1"),
     (["bootstrap", "household", "--checkpoint", "c.pt", "--out", "o", "--floorplan", "jaco"],
@@ -68,7 +68,9 @@ def test_tasks_json_lists_the_suite():
     result = boss("tasks", "household", "--json")
     assert result.returncode == 0, result.stderr
     suite = json.loads(result.stdout)
-    assert [f["id"] for f in suite["floorplans"]] == [f"unseen-{i}" for i in range(4)]
+    assert [f["id"] for f in suite["floorplans"]] == [*(f"unseen-{i}" for i in range(4)),
+                                                      "val-0"]
+    assert [f["split"] for f in suite["floorplans"]] == ["evaluation"] * 4 + ["validation"]
     for floorplan in suite["floorplans"]:
         assert 15 <= len(floorplan["skill_library"]) <= 40
         assert len(floorplan["tasks"]) == 10
@@ -93,7 +95,7 @@ def test_dataset_command_writes_and_refuses_to_overwrite(tmp_path):
 
 def test_floorplans_command_lists_and_draws():
     listing = boss("floorplans", "household")
-    assert listing.returncode == 0 and len(listing.stdout.splitlines()) == 44
+    assert listing.returncode == 0 and len(listing.stdout.splitlines()) == 45
     drawing = boss("floorplans", "household", "--show", "unseen-2")
     assert drawing.returncode == 0 and "#FCCSCO" not in drawing.stdout
     from boss.envs.household import floorplan as F

@@ -30,7 +30,18 @@ def test_suite_has_ten_tasks_of_two_to_eight_skills_per_unseen_floorplan():
     assert set(lengths) == set(range(2, 9))  # every length from 2 to 8 occurs
 
 
-@pytest.mark.parametrize("entry", SUITE, ids=lambda e: e.id)
+def test_the_validation_floorplan_has_ten_tasks_made_like_the_evaluation_ones():
+    (entry,) = T.validation_suite()
+    assert entry.id == "val-0" and len(entry.tasks) == 10
+    assert 15 <= len(entry.skill_library) <= 40
+    lengths = sorted(t.length for t in entry.tasks)
+    assert lengths[0] == 2 and lengths[-1] == 8  # from two primitives to eight
+    assert T.suite_floorplan("val-0") is entry
+    with pytest.raises(ValueError, match="has no tasks; expected one of unseen-0, .*val-0"):
+        T.suite_floorplan("train-3")
+
+
+@pytest.mark.parametrize("entry", (*SUITE, *T.validation_suite()), ids=lambda e: e.id)
 def test_expert_solves_every_evaluation_task_within_the_agent_budget(entry):
     plan = F.get_floorplan(entry.id)
     for task in entry.tasks:

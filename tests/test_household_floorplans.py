@@ -9,9 +9,11 @@ from boss.envs.household import floorplan as F
 TRAIN = F.floorplan_ids("train")
 
 
-def test_at_least_forty_training_and_four_unseen_floorplans():
+def test_at_least_forty_training_four_unseen_and_one_validation_floorplan():
     assert len(TRAIN) >= 40
     assert F.floorplan_ids("unseen") == [f"unseen-{i}" for i in range(4)]
+    assert F.floorplan_ids("validation") == ["val-0"]
+    assert F.floorplan_ids() == [*TRAIN, *F.floorplan_ids("unseen"), "val-0"]
     with pytest.raises(ValueError, match="unknown floorplan split"):
         F.floorplan_ids("test")
 
@@ -47,7 +49,7 @@ def test_the_catalogue_covers_alfred_receptacles_and_objects():
 
 
 def test_unseen_layouts_and_arrangements_never_occur_in_training():
-    for unseen_id in F.UNSEEN_IDS:
+    for unseen_id in (*F.UNSEEN_IDS, *F.VALIDATION_IDS):
         unseen = F.get_floorplan(unseen_id)
         for train_id in TRAIN:
             train = F.get_floorplan(train_id)
@@ -83,5 +85,15 @@ def test_malformed_floorplan_text_is_rejected_clearly(text, message):
 
 
 def test_unknown_floorplan_id_is_rejected_clearly():
-    with pytest.raises(ValueError, match="expected train-0 … train-39 or unseen-0 … unseen-3"):
+    with pytest.raises(ValueError, match="expected train-0 … train-39, unseen-0 … unseen-3 or val-0"):
         F.get_floorplan("train-40")
+
+
+def test_the_validation_floorplan_is_none_of_the_unseen_ones():
+    val = F.get_floorplan("val-0")
+    for unseen_id in F.UNSEEN_IDS:
+        unseen = F.get_floorplan(unseen_id)
+        assert val.cells.shape != unseen.cells.shape or not np.array_equal(
+            val.cells, unseen.cells), f"val-0 repeats {unseen_id}"
+        assert {t.instruction for t in val.tasks}.isdisjoint(t.instruction
+                                                             for t in unseen.tasks)

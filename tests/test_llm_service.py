@@ -268,11 +268,12 @@ def test_verb_prefix_comes_from_the_parse():
 
 
 def test_prompts_use_training_examples_only():
-    from boss.envs.household.tasks import evaluation_suite
+    from boss.envs.household.tasks import evaluation_suite, validation_suite
     examples = training_examples()
     assert len(examples) == 7 and all(len(e.steps) >= 2 for e in examples)
-    evaluation_text = {p for entry in evaluation_suite() for t in entry.tasks
-                       for p in (t.instruction, *t.primitives)}
+    # neither an evaluation floorplan's text nor val-0's, where settings are chosen
+    evaluation_text = {p for entry in (*evaluation_suite(), *validation_suite())
+                       for t in entry.tasks for p in (t.instruction, *t.primitives)}
     assert not {s for e in examples for s in (e.task, *e.steps)} & evaluation_text
     prompt = proposal_prompt(LIBRARY, ["Pick up the knife."], PROMPTS)
     assert prompt.endswith("Steps:\n1. Pick up the knife.\n2.")

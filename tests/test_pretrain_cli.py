@@ -62,10 +62,9 @@ def test_pretrain_resume_and_evaluate(household_dataset, tmp_path):
     table = boss("eval-skills", "--checkpoint", str(checkpoint), "--episodes", "1")
     assert table.returncode == 0 and "mean over skill types" in table.stdout
     validation = boss("eval-skills", "--checkpoint", str(checkpoint), "--floorplans",
-                      "validation")
-    assert validation.returncode == 1
-    assert validation.stderr.strip() == ("boss: error: the household has no validation "
-                                         "floorplans: --floorplans train or unseen")
+                      "validation", "--episodes", "1", "--json")
+    assert validation.returncode == 0, validation.stderr  # the household's val-0
+    assert json.loads(validation.stdout)["floorplans"] == "validation"
 
 
 @pytest.mark.parametrize("setup, args, message", [

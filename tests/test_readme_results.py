@@ -88,6 +88,18 @@ def test_each_quoted_table_is_rebuilt_from_the_cells(folder, kind, text):
         f"README's {kind} table of {folder} differs from what its cells give"
 
 
+def test_no_quoted_table_holds_a_validation_layout():
+    """Settings are chosen on the validation layouts (the household's val-0, the kitchen's
+    jaco-val); a table the README reports never holds one."""
+    from boss.envs.household.floorplan import VALIDATION_IDS
+    from boss.envs.jaco.spec import VALIDATION_LAYOUT
+
+    validation = {*VALIDATION_IDS, VALIDATION_LAYOUT}
+    for folder in sorted({f for f, _, _ in quoted_tables()}):
+        floorplans = set(json.loads((ROOT / folder / "results.json").read_text())["floorplans"])
+        assert not floorplans & validation, f"{folder} reports {floorplans & validation}"
+
+
 @pytest.mark.parametrize("folder", sorted({f for f, _, _ in quoted_tables()}))
 def test_each_results_folder_is_complete_and_its_table_md_rebuilt(folder):
     path = ROOT / folder

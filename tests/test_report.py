@@ -270,3 +270,16 @@ def test_bad_publish_input_is_one_line(tmp_path):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "holds no report" in lines[0], result.stderr
     assert not (tmp_path / "dest").exists()
+
+
+def test_a_report_takes_the_validation_floorplan(tmp_path):
+    """`boss report --floorplans val-0` runs where settings are chosen; a layout without
+    tasks is still refused."""
+    from boss.app.report import ReportConfig
+
+    config = ReportConfig(out=tmp_path / "r", checkpoint=tmp_path / "c.pt",
+                          floorplans=("val-0",))
+    assert config.floorplan_list() == ["val-0"]
+    with pytest.raises(ValueError, match="has no tasks"):
+        ReportConfig(out=tmp_path / "r", checkpoint=tmp_path / "c.pt",
+                     floorplans=("train-3",)).floorplan_list()

@@ -100,7 +100,7 @@ def test_oracle_normalisation_divides_by_the_oracle_return_per_task(tmp_path, mo
     (tmp_path / "bad.json").write_text("{}")
     with pytest.raises(ValueError, match="cannot read an oracle report"):
         evaluate_tasks(Spinner(), embed, TaskEvalConfig(oracle=tmp_path / "bad.json"))
-    with pytest.raises(ValueError, match="has no evaluation tasks"):
+    with pytest.raises(ValueError, match="has no tasks"):
         check_evaluation(TaskEvalConfig(floorplan="train-3"))
 
 

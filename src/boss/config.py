@@ -341,10 +341,10 @@ class SkillEvalConfig:
     """How to evaluate primitive-skill execution."""
 
     floorplans: Literal["train", "unseen", "validation"] = "train"
-    """Training floorplans (random arrangements) or the held-out ones (fixed arrangements); in
-    the Jaco kitchen the training table arrangements (jittered), the evaluation one (unseen)
-    or the one where settings are chosen (validation: the layout jaco-val; the household has
-    none)."""
+    """Training floorplans (random arrangements), the held-out ones (unseen: fixed
+    arrangements) or the one where settings are chosen (validation: the household's val-0);
+    in the Jaco kitchen the training table arrangements (jittered), the evaluation one
+    (unseen) or jaco-val (validation)."""
     episodes: int = 20
     """Episodes per skill type."""
     seed: int = 0

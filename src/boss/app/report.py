@@ -61,7 +61,8 @@ class ReportConfig:
     methods: Methods = DEFAULT_METHODS
     """Comma-separated methods (see the README's table); methods they build on are added."""
     floorplans: Layouts = ("unseen-0",)
-    """Comma-separated unseen floorplans (or jaco, the kitchen)."""
+    """Comma-separated floorplans with tasks: unseen-0 … unseen-3 (reported), val-0 (where
+    settings are chosen), or the kitchen's jaco / jaco-val."""
     seeds: Seeds = (0, 1, 2, 3, 4)
     """Comma-separated seeds (training and evaluation)."""
     budget: PracticeBudget = PracticeBudget()

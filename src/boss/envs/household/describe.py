@@ -7,11 +7,20 @@ from collections import Counter
 
 from boss.envs.household import floorplan as F
 from boss.envs.household.catalog import TYPES
-from boss.envs.household.tasks import evaluation_suite, suite_floorplan
+from boss.envs.household.tasks import evaluation_suite, suite_floorplan, validation_suite
 
 
 def _suite(layout: str | None):
-    return evaluation_suite() if layout is None else (suite_floorplan(layout),)
+    """Every floorplan with tasks (the evaluation ones, then validation), or ``layout``'s."""
+    if layout is None:
+        return (*evaluation_suite(), *validation_suite())
+    return (suite_floorplan(layout),)
+
+
+def split_of(floorplan_id: str) -> str:
+    """``evaluation`` (an unseen floorplan, reported) or ``validation`` (where settings are
+    chosen; in no reported table)."""
+    return "validation" if floorplan_id in F.VALIDATION_IDS else "evaluation"
 
 
 def suite_text(layout: str | None) -> str:
@@ -45,6 +54,7 @@ def suite_json(suite) -> dict:
                             "x": rec.x, "y": rec.y})
         out.append({
             "id": entry.id,
+            "split": split_of(entry.id),
             "rooms": list(plan.rooms),
             "skill_library": list(entry.skill_library),
             "objects": objects,
@@ -63,9 +73,11 @@ def suite_table(suite) -> str:
     lengths = Counter()
     for entry in suite:
         plan = F.get_floorplan(entry.id)
+        validation = (" [validation: settings are chosen here; in no reported table]"
+                      if split_of(entry.id) == "validation" else "")
         lines.append(f"{entry.id}  ({', '.join(r.replace('_', ' ') for r in plan.rooms)}): "
                      f"{len(entry.tasks)} tasks, {len(entry.skill_library)} primitive skills "
-                     "in its initial library")
+                     f"in its initial library{validation}")
         for t in entry.tasks:
             lengths[t.length] += 1
             lines.append(f"  [{t.length}] {t.instruction}  (expert: {sum(t.expert_steps)} steps)")

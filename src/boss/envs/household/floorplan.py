@@ -8,6 +8,8 @@ Two sources, one representation (:class:`Floorplan`):
 * ``unseen-0`` … ``unseen-3``: hand-drawn maps with fixed object arrangements and fixed
   evaluation tasks (``floorplans/unseen-*.txt``). They are built differently from the training
   layouts, and a test checks that no training floorplan repeats one of them.
+* ``val-0``: a hand-drawn map made the same way with 10 tasks of its own, for validation:
+  practice settings are chosen there, and it appears in no reported table.
 
 Cells are ``FLOOR``, ``WALL``, ``DOOR`` or ``FURNITURE_BASE + type_id`` for a receptacle or lamp;
 every furniture cell is one receptacle *instance* (a kitchen counter is several instances).
@@ -30,6 +32,7 @@ MAX_RECEPTACLES = 48
 MAX_OBJECTS = 40
 NUM_TRAIN = 40
 UNSEEN_IDS = tuple(f"unseen-{i}" for i in range(4))
+VALIDATION_IDS = ("val-0",)
 
 DIRECTIONS = "NESW"
 # (dx, dy) per facing; y grows downwards (row index)
@@ -118,29 +121,33 @@ class Floorplan:
 
 
 def floorplan_ids(split: str = "all") -> list[str]:
-    """Floorplan ids of a split: ``train``, ``unseen`` or ``all``."""
+    """Floorplan ids of a split: ``train``, ``unseen``, ``validation`` or ``all``."""
     train = [f"train-{i}" for i in range(NUM_TRAIN)]
     if split == "train":
         return train
     if split == "unseen":
         return list(UNSEEN_IDS)
+    if split == "validation":
+        return list(VALIDATION_IDS)
     if split == "all":
-        return train + list(UNSEEN_IDS)
-    raise ValueError(f"unknown floorplan split {split!r}; expected train, unseen or all")
+        return train + list(UNSEEN_IDS) + list(VALIDATION_IDS)
+    raise ValueError(f"unknown floorplan split {split!r}; expected train, unseen, validation "
+                     "or all")
 
 
 @functools.cache
 def get_floorplan(floorplan_id: str) -> Floorplan:
-    """The floorplan with this id (``train-0`` … ``train-39``, ``unseen-0`` … ``unseen-3``)."""
-    if floorplan_id in UNSEEN_IDS:
+    """The floorplan with this id (``train-0`` … ``train-39``, ``unseen-0`` … ``unseen-3``,
+    ``val-0``)."""
+    if floorplan_id in UNSEEN_IDS or floorplan_id in VALIDATION_IDS:
         text = resources.files(__package__).joinpath(f"floorplans/{floorplan_id}.txt").read_text()
         return parse_floorplan(floorplan_id, text)
     prefix, _, index = floorplan_id.partition("-")
     if prefix == "train" and index.isdigit() and int(index) < NUM_TRAIN:
         return generate_floorplan(int(index))
     raise ValueError(
-        f"unknown floorplan id {floorplan_id!r}; expected train-0 … train-{NUM_TRAIN - 1} "
-        f"or unseen-0 … unseen-{len(UNSEEN_IDS) - 1}"
+        f"unknown floorplan id {floorplan_id!r}; expected train-0 … train-{NUM_TRAIN - 1}, "
+        f"unseen-0 … unseen-{len(UNSEEN_IDS) - 1} or {', '.join(VALIDATION_IDS)}"
     )
 
 

@@ -69,7 +69,7 @@ class HouseholdScene(PackagedScene):
                 world.step(np.array([action]))
 
     def layouts(self) -> tuple[str, ...]:
-        return F.UNSEEN_IDS
+        return (*F.UNSEEN_IDS, *F.VALIDATION_IDS)
 
     def skill_env(self, layout: str, num_envs: int, max_steps_per_primitive: int,
                   observation: dict | None = None, seed: int = 0):
@@ -111,9 +111,6 @@ class HouseholdScene(PackagedScene):
         return sorted(set(n.replace("_", " ").lower() for n in names))
 
     def skill_eval_batch(self, config, rng: np.random.Generator, observation: dict | None):
-        if config.floorplans == "validation":
-            raise ValueError("the household has no validation floorplans: --floorplans train "
-                             "or unseen")
         return _SkillTests(config, rng, observation)
 
     def policy_network(self, network):

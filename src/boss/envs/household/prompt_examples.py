@@ -25,6 +25,7 @@ from boss.envs.household.tasks import (
     random_start,
     run_expert,
     sample_family_task,
+    validation_suite,
 )
 from boss.envs.household.world import HouseholdWorld
 from boss.envs.scene import PromptContext
@@ -68,10 +69,10 @@ def _solved_examples(seed: int = 7) -> tuple[tuple[Example, tuple], ...]:
     """(example, (family, args)) per family in EXAMPLE_FAMILIES.
 
     Template phrasings can coincide with an evaluation task's text by chance ("switch on the
-    lamp next to the coffee table"); such episodes are skipped so that no evaluation sentence
-    ever appears in a prompt."""
-    evaluation_text = {text for entry in evaluation_suite() for t in entry.tasks
-                       for text in (t.instruction, *t.primitives)}
+    lamp next to the coffee table"); such episodes are skipped so that no evaluation (or
+    validation) sentence ever appears in a prompt."""
+    evaluation_text = {text for entry in (*evaluation_suite(), *validation_suite())
+                       for t in entry.tasks for text in (t.instruction, *t.primitives)}
     rng = np.random.default_rng(seed)
     plans = [F.get_floorplan(i) for i in F.floorplan_ids("train")]
     examples = []

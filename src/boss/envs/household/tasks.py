@@ -191,11 +191,9 @@ def _task_from_spec(plan: F.Floorplan, spec: F.TaskSpec) -> Task:
                 spec.start, spec.segments, tuple(steps))
 
 
-@functools.cache
-def evaluation_suite() -> tuple[SuiteFloorplan, ...]:
-    """The held-out evaluation tasks: 10 per unseen floorplan, with their skill libraries."""
+def _suite(floorplan_ids) -> tuple[SuiteFloorplan, ...]:
     suite = []
-    for floorplan_id in F.UNSEEN_IDS:
+    for floorplan_id in floorplan_ids:
         plan = F.get_floorplan(floorplan_id)
         tasks = tuple(_task_from_spec(plan, spec) for spec in plan.tasks)
         library = tuple(dict.fromkeys(a for t in tasks for a in t.primitives))
@@ -203,12 +201,26 @@ def evaluation_suite() -> tuple[SuiteFloorplan, ...]:
     return tuple(suite)
 
 
+@functools.cache
+def evaluation_suite() -> tuple[SuiteFloorplan, ...]:
+    """The held-out evaluation tasks: 10 per unseen floorplan, with their skill libraries."""
+    return _suite(F.UNSEEN_IDS)
+
+
+@functools.cache
+def validation_suite() -> tuple[SuiteFloorplan, ...]:
+    """The validation floorplans' tasks (``val-0``), made like the evaluation suite's: where
+    settings are chosen, never reported."""
+    return _suite(F.VALIDATION_IDS)
+
+
 def suite_floorplan(floorplan_id: str) -> SuiteFloorplan:
-    for entry in evaluation_suite():
+    """The tasks of an unseen (evaluation) or validation floorplan."""
+    for entry in (*evaluation_suite(), *validation_suite()):
         if entry.id == floorplan_id:
             return entry
-    raise ValueError(f"{floorplan_id!r} has no evaluation tasks; expected one of "
-                     f"{', '.join(F.UNSEEN_IDS)}")
+    raise ValueError(f"{floorplan_id!r} has no tasks; expected one of "
+                     f"{', '.join((*F.UNSEEN_IDS, *F.VALIDATION_IDS))}")
 
 
 # ----------------------------------------------------------------------------------------------
