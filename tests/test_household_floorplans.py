@@ -85,7 +85,8 @@ def test_malformed_floorplan_text_is_rejected_clearly(text, message):
 
 
 def test_unknown_floorplan_id_is_rejected_clearly():
-    with pytest.raises(ValueError, match="expected train-0 … train-39, unseen-0 … unseen-3 or val-0"):
+    with pytest.raises(ValueError,
+                       match="expected train-0 … train-39, unseen-0 … unseen-3 or val-0"):
         F.get_floorplan("train-40")
 
 
