@@ -36,16 +36,13 @@ import tempfile
 import time
 from pathlib import Path
 
+from side_by_side import commit_of, round_order, tree_env, write
+
 ROOT = Path(__file__).resolve().parents[1]
 METHODS = {"boss-rand": ["--next-skill", "random", "--no-llm"], "boss": []}
 SUMMARY_KEYS = ("seconds", "env_steps", "episodes", "updates", "env_steps_per_s",
                 "updates_per_s_learner", "updates_per_trained_episode", "llm_ms_per_episode",
                 "learner_seconds", "learner_threads", "limiter_wait_s", "policy_lag_mean")
-
-
-def commit_of(tree: Path) -> str:
-    return subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
-                          capture_output=True, text=True, check=True).stdout.strip()
 
 
 def practice_rate(run: Path, warmup_episodes: int) -> float | None:
@@ -66,16 +63,14 @@ def practice_rate(run: Path, warmup_episodes: int) -> float | None:
 
 
 def run_once(tree: Path, flags: list[str], args, out: Path) -> dict:
-    # the tree's code on this Python's environment (its editable install may point elsewhere)
-    env = {**os.environ, "HF_HUB_OFFLINE": "1",
-           "PYTHONPATH": os.pathsep.join([str(tree / "src"), str(tree)])}
     command = [str(Path(sys.executable).parent / "boss"), "bootstrap", "household",
                "--checkpoint", str(args.checkpoint), "--dataset", str(args.dataset),
                "--out", str(out), "--floorplan", args.floorplan,
                "--num-env-steps", str(args.num_env_steps),
                "--num-workers", str(args.num_workers), "--seed", str(args.seed), *flags]
     started = time.perf_counter()
-    done = subprocess.run(command, cwd=tree, env=env, capture_output=True, text=True)
+    done = subprocess.run(command, cwd=tree, env=tree_env(tree), capture_output=True,
+                          text=True)
     wall = time.perf_counter() - started
     if done.returncode != 0:
         raise SystemExit(f"practice_speed: a run failed ({shlex.join(command)}): "
@@ -123,9 +118,8 @@ def main() -> None:
     rounds: dict = {m: {v: [] for v in versions} for m in methods}
     with tempfile.TemporaryDirectory() as scratch:
         for r in range(args.rounds):
-            order = list(versions) if r % 2 == 0 else list(reversed(versions))
             for method in methods:
-                for name in order:
+                for name in round_order(list(versions), r):
                     tree, flags = versions[name]
                     out = Path(scratch) / f"{method}-{name}-{r}"
                     result = run_once(tree, [*METHODS[method], *flags], args, out)
@@ -160,10 +154,7 @@ def main() -> None:
         "hours_for_500k_steps": {m: round(500_000 / v / 3600, 2) if v else None
                                  for m, v in rate.items()},
         "rounds": rounds}
-    text = json.dumps(result, indent=1)
-    if args.out:
-        args.out.write_text(text + "\n")
-    print(text)
+    write(result, args.out)
 
 
 if __name__ == "__main__":

@@ -22,14 +22,14 @@ Usage: python benchmarks/update_cost.py --dataset DATASET --base /path/to/worktr
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shlex
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
+
+from side_by_side import commit_of, interleaved, run_in_tree, write
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -61,21 +61,10 @@ print(json.dumps(out))
 """
 
 
-def commit_of(tree: Path) -> str:
-    return subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
-                          capture_output=True, text=True, check=True).stdout.strip()
-
-
 def time_version(tree: Path, args) -> dict[int, float]:
-    env = {**os.environ, "HF_HUB_OFFLINE": "1",
-           "PYTHONPATH": os.pathsep.join([str(tree / "src"), str(tree)])}
-    done = subprocess.run([sys.executable, "-c", _TIMER, str(args.threads), str(args.checkpoint),
-                           str(args.dataset), args.sizes, str(args.repeats)],
-                          cwd=tree, env=env, capture_output=True, text=True)
-    if done.returncode != 0:
-        raise SystemExit(f"update_cost: timing {tree} failed: "
-                         f"{done.stderr.strip().splitlines()[-1:]}")
-    return {int(k): v for k, v in json.loads(done.stdout.strip().splitlines()[-1]).items()}
+    times = run_in_tree(tree, ["-c", _TIMER, str(args.threads), str(args.checkpoint),
+                               str(args.dataset), args.sizes, str(args.repeats)], "update_cost")
+    return {int(k): v for k, v in times.items()}
 
 
 def fit(times: dict[int, float]) -> tuple[float, float]:
@@ -175,9 +164,8 @@ def main() -> None:
         raise SystemExit(f"update_cost: {args.dataset} is not a boss dataset")
     trees = {"this": ROOT, "base": args.base.resolve()}
     rounds: dict[str, list[dict[int, float]]] = {v: [] for v in trees}
-    for r in range(args.rounds):
-        for name in (trees if r % 2 == 0 else reversed(list(trees))):
-            rounds[name].append(time_version(trees[name], args))
+    for _, name in interleaved(list(trees), args.rounds):
+        rounds[name].append(time_version(trees[name], args))
     result = {"command": "python benchmarks/update_cost.py " + shlex.join(sys.argv[1:]),
               "commit": commit_of(ROOT), "base_commit": commit_of(args.base),
               "date": time.strftime("%Y-%m-%d"), "threads": args.threads,
@@ -194,10 +182,7 @@ def main() -> None:
     result["profile_at_64"] = profile(args)
     result["network_candidates_at_64"] = network_candidates(args)
     result["rounds"] = rounds
-    text = json.dumps(result, indent=1)
-    if args.out:
-        args.out.write_text(text + "\n")
-    print(text)
+    write(result, args.out)
 
 
 if __name__ == "__main__":

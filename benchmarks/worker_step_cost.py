@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shlex
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
+
+from side_by_side import commit_of, interleaved, run_in_tree, write
 
 ROOT = Path(__file__).resolve().parents[1]
 SETTINGS = {"frames_and_values": (4, True), "values_only": (0, True), "neither": (0, False)}
@@ -61,21 +61,9 @@ print(json.dumps(out))
 """
 
 
-def commit_of(tree: Path) -> str:
-    return subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
-                          capture_output=True, text=True, check=True).stdout.strip()
-
-
 def time_version(tree: Path, args) -> dict[str, float]:
-    env = {**os.environ, "HF_HUB_OFFLINE": "1",
-           "PYTHONPATH": os.pathsep.join([str(tree / "src"), str(tree)])}
-    done = subprocess.run([sys.executable, "-c", _TIMER, str(args.checkpoint),
-                           str(args.warmup_steps), str(args.steps), json.dumps(SETTINGS)],
-                          cwd=tree, env=env, capture_output=True, text=True)
-    if done.returncode != 0:
-        raise SystemExit(f"worker_step_cost: timing {tree} failed: "
-                         f"{done.stderr.strip().splitlines()[-1:]}")
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    return run_in_tree(tree, ["-c", _TIMER, str(args.checkpoint), str(args.warmup_steps),
+                              str(args.steps), json.dumps(SETTINGS)], "worker_step_cost")
 
 
 def main() -> None:
@@ -93,9 +81,8 @@ def main() -> None:
         raise SystemExit(f"worker_step_cost: {args.base} is not a boss worktree")
     trees = {"this": ROOT, "base": args.base.resolve()}
     rounds: dict[str, list[dict]] = {v: [] for v in trees}
-    for r in range(args.rounds):
-        for name in (trees if r % 2 == 0 else reversed(list(trees))):
-            rounds[name].append(time_version(trees[name], args))
+    for _, name in interleaved(list(trees), args.rounds):
+        rounds[name].append(time_version(trees[name], args))
     medians = {v: {s: round(statistics.median(run[s] for run in runs), 2) for s in SETTINGS}
                for v, runs in rounds.items()}
     result = {"command": "python benchmarks/worker_step_cost.py " + shlex.join(sys.argv[1:]),
@@ -107,10 +94,7 @@ def main() -> None:
               "speedup": {s: round(medians["base"][s] / medians["this"][s], 2)
                           for s in SETTINGS},
               "rounds": rounds}
-    text = json.dumps(result, indent=1)
-    if args.out:
-        args.out.write_text(text + "\n")
-    print(text)
+    write(result, args.out)
 
 
 if __name__ == "__main__":

@@ -40,8 +40,6 @@ class SampleToInsertRatio:
         if unit not in UNITS:
             raise ValueError(f"unit must be one of {', '.join(UNITS)}, not {unit!r}")
         self.unit = unit
-        # how far the learner may run ahead of the ratio (see the module's docstring)
-        self.ahead_buffer = 0.0 if unit == "episodes" else float(error_buffer)
         self.samples_per_insert = float(samples_per_insert)
         self.error_buffer = float(error_buffer)
         self.inserts = 0
@@ -56,6 +54,11 @@ class SampleToInsertRatio:
     @property
     def error(self) -> float:
         return self.inserts * self.samples_per_insert - self.samples
+
+    @property
+    def ahead_buffer(self) -> float:
+        """How far the learner may run ahead of the ratio (see the module's docstring)."""
+        return 0.0 if self.unit == "episodes" else self.error_buffer
 
     def can_insert(self) -> bool:
         return self.error <= self.error_buffer
@@ -115,7 +118,6 @@ class SampleToInsertRatio:
             self.samples_per_insert = float(state["samples_per_insert"])
             self.error_buffer = float(state["error_buffer"])
             self.unit = state.get("unit", "rows")  # checkpoints before units counted rows
-            self.ahead_buffer = 0.0 if self.unit == "episodes" else self.error_buffer
             self.inserts, self.samples = int(state["inserts"]), int(state["samples"])
             self._condition.notify_all()
 
