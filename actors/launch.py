@@ -283,11 +283,40 @@ def _init_ray(address: str | None, allow_unauthenticated: bool = False) -> int |
         ray.init(address=address, log_to_driver=False, configure_logging=False)
         return None
     ray_constants.ENABLE_RAY_CLUSTER = False  # read at ray.init; the variable at import
+    _write_ray_token_if_missing()
     # address="local": a fresh instance even if another Ray runs on this machine
     ray.init(address="local", num_cpus=os.cpu_count() or 2, include_dashboard=False,
              _node_ip_address="127.0.0.1", log_to_driver=False, configure_logging=False)
     _started_local_ray = True
     return int(ray.cluster_resources().get("CPU", 0))
+
+
+def _write_ray_token_if_missing() -> None:
+    """A local Ray with token authentication (Ray's default) makes the machine's token on its
+    first run and says so on the terminal, from its C++ core ("Generated new authentication
+    token and saved to ~/.ray/auth_token"), past any logging setting. Writing it first, as
+    Ray would (256 random bits in an owner-only file), keeps a user's first run as quiet as
+    later ones. Nothing is written when a token is given by the environment."""
+    if os.environ.get("RAY_AUTH_TOKEN") or os.environ.get("RAY_AUTH_TOKEN_PATH"):
+        return
+    try:
+        from ray._raylet import AuthenticationMode, get_authentication_mode
+    except ImportError:  # a Ray without token authentication
+        return
+    if get_authentication_mode() != AuthenticationMode.TOKEN:
+        return
+    import secrets
+
+    path = Path.home() / ".ray" / "auth_token"
+    if path.exists():
+        return
+    path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except FileExistsError:  # another run wrote it just now
+        return
+    with os.fdopen(fd, "w") as f:
+        f.write(secrets.token_hex(32))
 
 
 class _StopOnSignal:
@@ -494,6 +523,7 @@ def _validated(run: BootstrapRunConfig, loop: BootstrapConfig,
         raise ValueError("--no-llm needs --next-skill random or oracle (BOSS proposes next "
                          "skills with the LLM)")
     from boss.checkpoint import load_checkpoint
+    from boss.pretrained import dataset_for
     from learner.checkpoint import trained_config
 
     # fails early, with one line, if unusable
@@ -502,9 +532,9 @@ def _validated(run: BootstrapRunConfig, loop: BootstrapConfig,
     if pretrained.scene != scene:
         raise ValueError(f"checkpoint {run.checkpoint} holds a {pretrained.scene} policy; "
                          f"{loop.floorplan} needs a {scene} one")
-    dataset = Path(run.dataset or pretrained.dataset.path)
+    dataset = dataset_for(pretrained.dataset, run.checkpoint, run.dataset)
     if not (dataset / "manifest.json").is_file():
-        raise FileNotFoundError(f"the checkpoint's dataset {dataset} is gone; pass --dataset")
+        raise FileNotFoundError(f"{dataset} holds no dataset (no manifest.json)")
     return dataset, pretrained
 
 
@@ -582,6 +612,7 @@ def _summarise(transport, run: BootstrapRunConfig, loop: BootstrapConfig,
         "samples_per_insert": stats["samples_per_insert"],
         "samples_per_insert_achieved": stats["samples_per_insert_achieved"],
         "learner_threads": stats.get("learner_threads"),
+        "learner_parallel_halves": stats.get("learner_parallel_halves"),
         "learner_seconds": stats.get("learner_seconds"),
         "limiter_wait_s": {"insert": stats["limiter_insert_wait_s"],
                            "sample": stats["limiter_sample_wait_s"]},

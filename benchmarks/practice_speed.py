@@ -7,7 +7,9 @@ commit checked out as a git worktree (``--base``; every version runs on the envi
 Python that runs this script, its tree first on ``PYTHONPATH``, so only boss's own code
 differs; this script can run from a worktree too), or this checkout with extra
 flags (``--variant NAME='--flag value'``, for settings chosen by measurement). Methods: BOSS-Rand
-(no LLM) and BOSS (the packaged Gemma), both from the shipped policy and its dataset.
+(no LLM) and BOSS (the packaged Gemma), both from each version's own shipped policy (a
+version whose networks changed ships a policy retrained on the same dataset) or from one
+``--checkpoint`` for all.
 
 Per run, from its ``summary.json`` and TensorBoard scalars: ``env_steps_per_s`` (the whole run:
 steps over the seconds from the workers' start to the last stored episode, as the summary
@@ -39,6 +41,7 @@ from pathlib import Path
 from side_by_side import commit_of, round_order, tree_env, write
 
 ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = Path("src") / "boss" / "pretrained" / "household-60k.pt"  # in each version's tree
 METHODS = {"boss-rand": ["--next-skill", "random", "--no-llm"], "boss": []}
 SUMMARY_KEYS = ("seconds", "env_steps", "episodes", "updates", "env_steps_per_s",
                 "updates_per_s_learner", "updates_per_trained_episode", "llm_ms_per_episode",
@@ -63,8 +66,9 @@ def practice_rate(run: Path, warmup_episodes: int) -> float | None:
 
 
 def run_once(tree: Path, flags: list[str], args, out: Path) -> dict:
+    checkpoint = args.checkpoint.resolve() if args.checkpoint else tree / SHIPPED
     command = [str(Path(sys.executable).parent / "boss"), "bootstrap", "household",
-               "--checkpoint", str(args.checkpoint), "--dataset", str(args.dataset),
+               "--checkpoint", str(checkpoint), "--dataset", str(args.dataset.resolve()),
                "--out", str(out), "--floorplan", args.floorplan,
                "--num-env-steps", str(args.num_env_steps),
                "--num-workers", str(args.num_workers), "--seed", str(args.seed), *flags]
@@ -89,7 +93,8 @@ def main() -> None:
     parser.add_argument("--base", type=Path, required=True,
                         help="a git worktree of the older commit")
     parser.add_argument("--checkpoint", type=Path,
-                        default=ROOT / "src" / "boss" / "pretrained" / "household-60k.pt")
+                        help="one checkpoint for every version (default: each version's own "
+                             f"shipped policy, {SHIPPED})")
     parser.add_argument("--floorplan", default="unseen-0")
     parser.add_argument("--num-env-steps", type=int, default=4000)
     parser.add_argument("--num-workers", type=int, default=2)
@@ -147,8 +152,9 @@ def main() -> None:
         "date": time.strftime("%Y-%m-%d"), "cores": os.cpu_count(),
         "settings": {"floorplan": args.floorplan, "num_env_steps": args.num_env_steps,
                      "num_workers": args.num_workers, "seed": args.seed,
-                     "rounds": args.rounds, "checkpoint": str(args.checkpoint.relative_to(ROOT))
-                     if args.checkpoint.is_relative_to(ROOT) else str(args.checkpoint),
+                     "rounds": args.rounds,
+                     "checkpoint": (f"each version's own {SHIPPED}" if args.checkpoint is None
+                                    else str(args.checkpoint)),
                      "variants": {k: v[1] for k, v in versions.items()}},
         "medians": medians, "speedup": speedup,
         "hours_for_500k_steps": {m: round(500_000 / v / 3600, 2) if v else None

@@ -22,6 +22,7 @@ The interface is Acme-like: ``update(batch) -> metrics``, ``state_dict()``,
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import torch
@@ -36,6 +37,7 @@ from torchrl.objectives.utils import distance_loss
 from boss.config import IQLConfig, NetworkConfig
 from boss.envs.actions import DeltaGripper, MaskedDiscrete
 from boss.envs.scene import Scene, get_scene
+from boss.models import networks
 from boss.models.networks import critic_head
 from learner.group import OverlappedGradientSum
 
@@ -190,7 +192,7 @@ def _hidden(x: torch.Tensor, w1, b1, norm_w, norm_b, dropout: float, training: b
     k, h, d = w1.shape
     hidden = nn.functional.linear(x, w1.reshape(k * h, d), b1.reshape(k * h)).view(-1, k, h)
     hidden = nn.functional.layer_norm(hidden, (h,)) * norm_w + norm_b
-    return nn.functional.dropout(torch.relu(hidden), dropout, training)
+    return networks.dropout(torch.relu(hidden), dropout, training)
 
 
 def _chosen_output(hidden: torch.Tensor, w2: torch.Tensor, b2: torch.Tensor,
@@ -225,6 +227,7 @@ class IQLLearner:
                                            weight_decay=iql.weight_decay, fused=True)
         self.step = 0
         self._overlap = None  # a group's gradient sum, made at the first group update
+        self._halves: ThreadPoolExecutor | None = None  # see run_halves_in_parallel
         self._training: bool | None = None  # the networks' mode, once _mode has set it
         self._discrete = isinstance(self.loss, DiscreteIQLLoss)
         self._q_prefix = ("module",) if self._discrete else ("module", "head")
@@ -280,8 +283,15 @@ class IQLLearner:
         :func:`_chosen_output`). ``benchmarks/learner_speed.py`` measures the difference;
         without dropout the terms and their gradients equal TorchRL's, which
         ``tests/test_learner.py`` checks."""
-        loss = self.loss
         batch = self._on_device(batch)
+        q_loss, v_loss, min_q_target, value = self._critic_terms(batch)
+        return {"loss_qvalue": q_loss, "loss_value": v_loss,
+                "loss_actor": self._actor_loss(batch, min_q_target.detach(), value.detach())}
+
+    def _critic_terms(self, batch: TensorDict) -> tuple[torch.Tensor, ...]:
+        """(Q loss, V loss, min Q_target(s, a), V(s)) of a batch on the device: the critic's
+        half of :meth:`losses`."""
+        loss = self.loss
         keys = self.critic_in_keys
         features = self.critic_trunk(*(batch[k] for k in keys))
         action = batch["action"]
@@ -304,8 +314,7 @@ class IQLLearner:
                                ).sum(0).mean()
         value = self._value(features)
         v_loss = loss.loss_value_diff(min_q_target - value, loss.expectile).mean()
-        return {"loss_qvalue": q_loss, "loss_value": v_loss,
-                "loss_actor": self._actor_loss(batch, min_q_target.detach(), value.detach())}
+        return q_loss, v_loss, min_q_target, value
 
     def _q(self, features: torch.Tensor, action: torch.Tensor, params) -> torch.Tensor:
         """Q(s, a) of the data action under every Q head of ``params`` (the online or the
@@ -341,13 +350,14 @@ class IQLLearner:
         return actor_td
 
     def _actor_loss(self, batch: TensorDict, min_q_target: torch.Tensor,
-                    value: torch.Tensor) -> torch.Tensor:
+                    value: torch.Tensor, log_prob: torch.Tensor | None = None) -> torch.Tensor:
         """-exp(β·A) log π(a|s,z), A clipped at 100 and the rows reduced as TorchRL's actor
         loss does; A = min Q_target - V, or with ``advantage_steps = n > 1`` the n-step
         advantage. The policy has its own encoder (the actor loss never trains the critic);
         with ``imitate = "successful"`` rows of failed labels weigh
-        0 (TorchRL's weighted mean: sum(w * loss) / sum(w); offline rows always weigh 1)."""
-        log_prob = self._log_prob(batch)
+        0 (TorchRL's weighted mean: sum(w * loss) / sum(w); offline rows always weigh 1).
+        ``log_prob``: log π(a|s,z), when it was computed elsewhere (another thread)."""
+        log_prob = self._log_prob(batch) if log_prob is None else log_prob
         if self.iql.advantage_steps > 1:
             advantage = self._nstep_advantage(batch, value)
         else:
@@ -408,18 +418,62 @@ class IQLLearner:
         :class:`learner.group.GradientGroup`) ``batch`` is this rank's shard of the group's
         batch: the step is the one a single learner takes on the whole batch."""
         self._mode(training=True)
-        terms = self.losses(batch)  # moves the batch to the device
-        self.optimizer.zero_grad(set_to_none=True)
-        if group is None:
-            total = terms["loss_qvalue"] + terms["loss_value"] + terms["loss_actor"]
-            self._check_finite(total, terms)
-            total.backward()
+        if self._halves is not None and group is None:
+            terms = self._halves_update(batch)
         else:
-            terms = self._group_backward(batch, terms, group)
+            terms = self.losses(batch)  # moves the batch to the device
+            self.optimizer.zero_grad(set_to_none=True)
+            if group is None:
+                total = terms["loss_qvalue"] + terms["loss_value"] + terms["loss_actor"]
+                self._check_finite(total, terms)
+                total.backward()
+            else:
+                terms = self._group_backward(batch, terms, group)
         self.optimizer.step()
         self.target_updater.step()
         self.step += 1
         return {k: v.item() for k, v in terms.items()}
+
+    def run_halves_in_parallel(self, enabled: bool = True) -> None:
+        """Run the actor's and the critic's halves of every update on two threads. They share
+        no parameter and no graph (the actor reads the critic's values detached), so their
+        forward and backward passes can overlap: on a CPU, where one update's small kernels
+        cannot use two cores (two intra-op threads were slower than one), two threads of
+        one kernel stream each can. Dropout then draws from two generators seeded from torch's
+        global one every update, so a seeded run stays reproducible (its masks differ from
+        the one-thread update's). A group of learners keeps the one-thread update."""
+        if enabled and self._halves is None:
+            self._halves = ThreadPoolExecutor(1, thread_name_prefix="actor-half")
+        elif not enabled and self._halves is not None:
+            self._halves.shutdown()
+            self._halves = None
+
+    def _halves_update(self, batch: TensorDict) -> dict[str, torch.Tensor]:
+        """:meth:`losses` and their gradients with the actor's half on the second thread:
+        log π(a|s,z) there while the critic's terms are computed here, then the actor's
+        backward there while the critic's runs here."""
+        batch = self._on_device(batch)
+        seeds = torch.randint(2**62, (2,)).tolist()  # from the global generator: seeded runs
+        actor_rng = torch.Generator().manual_seed(seeds[0])
+        critic_rng = torch.Generator().manual_seed(seeds[1])
+
+        def log_prob() -> torch.Tensor:
+            with networks.dropout_generator(actor_rng):
+                return self._log_prob(batch)
+
+        pending = self._halves.submit(log_prob)
+        with networks.dropout_generator(critic_rng):
+            q_loss, v_loss, min_q_target, value = self._critic_terms(batch)
+            actor = self._actor_loss(batch, min_q_target.detach(), value.detach(),
+                                     pending.result())
+        terms = {"loss_qvalue": q_loss, "loss_value": v_loss, "loss_actor": actor}
+        critic = q_loss + v_loss
+        self._check_finite(critic + actor, terms)
+        self.optimizer.zero_grad(set_to_none=True)
+        backward = self._halves.submit(actor.backward)
+        critic.backward()
+        backward.result()
+        return terms
 
     def _check_finite(self, total: torch.Tensor, terms: dict) -> None:
         if not torch.isfinite(total):

@@ -45,10 +45,17 @@ class OnlineLearner:
                  rate_tolerance_updates: float = 30.0, publish=None,
                  restart_from: Path | None = None, imitate: ImitateRows = "all",
                  advantage_steps: int = 1, seed: int = 0, peers=None, device: str = "cpu"):
-        torch.set_num_threads(num_threads)
+        # two threads or more on a CPU, alone: the update's actor and critic halves side by
+        # side, each on half of them (IQLLearner.run_halves_in_parallel); a learner group
+        # keeps one stream of kernels per rank
+        self.num_threads = num_threads
+        self.parallel_halves = (num_threads >= 2 and peers is None
+                                and torch.device(device).type == "cpu")
+        torch.set_num_threads(num_threads // 2 if self.parallel_halves else num_threads)
         self.trainer = Trainer(checkpoint, dataset, updates_per_episode, warmup_episodes, mode,
                                samples_per_insert, rate_tolerance_updates, publish, imitate,
                                advantage_steps, device)
+        self.trainer.learner.run_halves_in_parallel(self.parallel_halves)
         # the replay's samplers and dropout draw from torch's global generator: seeded, the
         # same episodes train the same weights (a resume restores the generator's state)
         torch.manual_seed(seed)
@@ -139,7 +146,8 @@ class OnlineLearner:
                 "incarnation_token": self.incarnation_token,
                 "steps_by_worker": self.ledger.steps_by_worker(),
                 "library_version": library.version, "library_size": len(library.skills),
-                "learner_threads": torch.get_num_threads(),
+                "learner_threads": self.num_threads,
+                "learner_parallel_halves": self.parallel_halves,
                 **self.run_stats.as_dict()}
 
     # --- checkpoints ------------------------------------------------------------------------

@@ -31,7 +31,7 @@ from boss.config import (
     PretrainConfig,
     TrainedConfig,
 )
-from boss.data.dataset import SkillDataset
+from boss.data.dataset import SkillDataset, dataset_fingerprint
 from boss.envs.scene import get_scene
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.checkpoint import new_learner, trained_config
@@ -48,7 +48,7 @@ def run_config(dataset: SkillDataset, network: NetworkConfig, iql: IQLConfig,
     data = dataset.manifest["config"]
     # absolute: runs started from another directory (a report, a worktree) find it too
     ref = DatasetRef(str(Path(dataset.path).resolve()), dataset.manifest["num_trajectories"],
-                     data["seed"])
+                     data["seed"], dataset_fingerprint(dataset.path))
     scene = get_scene(dataset.scene)
     observation = scene.observation_config(dataset.manifest, network)
     weights = ()

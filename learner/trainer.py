@@ -36,6 +36,7 @@ from boss.checkpoint import CheckpointError
 from boss.config import ImitateRows
 from boss.data.dataset import SkillDataset
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
+from boss.pretrained import dataset_for
 from learner.checkpoint import load_learner
 from learner.group import GroupFailed
 from learner.rate_limiter import SampleToInsertRatio
@@ -58,7 +59,7 @@ class Trainer:
                                                  advantage_steps=advantage_steps, device=device)
         self.history = self.config.network.history
         self.table = LanguageTable(LanguageEmbedder(default_cache_dir()))
-        dataset = dataset or self.config.dataset.path  # default: the pretraining data
+        dataset = dataset_for(self.config.dataset, checkpoint, dataset)  # default: pretraining
         iql = self.config.iql
         self.replay = MixedReplay(SkillDataset.load(dataset), self.table, iql.batch_size,
                                   self.history, advantage_steps=iql.advantage_steps,

@@ -14,18 +14,52 @@ candidates, so a ~700-token shared prompt is processed once.
 
 from __future__ import annotations
 
+import atexit
+import functools
 import hashlib
 import importlib.util
 import json
+import logging
 import os
 import urllib.error
 import urllib.request
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from llm_service.vocabulary import RestrictedVocabulary, restricted_copy
+
+_LLAMA_LOG = logging.getLogger("boss.llama_cpp")
+_LLAMA_CALLBACKS: list = []  # llama.cpp keeps only the callback's address: keep it alive
+_OPEN_BACKENDS: weakref.WeakSet = weakref.WeakSet()
+
+
+@functools.cache
+def _llama_cpp_logs_to_logger() -> None:
+    """llama.cpp's own lines ("llama_kv_cache_iswa: using full-size SWA cache ...", which it
+    prints at a level llama-cpp-python passes to the terminal even with verbose=False) go to
+    the ``boss.llama_cpp`` logger at DEBUG, not to a user's terminal; failures still surface
+    as :class:`BackendError`."""
+    import ctypes
+
+    import llama_cpp
+
+    @llama_cpp.llama_log_callback
+    def to_logger(level, text, user_data):
+        _LLAMA_LOG.debug(text.decode("utf-8", "replace").rstrip("\n"))
+
+    _LLAMA_CALLBACKS.append(to_logger)
+    llama_cpp.llama_log_set(to_logger, ctypes.c_void_p(0))
+
+
+@atexit.register
+def _close_open_backends() -> None:
+    """Free every llama.cpp model still open before the interpreter tears its modules down
+    (left to the garbage collector then, ``Llama.__del__`` fails with a traceback)."""
+    for backend in list(_OPEN_BACKENDS):
+        backend.close()
 
 
 @dataclass
@@ -86,6 +120,7 @@ class LlamaCppBackend:
                  seed: int = 0, parallel_sequences: int = 16):
         from llama_cpp import Llama
 
+        _llama_cpp_logs_to_logger()
         self.model_path = packaged_model_path(model)
         self.name = model
         self.llm = Llama(model_path=str(self.model_path), n_ctx=n_ctx, n_threads=n_threads,
@@ -102,6 +137,16 @@ class LlamaCppBackend:
         # prompts holding a token the copy does not have (a skill named with a word outside
         # it, spelled from kept pieces by the copy); those tokens are spelled the same way
         self.respelled_prompts = 0
+        _OPEN_BACKENDS.add(self)
+
+    def close(self) -> None:
+        """Free the contexts, the cut-vocabulary copy and the model (idempotent)."""
+        self._contexts.clear()  # every context goes before the model it runs on
+        self._release_restricted()
+        if getattr(self, "llm", None) is not None:
+            self.llm.close()
+            self.llm = None
+        _OPEN_BACKENDS.discard(self)
 
     def restrict_sampling(self, texts: list[str], n_frequent: int) -> int | None:
         """Draw samples from a copy of the model that keeps only the tokens of ``texts``, its
@@ -134,8 +179,7 @@ class LlamaCppBackend:
 
     def __del__(self):
         try:
-            self._contexts.clear()  # every context goes before the model it runs on
-            self._release_restricted()
+            self.close()
         except Exception:  # interpreter shutdown
             pass
 

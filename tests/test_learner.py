@@ -106,6 +106,63 @@ def test_the_fused_losses_equal_torchrl_s_three_loss_calls(scene, imitate):
         assert torch.allclose(grad, grads[1][key], rtol=1e-4, atol=1e-6)
 
 
+def _after_updates(scene: str, network: NetworkConfig, halves: bool, n: int = 4,
+                   seed: int = 0) -> tuple[list[dict], list[torch.Tensor]]:
+    torch.manual_seed(seed)
+    learner = IQLLearner.of(scene, network, IQLConfig(imitate="successful", lr=1e-3))
+    learner.run_halves_in_parallel(halves)
+    batch = household_batch(32) if scene == "household" else _jaco_batch(
+        32, torch.Generator().manual_seed(0))
+    batch["label_success"] = (torch.arange(32) % 3 > 0).float()
+    losses = [learner.update(batch) for _ in range(n)]
+    return losses, [p.detach().clone() for p in learner._params]
+
+
+@pytest.mark.parametrize("scene", ["household", "jaco"])
+def test_the_update_in_two_halves_on_two_threads_is_the_one_thread_update(scene):
+    """The actor's half on a second thread computes the same losses and takes the same step
+    (without dropout, whose masks come from other generators); with dropout a seeded run is
+    reproducible."""
+    plain = NetworkConfig(**{**TINY_NETWORK, "dropout": 0.0})
+    one, two = _after_updates(scene, plain, False), _after_updates(scene, plain, True)
+    for a, b in zip(one[0], two[0], strict=True):
+        assert a == pytest.approx(b, rel=1e-5, abs=1e-7)
+    for a, b in zip(one[1], two[1], strict=True):
+        assert torch.allclose(a, b, rtol=1e-4, atol=1e-6)
+    dropped = NetworkConfig(**{**TINY_NETWORK, "dropout": 0.3})
+    first, again = _after_updates(scene, dropped, True), _after_updates(scene, dropped, True)
+    assert all(torch.equal(a, b) for a, b in zip(first[1], again[1], strict=True))
+    # dropout is on in the two halves (its masks change the step)
+    assert not all(torch.allclose(a, b) for a, b in zip(first[1], two[1], strict=True))
+
+
+def test_dropout_draws_from_the_threads_generator_when_one_is_set():
+    from boss.models.networks import dropout, dropout_generator
+
+    x = torch.ones(1000)
+    with dropout_generator(torch.Generator().manual_seed(5)):
+        a = dropout(x, 0.3, True)
+    with dropout_generator(torch.Generator().manual_seed(5)):
+        b = dropout(x, 0.3, True)
+    assert torch.equal(a, b) and torch.allclose(a.unique(), torch.tensor([0.0, 1 / 0.7]))
+    assert 0.2 < (a == 0).float().mean() < 0.4
+    assert torch.equal(dropout(x, 0.3, False), x)
+    torch.manual_seed(5)  # without one: torch's own dropout on the global generator
+    c = dropout(x, 0.3, True)
+    torch.manual_seed(5)
+    assert torch.equal(c, torch.nn.functional.dropout(x, 0.3, True))
+
+
+def test_a_non_finite_loss_in_two_halves_raises_before_any_step():
+    learner = IQLLearner.of("household", TINY, IQLConfig())
+    learner.run_halves_in_parallel()
+    batch = household_batch()
+    batch["next", "reward"][0] = float("nan")
+    with pytest.raises(NonFiniteLossError, match="non-finite loss at update 1"):
+        learner.update(batch)
+    assert learner.step == 0
+
+
 def test_discrete_updates_reduce_the_losses():
     torch.manual_seed(0)
     learner = IQLLearner.of("household", TINY, IQLConfig(lr=1e-3))

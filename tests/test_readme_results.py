@@ -1,8 +1,8 @@
-"""Every results table the README quotes is rebuilt from the committed files under
-docs/results/ (per-cell evaluations, plan) and must match, as must each folder's table.md:
-no number in the README is typed by hand.
+"""Every results table the README and the docs pages quote is rebuilt from the committed
+files under docs/results/ (per-cell evaluations, plan) and must match, as must each folder's
+table.md: no number in a quoted table is typed by hand.
 
-A quoted table is marked in the README by a comment line naming its folder and kind, e.g.
+A quoted table is marked by a comment line naming its folder and kind, e.g.
 ``<!-- results: docs/results/quickstart raw -->``, followed by the table (or bullet list)."""
 
 import json
@@ -25,6 +25,7 @@ from boss.app.results import (
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+PAGES = [README, *sorted((ROOT / "docs").glob("*.md"))]  # the README and the site's pages
 RESULTS = ROOT / "docs" / "results"
 MARKER = re.compile(r"^<!-- results: (\S+) (\S+) -->$")
 
@@ -44,8 +45,12 @@ RENDER = {
 
 
 def quoted_tables() -> list[tuple[str, str, str]]:
-    """(folder, kind, the quoted text) for every marker in the README."""
-    lines = README.read_text().splitlines()
+    """(folder, kind, the quoted text) for every marker in the README and the docs pages."""
+    return [q for page in PAGES for q in _quoted_in(page)]
+
+
+def _quoted_in(page: Path) -> list[tuple[str, str, str]]:
+    lines = page.read_text().splitlines()
     quoted = []
     for i, line in enumerate(lines):
         match = MARKER.match(line.strip())
@@ -72,8 +77,8 @@ def rebuilt(folder: str) -> dict:
 
 
 def test_the_readme_quotes_tables_of_committed_results():
+    assert _quoted_in(README), "the README marks no results table"
     quoted = quoted_tables()
-    assert quoted, "the README marks no results table"
     for folder, kind, text in quoted:
         assert kind in RENDER, f"unknown table kind {kind!r} for {folder}"
         assert (ROOT / folder / "plan.json").is_file(), f"{folder} has no plan.json"
@@ -81,7 +86,8 @@ def test_the_readme_quotes_tables_of_committed_results():
 
 
 @pytest.mark.parametrize("folder,kind,text", quoted_tables(),
-                         ids=[f"{f.split('/')[-1]}-{k}" for f, k, _ in quoted_tables()])
+                         ids=[f"{f.split('/')[-1]}-{k}-{i}"
+                              for i, (f, k, _) in enumerate(quoted_tables())])
 def test_each_quoted_table_is_rebuilt_from_the_cells(folder, kind, text):
     results = rebuilt(folder)
     assert RENDER[kind](results).strip() == text.strip(), \
@@ -130,10 +136,14 @@ def test_every_results_folder_is_small_and_holds_no_checkpoint_or_log():
 
 
 def write_quoted_tables() -> list[str]:
-    """Replace every quoted block in the README by what its folder's cells give now (after a
-    `boss report publish`); returns the markers whose block changed. The prose around them is
-    for a person to rewrite."""
-    lines = README.read_text().splitlines()
+    """Replace every quoted block in the README and the docs pages by what its folder's cells
+    give now (after a `boss report publish`); returns the markers whose block changed. The
+    prose around them is for a person to rewrite."""
+    return [m for page in PAGES for m in _write_quoted_in(page)]
+
+
+def _write_quoted_in(page: Path) -> list[str]:
+    lines = page.read_text().splitlines()
     out, changed, i = [], [], 0
     while i < len(lines):
         out.append(lines[i])
@@ -149,7 +159,7 @@ def write_quoted_tables() -> list[str]:
             changed.append(lines[i - 1].strip())
         out.extend(fresh)
         i = end
-    README.write_text("\n".join(out) + "\n")
+    page.write_text("\n".join(out) + "\n")
     return changed
 
 

@@ -136,6 +136,36 @@ def _hand_made_report(out, floorplans, seeds=(0, 1), checkpoint_sha="a" * 64):
     return out
 
 
+def test_machine_paths_become_relative_to_the_checkout_or_lose_their_directories(tmp_path):
+    from boss.app.report import portable, repository_of
+
+    checkout = tmp_path / "repo"
+    (checkout / "runs" / "r").mkdir(parents=True)
+    (checkout / ".git").write_text("gitdir: elsewhere")  # a worktree's .git is a file
+    assert repository_of(checkout / "runs" / "r") == checkout
+    value = {"checkpoint": str(checkout / "runs" / "r" / "latest.pt"),
+             "gifs": [str(checkout / "runs" / "a.gif"), "/tmp/x/b.gif"],
+             "training": {"run_dir": "/elsewhere/run", "kind": "bootstrap"},
+             "topic": "/episode/step", "dataset": "runs/rep/dataset"}
+    assert portable(value, (checkout,)) == {
+        "checkpoint": "runs/r/latest.pt", "gifs": ["runs/a.gif", "b.gif"],
+        "training": {"run_dir": "run", "kind": "bootstrap"}, "topic": "/episode/step",
+        "dataset": "runs/rep/dataset"}
+
+
+def test_no_committed_result_names_a_directory_of_the_machine_it_was_made_on():
+    import json as _json
+    import re
+    from pathlib import Path
+
+    absolute = re.compile(r'"/(?:[^"/\s]+/)+[^"/\s]*"')  # "/a/b...": two parts or more
+    results = Path(__file__).resolve().parents[1] / "docs" / "results"
+    for path in results.rglob("*.json"):
+        found = absolute.findall(path.read_text())
+        assert not found, f"{path.relative_to(results)}: {found[:2]}"
+        _json.loads(path.read_text())
+
+
 def test_publish_copies_small_files_merges_stages_and_refuses_another_plan(tmp_path):
     import json as _json
 
@@ -156,6 +186,11 @@ def test_publish_copies_small_files_merges_stages_and_refuses_another_plan(tmp_p
     assert [s["floorplans"] for s in plan["stages"]] == [["unseen-0"], ["unseen-1"]]
     assert results["methods"]["boss"]["tasks"] == 4  # 2 floorplans x 2 tasks
     assert _json.loads((dest / "results.json").read_text())["cells"] == 8
+    # no path of this machine in what is published (the report's directory is outside any
+    # checkout here, so its paths keep their last part; under one they are relative to it)
+    text = "".join(p.read_text() for p in dest.rglob("*.json"))
+    assert str(tmp_path) not in text
+    assert plan["stages"][0]["report"] == "stage0"
     # republishing a stage replaces it, not duplicates it
     assert publish_report(first, dest, reps=100)["cells"] == 8
     assert len(_json.loads((dest / "plan.json").read_text())["stages"]) == 2

@@ -144,7 +144,10 @@ class Setting:
     in_config: bool  # a field of a config dataclass (not of the command itself)
 
 
-def _settings(cls, prefix: str = "", path=(), omit: bool = False, in_config=False):
+def _settings(cls, prefix: str = "", path=(), omit: bool = False, in_config=False,
+              instance=None):
+    """``instance``: the nested config's default as its command holds it (its values are the
+    defaults, e.g. the shipped policy's network sizes for the main job)."""
     hints = typing.get_type_hints(cls, include_extras=True)
     for f in dataclasses.fields(cls):
         hint = hints[f.name]
@@ -154,12 +157,14 @@ def _settings(cls, prefix: str = "", path=(), omit: bool = False, in_config=Fals
             continue
         omitted = omit or tyro.conf.OmitArgPrefixes in markers
         bare = _bare(hint)
-        default = (f.default if f.default is not dataclasses.MISSING else
+        default = (getattr(instance, f.name) if instance is not None else
+                   f.default if f.default is not dataclasses.MISSING else
                    f.default_factory() if f.default_factory is not dataclasses.MISSING
                    else dataclasses.MISSING)
         if dataclasses.is_dataclass(bare):
             yield from _settings(bare, prefix if omitted else f"{prefix}{f.name}.",
-                                 (*path, f.name), omitted, in_config=True)
+                                 (*path, f.name), omitted, in_config=True,
+                                 instance=default if dataclasses.is_dataclass(default) else None)
         elif default is not dataclasses.MISSING:  # a required input is in every run's args
             yield Setting(f"--{prefix}{f.name.replace('_', '-')}", (*path, f.name), hint,
                           default, in_config)

@@ -22,7 +22,12 @@ def test_the_shipped_checkpoint_is_the_recorded_file_and_loads():
     assert hashlib.sha256(path.read_bytes()).hexdigest() == record["sha256"]
     learner, config = load_learner(path)
     assert learner.step == SHIPPED.updates == 60_000
-    assert config.scene == "household" and config.network == NetworkConfig()
+    assert config.scene == "household" and config.network == SHIPPED.network
+    assert SHIPPED.network != NetworkConfig()  # the cheaper sizes chosen on val-0
+    assert learner.num_parameters() == record["parameters"]
+    # the slim file names no path of the machine it was made on, only its data's content
+    assert config.dataset.path == "" and config.dataset.content_sha256 == \
+        record["dataset"]["content_sha256"]
     assert (config.dataset.num_trajectories, config.dataset.seed) == (
         SHIPPED.num_trajectories, SHIPPED.seed)
     state = learner.state_dict()
@@ -69,7 +74,11 @@ def test_a_slim_checkpoint_drops_only_the_optimiser_and_training_continues_from_
     assert json.loads(made.stdout)["updates"] == HOUSEHOLD_PRETRAIN_UPDATES
     full, small = load_checkpoint(household_checkpoint), load_checkpoint(slim)
     assert "optimizer" in full["learner"] and "optimizer" not in small["learner"]
-    assert small["optimizer_dropped"] and small["config"] == full["config"]
+    assert small["optimizer_dropped"]
+    # no path of this machine in what is shipped: the dataset is found by its content hash
+    dataset = full["config"]["dataset"]
+    assert dataset["content_sha256"] == dataset_fingerprint(dataset["path"])
+    assert small["config"] == {**full["config"], "dataset": {**dataset, "path": ""}}
     for key, value in full["learner"]["loss"].items():
         assert torch.equal(value, small["learner"]["loss"][key])
     assert torch.equal(full["rng"]["torch"], small["rng"]["torch"])
@@ -78,7 +87,7 @@ def test_a_slim_checkpoint_drops_only_the_optimiser_and_training_continues_from_
     assert info.returncode == 0 and json.loads(info.stdout)["optimizer"] is False
     # the matched control's way on: more offline updates from the slim weights, fresh AdamW
     saved = trained_config(small, slim)
-    summary = pretrain(saved.dataset.path, tmp_path / "more", saved.network, saved.iql,
+    summary = pretrain(dataset["path"], tmp_path / "more", saved.network, saved.iql,
                        PretrainConfig(num_updates=25, checkpoint_every=10**9),
                        progress=False, init_from=slim)
     assert summary["updates_this_run"] == 5

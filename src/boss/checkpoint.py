@@ -66,8 +66,24 @@ def slim_checkpoint(source: Path, dest: Path) -> dict:
     extra = {k: v for k, v in payload.items()
              if k not in ("format", "format_version", "config", "learner")}
     # the source's RNG states (in extra), not this process's
-    save_checkpoint(dest, learner, payload["config"], {**extra, "optimizer_dropped": True})
+    save_checkpoint(dest, learner, portable_config(payload["config"]),
+                    {**extra, "optimizer_dropped": True})
     return {"updates": int(learner["step"]), "bytes": Path(dest).stat().st_size}
+
+
+def portable_config(config: dict) -> dict:
+    """``config`` without this machine's path of the dataset, which is found by its content
+    hash instead (``boss.pretrained.dataset_for``); the hash is taken from the dataset where
+    the checkpoint has none. A dataset that is gone and has no recorded hash keeps its path."""
+    from boss.data.dataset import dataset_fingerprint
+
+    dataset = dict(config.get("dataset", {}))
+    path = dataset.get("path") or ""
+    if not dataset.get("content_sha256") and path and (Path(path) / "manifest.json").is_file():
+        dataset["content_sha256"] = dataset_fingerprint(Path(path))
+    if dataset.get("content_sha256"):
+        dataset["path"] = ""
+    return {**config, "dataset": dataset}
 
 
 def load_checkpoint(path: Path) -> dict:

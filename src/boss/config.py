@@ -384,8 +384,12 @@ class DatasetRef:
     """The dataset a checkpoint was pretrained on."""
 
     path: str = ""
+    """Where it was when the checkpoint was written ("" in a slim, shipped checkpoint)."""
     num_trajectories: int = 0
     seed: int = 0
+    content_sha256: str = ""
+    """Its content hash (``boss.data.dataset.content_sha256``): how a checkpoint finds its
+    dataset on another machine ("" in checkpoints written before it was recorded)."""
 
 
 @dataclass(frozen=True)

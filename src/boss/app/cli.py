@@ -33,6 +33,7 @@ from boss.config import (
     TaskEvalConfig,
 )
 from boss.envs.scene import Scene, get_scene, scene_names, scene_of
+from boss.pretrained import SHIPPED
 
 # a scene named on the command line (``boss tasks household``)
 SceneName = Annotated[Literal[scene_names()], tyro.conf.Positional]  # type: ignore[valid-type]
@@ -127,7 +128,9 @@ class QuickstartCommand:
     floorplan (local Ray, packaged LLM), zero-shot comparison with No Bootstrap."""
 
     job: Annotated[MainJobConfig, tyro.conf.OmitArgPrefixes] = MainJobConfig()
-    network: Annotated[NetworkConfig, tyro.conf.OmitArgPrefixes] = NetworkConfig()
+    # the shipped policy's sizes: without --pretrain no other is accepted, with it they are
+    # what a policy like the shipped one is trained with
+    network: Annotated[NetworkConfig, tyro.conf.OmitArgPrefixes] = SHIPPED.network
     llm: LLMConfig = LLMConfig()
 
     def run_command(self) -> int:

@@ -36,8 +36,8 @@ class MainJobConfig:
     """Run directory (dataset/, pretrain/ with --pretrain, report/, results.json)."""
     pretrain: bool = False
     """Pretrain the policy on the dataset (--num-updates, --seed, --num-trajectories) instead
-    of starting from the shipped 60,000-update checkpoint (about 41 minutes more on 2 cores
-    at the default size)."""
+    of starting from the shipped 60,000-update checkpoint (about 18 minutes more on 2 cores
+    at the shipped sizes)."""
     num_trajectories: int = SHIPPED.num_trajectories
     """Size of the primitive-skill dataset (without --pretrain: the shipped policy's)."""
     num_updates: int = SHIPPED.updates
@@ -66,7 +66,7 @@ def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
 
     if not job.pretrain:
         SHIPPED.check_dataset_settings(job.num_trajectories, job.seed)
-        if network is not None and network != NetworkConfig():
+        if network is not None and network != SHIPPED.network:
             raise ValueError("network sizes are the shipped checkpoint's; pass --pretrain to "
                              "train other networks")
     started = time.perf_counter()
@@ -91,7 +91,7 @@ def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
 
     t = time.perf_counter()
     if job.pretrain and not checkpoint.exists():
-        pretrain(out / "dataset", out / "pretrain", network or NetworkConfig(), IQLConfig(),
+        pretrain(out / "dataset", out / "pretrain", network or SHIPPED.network, IQLConfig(),
                  PretrainConfig(num_updates=job.num_updates, seed=job.seed), progress=progress)
     timings["pretrain_s"] = round(time.perf_counter() - t, 1)
 

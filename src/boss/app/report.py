@@ -28,7 +28,7 @@ from boss.app.flags import Layouts, Methods, Seeds
 from boss.config import ImitateRows, LLMConfig, PracticeBudget, PretrainConfig, flat_asdict
 from boss.envs.scene import get_scene, prompt_fingerprint, scene_of
 from boss.methods import DEFAULT_METHODS, Method, resolve_methods
-from boss.pretrained import file_sha256
+from boss.pretrained import dataset_for, file_sha256
 
 # what a resumed report must share with the one that started it (the checkpoint and dataset by
 # content, so a report continues from another checkout or machine)
@@ -277,10 +277,9 @@ def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
     out = Path(config.out)
     pretrained = load_checkpoint(config.checkpoint)
     saved = trained_config(pretrained, config.checkpoint)
-    dataset = Path(config.dataset or saved.dataset.path).resolve()
+    dataset = dataset_for(saved.dataset, config.checkpoint, config.dataset).resolve()
     if not (dataset / "manifest.json").is_file():
-        raise FileNotFoundError(f"the offline dataset {dataset} is not here (the checkpoint "
-                                "names the one it was trained on); pass --dataset")
+        raise FileNotFoundError(f"{dataset} holds no dataset (no manifest.json)")
     methods = config.method_list()
     budget = config.budget
     plan = {"checkpoint": str(Path(config.checkpoint).resolve()),
@@ -332,18 +331,57 @@ def _write_json(path: Path, payload: dict) -> None:
 # --- published results -------------------------------------------------------------------------
 
 
+PATH_KEYS = frozenset({"checkpoint", "run_dir", "dataset", "report", "path", "dir", "gifs"})
+
+
+def repository_of(path: Path) -> Path | None:
+    """The checkout (a directory holding ``.git``, a worktree's file too) ``path`` is in."""
+    for parent in [path, *path.parents]:
+        if (parent / ".git").exists():
+            return parent
+    return None
+
+
+def portable(value, roots: tuple[Path, ...]):
+    """``value`` (JSON) with the machine's absolute paths under the keys that hold paths made
+    relative to the first of ``roots`` that holds them (a checkout, where ``runs/...`` is),
+    else reduced to their last part: committed results name no machine's directories."""
+    def path_of(text: str) -> str:
+        path = Path(text)
+        if not path.is_absolute():
+            return text
+        for root in roots:
+            if path.is_relative_to(root):
+                return str(path.relative_to(root))
+        return path.name
+
+    def walk(item, key=None):
+        if isinstance(item, dict):
+            return {k: walk(v, k) for k, v in item.items()}
+        if isinstance(item, list):
+            return [walk(v, key) for v in item]
+        if key in PATH_KEYS and isinstance(item, str):
+            return path_of(item)
+        return item
+
+    return walk(value)
+
+
 def publish_report(out: Path, dest: Path, reps: int = 2000) -> dict:
     """Copy a report's small files into ``dest`` (results to commit): its plan, every
     finished cell's ``eval.json`` (evaluation, training summary, episode-log statistics,
     verify verdict) and the figures drawn from its logs (named after its floorplans); no
     checkpoint, no log. A ``dest`` that holds earlier stages (other floorplans or seeds of
     the same plan: checkpoint, dataset, budgets, LLM) is merged into; then every cell in
-    ``dest`` is aggregated there (results.json, table.md, the results' figures)."""
+    ``dest`` is aggregated there (results.json, table.md, the results' figures). Paths of
+    this machine in them become relative to the report's checkout (:func:`portable`)."""
 
     out, dest = Path(out), Path(dest)
     if not (out / "plan.json").exists():
         raise FileNotFoundError(f"{out} holds no report (plan.json is missing)")
-    plan = json.loads((out / "plan.json").read_text())
+    roots = tuple(r for r in (repository_of(out.resolve()), Path.cwd().resolve()) if r)
+    plan = portable(json.loads((out / "plan.json").read_text()), roots)
+    report_name = portable({"report": str(out.resolve())}, roots)["report"]
     sources = sorted((out / "cells").glob("*/*/seed-*/eval.json"))
     if not sources:
         raise FileNotFoundError(f"{out} has no finished cells (cells/*/*/seed-*/eval.json)")
@@ -363,7 +401,7 @@ def publish_report(out: Path, dest: Path, reps: int = 2000) -> dict:
                                  *(i for i in plan.get("invocations", [])
                                    if i not in old.get("invocations", []))]
         merged["created"] = old.get("created")
-        stages = [s for s in old.get("stages", []) if s["report"] != str(out.resolve())]
+        stages = [s for s in old.get("stages", []) if s["report"] != report_name]
     else:
         stages = []
     # a cell another stage published may be replaced only by the same bytes
@@ -371,13 +409,14 @@ def publish_report(out: Path, dest: Path, reps: int = 2000) -> dict:
     copies = []
     for source, name in zip(sources, mine, strict=True):
         target = dest / name
-        if name in others and target.read_bytes() != source.read_bytes():
+        cell = portable(json.loads(source.read_text()), roots)
+        if name in others and json.loads(target.read_text()) != cell:
             raise FileExistsError(f"{target} holds another report's cell; publish into "
                                   "another folder")
-        copies.append((source, target))
-    for source, target in copies:
+        copies.append((cell, target))
+    for cell, target in copies:
         target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(source, target)
+        _write_json(target, cell)
     floorplans = sorted({p.parts[-3] for p in (s.relative_to(out) for s in sources)})
     tag = "-".join(floorplans)
     for name in ("library_growth", "primitives_per_episode"):
@@ -385,7 +424,7 @@ def publish_report(out: Path, dest: Path, reps: int = 2000) -> dict:
         if figure.exists():
             (dest / "plots").mkdir(parents=True, exist_ok=True)
             shutil.copyfile(figure, dest / "plots" / f"{name}-{tag}.png")
-    stages.append({"report": str(out.resolve()), "floorplans": floorplans, "cells": mine,
+    stages.append({"report": report_name, "floorplans": floorplans, "cells": mine,
                    "invocations": plan.get("invocations", [])})
     merged["stages"] = stages
     _write_json(dest / "plan.json", merged)
@@ -488,7 +527,7 @@ class _Cells:
                                     f"{source} has no finished run")
         payload = load_checkpoint(self.config.checkpoint)
         saved = trained_config(payload, self.config.checkpoint)
-        dataset = Path(self.config.dataset or saved.dataset.path)
+        dataset = dataset_for(saved.dataset, self.config.checkpoint, self.config.dataset)
         start = int(payload["learner"]["step"])
         if reference["updates"] == 0:  # the bootstrapping run trained nothing: neither do we
             (run_dir / "checkpoints").mkdir(parents=True)

@@ -11,10 +11,46 @@ for V.
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import torch
 from torch import nn
 
 from boss.models.language import EMBEDDING_DIM
+
+_dropout_rng = threading.local()  # this thread's dropout generator, if one is set
+
+
+@contextmanager
+def dropout_generator(generator: torch.Generator) -> Iterator[None]:
+    """Dropout in this thread draws its masks from ``generator`` instead of torch's global
+    one, so that two halves of an update running on two threads stay reproducible (the global
+    generator would hand out its numbers in whichever order the threads ask)."""
+    previous = getattr(_dropout_rng, "generator", None)
+    _dropout_rng.generator = generator
+    try:
+        yield
+    finally:
+        _dropout_rng.generator = previous
+
+
+def dropout(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
+    """``nn.functional.dropout``, from this thread's :func:`dropout_generator` if one is set
+    (the same arithmetic as torch's CPU dropout: a Bernoulli keep mask scaled by 1/(1-p))."""
+    generator = getattr(_dropout_rng, "generator", None)
+    if generator is None or not training or p == 0:
+        return nn.functional.dropout(x, p, training)
+    keep = torch.empty_like(x).bernoulli_(1 - p, generator=generator)
+    return x * keep.div_(1 - p)
+
+
+class Dropout(nn.Dropout):
+    """``nn.Dropout`` that honours :func:`dropout_generator` (same module, same state)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return dropout(x, self.p, self.training)
 
 
 class FiLM(nn.Module):
@@ -34,7 +70,7 @@ class FiLM(nn.Module):
 def critic_head(in_dim: int, out_dim: int, hidden: int, dropout: float) -> nn.Sequential:
     """An MLP head with LayerNorm, as the paper uses for its critic heads."""
     return nn.Sequential(nn.Linear(in_dim, hidden), nn.LayerNorm(hidden), nn.ReLU(),
-                         nn.Dropout(dropout), nn.Linear(hidden, out_dim))
+                         Dropout(dropout), nn.Linear(hidden, out_dim))
 
 
 class VectorEncoder(nn.Module):
@@ -51,7 +87,7 @@ class VectorEncoder(nn.Module):
         nn.init.zeros_(self.film.weight)
         nn.init.zeros_(self.film.bias)
         self.out = nn.Sequential(nn.Linear(hidden + language_hidden, hidden), nn.ReLU(),
-                                 nn.Dropout(dropout))
+                                 Dropout(dropout))
         self.output_dim = hidden
 
     def forward(self, observation, language) -> torch.Tensor:

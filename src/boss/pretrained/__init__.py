@@ -1,13 +1,14 @@
 """The household policy shipped with boss: the main job (``boss quickstart``) and the committed
-reports start from it, so nobody has to spend 41 minutes pretraining to reproduce them.
+reports start from it, so nobody has to pretrain to reproduce them.
 
 ``household-60k.pt`` is a ``boss pretrain`` checkpoint after 60,000 IQL updates on the default
-25,000-trajectory dataset (seed 0), slimmed by ``boss checkpoint slim``: networks, target
-networks, update count, configuration and RNG states, without the AdamW moments (13 MiB of the
-21 MiB); a learner loading it starts AdamW afresh. ``household-60k.json`` records how it was
-made, its sha256 and the content hash of the dataset it was trained on; the dataset is not
-shipped (439 MB) but regenerated, bit for bit, by ``boss dataset household`` with the same
-settings, which the main job checks.
+25,000-trajectory dataset (seed 0), at the network sizes its record names (chosen on the
+validation floorplan), slimmed by ``boss checkpoint slim``: networks, target networks, update
+count, configuration and RNG states, without the AdamW moments; a learner loading it starts
+AdamW afresh. ``household-60k.json`` records how it was made, its sha256 and the content hash
+of the dataset it was trained on; the dataset is not shipped (439 MB) but regenerated, bit for
+bit, by ``boss dataset household`` with the same settings (:func:`dataset_for` does it when a
+command needs the data and finds it nowhere).
 """
 
 from __future__ import annotations
@@ -56,6 +57,14 @@ class ShippedCheckpoint:
     def updates(self) -> int:
         return int(self.record["updates"])
 
+    @property
+    def network(self):
+        """Its network sizes (a :class:`~boss.config.NetworkConfig`): what the main job's
+        ``--pretrain`` trains by default, so that it makes a policy like the shipped one."""
+        from boss.config import NetworkConfig
+
+        return NetworkConfig(**self.record.get("network", {}))
+
     def verify(self) -> Path:
         """The checkpoint's path, once its bytes are the recorded ones."""
         if not self.checkpoint.is_file():
@@ -87,3 +96,54 @@ class ShippedCheckpoint:
 
 
 SHIPPED = ShippedCheckpoint("household-60k")
+MAIN_JOB_DATASET = Path("runs") / "quickstart" / "dataset"  # the main job's default --out
+
+
+def content_hash_of(dataset, checkpoint: Path) -> str:
+    """The content hash of the dataset ``checkpoint`` was pretrained on (``dataset``: its
+    :class:`~boss.config.DatasetRef`): recorded in the checkpoint, or for the shipped
+    checkpoint written before hashes were recorded, in its record; "" when unknown."""
+    if dataset.content_sha256:
+        return dataset.content_sha256
+    if Path(checkpoint).is_file() and file_sha256(checkpoint) == SHIPPED.record["sha256"]:
+        return SHIPPED.record["dataset"]["content_sha256"]
+    return ""
+
+
+def dataset_for(dataset, checkpoint: Path, given: Path | None = None) -> Path:
+    """Where the offline data of ``checkpoint`` is on this machine: ``given`` (--dataset),
+    else the directory the checkpoint names, else the main job's dataset (runs/quickstart/
+    dataset) when its content is the checkpoint's; the shipped policy's data, found nowhere,
+    is regenerated there, bit for bit (about 30 s, said in one line). FileNotFoundError (one
+    line) otherwise."""
+    import sys
+
+    from boss.data.dataset import dataset_fingerprint
+
+    if given is not None:
+        return Path(given)
+    if dataset.path and (Path(dataset.path) / "manifest.json").is_file():
+        return Path(dataset.path)
+    want = content_hash_of(dataset, checkpoint)
+    where = f" {dataset.path}" if dataset.path else ""
+    if not want:
+        raise FileNotFoundError(f"the checkpoint's dataset{where} is not on this machine; "
+                                "pass --dataset")
+    local = MAIN_JOB_DATASET
+    if (local / "manifest.json").is_file() and dataset_fingerprint(local) == want:
+        return local
+    if want != SHIPPED.record["dataset"]["content_sha256"]:
+        raise FileNotFoundError(f"the checkpoint's dataset{where} (content {want[:12]}) is not "
+                                "on this machine; pass --dataset")
+    if (local / "manifest.json").is_file():
+        raise FileNotFoundError(f"{local} holds other data than the shipped policy's; pass "
+                                "--dataset, or move it away to have it regenerated")
+    from boss.envs.scene import get_scene
+
+    print(f"boss: the shipped policy's dataset is not on this machine; generating it into "
+          f"{local} (about 30 s)", file=sys.stderr, flush=True)
+    scene = get_scene("household")
+    scene.generate_dataset(local, scene.dataset_config(num_trajectories=dataset.num_trajectories,
+                                                       seed=dataset.seed))
+    SHIPPED.check_dataset(dataset_fingerprint(local), local)
+    return local

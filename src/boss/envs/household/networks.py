@@ -17,7 +17,7 @@ from boss.config import NetworkConfig
 from boss.envs.household.catalog import MAX_CAPACITY, NUM_TYPES
 from boss.envs.household.floorplan import FURNITURE_BASE
 from boss.models.language import EMBEDDING_DIM
-from boss.models.networks import FiLM
+from boss.models.networks import Dropout, FiLM
 
 _TYPE_EMBED = 16
 _STATE_EMBED = 4
@@ -64,7 +64,7 @@ class HouseholdEncoder(nn.Module):
         side = (view_size - 1) // stride + 1
         self.project = nn.Linear(channels * side * side, hidden)
         extra = history * (_TYPE_EMBED + 2 * _STATE_EMBED + queries) + language_hidden
-        self.mix = nn.Sequential(nn.Linear(hidden + extra, hidden), nn.ReLU(), nn.Dropout(dropout))
+        self.mix = nn.Sequential(nn.Linear(hidden + extra, hidden), nn.ReLU(), Dropout(dropout))
         self.output_dim = hidden
 
     def embed_cells(self, view: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
@@ -110,7 +110,7 @@ class HouseholdPolicy(nn.Module):
         h = self.encoder.output_dim
         dropout = encoder_kwargs.get("dropout", 0.1)
         self.num_verbs = (num_actions - _NUM_NAV) // NUM_TYPES
-        self.trunk = nn.Sequential(nn.Linear(h, h), nn.ReLU(), nn.Dropout(dropout))
+        self.trunk = nn.Sequential(nn.Linear(h, h), nn.ReLU(), Dropout(dropout))
         self.navigation = nn.Linear(h, _NUM_NAV)
         self.verb_queries = nn.Linear(h, self.num_verbs * _TYPE_EMBED)
         self.action_types = nn.Embedding(NUM_TYPES, _TYPE_EMBED)
