@@ -82,9 +82,10 @@ class BootstrapRunConfig:
     """Learner ranks (Ray actors): every IQL update is shared, each rank's gradients on
     1/N of the batch, all-reduced (learner/group.py); 1: one learner, as before."""
     learner_threads: int | None = None
-    """Torch threads of each learner rank (default: as many as the CPUs it reserves, at least
-    one: on 2 cores a learner with 2 threads beside 2 workers practised slower than with 1,
-    benchmarks/practice_speed.py)."""
+    """Torch threads of each learner rank. With 2 or more on a CPU, a lone learner runs each
+    update's actor and critic halves side by side, half the threads each (default: 2 for a
+    lone learner, which practised faster than 1 beside 2 workers on 2 cores,
+    benchmarks/practice_speed.py; ranks of a group: as many as the CPUs each reserves)."""
     learner_device: Literal["auto", "cpu", "cuda"] = "auto"
     """Where the learner ranks update: cuda (one GPU each), cpu, or auto (cuda when the Ray
     cluster, or with --transport local this machine, has a GPU per learner)."""
@@ -177,6 +178,9 @@ class BootstrapRunConfig:
             raise FileNotFoundError(f"nothing to resume: {existing} does not exist")
 
 
+LONE_LEARNER_THREADS = 2  # the update's two halves (see CpuPlan.learner_threads)
+
+
 @dataclass(frozen=True)
 class CpuPlan:
     """Ray CPU reservations per actor and the threads each one runs (torch or llama.cpp)."""
@@ -191,18 +195,25 @@ class CpuPlan:
 
     @staticmethod
     def learner_threads(run: BootstrapRunConfig, learner_cpus: float) -> int:
-        """Torch threads per learner rank: ``--learner-threads``, else its reservation."""
+        """Torch threads per learner rank: ``--learner-threads``; else a lone learner two at
+        least (its update's actor and critic halves side by side, IQLLearner.
+        run_halves_in_parallel: faster than one thread beside 2 workers on 2 cores,
+        docs/results/benchmarks/practice-speed-*.json), ranks of a group their reservation."""
         if run.learner_threads is not None:
             return run.learner_threads
+        if run.num_learners == 1:
+            return max(LONE_LEARNER_THREADS, CpuPlan.threads(learner_cpus))
         return CpuPlan.threads(learner_cpus)
 
     @classmethod
     def for_run(cls, run: BootstrapRunConfig, llm: LLMConfig, use_llm: bool,
                 local_cpus: int | None) -> CpuPlan:
         """On a local Ray (``local_cpus`` cores) the machine is shared equally between the
-        learner, the workers and the LLM replicas, so the reservations add up to the cores and
-        nothing is oversubscribed (below one core each, each actor runs one thread). On a
-        cluster every actor reserves one CPU, an LLM replica one per llama.cpp thread."""
+        learner, the workers and the LLM replicas, so the reservations add up to the cores
+        (below one core each, each actor runs one thread; a lone learner runs two, see
+        :meth:`learner_threads`). On a cluster every actor reserves one CPU (a lone learner
+        still runs two threads: ``--learner-threads 1`` keeps it to one), an LLM replica one
+        per llama.cpp thread."""
         if local_cpus is None:
             return cls(1.0, 1.0, float(llm.n_threads))
         actors = (run.num_learners + run.budget.num_workers

@@ -116,6 +116,7 @@ class RolloutWorker:
         self.llm = llm
         self.policy, checkpoint_config = load_learner(checkpoint)
         table = LanguageTable(LanguageEmbedder(default_cache_dir()))
+        self._embedder = table.embedder
         policy, values = learner_callables(self.policy)
         # no LLM: BOSS-Rand as the paper states it, single-skill practice, the oracle
         propose, summarize = llm_callables(llm) if llm is not None else no_llm_callables()
@@ -148,6 +149,8 @@ class RolloutWorker:
             "library_version": episode.library_version, "worker_env_steps": env_steps})
         episode.images = []  # the log has them; the learner does not need them
         episode.rows = self._rows_of(episode)
+        texts = [label.language for label in episode.labels]
+        episode.label_embeddings = self._embedder.embed(texts)  # the learner's process runs no model
         episode.frames = []  # in the rows now
         self.llm_ms += episode.llm_ms
 

@@ -13,7 +13,12 @@ take the most time (torch.profiler, self CPU time); and smaller household networ
 their FLOPs and ms per update at batch 64 (``network_candidates_at_64``: what retraining the
 shipped policy at another size would buy).
 
-Prints one JSON object; ``fixed_ms_ratio`` is the base's ``a`` over this commit's.
+Each version times its own shipped policy (a version whose networks changed ships a policy
+retrained on the same dataset) unless ``--checkpoint`` names one for all; ``--variant
+NAME=THREADS`` adds this commit at another thread count (2 or more: the update's actor and
+critic halves side by side, as a learner with that many threads runs them). Prints one JSON
+object; ``fixed_ms_ratio`` and ``ms_per_update_ratio_at_64`` are the base's over each other
+version's.
 
 Usage: python benchmarks/update_cost.py --dataset DATASET --base /path/to/worktree
        [--sizes 8,16,32,64,128,256,512] [--rounds 5] [--threads 1] [--out result.json]
@@ -32,16 +37,22 @@ from pathlib import Path
 from side_by_side import commit_of, interleaved, run_in_tree, write
 
 ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = Path("src") / "boss" / "pretrained" / "household-60k.pt"  # in each version's tree
 
 # what a version's subprocess runs: time `repeats` updates per size after a warm-up
 _TIMER = r"""
 import json, sys, time, torch
-torch.set_num_threads(int(sys.argv[1]))
+threads = int(sys.argv[1])
 from boss.data.dataset import SkillDataset
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.checkpoint import load_learner
 from learner.replay import MixedReplay
 learner, config = load_learner(sys.argv[2])
+# as the online learner does: 2 threads or more run the update's halves side by side
+halves = threads >= 2 and hasattr(learner, "run_halves_in_parallel")
+if halves:
+    learner.run_halves_in_parallel()
+torch.set_num_threads(threads // 2 if halves else threads)
 table = LanguageTable(LanguageEmbedder(default_cache_dir()))
 dataset = SkillDataset.load(sys.argv[3])
 torch.manual_seed(0)
@@ -61,9 +72,11 @@ print(json.dumps(out))
 """
 
 
-def time_version(tree: Path, args) -> dict[int, float]:
-    times = run_in_tree(tree, ["-c", _TIMER, str(args.threads), str(args.checkpoint),
-                               str(args.dataset), args.sizes, str(args.repeats)], "update_cost")
+def time_version(tree: Path, threads: int, args) -> dict[int, float]:
+    checkpoint = args.checkpoint.resolve() if args.checkpoint else tree / SHIPPED
+    times = run_in_tree(tree, ["-c", _TIMER, str(threads), str(checkpoint),
+                               str(args.dataset.resolve()), args.sizes, str(args.repeats)],
+                        "update_cost")
     return {int(k): v for k, v in times.items()}
 
 
@@ -88,7 +101,7 @@ def profile(args) -> list[dict]:
     from learner.replay import MixedReplay
 
     torch.set_num_threads(args.threads)
-    learner, config = load_learner(args.checkpoint)
+    learner, config = load_learner(args.checkpoint or ROOT / SHIPPED)
     table = LanguageTable(LanguageEmbedder(default_cache_dir()))
     replay = MixedReplay(SkillDataset.load(args.dataset), table, 64, config.network.history)
     batches = [replay.sample() for _ in range(25)]
@@ -151,24 +164,36 @@ def main() -> None:
     parser.add_argument("--base", type=Path, required=True, help="a git worktree of the older "
                         "commit")
     parser.add_argument("--checkpoint", type=Path,
-                        default=ROOT / "src" / "boss" / "pretrained" / "household-60k.pt")
+                        help="one checkpoint for every version (default: each version's own "
+                             f"shipped policy, {SHIPPED})")
     parser.add_argument("--sizes", default="8,16,32,64,128,256,512")
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--repeats", type=int, default=15, help="timed updates per size")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--variant", action="append", default=[],
+                        help="NAME=THREADS: this commit at another thread count (2 or more: "
+                             "the update's halves side by side)")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     if not (args.base / "src" / "boss").is_dir():
         raise SystemExit(f"update_cost: {args.base} is not a boss worktree")
     if not (args.dataset / "manifest.json").is_file():
         raise SystemExit(f"update_cost: {args.dataset} is not a boss dataset")
-    trees = {"this": ROOT, "base": args.base.resolve()}
+    trees = {"this": (ROOT, args.threads), "base": (args.base.resolve(), args.threads)}
+    for variant in args.variant:
+        name, _, threads = variant.partition("=")
+        if not name or not threads.isdigit() or int(threads) < 1:
+            raise SystemExit(f"update_cost: --variant wants NAME=THREADS, not {variant!r}")
+        trees[name] = (ROOT, int(threads))
     rounds: dict[str, list[dict[int, float]]] = {v: [] for v in trees}
     for _, name in interleaved(list(trees), args.rounds):
-        rounds[name].append(time_version(trees[name], args))
+        rounds[name].append(time_version(*trees[name], args))
     result = {"command": "python benchmarks/update_cost.py " + shlex.join(sys.argv[1:]),
               "commit": commit_of(ROOT), "base_commit": commit_of(args.base),
               "date": time.strftime("%Y-%m-%d"), "threads": args.threads,
+              "variants": {name: threads for name, (_, threads) in trees.items()},
+              "checkpoint": (f"each version's own {SHIPPED}" if args.checkpoint is None
+                             else str(args.checkpoint)),
               "cores": os.cpu_count()}
     for name, runs in rounds.items():
         medians = {size: round(statistics.median(run[size] for run in runs), 2)
@@ -176,9 +201,12 @@ def main() -> None:
         a, b = fit(medians)
         result[name] = {"ms_per_update": medians, "fixed_ms": round(a, 2),
                         "ms_per_row": round(b, 4)}
-    result["fixed_ms_ratio"] = round(result["base"]["fixed_ms"] / result["this"]["fixed_ms"], 2)
-    result["ms_per_update_ratio_at_64"] = round(
-        result["base"]["ms_per_update"][64] / result["this"]["ms_per_update"][64], 2)
+    result["fixed_ms_ratio"] = {
+        name: round(result["base"]["fixed_ms"] / result[name]["fixed_ms"], 2)
+        for name in trees if name != "base"}
+    result["ms_per_update_ratio_at_64"] = {
+        name: round(result["base"]["ms_per_update"][64] / result[name]["ms_per_update"][64], 2)
+        for name in trees if name != "base"}
     result["profile_at_64"] = profile(args)
     result["network_candidates_at_64"] = network_candidates(args)
     result["rounds"] = rounds

@@ -136,9 +136,13 @@ class Trainer:
         for an episode without them (read back from the logs), built here."""
         started = time.perf_counter()
         texts = [label.language for label in episode.labels]
-        # new names (every chain's) are embedded outside the replay's lock, which every batch
-        # takes; the table then only grows under it
-        self.table.embedder.embed(texts)
+        # new names (every chain's): embedded by the worker that sent the episode, else here,
+        # outside the replay's lock, which every batch takes; the table then only grows
+        # under it
+        if episode.label_embeddings is not None:
+            self.table.embedder.remember(texts, episode.label_embeddings)
+        else:
+            self.table.embedder.embed(texts)
         with self.lock:  # the language table grows here and is read by every batch
             ids = self.table.add(texts)
         iql = self.config.iql

@@ -374,3 +374,20 @@ def test_the_language_table_grows_without_copying_and_the_disk_cache_is_written_
     embedder._save_unsaved()  # what runs at exit
     again = LanguageEmbedder(tmp_path)
     assert len(again._cache) == 42 and again.embed(["text 39"])[0, 0] == len("text 39")
+
+
+def test_embeddings_a_worker_sent_are_taken_without_running_the_model(tmp_path):
+    """A rollout worker embeds its episode's label texts with its own copy of the model and
+    sends them: the learner's process keeps them (known texts keep theirs) and runs no model."""
+    from boss.models.language import EMBEDDING_DIM, LanguageEmbedder, LanguageTable
+
+    embedder = LanguageEmbedder(tmp_path, save_every_s=3600)
+    embedder._model = model = _CountingModel()
+    table = LanguageTable(embedder, ["known"])
+    sent = torch.rand(2, EMBEDDING_DIM)
+    embedder.remember(["known", "Pick up the mug. Heat the mug."], sent)
+    assert model.calls == 1  # only "known", when the table was made
+    assert table.add(["Pick up the mug. Heat the mug."]) == [1]
+    assert torch.equal(table.vectors[1], sent[1]) and not torch.equal(table.vectors[0], sent[0])
+    with pytest.raises(ValueError, match=r"need \[1, 384\] embeddings"):
+        embedder.remember(["x"], torch.rand(2, EMBEDDING_DIM))

@@ -176,6 +176,9 @@ class Episode:
     # its labels' replay rows, built by the worker that collected it (learner.replay's
     # episode_rows); None until then, and for an episode read back from the logs
     rows: list | None = None
+    # its labels' sentence embeddings [labels, 384], from the same worker's embedder, so that
+    # the learner's process does not run the language model on every new chain name
+    label_embeddings: object = None
 
     @property
     def language_spans(self) -> list[tuple[str, int, int]]:

@@ -82,6 +82,19 @@ class LanguageEmbedder:
             return torch.zeros(0, EMBEDDING_DIM)
         return torch.from_numpy(np.stack([self._cache[t] for t in texts]))
 
+    def remember(self, texts: list[str], vectors) -> None:
+        """Take the embeddings of ``texts`` another process of the same model computed (a
+        rollout worker's, sent with its episode) instead of computing them here; texts
+        already known keep their vectors."""
+        vectors = np.asarray(vectors, dtype=np.float32)
+        if vectors.shape != (len(texts), EMBEDDING_DIM):
+            raise ValueError(f"{len(texts)} texts need [{len(texts)}, {EMBEDDING_DIM}] "
+                             f"embeddings, not {list(vectors.shape)}")
+        with self._lock:
+            fresh = {t: v for t, v in zip(texts, vectors, strict=True) if t not in self._cache}
+            self._cache.update(fresh)
+            self._unsaved += len(fresh)
+
     def _save_unsaved(self) -> None:
         if self._unsaved:
             self.save()
