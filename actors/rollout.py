@@ -150,7 +150,7 @@ class RolloutWorker:
         episode.images = []  # the log has them; the learner does not need them
         episode.rows = self._rows_of(episode)
         texts = [label.language for label in episode.labels]
-        episode.label_embeddings = self._embedder.embed(texts)  # the learner's process runs no model
+        episode.label_embeddings = self._embedder.embed(texts)  # the learner runs no model
         episode.frames = []  # in the rows now
         self.llm_ms += episode.llm_ms
 
