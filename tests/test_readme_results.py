@@ -166,3 +166,26 @@ def _write_quoted_in(page: Path) -> list[str]:
 if __name__ == "__main__":  # python tests/test_readme_results.py: refresh the quoted blocks
     for marker in write_quoted_tables():
         print("rewrote", marker)
+
+
+# a number in prose that names where it comes from: 194.6<!-- v: FILE KEY.PATH -->
+VALUE = re.compile(r"(-?[\d,]*\.?\d+)<!-- v: (\S+) (\S+) -->")
+
+
+def marked_values() -> list[tuple[str, str, str, str]]:
+    """(page, the number as written, file, key path) for every marked number in the pages."""
+    return [(page.name, *m.groups()) for page in PAGES for m in VALUE.finditer(page.read_text())]
+
+
+def test_every_marked_number_in_prose_is_the_one_its_file_holds():
+    marked = marked_values()
+    assert marked, "no page marks a number with the file it comes from"
+    for page, written, file, key in marked:
+        value = json.loads((ROOT / file).read_text())
+        for part in key.split("."):
+            assert isinstance(value, dict) and part in value, f"{page}: {file} has no {key}"
+            value = value[part]
+        digits = written.replace(",", "")
+        decimals = len(digits.split(".")[1]) if "." in digits else 0
+        assert f"{float(value):,.{decimals}f}".replace(",", "") == digits, \
+            f"{page}: {written} where {file} {key} is {value}"
