@@ -55,7 +55,7 @@ class LearnerArgs:
     device: str = "cpu"
 
     def positional(self) -> tuple:
-        from boss.bootstrap import SkillLibrary
+        from boss.library import SkillLibrary
 
         return self.checkpoint, self.dataset, SkillLibrary.initial(self.floorplan)
 
@@ -84,7 +84,7 @@ class LLMArgs:
 
     @staticmethod
     def texts_of(floorplan: str, dataset: Path) -> tuple[str, ...]:
-        from boss.bootstrap import SkillLibrary
+        from boss.library import SkillLibrary
 
         return (*SkillLibrary.initial(floorplan).texts,
                 *json.loads((dataset / "strings.json").read_text())["annotations"])

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import torch
 
-from boss.bootstrap import SkillLibrary
+from boss.library import SkillLibrary
 from learner.online import OnlineLearner
 
 

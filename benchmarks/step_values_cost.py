@@ -19,14 +19,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from boss.bootstrap import (
-    Bootstrapper,
-    SkillLibrary,
-    learner_callables,
-    no_llm_callables,
-)
+from boss.bootstrap import Bootstrapper, learner_callables, no_llm_callables
 from boss.config import BootstrapConfig
 from boss.envs.scene import scene_of
+from boss.library import SkillLibrary
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from learner.checkpoint import load_learner
 

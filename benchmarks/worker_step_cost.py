@@ -34,7 +34,8 @@ _TIMER = r"""
 import json, sys, time, torch
 from dataclasses import asdict
 torch.set_num_threads(1)
-from boss.bootstrap import Bootstrapper, SkillLibrary, learner_callables, no_llm_callables
+from boss.bootstrap import Bootstrapper, learner_callables, no_llm_callables
+from boss.library import SkillLibrary
 from boss.config import BootstrapConfig
 from boss.envs.scene import scene_of
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import threading
 
-from boss.bootstrap import LibrarySkill, SkillLibrary
 from boss.envs.scene import get_scene
+from boss.library import LibrarySkill, SkillLibrary
 
 
 class LibraryStore:

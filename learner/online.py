@@ -26,9 +26,10 @@ from pathlib import Path
 
 import torch
 
-from boss.bootstrap import Episode, LibrarySkill, SkillLibrary
 from boss.checkpoint import load_checkpoint, restore_rng_state, save_checkpoint
 from boss.config import ImitateRows
+from boss.episode import Episode
+from boss.library import LibrarySkill, SkillLibrary
 from learner.ledger import EpisodeLedger
 from learner.library_store import LibraryStore
 from learner.run_stats import RunStats

@@ -14,8 +14,8 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorStorage
 from torchrl.data.replay_buffers import RandomSampler
 
-from boss.bootstrap import Episode, labelled_transitions
 from boss.data.dataset import SkillDataset
+from boss.episode import Episode, labelled_transitions
 from boss.models.language import LanguageTable
 from boss.trajectory import history_index, next_history
 from learner.nstep import NSTEP_KEYS, label_nstep, nstep_terms

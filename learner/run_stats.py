@@ -7,7 +7,7 @@ from __future__ import annotations
 import threading
 from dataclasses import asdict, dataclass
 
-from boss.bootstrap import Episode
+from boss.episode import Episode
 
 
 @dataclass

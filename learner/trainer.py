@@ -31,10 +31,10 @@ from typing import Literal
 
 from tensordict import TensorDict
 
-from boss.bootstrap import Episode
 from boss.checkpoint import CheckpointError
 from boss.config import ImitateRows
 from boss.data.dataset import SkillDataset
+from boss.episode import Episode
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from boss.pretrained import dataset_for
 from learner.checkpoint import load_learner

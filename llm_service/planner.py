@@ -10,9 +10,9 @@ from __future__ import annotations
 import json
 from dataclasses import asdict
 
-from boss.bootstrap import SkillLibrary
 from boss.config import SERVER_SCORES_UNTRUSTED, LLMConfig, TaskEvalConfig
 from boss.envs.scene import scene_of
+from boss.library import SkillLibrary
 from boss.planners import (
     PlanCache,
     ProgramPlanner,

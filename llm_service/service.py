@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from boss.bootstrap import concatenate_annotations
 from boss.config import LLMConfig
 from boss.envs.scene import PromptContext
+from boss.episode import concatenate_annotations
 from boss.models.language import LanguageEmbedder, default_cache_dir
 from llm_service.backends import BackendError, LlamaCppBackend, OpenAIBackend, prompt_hash
 from llm_service.matching import SkillMatcher

@@ -6,21 +6,14 @@ import pytest
 import torch
 from tiny import HOUSEHOLD_PRETRAIN_UPDATES
 
-from boss.bootstrap import (
-    Bootstrapper,
-    Episode,
-    Label,
-    LibrarySkill,
-    Segment,
-    SkillLibrary,
-    labelled_transitions,
-    relabel,
-)
+from boss.bootstrap import Bootstrapper
 from boss.config import BootstrapConfig
 from boss.envs.household.expert import Expert, SkillInfeasible
 from boss.envs.household.state import HouseState
 from boss.envs.household.world import NUM_ACTIONS, ROTATE_LEFT
 from boss.envs.scene import get_scene, scene_of
+from boss.episode import Episode, Label, Segment, labelled_transitions, relabel
+from boss.library import LibrarySkill, SkillLibrary
 
 PROMPTS = get_scene("household").prompt_context()
 

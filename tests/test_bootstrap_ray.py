@@ -169,7 +169,7 @@ def test_online_learner_ingests_versions_weights_and_resumes_the_library(
         household_checkpoint, tmp_path):
     from test_bootstrap import HEAT_MUG, PICK_MUG, Scripted, bootstrapper, run_episodes
 
-    from boss.bootstrap import LibrarySkill, SkillLibrary
+    from boss.library import LibrarySkill, SkillLibrary
     from learner.online import OnlineLearner
 
     script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG}, {(PICK_MUG, HEAT_MUG): "Heat the mug."})

@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 import torch
 
-from boss.bootstrap import Bootstrapper, SkillLibrary, labelled_transitions, no_llm_callables
+from boss.bootstrap import Bootstrapper, no_llm_callables
 from boss.config import BootstrapConfig
 from boss.envs.jaco.tasks import PICK, TASKS, TO_RACK, TO_SINK, library_text
 from boss.envs.scene import get_scene
+from boss.episode import labelled_transitions
+from boss.library import SkillLibrary
 
 KITCHEN = get_scene("jaco")
 

@@ -8,12 +8,12 @@ import pytest
 import torch
 
 import boss.envs.household.plugin as household_plugin
-from boss.bootstrap import SkillLibrary
 from boss.config import TaskEvalConfig
 from boss.envs.household.expert import Expert, SkillInfeasible
 from boss.envs.household.state import HouseState
 from boss.envs.household.tasks import suite_floorplan
 from boss.envs.household.world import NUM_ACTIONS, ROTATE_LEFT, HouseholdWorld
+from boss.library import SkillLibrary
 from boss.planners import PlanCache, SkillPlanner, saycan_probabilities
 from boss.zero_shot import evaluate_tasks
 

@@ -117,7 +117,7 @@ def test_a_service_without_a_scenes_prompts_is_refused():
 
 @pytest.mark.parametrize("name", ["household", "jaco"])
 def test_no_template_of_a_scene_can_write_one_of_its_evaluation_instructions(name):
-    from boss.bootstrap import concatenate_annotations
+    from boss.episode import concatenate_annotations
 
     scene = get_scene(name)
     instructions = [t.instruction for layout in scene.layouts()

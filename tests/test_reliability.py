@@ -17,8 +17,8 @@ from test_bootstrap import (
 )
 from test_cli import boss
 
-from boss.bootstrap import SkillLibrary, labelled_transitions
 from boss.checkpoint import CheckpointError
+from boss.episode import labelled_transitions
 from boss.episode_log import (
     EpisodeLogWriter,
     episode_id,
@@ -27,6 +27,7 @@ from boss.episode_log import (
     next_incarnation,
     worker_of,
 )
+from boss.library import SkillLibrary
 
 
 @pytest.fixture(scope="module")

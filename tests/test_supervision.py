@@ -112,7 +112,7 @@ class _FakeLearner:
         return set()
 
     def library_snapshot(self):
-        from boss.bootstrap import LibrarySkill, SkillLibrary
+        from boss.library import LibrarySkill, SkillLibrary
 
         return SkillLibrary([LibrarySkill("Pick up the mug.", (), ("Pick up the mug.",))], 0)
 

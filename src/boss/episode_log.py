@@ -217,7 +217,7 @@ class EpisodeLogWriter:
                                  sequence=self._sequence[topic])
 
     def write(self, episode, episode_id: str, meta: dict) -> None:
-        """Log one finished :class:`~boss.bootstrap.Episode` with its ``meta`` (seed, policy
+        """Log one finished :class:`~boss.episode.Episode` with its ``meta`` (seed, policy
         version, library version, ...)."""
         if self._writer is None:
             self._open()
@@ -344,10 +344,10 @@ def iter_messages(path: Path, topics: frozenset[str] | None = None
 
 
 def iter_logged_episodes(path: Path) -> Iterator:
-    """The :class:`~boss.bootstrap.Episode` of every complete episode record in ``path``, as
+    """The :class:`~boss.episode.Episode` of every complete episode record in ``path``, as
     the learner stored it (frames, allowed actions, rewards, labels, transcripts, versions);
     pictures are not rebuilt."""
-    from boss.bootstrap import Episode, FirstSkillDiagnostics, Label, Segment
+    from boss.episode import Episode, FirstSkillDiagnostics, Label, Segment
 
     steps: dict[str, list[dict]] = {}
     transcripts: dict[str, list[dict]] = {}
