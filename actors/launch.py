@@ -543,7 +543,7 @@ def _validated(run: BootstrapRunConfig, loop: BootstrapConfig,
     if pretrained.scene != scene:
         raise ValueError(f"checkpoint {run.checkpoint} holds a {pretrained.scene} policy; "
                          f"{loop.floorplan} needs a {scene} one")
-    dataset = dataset_for(pretrained.dataset, run.checkpoint, run.dataset)
+    dataset = dataset_for(pretrained.dataset, run.dataset)
     if not (dataset / "manifest.json").is_file():
         raise FileNotFoundError(f"{dataset} holds no dataset (no manifest.json)")
     return dataset, pretrained

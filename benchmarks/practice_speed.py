@@ -38,10 +38,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from side_by_side import commit_of, round_order, tree_env, write
+from side_by_side import SHIPPED, commit_of, round_order, tree_env, write
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = Path("src") / "boss" / "pretrained" / "household-60k.pt"  # in each version's tree
 METHODS = {"boss-rand": ["--next-skill", "random", "--no-llm"], "boss": []}
 SUMMARY_KEYS = ("seconds", "env_steps", "episodes", "updates", "env_steps_per_s",
                 "updates_per_s_learner", "updates_per_trained_episode", "llm_ms_per_episode",

@@ -14,6 +14,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+# a version's shipped policy, in its own tree (a version whose networks changed ships a policy
+# retrained on the same dataset, so each version runs its own)
+SHIPPED = Path("src") / "boss" / "pretrained" / "household-60k.pt"
+
 
 def commit_of(tree: Path) -> str:
     return subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],

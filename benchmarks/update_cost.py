@@ -34,10 +34,9 @@ import sys
 import time
 from pathlib import Path
 
-from side_by_side import commit_of, interleaved, run_in_tree, write
+from side_by_side import SHIPPED, commit_of, interleaved, run_in_tree, write
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = Path("src") / "boss" / "pretrained" / "household-60k.pt"  # in each version's tree
 
 # what a version's subprocess runs: time `repeats` updates per size after a warm-up
 _TIMER = r"""

@@ -59,7 +59,7 @@ class Trainer:
                                                  advantage_steps=advantage_steps, device=device)
         self.history = self.config.network.history
         self.table = LanguageTable(LanguageEmbedder(default_cache_dir()))
-        dataset = dataset_for(self.config.dataset, checkpoint, dataset)  # default: pretraining
+        dataset = dataset_for(self.config.dataset, dataset)  # default: pretraining
         iql = self.config.iql
         self.replay = MixedReplay(SkillDataset.load(dataset), self.table, iql.batch_size,
                                   self.history, advantage_steps=iql.advantage_steps,

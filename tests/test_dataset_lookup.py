@@ -17,8 +17,8 @@ from boss.pretrained import MAIN_JOB_DATASET, dataset_for
 
 def test_a_given_dataset_and_the_named_one_come_first(household_dataset, tmp_path):
     ref = DatasetRef(str(household_dataset), 80, 3, dataset_fingerprint(household_dataset))
-    assert dataset_for(ref, tmp_path / "x.pt", tmp_path / "given") == tmp_path / "given"
-    assert dataset_for(ref, tmp_path / "x.pt") == household_dataset
+    assert dataset_for(ref, tmp_path / "given") == tmp_path / "given"
+    assert dataset_for(ref) == household_dataset
 
 
 def test_a_dataset_that_is_gone_is_found_by_its_content_hash(household_dataset, tmp_path,
@@ -28,13 +28,13 @@ def test_a_dataset_that_is_gone_is_found_by_its_content_hash(household_dataset, 
     with pytest.raises(FileNotFoundError, match=r"/machine/that/made/it \(content "
                                                 r"[0-9a-f]{12}\) is not on this machine; "
                                                 r"pass --dataset"):
-        dataset_for(ref, tmp_path / "x.pt")
+        dataset_for(ref)
     MAIN_JOB_DATASET.parent.mkdir(parents=True)
     MAIN_JOB_DATASET.symlink_to(household_dataset)
-    assert dataset_for(ref, tmp_path / "x.pt") == MAIN_JOB_DATASET
+    assert dataset_for(ref) == MAIN_JOB_DATASET
     unknown = DatasetRef("", 80, 3, "")
     with pytest.raises(FileNotFoundError, match="not on this machine; pass --dataset"):
-        dataset_for(unknown, tmp_path / "x.pt")
+        dataset_for(unknown)
 
 
 def test_the_shipped_policys_dataset_is_regenerated_when_it_is_nowhere(tmp_path, monkeypatch,
@@ -47,7 +47,7 @@ def test_the_shipped_policys_dataset_is_regenerated_when_it_is_nowhere(tmp_path,
     monkeypatch.setattr(type(pretrained.SHIPPED), "record", property(lambda self: record))
     monkeypatch.chdir(tmp_path / "made")  # not where it will be regenerated
     (Path("runs")).mkdir()
-    found = dataset_for(DatasetRef("", 40, 7, want), tmp_path / "x.pt")
+    found = dataset_for(DatasetRef("", 40, 7, want))
     assert found == MAIN_JOB_DATASET and dataset_fingerprint(found) == want
     said = [line for line in capfd.readouterr().err.splitlines()
             if line.startswith("boss:")]
@@ -58,12 +58,12 @@ def test_the_shipped_policys_dataset_is_regenerated_when_it_is_nowhere(tmp_path,
     other = {**record, "dataset": {**record["dataset"], "content_sha256": "0" * 64}}
     monkeypatch.setattr(type(pretrained.SHIPPED), "record", property(lambda self: other))
     with pytest.raises(FileNotFoundError, match="holds other data than the shipped policy's"):
-        dataset_for(DatasetRef("", 40, 7, "0" * 64), tmp_path / "x.pt")
+        dataset_for(DatasetRef("", 40, 7, "0" * 64))
 
 
 def test_the_shipped_checkpoint_names_its_datasets_content():
     from learner.checkpoint import load_learner
 
     _, config = load_learner(pretrained.SHIPPED.checkpoint)
-    assert pretrained.content_hash_of(config.dataset, pretrained.SHIPPED.checkpoint) == \
+    assert config.dataset.content_sha256 == \
         pretrained.SHIPPED.record["dataset"]["content_sha256"]

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 import tyro
 
-from boss.app import cli
+from boss.app.cli_reference import command_classes
 from boss.envs.scene import get_scene
 
 
@@ -97,34 +97,10 @@ NO_SETTINGS = {("checkpoint", "info"), ("checkpoint", "slim"), ("episodes", "ls"
 LAYOUT_VALUE = {"household": "unseen-1", "jaco": "jaco-val"}
 
 
-def _subcommands(union) -> dict[str, type]:
-    out = {}
-    for member in typing.get_args(union):
-        cls, *meta = typing.get_args(member)
-        out[meta[0].name] = cls
-    return out
-
-
 def _command_classes() -> dict[tuple[str, ...], type]:
-    """Every runnable command class by its path (``("report", "jaco")``)."""
-    found = {}
-
-    def walk(path, cls):
-        hints = typing.get_type_hints(cls, include_extras=True)
-        if "command" in hints:
-            for name, sub in _subcommands(hints["command"]).items():
-                walk((*path, name), sub)
-        else:
-            found[path] = cls
-
-    for name, cls in _subcommands(cli.Command).items():
-        walk((name,), cls)
-    # tasks and floorplans take the scene as a positional: one path per scene
-    for name in ("tasks", "floorplans"):
-        cls = found.pop((name,))
-        for scene in ("household", "jaco"):
-            found[(name, scene)] = cls
-    return found
+    """Every runnable command class by its path (``("report", "jaco")``; tasks and floorplans
+    take the scene as a positional: one path per scene)."""
+    return command_classes()
 
 
 def _markers(hint) -> tuple:

@@ -23,9 +23,10 @@ def _subcommands(union) -> dict[str, type]:
     return out
 
 
-def command_paths() -> list[tuple[str, ...]]:
-    """Every runnable command by its words (``("report", "jaco")``), as tyro builds them."""
-    found: list[tuple[str, ...]] = []
+def command_classes() -> dict[tuple[str, ...], type]:
+    """Every runnable command's class by its words (``("report", "jaco")``), as tyro builds
+    them; a command that takes the scene as its argument once per scene."""
+    found: dict[tuple[str, ...], type] = {}
 
     def walk(path: tuple[str, ...], cls) -> None:
         hints = typing.get_type_hints(cls, include_extras=True)
@@ -33,13 +34,18 @@ def command_paths() -> list[tuple[str, ...]]:
             for name, sub in _subcommands(hints["command"]).items():
                 walk((*path, name), sub)
         elif path[0] in _BY_SCENE:
-            found.extend((*path, scene) for scene in _SCENES)
+            found.update({(*path, scene): cls for scene in _SCENES})
         else:
-            found.append(path)
+            found[path] = cls
 
     for name, cls in _subcommands(cli.Command).items():
         walk((name,), cls)
     return found
+
+
+def command_paths() -> list[tuple[str, ...]]:
+    """Every runnable command by its words."""
+    return list(command_classes())
 
 
 def _words(path: tuple[str, ...]) -> tuple[str, ...]:

@@ -23,7 +23,7 @@ from pathlib import Path
 from boss.app.flags import Seeds
 from boss.config import IQLConfig, LLMConfig, NetworkConfig, PracticeBudget, PretrainConfig
 from boss.envs.household.spec import DatasetConfig
-from boss.pretrained import SHIPPED
+from boss.pretrained import MAIN_JOB_DATASET, SHIPPED
 
 METHODS = ("no-bootstrap", "no-bootstrap-matched", "boss-rand", "boss")
 
@@ -32,7 +32,7 @@ METHODS = ("no-bootstrap", "no-bootstrap-matched", "boss-rand", "boss")
 class MainJobConfig:
     """Budgets of the main job (defaults: under 30 minutes on 2 cores)."""
 
-    out: Path = Path("runs/quickstart")
+    out: Path = MAIN_JOB_DATASET.parent
     """Run directory (dataset/, pretrain/ with --pretrain, report/, results.json)."""
     pretrain: bool = False
     """Pretrain the policy on the dataset (--num-updates, --seed, --num-trajectories) instead

@@ -277,7 +277,7 @@ def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
     out = Path(config.out)
     pretrained = load_checkpoint(config.checkpoint)
     saved = trained_config(pretrained, config.checkpoint)
-    dataset = dataset_for(saved.dataset, config.checkpoint, config.dataset).resolve()
+    dataset = dataset_for(saved.dataset, config.dataset).resolve()
     if not (dataset / "manifest.json").is_file():
         raise FileNotFoundError(f"{dataset} holds no dataset (no manifest.json)")
     methods = config.method_list()
@@ -527,7 +527,7 @@ class _Cells:
                                     f"{source} has no finished run")
         payload = load_checkpoint(self.config.checkpoint)
         saved = trained_config(payload, self.config.checkpoint)
-        dataset = dataset_for(saved.dataset, self.config.checkpoint, self.config.dataset)
+        dataset = dataset_for(saved.dataset, self.config.dataset)
         start = int(payload["learner"]["step"])
         if reference["updates"] == 0:  # the bootstrapping run trained nothing: neither do we
             (run_dir / "checkpoints").mkdir(parents=True)

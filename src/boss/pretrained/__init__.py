@@ -99,23 +99,12 @@ SHIPPED = ShippedCheckpoint("household-60k")
 MAIN_JOB_DATASET = Path("runs") / "quickstart" / "dataset"  # the main job's default --out
 
 
-def content_hash_of(dataset, checkpoint: Path) -> str:
-    """The content hash of the dataset ``checkpoint`` was pretrained on (``dataset``: its
-    :class:`~boss.config.DatasetRef`): recorded in the checkpoint, or for the shipped
-    checkpoint written before hashes were recorded, in its record; "" when unknown."""
-    if dataset.content_sha256:
-        return dataset.content_sha256
-    if Path(checkpoint).is_file() and file_sha256(checkpoint) == SHIPPED.record["sha256"]:
-        return SHIPPED.record["dataset"]["content_sha256"]
-    return ""
-
-
-def dataset_for(dataset, checkpoint: Path, given: Path | None = None) -> Path:
-    """Where the offline data of ``checkpoint`` is on this machine: ``given`` (--dataset),
-    else the directory the checkpoint names, else the main job's dataset (runs/quickstart/
-    dataset) when its content is the checkpoint's; the shipped policy's data, found nowhere,
-    is regenerated there, bit for bit (about 30 s, said in one line). FileNotFoundError (one
-    line) otherwise."""
+def dataset_for(dataset, given: Path | None = None) -> Path:
+    """Where a checkpoint's offline data (``dataset``: its :class:`~boss.config.DatasetRef`)
+    is on this machine: ``given`` (--dataset), else the directory it names, else the main
+    job's dataset (runs/quickstart/dataset) when that has the content hash it records; the
+    shipped policy's data, found nowhere, is regenerated there, bit for bit (about 30 s, said
+    in one line). FileNotFoundError (one line) otherwise."""
     import sys
 
     from boss.data.dataset import dataset_fingerprint
@@ -124,7 +113,7 @@ def dataset_for(dataset, checkpoint: Path, given: Path | None = None) -> Path:
         return Path(given)
     if dataset.path and (Path(dataset.path) / "manifest.json").is_file():
         return Path(dataset.path)
-    want = content_hash_of(dataset, checkpoint)
+    want = dataset.content_sha256
     where = f" {dataset.path}" if dataset.path else ""
     if not want:
         raise FileNotFoundError(f"the checkpoint's dataset{where} is not on this machine; "
