@@ -11,6 +11,9 @@
   most frequent pieces), the probability mass the cut loses at the first sampled token, and
   the total-variation distance of its proposals from the full vocabulary's (same seeds), next
   to the distance between two draws of the full model with different seeds;
+* ``shared_prefixes``: the copy's samples decoded with shared prefixes (what runs use: samples
+  that drew the same tokens so far are fed once) against one token per sample and step, the
+  same seeds in alternating order: ms and tokens fed per call, same texts;
 * ``boss_ms_per_call_amortized``: boss with its answer cache over a realistic stream of
   requests (first skills recur during bootstrapping: chains drawn Zipf-like from a few);
 * ``exact_ms_per_call``: exact mode (every library skill scored), warm prefix;
@@ -93,6 +96,39 @@ def _tv(p, q) -> float:
     return 0.5 * float(np.abs(np.asarray(p) - np.asarray(q)).sum())
 
 
+def shared_prefixes(backend: LlamaCppBackend, library, chains, n: int, temperature: float
+                    ) -> dict:
+    """The cut-vocabulary copy's N samples per request decoded with shared prefixes (samples
+    that drew the same tokens so far are fed once) against one token per unfinished sample
+    and step (the decoding before), the same seeds, the two in alternating order per request:
+    ms per call, tokens fed per call, and how often both drew the same text."""
+    ms = {True: [], False: []}
+    fed = {True: 0, False: 0}
+    same = []
+    context = backend._context(restricted=backend._restricted is not None)
+    try:
+        for k, chain in enumerate(chains):
+            prompt = proposal_prompt(library, chain, PROMPTS)
+            texts = {}
+            for share in ((True, False) if k % 2 else (False, True)):
+                backend.share_prefixes = share
+                before, t = context.fed_tokens, time.perf_counter()
+                texts[share] = [s.text for s in backend.sample_many(prompt, list(range(n)), 32,
+                                                                    temperature)]
+                ms[share].append((time.perf_counter() - t) * 1000)
+                fed[share] += context.fed_tokens - before
+            same.append(np.mean([a == b for a, b in zip(texts[True], texts[False],
+                                                           strict=True)]))
+    finally:
+        backend.share_prefixes = True
+    return {"ms_per_call": round(float(np.mean(ms[True])), 1),
+            "unshared_ms_per_call": round(float(np.mean(ms[False])), 1),
+            "speedup": round(float(np.mean(ms[False]) / np.mean(ms[True])), 2),
+            "fed_tokens_per_call": round(fed[True] / len(chains), 1),
+            "unshared_fed_tokens_per_call": round(fed[False] / len(chains), 1),
+            "same_samples_as_unshared": round(float(np.mean(same)), 3)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--num-samples", type=int, default=LLMConfig().num_samples)
@@ -169,6 +205,7 @@ def main() -> None:
         tv_restricted.append(_tv(batched, cut.value))
         kept_mass.append(first_token_mass_kept(backend, proposal_prompt(library, chain, PROMPTS)))
     respelled = backend.respelled_prompts
+    shared = shared_prefixes(backend, library, chains, args.num_samples, config.temperature)
 
     result = {
         "paper_procedure_ms_per_call": round(float(np.mean(paper_ms)), 1),
@@ -185,6 +222,7 @@ def main() -> None:
         "restricted_respelled_prompts": respelled,
         "restricted_first_token_mass_kept": round(float(np.mean(kept_mass)), 3),
         "tv_restricted_vs_parallel_same_seeds": round(float(np.mean(tv_restricted)), 3),
+        "shared_prefixes": shared,
         "boss_ms_per_call_amortized": round(amortized_ms, 1),
         "exact_ms_per_call": round(float(np.mean(exact_ms)), 1),
         "speedup_amortized_vs_paper": round(float(np.mean(paper_ms)) / amortized_ms, 1),

@@ -127,6 +127,7 @@ class LlamaCppBackend:
                          n_threads_batch=n_threads, seed=seed, verbose=False)
         self._n_threads = n_threads
         self._parallel_n_seq = parallel_sequences
+        self.share_prefixes = True  # see decode_together
         # multi-sequence contexts, made on first use, by (cut vocabulary?, single sample?):
         # single samples (summaries) get their own, so that their prompt and the proposals'
         # each stay in a KV cache instead of evicting one another
@@ -296,27 +297,9 @@ class LlamaCppBackend:
                          rngs: list, max_tokens: int, temperature: float
                          ) -> tuple[list[list[int]], list[list[float]]]:
         """Tokens are fed in ``context``'s ids and returned as full-vocabulary ids."""
-        first_logits = context.prompt(tokens, len(rngs))
-        outs: list[list[int]] = [[] for _ in rngs]
-        logprobs: list[list[float]] = [[] for _ in rngs]
-        active, step_logits = list(range(len(rngs))), [first_logits] * len(rngs)
-        position = len(tokens)
-        while active:
-            feed = []
-            for i, logits in zip(active, step_logits, strict=True):
-                token, logprob = draw_token(logits, temperature, rngs[i])
-                logprobs[i].append(logprob)
-                if self._ends_line(to_full(token)):
-                    continue
-                outs[i].append(to_full(token))
-                if len(outs[i]) < max_tokens:
-                    feed.append((i, token))
-            if not feed:
-                break
-            step_logits = context.step(feed, position)
-            active = [i for i, _ in feed]
-            position += 1
-        return outs, logprobs
+        return decode_together(context, tokens, rngs, max_tokens, temperature,
+                               lambda token: self._ends_line(to_full(token)), to_full,
+                               self.share_prefixes)
 
     def score(self, prompt: str, continuations: list[str]) -> list[tuple[float, int]]:
         """(sum of token log-probabilities, number of tokens) of each continuation.
@@ -383,6 +366,61 @@ class LlamaCppBackend:
         return results
 
 
+def decode_together(context, tokens: list[int], rngs: list, max_tokens: int,
+                    temperature: float, ends_line, to_full=int, share_prefixes: bool = True
+                    ) -> tuple[list[list[int]], list[list[float]]]:
+    """``len(rngs)`` continuations of ``tokens`` sampled together in ``context`` (a
+    :class:`_MultiSequenceContext`): sample ``i`` draws every token with ``rngs[i]`` and stops
+    at a token that ``ends_line`` or after ``max_tokens``. Returns each sample's tokens (through
+    ``to_full``) and the log-probability of every token it drew (the line's end included).
+
+    Samples that drew the same tokens so far have the same next-token logits, so each group of
+    them is decoded once, on the sequence of one member (its representative, whose KV cells
+    hold the group's tokens); when the group's samples draw different tokens, every new group
+    without the representative gets its cells (``llama_memory_seq_cp`` shares cells in a
+    unified cache: nothing is recomputed) and is fed on its own sequence from there. Every
+    sample draws exactly what decoding it alone would draw from the same logits; a proposal's
+    ten samples, which mostly begin with the same words, feed about half the tokens
+    (``share_prefixes=False`` feeds one token per unfinished sample and step, for
+    comparison)."""
+    n_prompt = len(tokens)
+    first = context.prompt(tokens, len(rngs))
+    outs: list[list[int]] = [[] for _ in rngs]
+    logprobs: list[list[float]] = [[] for _ in rngs]
+    # (representative, members, next-token logits); without sharing every sample is its own
+    groups = ([(0, list(range(len(rngs))), first)] if share_prefixes
+              else [(i, [i], first) for i in range(len(rngs))])
+    position = n_prompt
+    while groups:
+        children: dict[tuple[int, int], list[int]] = {}  # (parent's representative, token)
+        for representative, members, logits in groups:
+            for i in members:
+                token, logprob = draw_token(logits, temperature, rngs[i])
+                logprobs[i].append(logprob)
+                if ends_line(token):
+                    continue
+                outs[i].append(to_full(token))
+                if len(outs[i]) < max_tokens:
+                    key = (representative, token) if share_prefixes else (i, token)
+                    children.setdefault(key, []).append(i)
+        if not children:
+            break
+        feed = []
+        for (parent, token), members in children.items():
+            # the child holding the parent's representative keeps its sequence; any other
+            # child's first member has only the prompt in its own, so it takes the parent's
+            # cells of the tokens drawn so far
+            representative = parent if parent in members else members[0]
+            if representative != parent and position > n_prompt:
+                context.share(parent, representative, n_prompt, position)
+            feed.append((representative, token, members))
+        step_logits = context.step([(r, t) for r, t, _ in feed], position)
+        groups = [(r, members, logits)
+                  for (r, _, members), logits in zip(feed, step_logits, strict=True)]
+        position += 1
+    return outs, logprobs
+
+
 def draw_token(logits: np.ndarray, temperature: float, rng: np.random.Generator
                ) -> tuple[int, float]:
     """A token from softmax(logits / temperature) (argmax at temperature 0) and its
@@ -435,6 +473,7 @@ class _MultiSequenceContext:
         self.memory = lc.llama_get_memory(self.ctx)
         self.batch = lc.llama_batch_init(n_ctx, 0, n_seq)
         self.cached: list[int] = []  # the prompt tokens sequence 0 holds
+        self.fed_tokens = 0  # continuation tokens decoded (benchmarks/llm_speed.py reads it)
 
     def __del__(self):
         try:
@@ -479,7 +518,12 @@ class _MultiSequenceContext:
     def step(self, feed: list[tuple[int, int]], position: int) -> list[np.ndarray]:
         """One token for each (sequence, token) at ``position``; their next-token logits."""
         self._decode([(token, position, seq, True) for seq, token in feed])
+        self.fed_tokens += len(feed)
         return [self._logits(i) for i in range(len(feed))]
+
+    def share(self, source: int, dest: int, start: int, end: int) -> None:
+        """Sequence ``dest`` also holds ``source``'s cells at positions [start, end)."""
+        self.lc.llama_memory_seq_cp(self.memory, source, dest, start, end)
 
     def forget_continuations(self, n_prompt: int) -> None:
         self.lc.llama_memory_seq_rm(self.memory, -1, n_prompt, -1)

@@ -286,6 +286,40 @@ def test_parallel_sampling_draws_what_sequential_sampling_draws(gemma):
     assert greedy[0].text == greedy[1].text == backend.sample(PROMPT, 16, 0.0).text != ""
 
 
+@pytest.mark.slow  # ~30 s
+def test_samples_sharing_their_first_tokens_are_decoded_once_in_the_real_model(gemma):
+    """Prefix sharing on llama.cpp's unified KV cache (``llm_service.backends.
+    decode_together``): against feeding every sample its own tokens, the same seeds draw the
+    same texts up to the float noise of batched kernels (greedy: exactly), with fewer tokens
+    fed. Wrongly shared cells (a sequence attending to another sample's tokens, or to none
+    of its group's) would make the texts of a split group disagree."""
+    from llm_service.prompts import proposal_prompt
+
+    backend = gemma.backend
+    same, total, fed = 0, 0, {}
+    try:
+        for chain in ([KNIFE], ["Pick up the mug on the counter next to the sink."]):
+            prompt = proposal_prompt(LIBRARY, chain, PROMPTS)
+            runs = {}
+            for share in (True, False):
+                backend.share_prefixes = share
+                context = backend._context(restricted=backend._restricted is not None)
+                before = context.fed_tokens
+                runs[share] = backend.sample_many(prompt, list(range(200, 210)), 32, 0.5)
+                fed[share] = fed.get(share, 0) + context.fed_tokens - before
+            same += sum(a.text == b.text for a, b in zip(runs[True], runs[False], strict=True))
+            total += len(runs[True])
+        backend.share_prefixes = True
+        greedy = backend.sample_many(PROMPT, [0, 1, 2], max_tokens=16, temperature=0.0)
+        backend.share_prefixes = False
+        apart = backend.sample_many(PROMPT, [0, 1, 2], max_tokens=16, temperature=0.0)
+    finally:
+        backend.share_prefixes = True
+    assert [s.text for s in greedy] == [s.text for s in apart] != ["", "", ""]
+    assert same >= total // 2, (same, total)
+    assert fed[True] < fed[False], fed
+
+
 @pytest.mark.slow  # ~40 s
 def test_the_cut_vocabulary_copy_computes_the_same_logits_for_the_tokens_it_keeps(tmp_path,
                                                                                   monkeypatch):

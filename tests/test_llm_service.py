@@ -282,6 +282,68 @@ def test_prompts_use_training_examples_only():
     assert training_examples() == examples  # fixed, so the prompt prefix stays cacheable
 
 
+class HistoryContext:
+    """A stand-in for the multi-sequence llama.cpp context: every sequence keeps the tokens of
+    the cells it holds, and the next-token logits are a fixed function of the whole history
+    (a hash), so a sequence fed after a wrong or missing share gives other logits. Eight
+    tokens; token 7 ends a line."""
+
+    vocab = 8
+
+    def __init__(self, n_seq: int):
+        self.cells = [dict() for _ in range(n_seq)]  # position -> token, per sequence
+        self.fed_tokens = 0
+
+    def _logits(self, seq: int) -> np.ndarray:
+        history = tuple(self.cells[seq][p] for p in sorted(self.cells[seq]))
+        rng = np.random.default_rng(abs(hash(history)) % 2**32)
+        logits = rng.normal(0.0, 1.0, self.vocab).astype(np.float32)
+        logits[7] -= 1.0 - 0.4 * len(history)  # lines end, sooner or later
+        return logits
+
+    def prompt(self, tokens, n_seq):
+        for seq in range(n_seq):
+            self.cells[seq] = dict(enumerate(tokens))
+        return self._logits(0)
+
+    def step(self, feed, position):
+        for seq, token in feed:
+            assert position not in self.cells[seq] and len(self.cells[seq]) == position
+            self.cells[seq][position] = token
+        self.fed_tokens += len(feed)
+        return [self._logits(seq) for seq, _ in feed]
+
+    def share(self, source, dest, start, end):
+        assert end > start
+        for position in range(start, end):
+            self.cells[dest][position] = self.cells[source][position]
+
+
+def test_samples_decoded_with_shared_prefixes_are_the_ones_decoded_apart():
+    """Samples that drew the same tokens so far are decoded once (one sequence for the
+    group, its cells shared when the group splits): every sample must draw exactly what it
+    draws decoded on its own, with fewer tokens fed."""
+    from llm_service.backends import decode_together
+
+    prompt = [3, 1, 4, 1, 5]
+    fed = {}
+    for temperature in (0.6, 1.5):
+        runs = {}
+        for share in (True, False):
+            context = HistoryContext(12)
+            rngs = [np.random.default_rng(seed) for seed in range(12)]
+            runs[share] = decode_together(context, prompt, rngs, 9, temperature,
+                                          lambda token: token == 7,
+                                          share_prefixes=share)
+            fed[temperature, share] = context.fed_tokens
+        assert runs[True] == runs[False]
+        outs, logprobs = runs[True]
+        assert len({tuple(o) for o in outs}) > 1  # really different samples
+        assert all(len(lp) in (len(o), len(o) + 1) for o, lp in zip(outs, logprobs, strict=True))
+        assert fed[temperature, True] < fed[temperature, False]
+    assert fed[0.6, True] < fed[1.5, True]  # colder samples share more
+
+
 def test_draw_token_samples_the_tempered_softmax_and_reports_the_raw_log_probability():
     from llm_service.backends import draw_token
 
