@@ -32,7 +32,8 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Literal
 
-from actors.supervisor import RunError, Supervisor, attempt_file, first_line
+from actors.supervisor import RunError, Supervisor, attempt_file, disk_full, first_line
+from boss.checkpoint import check_checkpoint_file
 from boss.config import (
     BootstrapConfig,
     ImitateRows,
@@ -147,8 +148,7 @@ class BootstrapRunConfig:
             raise ValueError("rate_tolerance_updates must be at least 1")
         if self.advantage_steps is not None and self.advantage_steps < 1:
             raise ValueError(f"advantage_steps must be at least 1, got {self.advantage_steps}")
-        if not Path(self.checkpoint).is_file():
-            raise FileNotFoundError(f"checkpoint {self.checkpoint} does not exist")
+        check_checkpoint_file(self.checkpoint)
         if self.dataset is not None and not (Path(self.dataset) / "manifest.json").is_file():
             raise FileNotFoundError(f"{self.dataset} is not a boss dataset")
         if self.max_worker_restarts < 0 or self.max_learner_restarts < 0:
@@ -378,18 +378,26 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
     out.mkdir(parents=True, exist_ok=True)
     attempt = 0 if previous is None else previous.get("attempt", 0) + 1
     _write_config(out, run, loop, llm, pretrained, attempt)
-    if run.transport == "local":
-        return _run(run, loop, llm, dataset, use_llm, previous, attempt, progress,
-                    local_cpus=os.cpu_count() or 2)
-    import ray.exceptions
-
     try:
-        local_cpus = _init_ray(run.ray_address, run.allow_unauthenticated_ray)
-        # after ray.init, which resets Ray's logger
-        _ray_logs_to(out / attempt_file("ray.log", attempt))
-        return _run(run, loop, llm, dataset, use_llm, previous, attempt, progress, local_cpus)
-    except ray.exceptions.RayError as err:
-        raise RunError(f"the run failed: {first_line(err)}") from None
+        if run.transport == "local":
+            return _run(run, loop, llm, dataset, use_llm, previous, attempt, progress,
+                        local_cpus=os.cpu_count() or 2)
+        import ray.exceptions
+
+        try:
+            local_cpus = _init_ray(run.ray_address, run.allow_unauthenticated_ray)
+            # after ray.init, which resets Ray's logger
+            _ray_logs_to(out / attempt_file("ray.log", attempt))
+            return _run(run, loop, llm, dataset, use_llm, previous, attempt, progress,
+                        local_cpus)
+        except ray.exceptions.RayError as err:
+            raise disk_full(err, out) or RunError(f"the run failed: {first_line(err)}"
+                                                  ) from None
+    except OSError as err:  # the learner's checkpoint, the summary, a log of this process
+        full = disk_full(err, out)
+        if full is None:
+            raise
+        raise full from None
 
 
 def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset: Path,

@@ -12,6 +12,7 @@ Three parts, each about one thing:
 
 from __future__ import annotations
 
+import errno
 import json
 import sys
 import time
@@ -38,6 +39,23 @@ def first_line(err: BaseException) -> str:
 def root_cause(err: BaseException) -> BaseException:
     cause = getattr(err, "cause", None)
     return root_cause(cause) if isinstance(cause, BaseException) and cause is not err else err
+
+
+# a file system that cannot take more (full, over quota, or a file over its size limit):
+# restarting the process that wrote cannot help, and writing a checkpoint would fail too
+DISK_FULL_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG})
+
+
+def disk_full(err: BaseException, out: Path) -> RunError | None:
+    """The one-line error that stops a run whose disk filled up, or None for another error."""
+    cause = root_cause(err)
+    if not (isinstance(cause, OSError) and cause.errno in DISK_FULL_ERRNOS):
+        return None
+    where = f" ({cause.filename})" if cause.filename else ""
+    then = ("resume with --resume (its episode logs keep what the last checkpoint lacks)"
+            if (Path(out) / "checkpoints" / "latest.pt").is_file() else "start it again")
+    return RunError(f"the run stopped: no space to write under {out}{where}: "
+                    f"{cause.strerror or cause}; free some space, then {then}")
 
 
 def attempt_file(name: str, attempt: int) -> str:
@@ -270,6 +288,8 @@ class Supervisor:
         self.transport.forget(index)
         if isinstance(root_cause(err), LLMUnavailable):  # a restart cannot help
             self._abort(str(root_cause(err)))
+        if (full := disk_full(err, self.out)) is not None:  # nor here, nor a checkpoint
+            raise full
         self.episodes_lost_in_progress += self.run_config.budget.envs_per_worker
         self.episodes_recovered += recover_logged_episodes(self.transport.call, self.out, index)
         stored = self.transport.call("steps_by_worker").get(index, 0)

@@ -33,7 +33,7 @@ from boss.library import LibrarySkill, SkillLibrary
 from learner.ledger import EpisodeLedger
 from learner.library_store import LibraryStore
 from learner.run_stats import RunStats
-from learner.trainer import LearnerMode, Trainer, remove_stale_replays
+from learner.trainer import LearnerMode, Trainer, remove_stale_replays, replay_files
 
 __all__ = ["LearnerMode", "OnlineLearner"]
 
@@ -165,10 +165,12 @@ class OnlineLearner:
         trainer = self.trainer
         with trainer.networks, trainer.lock:
             replay = trainer.dump_replay(path)
+            files = replay_files(path.parent / replay) if replay else None
             save_checkpoint(path, trainer.learner.state_dict(), trainer.config.to_dict(), extra={
                 "bootstrap": {**trainer.state(), "library": self.library.state(),
                               "attempt": self.attempt, "budget_done": self.budget_done,
-                              "ledger": self.ledger.entries(), "replay": replay}})
+                              "ledger": self.ledger.entries(), "replay": replay,
+                              "replay_files": files}})
             remove_stale_replays(path, keep=replay)
 
     def _resume(self, path: Path) -> None:

@@ -77,6 +77,15 @@ class MixedReplay:
                 keys = tuple(k for k in keys if k != "label_success")  # resumed from before it
         self.online.extend(transitions.select(*keys, *(("next", k) for k in self.next_keys)))
 
+    def online_bytes(self) -> int:
+        """What the online rows stored so far occupy (a dump of the buffer writes as much)."""
+        if not len(self.online):
+            return 0
+        row = self.online.storage[0]
+        per_row = sum(t.numel() * t.element_size()
+                      for t in row.values(include_nested=True, leaves_only=True))
+        return per_row * len(self.online)
+
     def stored_keys(self):
         """The keys of the online rows stored so far (a resumed replay may predate some)."""
         stored = self.online.storage[0].keys()

@@ -22,6 +22,7 @@ fetch them only when the version changed.
 from __future__ import annotations
 
 import copy
+import errno
 import shutil
 import threading
 import time
@@ -31,7 +32,7 @@ from typing import Literal
 
 from tensordict import TensorDict
 
-from boss.checkpoint import CheckpointError
+from boss.checkpoint import CheckpointError, first_sentence
 from boss.config import ImitateRows
 from boss.data.dataset import SkillDataset
 from boss.episode import Episode
@@ -329,7 +330,14 @@ class Trainer:
             tmp = path.parent / f".{replay}.tmp"
             shutil.rmtree(tmp, ignore_errors=True)
             tmp.mkdir(parents=True)
-            self.replay.online.dumps(tmp)
+            try:
+                # the dump writes through memory maps, where a full disk is a SIGBUS that
+                # kills the process instead of an error: refuse before writing
+                check_free_space(tmp, self.replay.online_bytes())
+                self.replay.online.dumps(tmp)
+            except BaseException:
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise
             tmp.rename(path.parent / replay)
         return replay
 
@@ -346,12 +354,17 @@ class Trainer:
             if not folder.is_dir():
                 raise CheckpointError(f"checkpoint {path} names its replay {folder}, which is "
                                       "missing")
+            check_replay_files(folder, state.get("replay_files"), path)
             saved = state.get("language", [])  # the replay's language ids index this table
             self.table.add(saved)
             if self.table.texts[:len(saved)] != saved:
                 raise CheckpointError(f"checkpoint {path} was written with another offline "
                                       "dataset (its language table differs)")
-            self.replay.online.loads(folder)
+            try:
+                self.replay.online.loads(folder)
+            except Exception as err:  # a damaged dump fails in many ways
+                raise CheckpointError(f"checkpoint {path} names its replay {folder}, which is "
+                                      f"corrupt ({first_sentence(err)})") from None
             if len(self.replay.online):
                 self.replay.stored_keys()  # refuses a replay without the n-step fields it needs
         self.episodes, self.env_steps = state["episodes"], state["env_steps"]
@@ -362,6 +375,40 @@ class Trainer:
         if state.get("limiter") and self.mode == "async":
             self.limiter = SampleToInsertRatio(1.0, 0.0)
             self.limiter.load_state_dict(state["limiter"])
+
+
+FREE_SPACE_MARGIN_BYTES = 64 * 2**20  # what the checkpoint beside a dump may take, and more
+
+
+def check_free_space(folder: Path, needed_bytes: int) -> None:
+    """OSError(ENOSPC) unless ``folder``'s file system has room for ``needed_bytes`` and a
+    margin."""
+    free = shutil.disk_usage(folder).free
+    if free < needed_bytes + FREE_SPACE_MARGIN_BYTES:
+        raise OSError(errno.ENOSPC, f"No space left on device: a replay dump of "
+                      f"{needed_bytes / 2**20:.0f} MiB does not fit in the "
+                      f"{free / 2**20:.0f} MiB free", str(folder))
+
+
+def replay_files(folder: Path) -> dict[str, int]:
+    """Every file of a replay dump and its size: what the checkpoint naming the dump records
+    (TorchRL's ``loads`` reads a memory-mapped file cut short without complaint)."""
+    return {str(f.relative_to(folder)): f.stat().st_size
+            for f in sorted(folder.rglob("*")) if f.is_file()}
+
+
+def check_replay_files(folder: Path, recorded: dict[str, int] | None, path: Path) -> None:
+    """CheckpointError unless ``folder`` holds the files checkpoint ``path`` recorded, at their
+    sizes (checkpoints written before the record are not checked)."""
+    if recorded is None:
+        return
+    found = replay_files(folder)
+    for name, size in recorded.items():
+        if found.get(name) != size:
+            what = "is missing" if name not in found else (
+                f"has {found[name]:,} bytes of the {size:,} written")
+            raise CheckpointError(f"checkpoint {path} names its replay {folder}, which is "
+                                  f"corrupt ({name} {what})")
 
 
 def remove_stale_replays(path: Path, keep: str | None) -> None:

@@ -423,3 +423,50 @@ def test_bad_fault_settings_fail_with_one_line(household_checkpoint, tmp_path, f
                str(tmp_path / "r"), *flags)
     assert bad.returncode == 1 and message in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
+
+
+@pytest.fixture()
+def small_disk(tmp_path):
+    """A mounter of small tmpfs file systems (skips where mounting is not allowed)."""
+    mounted = []
+
+    def mount(where: Path, size: str) -> Path:
+        where.mkdir(parents=True, exist_ok=True)
+        done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs",
+                               str(where)],
+                              capture_output=True, text=True)
+        if done.returncode != 0:
+            pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
+        mounted.append(where)
+        return where
+
+    yield mount
+    for where in reversed(mounted):
+        subprocess.run(["umount", "-l", str(where)], capture_output=True)
+
+
+@pytest.mark.slow  # ~1 min each
+@pytest.mark.parametrize("full", ["run directory", "episode logs"])
+def test_a_full_disk_stops_the_run_with_one_line_and_no_half_written_file(
+        household_checkpoint, tmp_path, small_disk, full):
+    """The run directory on a 12 MB file system: the learner's replay dump is refused before
+    it writes (through memory maps a full disk is a SIGBUS). Only the episode logs' folder
+    on a 512 kB one: the rollout workers' MCAP writes fail, which no restart can mend, so the run
+    stops at once. Either way one line, and no temporary or half-written file remains but
+    the episode file being written, which reads as cut short."""
+    run = tmp_path / "run"
+    if full == "run directory":
+        small_disk(run, "12m")
+    else:
+        small_disk(run / "episodes", "512k")  # about a hundred episodes
+    proc = _start(household_checkpoint, run, 8000)
+    try:
+        code, stderr = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    lines = [line for line in stderr.splitlines() if line.startswith("boss: error")]
+    assert code == 1 and len(lines) == 1, stderr[-3000:]
+    assert "the run stopped: no space to write under" in lines[0]
+    assert "free some space" in lines[0]
+    assert not [p for p in run.rglob(".*")], list(run.rglob(".*"))

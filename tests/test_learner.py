@@ -264,6 +264,40 @@ def test_checkpoint_round_trip_restores_weights_optimiser_and_rng(tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 
 
+def test_a_writer_killed_mid_write_leaves_the_last_complete_checkpoint(tmp_path):
+    """SIGKILL at random moments of a process that writes checkpoints over one another: the
+    path always loads, holding one of the versions written in full; the next write removes
+    the killed writer's temporary file."""
+    import random
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "latest.pt"
+    writer = (
+        "import sys, torch\n"
+        "from boss.checkpoint import save_checkpoint\n"
+        "big = torch.zeros(4_000_000)\n"
+        "for version in range(10_000):\n"
+        "    save_checkpoint(sys.argv[1], {'version': version, 'big': big}, {})\n"
+        "    print(version, flush=True)\n")
+    rng = random.Random(0)
+    versions = []
+    for _ in range(4):
+        process = subprocess.Popen([sys.executable, "-c", writer, str(path)],
+                                   stdout=subprocess.PIPE, text=True)
+        assert process.stdout.readline()  # one checkpoint written in full
+        time.sleep(rng.uniform(0.0, 0.3))
+        process.send_signal(signal.SIGKILL)
+        process.wait()
+        versions.append(load_checkpoint(path)["learner"]["version"])
+    assert all(v >= 0 for v in versions)
+    save_checkpoint(path, {"version": -1}, {})
+    assert load_checkpoint(path)["learner"]["version"] == -1
+    assert [p.name for p in tmp_path.iterdir()] == ["latest.pt"]
+
+
 def test_broken_checkpoints_are_reported_and_never_replace_good_ones(tmp_path):
     path = tmp_path / "ckpt.pt"
     with pytest.raises(CheckpointError, match="does not exist"):

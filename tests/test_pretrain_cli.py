@@ -8,6 +8,8 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from test_cli import boss
 from tiny import TINY_NETWORK_FLAGS as TINY
 
+from boss.pretrained import SHIPPED
+
 
 def pretrain(household_dataset, run, *extra):
     return boss("pretrain", "--dataset", str(household_dataset), "--out", str(run), *TINY,
@@ -70,10 +72,18 @@ def test_pretrain_resume_and_evaluate(household_dataset, tmp_path):
 @pytest.mark.parametrize("setup, args, message", [
     ("missing", ["pretrain", "--dataset", "nowhere", "--out", "r"], "not a boss dataset"),
     ("corrupt", ["eval-skills", "--checkpoint", "bad.pt"], "corrupt or not a checkpoint"),
+    # text bytes reach the unpickler, whose memo lookup fails (once a 38-line KeyError)
+    ("junk", ["bootstrap", "household", "--checkpoint", "junk.pt", "--out", "r"],
+     "corrupt or not a checkpoint"),
+    ("truncated", ["eval-skills", "--checkpoint", "cut.pt"], "corrupt or not a checkpoint"),
+    ("directory", ["bootstrap", "household", "--checkpoint", ".", "--out", "r"],
+     "is a directory, not a checkpoint file"),
     ("none", ["eval-skills", "--checkpoint", "absent.pt"], "does not exist"),
 ])
 def test_bad_inputs_exit_1_with_one_line(tmp_path, setup, args, message):
     (tmp_path / "bad.pt").write_bytes(b"\x00" * 100)
+    (tmp_path / "junk.pt").write_bytes(b"junkjunkjunk" * 100)
+    (tmp_path / "cut.pt").write_bytes(SHIPPED.verify().read_bytes()[:100_000])
     result = boss(*args, cwd=tmp_path)
     assert result.returncode == 1, result.stderr
     lines = result.stderr.strip().splitlines()

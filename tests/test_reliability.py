@@ -138,13 +138,12 @@ def test_a_checkpoint_write_that_fails_leaves_the_previous_one_valid(
     online.save(path)
     online.ingest(episodes[1])
 
-    def crash(payload, file):
-        with open(file, "wb") as stream:
-            stream.write(b"half a checkpoint")
-        raise OSError("disk full")
+    def crash(payload, stream):
+        stream.write(b"half a checkpoint")
+        raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(checkpoint_module.torch, "save", crash)
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(OSError, match="No space left"):
         online.save(path)
     monkeypatch.undo()
     again = _learner(household_checkpoint, resume_from=path)
@@ -152,6 +151,55 @@ def test_a_checkpoint_write_that_fails_leaves_the_previous_one_valid(
     assert len(again.trainer.replay.online) == sum(lab.end - lab.start
                                                    for lab in episodes[0].labels)
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_a_damaged_replay_or_checkpoint_is_refused_in_one_line(household_checkpoint,
+                                                               episodes, tmp_path):
+    """Resuming from a checkpoint whose replay dump was cut short, or from a checkpoint cut
+    short itself, names the file and what is wrong (CheckpointError: one line on the CLI)."""
+    online = _learner(household_checkpoint)
+    for episode in episodes[:2]:
+        online.ingest(episode)
+    path = tmp_path / "latest.pt"
+    online.save(path)
+    replay = next(p for p in tmp_path.iterdir() if p.is_dir())
+    stored = max((f for f in replay.rglob("*") if f.is_file()), key=lambda f: f.stat().st_size)
+    stored.write_bytes(stored.read_bytes()[:7])
+    with pytest.raises(CheckpointError, match="which is corrupt") as refused:
+        _learner(household_checkpoint, resume_from=path)
+    assert "\n" not in str(refused.value) and str(replay) in str(refused.value)
+    path.write_bytes(path.read_bytes()[:1000])
+    with pytest.raises(CheckpointError, match="is corrupt or not a checkpoint"):
+        _learner(household_checkpoint, resume_from=path)
+
+
+def test_a_replay_dump_that_would_fill_the_disk_is_refused_before_writing(
+        household_checkpoint, episodes, tmp_path, monkeypatch):
+    """The dump writes through memory maps, where running out of disk is a SIGBUS that kills
+    the learner's process; it is refused up front instead (ENOSPC), nothing half-written
+    stays, and the checkpoint before it is still the one that loads."""
+    import errno
+    from collections import namedtuple
+
+    import learner.trainer as trainer_module
+
+    online = _learner(household_checkpoint)
+    online.ingest(episodes[0])
+    path = tmp_path / "latest.pt"
+    online.save(path)
+    online.ingest(episodes[1])
+    usage = namedtuple("usage", "total used free")
+    needed = online.trainer.replay.online_bytes()
+    assert needed > 0
+    monkeypatch.setattr(trainer_module.shutil, "disk_usage",
+                        lambda folder: usage(10**9, 10**9 - needed, needed))
+    with pytest.raises(OSError) as refused:
+        online.save(path)
+    assert refused.value.errno == errno.ENOSPC and "does not fit" in str(refused.value)
+    monkeypatch.undo()
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []
+    again = _learner(household_checkpoint, resume_from=path)
+    assert [k for k, _ in again.ledger.entries()] == [episodes[0].episode_id]
 
 
 @pytest.fixture()
@@ -183,6 +231,44 @@ def test_verify_passes_a_consistent_run_and_names_what_breaks(verified_run):
     files[1].unlink()  # stored episodes whose log is gone
     missing = boss("episodes", "verify", str(verified_run))
     assert missing.returncode == 1 and "logged 0 times" in missing.stdout
+
+
+def test_a_run_that_finished_no_episode_verifies_and_a_folder_that_is_no_run_does_not(
+        household_checkpoint, tmp_path):
+    """A budget too small for any episode to end leaves a checkpoint and no log file: a run
+    with 0 episodes (`boss report` tables it so), not a broken one."""
+    run = tmp_path / "run"
+    online = _learner(household_checkpoint)
+    online.save(run / "checkpoints" / "latest.pt")
+    (run / "summary.json").write_text(json.dumps({
+        "status": "complete", "episodes": 0, "updates": 0,
+        "env_steps_in_finished_episodes": 0, "episodes_unfinished_at_end": 8}))
+    ok = boss("episodes", "verify", str(run), "--json")
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    result = json.loads(ok.stdout)
+    assert result["ok"] and result["episodes_logged"] == result["episodes_stored"] == 0
+    (tmp_path / "empty").mkdir()
+    empty = boss("episodes", "verify", str(tmp_path / "empty"))
+    assert empty.returncode == 1 and "has no episode logs" in empty.stderr
+    assert len(empty.stderr.strip().splitlines()) == 1
+
+
+def test_a_log_file_that_is_no_mcap_is_named_and_one_cut_at_its_start_is_not(verified_run):
+    junk = verified_run / "episodes" / "worker07-i01-00000.mcap"
+    junk.write_bytes(b"garbage" * 50)
+    failed = boss("episodes", "verify", str(verified_run), "--json")
+    assert failed.returncode == 1
+    check = {c["name"]: c for c in json.loads(failed.stdout)["checks"]}["logs_readable"]
+    assert not check["ok"] and junk.name in check["detail"]
+    listed = boss("episodes", "ls", str(verified_run))
+    assert listed.returncode == 1
+    assert listed.stderr.strip().splitlines() == [
+        f"boss: error: {junk} is not an MCAP episode log (it does not begin with MCAP's "
+        "magic bytes)"]
+    junk.write_bytes(b"")  # a writer killed before its first bytes reached the disk
+    ok = boss("episodes", "verify", str(verified_run), "--json")
+    assert ok.returncode == 0, ok.stdout
+    assert json.loads(ok.stdout)["files_cut_short"] == [junk.name]
 
 
 def test_verify_counts_logged_but_unstored_episodes_only_for_unfinished_runs(verified_run,

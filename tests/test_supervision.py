@@ -211,6 +211,33 @@ def test_a_worker_failing_every_time_stops_the_run_with_a_checkpoint(tmp_path):
     assert learner.calls == ["save"]
 
 
+def test_a_worker_whose_disk_is_full_stops_the_run_at_once_without_a_restart(tmp_path):
+    """A full disk is not a worker's fault: no restart, no checkpoint attempt (it would fail
+    too), one line naming the folder and what to do."""
+    import errno
+
+    from actors.supervisor import RunError
+
+    learner = _FakeLearner()
+    full = OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "episodes" / "w"))
+    transport = _FakeTransport(learner, {0: [full, _result(0)], 1: [_result(1)]})
+    with pytest.raises(RunError) as stopped:
+        _supervisor(tmp_path, transport).run(previous=None)
+    assert str(stopped.value) == (
+        f"the run stopped: no space to write under {tmp_path} ({tmp_path / 'episodes' / 'w'}): "
+        "No space left on device; free some space, then start it again")
+    assert len(transport.started) == 2 and "save" not in learner.calls
+    # over quota, or over the file-size limit (a size-limited writer): the same; not others
+    from actors.supervisor import disk_full
+
+    assert disk_full(WorkerFailed(OSError(errno.EDQUOT, "quota")), tmp_path) is not None
+    assert disk_full(WorkerFailed(OSError(errno.EFBIG, "too large")), tmp_path) is not None
+    assert disk_full(WorkerFailed(OSError(errno.EIO, "I/O")), tmp_path) is None
+    (tmp_path / "checkpoints").mkdir()
+    (tmp_path / "checkpoints" / "latest.pt").touch()
+    assert "resume with --resume" in str(disk_full(full, tmp_path))
+
+
 def test_a_hung_worker_is_killed_on_ray_and_stops_a_local_run(tmp_path):
     from actors.supervisor import RunError
 

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +21,15 @@ FORMAT_VERSION = 1
 
 class CheckpointError(ValueError):
     """A checkpoint is missing, unreadable or does not fit the requested configuration."""
+
+
+def first_sentence(err: BaseException, limit: int = 120) -> str:
+    """What ``err`` says, cut to its first line and sentence (a one-line error's detail)."""
+    text = str(err).strip().splitlines()[0] if str(err).strip() else ""
+    text = text.split(". ")[0].rstrip(".")
+    if not text:
+        return type(err).__name__
+    return text if len(text) <= limit else text[:limit - 1] + "…"
 
 
 def rng_state() -> dict:
@@ -46,12 +53,49 @@ def save_checkpoint(path: Path, learner_state: dict, config: dict, extra: dict |
     payload = {"format": FORMAT, "format_version": FORMAT_VERSION,
                "config_json": json.dumps(config, sort_keys=True), "learner": learner_state,
                "rng": rng_state(), **(extra or {})}
+    _remove_dead_writers_files(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
+        with open(tmp, "wb") as stream:
+            torch.save(payload, stream)
+            stream.flush()
+            os.fsync(stream.fileno())  # on disk before it takes the name: a crash after the
+        os.replace(tmp, path)          # rename never finds a name on a half-written file
+        _fsync_directory(path.parent)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def _remove_dead_writers_files(path: Path) -> None:
+    """Temporary files of ``path`` that a killed writer (SIGKILL: no ``finally``) left."""
+    for tmp in path.parent.glob(f".{path.name}.tmp-*"):
+        pid = tmp.name.rsplit("-", 1)[-1]
+        if pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid)):
+            tmp.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    return True
+
+
+def _fsync_directory(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (where the platform can open a directory)."""
+    try:
+        descriptor = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(descriptor)
+    except OSError:
+        pass
+    finally:
+        os.close(descriptor)
 
 
 def slim_checkpoint(source: Path, dest: Path) -> dict:
@@ -86,17 +130,24 @@ def portable_config(config: dict) -> dict:
     return {**config, "dataset": dataset}
 
 
-def load_checkpoint(path: Path) -> dict:
-    """The checkpoint's payload with ``config`` decoded; CheckpointError when unusable."""
+def check_checkpoint_file(path: Path) -> Path:
+    """``path``, if a file is there; CheckpointError naming what is there otherwise."""
     path = Path(path)
+    if path.is_dir():
+        raise CheckpointError(f"checkpoint {path} is a directory, not a checkpoint file")
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist")
+    return path
+
+
+def load_checkpoint(path: Path) -> dict:
+    """The checkpoint's payload with ``config`` decoded; CheckpointError when unusable."""
+    path = check_checkpoint_file(path)
     try:
         payload = torch.load(path, weights_only=True, map_location="cpu")
-    except (RuntimeError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile, OSError) as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise CheckpointError(f"checkpoint {path} is corrupt or not a checkpoint ({first})"
-                              ) from None
+    except Exception as err:  # bytes that do not unpickle fail in many ways
+        raise CheckpointError(f"checkpoint {path} is corrupt or not a checkpoint "
+                              f"({first_sentence(err)})") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a boss checkpoint")
     if payload.get("format_version") != FORMAT_VERSION:

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
-from mcap.writer import CompressionType, IndexType, Writer
+from mcap.writer import MCAP0_MAGIC, CompressionType, IndexType, Writer
 
 from boss.envs.scene import get_scene, scene_names, scene_of
 
@@ -332,8 +332,14 @@ class EpisodeLogWriter:
 def iter_messages(path: Path, topics: frozenset[str] | None = None
                   ) -> Iterator[tuple[str, dict]]:
     """(topic, decoded JSON) of every message in ``path`` (of ``topics`` only, if given), in
-    file order. A file cut short yields everything up to its last complete chunk."""
+    file order. A file cut short yields everything up to its last complete chunk; a file that
+    does not begin as an MCAP file is refused (ValueError)."""
     with open(path, "rb") as stream:
+        start = stream.read(len(MCAP0_MAGIC))
+        if start != MCAP0_MAGIC[:len(start)]:  # shorter: a writer killed as it began
+            raise ValueError(f"{path} is not an MCAP episode log (it does not begin with "
+                             "MCAP's magic bytes)")
+        stream.seek(0)
         reader = NonSeekingReader(stream)
         try:
             for _schema, channel, message in reader.iter_messages(log_time_order=False):

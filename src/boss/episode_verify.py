@@ -31,24 +31,34 @@ def verify_run(run_dir: Path) -> dict:
 
     run_dir = Path(run_dir)
     files = log_files(run_dir)
-    if not files:
-        raise FileNotFoundError(f"{run_dir} has no episode logs (episodes/*.mcap)")
     checkpoint = run_dir / "checkpoints" / "latest.pt"
     if not checkpoint.is_file():
+        if not files:
+            raise FileNotFoundError(f"{run_dir} has no episode logs (episodes/*.mcap)")
         raise FileNotFoundError(f"{run_dir} has no checkpoint (checkpoints/latest.pt)")
+    # a run that finished no episode has no log file: its checks hold when its checkpoint
+    # stored none either
     state = load_checkpoint(checkpoint).get("bootstrap")
     if state is None:
         raise ValueError(f"{checkpoint} is not a bootstrapping checkpoint")
     summary_path = run_dir / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else None
-    records = [{**payload, "file": path.name} for path in files
-               for _, payload in iter_messages(path, frozenset({"/episode"}))]
-    checks = [_ids_unique(records), _ledger_logged(state, records),
+    records, unreadable = [], {}
+    for path in files:
+        try:
+            records += [{**payload, "file": path.name}
+                        for _, payload in iter_messages(path, frozenset({"/episode"}))]
+        except ValueError as err:  # not an MCAP file at all
+            unreadable[path] = str(err)
+    checks = [_check("logs_readable", list(unreadable.values()),
+                     f"{len(files)} files are MCAP logs"),
+              _ids_unique(records), _ledger_logged(state, records),
               _counters(state, summary), _nothing_lost(state, records, summary),
               _versions_monotone(records, run_dir)]
     return {"run_dir": str(run_dir), "ok": all(c["ok"] for c in checks), "checks": checks,
             "episodes_logged": len(records), "episodes_stored": len(state.get("ledger", [])),
-            "files": len(files), "files_cut_short": [p.name for p in files if _cut_short(p)],
+            "files": len(files),
+            "files_cut_short": [p.name for p in files if p not in unreadable and _cut_short(p)],
             "status": summary.get("status", "complete") if summary else "no summary"}
 
 

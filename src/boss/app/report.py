@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from boss.app.flags import Layouts, Methods, Seeds
+from boss.checkpoint import check_checkpoint_file
 from boss.config import ImitateRows, LLMConfig, PracticeBudget, PretrainConfig, flat_asdict
 from boss.envs.scene import get_scene, prompt_fingerprint, scene_of
 from boss.methods import DEFAULT_METHODS, Method, resolve_methods
@@ -110,8 +111,7 @@ class ReportConfig:
             if self.checkpoint is None:
                 raise ValueError("--checkpoint is required (the pretrained policy every "
                                  "method starts from), unless --aggregate-only")
-            if not Path(self.checkpoint).is_file():
-                raise FileNotFoundError(f"checkpoint {self.checkpoint} does not exist")
+            check_checkpoint_file(self.checkpoint)
 
 
 def _nonempty(items: tuple, what: str) -> list:
