@@ -97,6 +97,9 @@ class BootstrapRunConfig:
     llm_max_consecutive_failures: int = 10
     """After this many failed LLM calls in a row (per worker) the run stops with a checkpoint
     instead of falling back for good (which would turn BOSS into random chaining)."""
+    max_llm_restarts: int = 5
+    """An LLM replica whose process dies is restarted (it loads the model again) at most this
+    many times; calls meanwhile go to it again once it is back."""
     no_llm: bool = False
     """Start no LLM actor: chains are named by concatenating their annotations (BOSS-Rand as
     the paper states it, single-skill practice with --max-chain-skills 1). The oracle never
@@ -151,8 +154,9 @@ class BootstrapRunConfig:
         check_checkpoint_file(self.checkpoint)
         if self.dataset is not None and not (Path(self.dataset) / "manifest.json").is_file():
             raise FileNotFoundError(f"{self.dataset} is not a boss dataset")
-        if self.max_worker_restarts < 0 or self.max_learner_restarts < 0:
-            raise ValueError("max_worker_restarts and max_learner_restarts must be >= 0")
+        if min(self.max_worker_restarts, self.max_learner_restarts, self.max_llm_restarts) < 0:
+            raise ValueError("max_worker_restarts, max_learner_restarts and max_llm_restarts "
+                             "must be >= 0")
         if not self.worker_stall_timeout_s > 0:
             raise ValueError("worker_stall_timeout_s must be positive")
         if self.llm_max_consecutive_failures < 1:
@@ -426,7 +430,7 @@ def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset
         llm_args = LLMArgs(replace(llm, n_threads=cpus.threads(cpus.llm)),
                            scene_of(loop.floorplan).prompt_context(), run.llm_replicas,
                            run.llm_timeout_s, run.llm_max_consecutive_failures, cpus.llm,
-                           texts, texts_file)
+                           texts, texts_file, run.max_llm_restarts)
     transport = None
     try:
         if run.transport == "local":

@@ -81,6 +81,7 @@ class LLMArgs:
     # read them from there, so their constructor arguments stay small (inlined in the actor's
     # creation task rather than held in the object store, where a restart could lose them)
     skill_texts_file: Path | None = None
+    max_restarts: int = 5
 
     @staticmethod
     def texts_of(floorplan: str, dataset: Path) -> tuple[str, ...]:
@@ -131,7 +132,8 @@ class RayTransport:
             try:
                 self.pool = LLMPool(llm.config, llm.prompts, llm.num_replicas, llm.timeout_s,
                                     num_cpus_per_replica=llm.num_cpus_per_replica,
-                                    skill_texts_file=llm.skill_texts_file)
+                                    skill_texts_file=llm.skill_texts_file,
+                                    max_restarts=llm.max_restarts)
             except BaseException:  # the caller has no transport to shut down yet
                 ray.kill(self.learner_handle)
                 raise

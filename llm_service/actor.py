@@ -63,7 +63,8 @@ class LLMPool(LLMClient):
                  timeout_s: float = 120.0,
                  backend_factory: Callable | None = None, num_cpus_per_replica: float = 1.0,
                  embedder_factory: Callable | None = None, skill_texts: list[str] | None = None,
-                 max_consecutive_failures: int = 10, skill_texts_file: Path | None = None):
+                 max_consecutive_failures: int = 10, skill_texts_file: Path | None = None,
+                 max_restarts: int = 5):
         if num_replicas < 1:
             raise ValueError(f"num_replicas must be at least 1, got {num_replicas}")
         super().__init__(max_consecutive_failures)
@@ -72,7 +73,8 @@ class LLMPool(LLMClient):
         # large arguments would live in the object store, which a replica's restart cannot
         # count on: many texts travel as a file path (``skill_texts_file``) instead
         file = str(skill_texts_file) if skill_texts_file is not None else None
-        self.replicas = [LLMReplica.options(num_cpus=num_cpus_per_replica).remote(
+        self.replicas = [LLMReplica.options(num_cpus=num_cpus_per_replica,
+                                            max_restarts=max_restarts).remote(
             replica_config(config, i), prompts, backend_factory, embedder_factory, skill_texts,
             file) for i in range(num_replicas)]
         self._next = 0

@@ -470,3 +470,24 @@ def test_a_full_disk_stops_the_run_with_one_line_and_no_half_written_file(
     assert "the run stopped: no space to write under" in lines[0]
     assert "free some space" in lines[0]
     assert not [p for p in run.rglob(".*")], list(run.rglob(".*"))
+
+
+@pytest.mark.slow  # ~5 min
+def test_a_three_minute_soak_ends_with_verify_ok_and_its_kills_recorded(household_checkpoint,
+                                                                         tmp_path):
+    """`boss soak` on this machine: a BOSS run (packaged LLM, 2 workers, 2 LLM replicas, 2
+    learner ranks) whose processes are SIGKILLed at random for 3 minutes, the driver resumed
+    when it is the one killed; then the run completes and every check holds."""
+    out = tmp_path / "soak"
+    done = subprocess.run(
+        [sys.executable, "-m", "boss.app.cli", "soak", "--minutes", "3", "--out", str(out),
+         "--kill-every-s", "10", "--checkpoint", str(household_checkpoint)],
+        cwd=ROOT, env={**os.environ, "HF_HUB_OFFLINE": "1",
+                       "PYTHONPATH": f"{ROOT / 'src'}:{ROOT}"},
+        capture_output=True, text=True, timeout=1500, start_new_session=True)
+    assert done.returncode == 0, done.stdout + done.stderr[-3000:]
+    report = json.loads((out / "soak.json").read_text())
+    assert report["seconds"] >= 180 and report["kills_total"] >= 3, report
+    assert report["verify"]["ok"] and report["episodes_lost"] == 0, report
+    assert sum(report["kills"].values()) == report["kills_total"] == len(report["kill_log"])
+    assert report["episodes_stored"] == report["episodes_logged"] > 0

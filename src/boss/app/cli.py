@@ -23,6 +23,7 @@ import tyro
 from actors.launch import BootstrapRunConfig, RunError
 from boss.app.main_job import MainJobConfig
 from boss.app.report import ReportConfig
+from boss.app.soak import SoakConfig
 from boss.config import (
     BootstrapConfig,
     IQLConfig,
@@ -672,6 +673,31 @@ class EpisodesCommand:
         return self.command.run_command()
 
 
+@dataclass(frozen=True)
+class SoakCommand:
+    """A chaos soak: a BOSS run (packaged LLM, its workers, LLM replicas and learner ranks on
+    Ray) whose processes are SIGKILLed at random for --minutes (a killed driver is resumed),
+    then checked: verify, the ledger against the logs, the checkpoint and its replay
+    (DIR/soak.json). Exit status 1 when a check fails or an episode was lost."""
+
+    soak: Annotated[SoakConfig, tyro.conf.OmitArgPrefixes] = SoakConfig()
+
+    def run_command(self) -> int:
+        from boss.app.soak import run_soak
+
+        report = run_soak(self.soak)
+        kills = ", ".join(f"{kind} {n}" for kind, n in report["kills"].items()) or "none"
+        print(f"soak: {report['seconds']:.0f} s, {report['kills_total']} kills ({kills}; "
+              f"{report['kills_during_checkpoint_write']} during a checkpoint write); "
+              f"episodes logged {report['episodes_logged']}, lost {report['episodes_lost']}, "
+              f"lost in progress (counted) {report['episodes_lost_in_progress']}; verify "
+              f"{'ok' if report['verify']['ok'] else 'FAILED'}; "
+              f"{self.soak.out / 'soak.json'}")
+        for failure in report["verify"]["failures"]:
+            print(f"  {failure}", file=sys.stderr)
+        return 0 if report["verify"]["ok"] and report["episodes_lost"] == 0 else 1
+
+
 Command = (
     Annotated[QuickstartCommand, tyro.conf.subcommand("quickstart")]
     | Annotated[DatasetCommand, tyro.conf.subcommand("dataset")]
@@ -685,6 +711,7 @@ Command = (
     | Annotated[ReportCommand, tyro.conf.subcommand("report")]
     | Annotated[LLMCommand, tyro.conf.subcommand("llm")]
     | Annotated[EpisodesCommand, tyro.conf.subcommand("episodes")]
+    | Annotated[SoakCommand, tyro.conf.subcommand("soak")]
 )
 
 
