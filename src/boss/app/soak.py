@@ -2,9 +2,9 @@
 
 The run is the one a user starts (`boss bootstrap household` with the packaged LLM, its
 rollout workers, LLM replicas and learner ranks on Ray), in a subprocess of its own session.
-At random intervals (exponential, mean ``kill_every_s``) the soak picks a kind of process
-among those alive — a rollout worker, an LLM replica, the learner, a learner peer, or the
-driver itself — and one process of that kind at random, and SIGKILLs it. Some learner kills
+At random intervals (exponential, mean ``kill_every_s``) the soak picks one of the run's
+processes at random — a rollout worker, an LLM replica, the learner, a learner peer, or the
+driver itself, each process as likely as any other — and SIGKILLs it. Some learner kills
 wait for a checkpoint write to begin and strike during it. A killed driver takes its local Ray
 with it; the soak then resumes the run (``--resume``) as a user would.
 
@@ -192,8 +192,10 @@ class Soak:
 
     def _kill_one(self) -> None:
         listed = processes(self.driver.pid)
-        alive = [k for k in KINDS if k == "driver" or _of_kind(listed, k)]
-        kind = self.rng.choice(alive)
+        # one process at random: each of the run's processes is as likely as any other
+        victims = [("driver", self.driver.pid)] + [
+            (kind, pid) for kind in KINDS if kind != "driver" for pid in _of_kind(listed, kind)]
+        kind, pid = self.rng.choice(victims)
         during_write = False
         if kind == "learner" and self.rng.random() < self.config.write_kill_share:
             deadline = time.monotonic() + 3 * self.config.checkpoint_every_s
@@ -213,7 +215,8 @@ class Soak:
             kill._replaced_at = time.monotonic()
             return
         pids = _of_kind(listed, kind)
-        pid = self.rng.choice(pids)
+        if pid not in pids:
+            pid = self.rng.choice(pids)  # the one chosen was replaced while a write was awaited
         try:
             os.kill(pid, signal.SIGKILL)
         except ProcessLookupError:
