@@ -192,9 +192,15 @@ class Soak:
 
     def _kill_one(self) -> None:
         listed = processes(self.driver.pid)
-        # one process at random: each of the run's processes is as likely as any other
-        victims = [("driver", self.driver.pid)] + [
-            (kind, pid) for kind in KINDS if kind != "driver" for pid in _of_kind(listed, kind)]
+        # one process at random: each of the run's processes is as likely as any other; the
+        # driver once it has started its workers (killed while it starts up again and again,
+        # a run would never come back)
+        victims = [(kind, pid) for kind in KINDS if kind != "driver"
+                   for pid in _of_kind(listed, kind)]
+        if _of_kind(listed, "rollout worker"):
+            victims.append(("driver", self.driver.pid))
+        if not victims:
+            return
         kind, pid = self.rng.choice(victims)
         during_write = False
         if kind == "learner" and self.rng.random() < self.config.write_kill_share:
