@@ -159,11 +159,18 @@ def test_no_committed_result_names_a_directory_of_the_machine_it_was_made_on():
     from pathlib import Path
 
     absolute = re.compile(r'"/(?:[^"/\s]+/)+[^"/\s]*"')  # "/a/b...": two parts or more
+    # a path inside a longer string: a command's `--base /tmp/base`, `PY=/work/x/python`
+    embedded = re.compile(r"(?:^|[\s=:(,'\"])(/(?:tmp|work|root|home|mnt|Users|private|var|opt|"
+                          r"srv|data|scratch)/[^\s\"']*)")
     results = Path(__file__).resolve().parents[1] / "docs" / "results"
-    for path in results.rglob("*.json"):
-        found = absolute.findall(path.read_text())
+    for path in results.rglob("*"):
+        if not path.is_file() or path.suffix not in (".json", ".md", ".txt", ".sh", ".jsonl"):
+            continue
+        text = path.read_text()
+        found = [*absolute.findall(text), *embedded.findall(text)]
         assert not found, f"{path.relative_to(results)}: {found[:2]}"
-        _json.loads(path.read_text())
+        if path.suffix == ".json":
+            _json.loads(text)
 
 
 def test_publish_copies_small_files_merges_stages_and_refuses_another_plan(tmp_path):

@@ -1,6 +1,6 @@
-"""benchmarks/scale.py's calibration and throughput model (the part that projects to hardware
-we do not have, so a wrong term would go unnoticed): each term, the binding one, the splits of
-a node's cores."""
+"""The calibration and throughput model (``boss.scale_model``, the part that projects to
+hardware we do not have, so a wrong term would go unnoticed): each term, the binding one, the
+splits of a node's cores; and benchmarks/scale.py's measurements that feed it."""
 
 import importlib.util
 import sys
@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from boss import scale_model
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))  # spawned processes import `scale` by name
 spec = importlib.util.spec_from_file_location("scale", ROOT / "benchmarks" / "scale.py")
@@ -16,7 +18,7 @@ scale = importlib.util.module_from_spec(spec)
 sys.modules["scale"] = scale  # dataclasses look their module up
 spec.loader.exec_module(scale)
 
-COSTS = scale.Costs(worker_ms_per_env_step=15.0, learner_ms_per_update=40.0,
+COSTS = scale_model.Costs(worker_ms_per_env_step=15.0, learner_ms_per_update=40.0,
                     llm_ms_per_call=600.0, llm_calls_per_episode=0.36,
                     env_steps_per_episode=40.0, updates_per_episode=15.0, envs_per_worker=4,
                     weights_bytes=4_000_000, episode_bytes=200_000)
@@ -27,11 +29,11 @@ def test_calibration_divides_each_actors_cpu_time_by_its_work():
                             "env_steps": 4000, "updates": 1500},
            "env_steps": 4000, "episodes": 100, "llm_calls": 36, "llm_service_ms_total": 21600,
            "updates_per_trained_episode": 15.0}
-    assert scale.calibrate(run, 4_000_000, 200_000, 4) == COSTS
+    assert scale_model.calibrate(run, 4_000_000, 200_000, 4) == COSTS
 
 
 def test_each_term_of_the_model():
-    terms = scale.model(COSTS, workers=4, replicas=2, cores=2, nodes=3,
+    terms = scale_model.model(COSTS, workers=4, replicas=2, cores=2, nodes=3,
                         nic_bytes_per_s=1e9)["terms"]
     llm_ms_per_step = 600 * 0.36 / 40  # 5.4 ms of LLM answer per env step
     assert terms["workers"] == pytest.approx(4 * 1000 / (15 + llm_ms_per_step), abs=0.1)
@@ -44,39 +46,40 @@ def test_each_term_of_the_model():
 
 
 def test_the_binding_term_is_the_smallest_and_moves_as_parts_get_faster():
-    assert scale.model(COSTS, 1, 1)["binding"] == "workers"
-    assert scale.model(COSTS, 16, 1)["binding"] == "learner"
+    assert scale_model.model(COSTS, 1, 1)["binding"] == "workers"
+    assert scale_model.model(COSTS, 16, 1)["binding"] == "learner"
     fast_learner = replace(COSTS, learner_ms_per_update=4.0)
-    assert scale.model(fast_learner, 16, 1)["binding"] == "llm"
-    assert scale.model(fast_learner, 8, 4)["binding"] == "workers"
-    predicted = scale.model(COSTS, 16, 1)
+    assert scale_model.model(fast_learner, 16, 1)["binding"] == "llm"
+    assert scale_model.model(fast_learner, 8, 4)["binding"] == "workers"
+    predicted = scale_model.model(COSTS, 16, 1)
     assert predicted["env_steps_per_s"] == min(predicted["terms"].values())
 
 
 def test_node_tables_give_the_learner_a_core_and_each_replica_its_threads():
-    rows = scale.node_table(COSTS, cores=16, nodes=1)
+    rows = scale_model.node_table(COSTS, cores=16, nodes=1)
     assert [(r["workers"], r["llm_replicas"]) for r in rows] == [(13, 1), (11, 2), (9, 3),
                                                                  (7, 4)]
     assert all("network" not in r["terms"] for r in rows)  # one node: nothing crosses a link
-    cluster = scale.node_table(COSTS, cores=16, nodes=4)
+    cluster = scale_model.node_table(COSTS, cores=16, nodes=4)
     assert cluster[0]["workers"] == 61 and all("network" in r["terms"] for r in cluster)
 
 
-GROUP = scale.GroupCosts(gradient_share=0.8, allreduce_ms={2: 3.0, 4: 5.0},
+GROUP = scale_model.GroupCosts(gradient_share=0.8, allreduce_ms={2: 3.0, 4: 5.0},
                          gradient_bytes=8_000_000, batch_bytes=1_000_000)
 
 
 def test_a_learner_group_splits_the_shared_part_and_pays_the_all_reduce():
-    assert scale.learner_ms_per_update(COSTS, GROUP, 1) == 40.0
+    assert scale_model.learner_ms_per_update(COSTS, GROUP, 1) == 40.0
     # serial 20 % + a quarter of the shared 80 % + the all-reduce measured for 4 ranks
-    assert scale.learner_ms_per_update(COSTS, GROUP, 4) == pytest.approx(8 + 8 + 5)
+    assert scale_model.learner_ms_per_update(COSTS, GROUP, 4) == pytest.approx(8 + 8 + 5)
     # across nodes: a ring all-reduce, 2 (N-1)/N of the gradients, plus (N-1)/N of the rows
     over_link = (2 * 3 / 4 * 8_000_000 + 3 / 4 * 1_000_000) / 1e9 * 1000
-    assert scale.allreduce_ms(GROUP, 4, nodes=4, nic_bytes_per_s=1e9) == pytest.approx(over_link)
-    terms = scale.model(COSTS, 16, 4, learners=4, group=GROUP)["terms"]
+    assert scale_model.allreduce_ms(GROUP, 4, nodes=4, nic_bytes_per_s=1e9) == pytest.approx(
+        over_link)
+    terms = scale_model.model(COSTS, 16, 4, learners=4, group=GROUP)["terms"]
     assert terms["learner"] == pytest.approx(1000 * 40 / (21 * 15), abs=0.1)
     with pytest.raises(ValueError, match="no all-reduce measured for 3"):
-        scale.learner_ms_per_update(COSTS, GROUP, 3)
+        scale_model.learner_ms_per_update(COSTS, GROUP, 3)
 
 
 def test_a_rank_s_gradients_cost_their_fixed_part_whole_and_a_share_of_the_per_row_part():
@@ -84,24 +87,24 @@ def test_a_rank_s_gradients_cost_their_fixed_part_whole_and_a_share_of_the_per_r
     30 % of the update (of the 80 % that is gradients) four ranks save 3/4 of the 50 % per-row
     part only."""
     fixed = replace(GROUP, gradient_fixed_share=0.3)
-    assert scale.learner_ms_per_update(COSTS, fixed, 4) == pytest.approx(8 + 12 + 20 / 4 + 5)
-    assert scale.learner_ms_per_update(COSTS, fixed, 1) == 40.0
+    assert scale_model.learner_ms_per_update(COSTS, fixed, 4) == pytest.approx(8 + 12 + 20 / 4 + 5)
+    assert scale_model.learner_ms_per_update(COSTS, fixed, 1) == 40.0
 
 
 def test_an_overlapped_all_reduce_is_hidden_by_the_backward_up_to_its_last_bucket():
-    overlapped = scale.GroupCosts(gradient_share=0.8, allreduce_ms={2: 3.0, 4: 5.0},
+    overlapped = scale_model.GroupCosts(gradient_share=0.8, allreduce_ms={2: 3.0, 4: 5.0},
                                   gradient_bytes=8_000_000, batch_bytes=1_000_000,
                                   backward_share=0.5, buckets=5)
     # 4 ranks: a backward of 40 ms * 0.5 / 4 = 5 ms, 4/5 of it beside the sums: 4 ms hidden
-    assert scale.exposed_allreduce_ms(COSTS, overlapped, 4) == pytest.approx(1.0)
+    assert scale_model.exposed_allreduce_ms(COSTS, overlapped, 4) == pytest.approx(1.0)
     # 2 ranks: a 10 ms backward hides all but the last of 5 buckets
-    assert scale.exposed_allreduce_ms(COSTS, overlapped, 2) == pytest.approx(3.0 / 5)
-    assert scale.learner_ms_per_update(COSTS, overlapped, 4) == pytest.approx(8 + 8 + 1)
-    assert scale.exposed_allreduce_ms(COSTS, GROUP, 4) == 5.0  # one bucket: nothing hidden
+    assert scale_model.exposed_allreduce_ms(COSTS, overlapped, 2) == pytest.approx(3.0 / 5)
+    assert scale_model.learner_ms_per_update(COSTS, overlapped, 4) == pytest.approx(8 + 8 + 1)
+    assert scale_model.exposed_allreduce_ms(COSTS, GROUP, 4) == 5.0  # one bucket: nothing hidden
 
 
 def test_a_node_table_gives_every_learner_rank_a_core():
-    rows = scale.node_table(COSTS, cores=16, nodes=4, learners=4, group=GROUP)
+    rows = scale_model.node_table(COSTS, cores=16, nodes=4, learners=4, group=GROUP)
     assert rows[0]["workers"] == 64 - 4 - 2 and rows[0]["learners"] == 4
 
 

@@ -58,6 +58,7 @@ def _fake_episode_run():
 # recorder returns (a class: what it builds), or STOP to end the command there)
 COMMANDS = {
     ("quickstart",): ([], {"boss.app.main_job:run_main_job": STOP}),
+    ("soak",): ([], {"boss.app.soak:run_soak": STOP}),
     ("pretrain",): (["--dataset", "d", "--out", OUT], {"learner.pretrain:pretrain": STOP}),
     ("eval-skills",): (["--checkpoint", "c.pt"],
                        {"learner.checkpoint:evaluate_checkpoint": {"report": 1},
@@ -74,10 +75,10 @@ COMMANDS = {
     ("episodes", "stats"): (["run"], {"boss.episode_log:log_files": ["f"],
                                       "boss.episode_log:episode_stats": {"episodes": 1}}),
     ("episodes", "verify"): (["run"], {"boss.episode_verify:verify_run": _fake_episode_run()}),
-    ("episodes", "show"): (["run", "e1"], {"boss.app.cli:_read_episode": {"meta": {}},
-                                           "boss.app.cli:episode_text": "text"}),
+    ("episodes", "show"): (["run", "e1"], {"boss.app.episodes_cli:_read_episode": {"meta": {}},
+                                           "boss.app.episodes_cli:episode_text": "text"}),
     ("episodes", "export"): (["run", "e1", "--gif", "a.gif"],
-                             {"boss.app.cli:_read_episode": {},
+                             {"boss.app.episodes_cli:_read_episode": {},
                               "boss.episode_view:export_gif": 3}),
     ("episodes", "view"): (["run"], {"boss.episode_log:log_files": ["f"],
                                      "boss.episode_view:write_view": ["p"],
