@@ -259,9 +259,10 @@ class Soak:
             if self.driver.poll() is not None:
                 raise RuntimeError(f"the run ended during the soak: {self._driver_failed()}")
             if time.monotonic() >= next_kill and _logged_bytes(self.run_dir) > 0:
+                killed = len(self.kills)
                 self._kill_one()
                 next_kill = time.monotonic() + self.rng.expovariate(1 / c.kill_every_s)
-                if progress:
+                if progress and len(self.kills) > killed:
                     print(f"soak: {self._now():.0f} s, {len(self.kills)} kills "
                           f"({self.kills[-1].kind if self.kills else '-'})",
                           file=sys.stderr, flush=True)
