@@ -117,7 +117,7 @@ class LlamaCppBackend:
     """llama-cpp-python on this machine's CPU."""
 
     def __init__(self, model: str = "gemma3-270m", n_ctx: int = 2048, n_threads: int = 2,
-                 seed: int = 0, parallel_sequences: int = 16):
+                 seed: int = 0, parallel_sequences: int = 16, share_prefixes: bool = True):
         from llama_cpp import Llama
 
         _llama_cpp_logs_to_logger()
@@ -127,7 +127,7 @@ class LlamaCppBackend:
                          n_threads_batch=n_threads, seed=seed, verbose=False)
         self._n_threads = n_threads
         self._parallel_n_seq = parallel_sequences
-        self.share_prefixes = True  # see decode_together
+        self.share_prefixes = share_prefixes  # see decode_together
         # multi-sequence contexts, made on first use, by (cut vocabulary?, single sample?):
         # single samples (summaries) get their own, so that their prompt and the proposals'
         # each stay in a KV cache instead of evicting one another

@@ -84,7 +84,7 @@ def make_backend(config: LLMConfig):
     if config.server_url:
         return OpenAIBackend(config.server_url, model=config.model)
     return LlamaCppBackend(config.model, n_ctx=config.n_ctx, n_threads=config.n_threads,
-                           seed=config.seed)
+                           seed=config.seed, share_prefixes=config.share_prefixes)
 
 
 def _normalised(text: str) -> str:

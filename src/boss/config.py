@@ -168,6 +168,9 @@ class LLMConfig:
     parallel_samples: bool = True
     """Decode a proposal's N samples together, one llama.cpp batch per token over a shared
     prompt (the same draws as one after another, in less time); off: one after another."""
+    share_prefixes: bool = True
+    """With parallel samples, feed the samples that drew the same tokens so far once (they
+    share the KV cells until they differ): the same draws, fewer tokens decoded."""
     sample_vocab_frequent: int = 32768
     """Sample from a copy of the local model whose output layer keeps only the tokens of the
     prompts and the environment's skill annotations, plus this many of its most frequent
