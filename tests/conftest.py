@@ -59,6 +59,42 @@ def jaco_checkpoint(jaco_dataset) -> Path:
     return _tiny_pretrain(jaco_dataset, jaco_dataset.parent / "pre", 2)
 
 
+# Fixtures that several test modules share (their helpers are in support.py: no test module
+# imports another).
+
+
+@pytest.fixture(scope="session")
+def boss():
+    """The ``boss`` command's runner (``support.boss``): ``boss(*args, cwd=None, timeout=600)``
+    runs the virtualenv's ``boss`` in a subprocess and returns the finished process, its output
+    captured as text."""
+    from support import boss as run
+
+    return run
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    """3 household episodes of the scripted BOSS loop (values, a frame every 4 steps) logged by
+    worker 1 in files of 2 episodes: the run directory, and the episodes."""
+    from support import HEAT_MUG, PICK_MUG, Scripted, bootstrapper, run_episodes
+
+    from boss.episode_log import EpisodeLogWriter
+
+    script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG}, {(PICK_MUG, HEAT_MUG): "Heat the mug."})
+    loop = bootstrapper(script)
+    loop.frame_every = 4
+    loop.log_values = True
+    episodes = run_episodes(loop, 3)
+    out = tmp_path_factory.mktemp("run")
+    writer = EpisodeLogWriter(out / "episodes", worker_id=1, episodes_per_file=2)
+    for i, episode in enumerate(episodes):
+        writer.write(episode, f"w1-{i:05d}", {"seed": 0, "policy_version": 3 + i,
+                                              "library_version": 1})
+    writer.close()
+    return out, episodes
+
+
 def pytest_collection_modifyitems(config, items):
     """`-m gpu` tests skip on a machine without CUDA (this one): they are written to run on a
     GPU machine as they are."""

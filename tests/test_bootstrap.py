@@ -1,102 +1,20 @@
 """The BOSS loop on a scripted tiny run: the expert stands in for the policy, a scripted LLM
 for the language model, so chains, relabelled records and library growth are exact."""
 
-import numpy as np
 import pytest
 import torch
+from support import HEAT_MUG, PICK_MUG, Scripted, bootstrapper, run_episodes
 from tiny import HOUSEHOLD_PRETRAIN_UPDATES
 
 from boss.bootstrap import Bootstrapper
 from boss.config import BootstrapConfig
-from boss.envs.household.expert import Expert, SkillInfeasible
-from boss.envs.household.state import HouseState
-from boss.envs.household.world import NUM_ACTIONS, ROTATE_LEFT
 from boss.envs.scene import get_scene, scene_of
 from boss.episode import Episode, Label, Segment, labelled_transitions, relabel
 from boss.library import LibrarySkill, SkillLibrary
 
 PROMPTS = get_scene("household").prompt_context()
 
-PICK_MUG = "Pick up the mug on the counter next to the sink."
-HEAT_MUG = "Microwave the mug and take it back out."
 PLACE_MUG = "Place the mug on the dining table in the kitchen."
-
-
-class OneHotEmbedder:
-    """Each distinct text gets its own axis, so values can single out a text."""
-
-    def __init__(self):
-        self.axes: dict[str, int] = {}
-
-    def __call__(self, texts):
-        rows = torch.zeros(len(texts), 512)
-        for i, t in enumerate(texts):
-            rows[i, self.axes.setdefault(t, len(self.axes))] = 1.0
-        return rows
-
-
-class Scripted:
-    """Expert actions for each household's current primitive; values prefer one text; the
-    LLM proposes a fixed next skill and names chains from a table."""
-
-    def __init__(self, first: str, proposals: dict, names: dict, act_expertly=True):
-        self.embed = OneHotEmbedder()
-        self.first, self.proposals, self.names = first, proposals, names
-        # True, False, or the annotations the expert is allowed to carry out
-        self.act_expertly = act_expertly
-        self.boss: Bootstrapper | None = None
-        self.propose_calls, self.summarize_calls = [], []
-
-    def values(self, obs, language):
-        target = self.embed([self.first])[0]
-        return (language @ target).float() + 0.0
-
-    def policy_logits(self, obs, language):
-        world = self.boss.env.world
-        logits = torch.full((world.num_envs, NUM_ACTIONS), -10.0)
-        for env in range(world.num_envs):
-            action = ROTATE_LEFT
-            skill = self.boss._pending[env]
-            index = int(self.boss._prims_done[env])
-            allowed = (self.act_expertly if isinstance(self.act_expertly, bool)
-                       else skill is not None and skill.annotations[index] in self.act_expertly)
-            if allowed and skill is not None:
-                primitive = skill.primitives[index]
-                try:
-                    action = Expert(world.plans[env]).act(HouseState.of(world, env), primitive)
-                except SkillInfeasible:
-                    pass
-            logits[env, action] = 10.0
-        return logits
-
-    def propose(self, texts, chain):
-        self.propose_calls.append(list(chain))
-        probs = np.array([float(t == self.proposals[chain[-1]]) for t in texts])
-        return probs, {"operation": "propose", "chain": list(chain)}
-
-    def summarize(self, chain):
-        self.summarize_calls.append(list(chain))
-        return self.names[tuple(chain)], {"operation": "summarize", "chain": list(chain)}
-
-
-def bootstrapper(script: Scripted, library=None, num_envs=1, **config):
-    config = BootstrapConfig(**{"floorplan": "unseen-0", "epsilon": 0.0, **config})
-    env = scene_of(config.floorplan).skill_env(config.floorplan, num_envs,
-                                              config.max_steps_per_primitive)
-    boss = Bootstrapper(config, env, library or SkillLibrary.initial(config.floorplan),
-                        script.policy_logits, script.values, script.embed, script.propose,
-                        script.summarize)
-    script.boss = boss
-    return boss
-
-
-def run_episodes(boss: Bootstrapper, n: int, max_steps: int = 2000) -> list[Episode]:
-    done = []
-    for _ in range(max_steps):
-        done += boss.step()
-        if len(done) >= n:
-            return done
-    raise AssertionError("episodes did not finish")
 
 
 def test_initial_library_is_the_floorplans_primitives():

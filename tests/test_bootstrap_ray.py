@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 
 import pytest
-from test_cli import boss
 
 from boss.episode_log import read_episodes
 
@@ -26,7 +25,7 @@ TINY_RUN = ["--num-workers", "2", "--envs-per-worker", "2", "--updates-per-episo
 
 
 @pytest.mark.slow  # ~2 min; CI runs Ray bootstrapping in the quickstart and the kitchen e2e test
-def test_two_workers_through_the_cli_then_resume_and_evaluate(household_checkpoint, tmp_path):
+def test_two_workers_through_the_cli_then_resume_and_evaluate(boss, household_checkpoint, tmp_path):
     run = tmp_path / "run"
     result = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
                   str(run),
@@ -83,7 +82,7 @@ def test_two_workers_through_the_cli_then_resume_and_evaluate(household_checkpoi
     assert len(json.loads(evaluated.stdout)["tasks"]) == 10
 
 
-def test_bad_inputs_fail_with_one_line(household_checkpoint, tmp_path):
+def test_bad_inputs_fail_with_one_line(boss, household_checkpoint, tmp_path):
     missing = boss("bootstrap", "household", "--checkpoint", str(tmp_path / "nope.pt"),
                    "--out", str(tmp_path / "r"))
     assert missing.returncode == 1 and "does not exist" in missing.stderr
@@ -167,7 +166,7 @@ def test_ray_job_submit_against_a_local_cluster(household_checkpoint, tmp_path):
 
 def test_online_learner_ingests_versions_weights_and_resumes_the_library(
         household_checkpoint, tmp_path):
-    from test_bootstrap import HEAT_MUG, PICK_MUG, Scripted, bootstrapper, run_episodes
+    from support import HEAT_MUG, PICK_MUG, Scripted, bootstrapper, run_episodes
 
     from boss.library import LibrarySkill, SkillLibrary
     from learner.online import OnlineLearner
@@ -324,7 +323,7 @@ def test_weights_are_served_while_every_workers_ingests_wait_for_the_learner():
 
 
 @pytest.mark.gpu
-def test_a_cuda_learner_through_ray_trains_and_publishes(household_checkpoint, tmp_path):
+def test_a_cuda_learner_through_ray_trains_and_publishes(boss, household_checkpoint, tmp_path):
     """`boss bootstrap --learner-device cuda` on a local Ray: the learner actor reserves the
     GPU, updates there, and the CPU workers act with the weights it publishes."""
     run = tmp_path / "run"

@@ -1,35 +1,9 @@
 """The ``boss`` command through its real entry point: outputs, exit codes, one-line errors."""
 
 import json
-import os
-import re
-import shutil
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
-
-BOSS = shutil.which("boss", path=str(Path(sys.executable).parent)) or "boss"
-
-
-def boss(*args, cwd=None, timeout=600):
-    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
-    return subprocess.run([BOSS, *args], capture_output=True, text=True, cwd=cwd, env=env,
-                          timeout=timeout)
-
-
-# what Ray prints of its own: its Python logger's lines, its C++ core's, its workers' output
-RAY_LOG_LINE = re.compile(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3}\s+(DEBUG|INFO|WARNING|ERROR)\s"
-                          r"|\[\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3} [DIWEF] \d+ \d+\]"
-                          r"|\((raylet|pid=\d+|\w+ pid=\d+)\) )")
-
-
-def assert_no_ray_log_line(result) -> None:
-    """A run's terminal output (the progress bar's carriage returns split into lines) holds
-    nothing Ray printed on its own."""
-    lines = (result.stdout + result.stderr).replace("\r", "\n").splitlines()
-    assert [line for line in lines if RAY_LOG_LINE.match(line.strip())] == []
+from support import assert_no_ray_log_line
 
 
 @pytest.mark.parametrize("args", [
@@ -40,7 +14,7 @@ def assert_no_ray_log_line(result) -> None:
     ["launch-rockets"],
     [],
 ])
-def test_malformed_arguments_exit_2_with_one_line(args, tmp_path):
+def test_malformed_arguments_exit_2_with_one_line(boss, args, tmp_path):
     result = boss(*args, cwd=tmp_path)
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
@@ -57,14 +31,14 @@ def test_malformed_arguments_exit_2_with_one_line(args, tmp_path):
     (["report", "jaco", "--floorplans", "unseen-0"],
      "--floorplans unseen-0 is a layout of the household: run `boss report household`"),
 ])
-def test_wrong_values_exit_1_with_one_line(args, message, tmp_path):
+def test_wrong_values_exit_1_with_one_line(boss, args, message, tmp_path):
     result = boss(*args, cwd=tmp_path)
     assert result.returncode == 1
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], result.stderr
 
 
-def test_tasks_json_lists_the_suite():
+def test_tasks_json_lists_the_suite(boss):
     result = boss("tasks", "household", "--json")
     assert result.returncode == 0, result.stderr
     suite = json.loads(result.stdout)
@@ -79,7 +53,7 @@ def test_tasks_json_lists_the_suite():
             assert task["length"] == len(task["primitives"]) and 2 <= task["length"] <= 8
 
 
-def test_dataset_command_writes_and_refuses_to_overwrite(tmp_path):
+def test_dataset_command_writes_and_refuses_to_overwrite(boss, tmp_path):
     out = tmp_path / "ds"
     args = ["dataset", "household", "--out", str(out), "--num-trajectories", "40", "--seed", "5",
             "--num-parallel-envs", "8"]
@@ -93,7 +67,7 @@ def test_dataset_command_writes_and_refuses_to_overwrite(tmp_path):
     assert json.loads((out / "manifest.json").read_text()) == manifest
 
 
-def test_floorplans_command_lists_and_draws():
+def test_floorplans_command_lists_and_draws(boss):
     listing = boss("floorplans", "household")
     assert listing.returncode == 0 and len(listing.stdout.splitlines()) == 45
     drawing = boss("floorplans", "household", "--show", "unseen-2")
@@ -104,7 +78,7 @@ def test_floorplans_command_lists_and_draws():
     assert "fridge" in drawing.stdout and len(drawing.stdout.splitlines()) >= plan.height
 
 
-def test_quickstart_refuses_data_the_shipped_policy_was_not_trained_on(tmp_path):
+def test_quickstart_refuses_data_the_shipped_policy_was_not_trained_on(boss, tmp_path):
     result = boss("quickstart", "--out", str(tmp_path / "run"), "--num-trajectories", "80")
     assert result.returncode != 0 and "--pretrain" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
@@ -113,7 +87,7 @@ def test_quickstart_refuses_data_the_shipped_policy_was_not_trained_on(tmp_path)
     assert not (tmp_path / "run").exists()  # refused before anything ran
 
 
-def test_quickstart_end_to_end(tmp_path):
+def test_quickstart_end_to_end(boss, tmp_path):
     """The README's first command on a tiny budget (--pretrain, so that a tiny policy can
     stand in for the shipped one): dataset, pretraining, then the report over two seeds
     (BOSS-Rand and BOSS bootstrapping on local Ray with a real LLM, the matched No Bootstrap

@@ -5,31 +5,13 @@ import json
 import shutil
 from pathlib import Path
 
-import pytest
 from mcap.reader import make_reader
-from test_bootstrap import HEAT_MUG, PICK_MUG, Scripted, bootstrapper, run_episodes
-from test_cli import boss
+from support import HEAT_MUG, PICK_MUG
 from viewer_check import assert_logs_pass_the_checker, doctor_findings
 
-from boss.episode_log import EpisodeLogWriter, iter_messages, read_episode, read_episodes
+from boss.episode_log import iter_messages, read_episode, read_episodes
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
-    script = Scripted(PICK_MUG, {PICK_MUG: HEAT_MUG}, {(PICK_MUG, HEAT_MUG): "Heat the mug."})
-    loop = bootstrapper(script)
-    loop.frame_every = 4
-    loop.log_values = True
-    episodes = run_episodes(loop, 3)
-    out = tmp_path_factory.mktemp("run")
-    writer = EpisodeLogWriter(out / "episodes", worker_id=1, episodes_per_file=2)
-    for i, episode in enumerate(episodes):
-        writer.write(episode, f"w1-{i:05d}", {"seed": 0, "policy_version": 3 + i,
-                                              "library_version": 1})
-    writer.close()
-    return out, episodes
 
 
 def test_files_hold_chunks_of_episodes_readable_by_the_stock_reader(run_dir):
@@ -87,7 +69,7 @@ def test_a_truncated_file_reads_up_to_its_last_complete_chunk(run_dir, tmp_path)
     assert partial == full[:len(partial)]
 
 
-def test_episodes_commands(run_dir, tmp_path):
+def test_episodes_commands(boss, run_dir, tmp_path):
     out, episodes = run_dir
     listing = boss("episodes", "ls", str(out))
     assert listing.returncode == 0, listing.stderr

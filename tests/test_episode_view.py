@@ -8,8 +8,6 @@ import urllib.request
 from pathlib import Path
 
 import pytest
-from test_cli import boss
-from test_episode_log import run_dir  # noqa: F401 (the fixture: 3 logged household episodes)
 from viewer_check import assert_viewer_shows_the_run
 
 from boss.episode_log import png_bytes, read_episode
@@ -17,7 +15,7 @@ from boss.episode_view import episode_data, logged_pictures, replay_of, write_vi
 
 
 def test_an_episode_page_holds_every_step_a_picture_each_and_the_llm_calls_at_their_steps(
-        run_dir):  # noqa: F811
+        run_dir):
     out, episodes = run_dir
     data = episode_data(read_episode(out, "w1-00000"))
     episode = episodes[0]
@@ -38,7 +36,7 @@ def test_an_episode_page_holds_every_step_a_picture_each_and_the_llm_calls_at_th
 
 
 def test_a_replay_redraws_the_logged_frames_exactly_and_says_where_a_log_leaves_it(
-        run_dir):  # noqa: F811
+        run_dir):
     """The replayed pictures at the logged frames' steps are those frames, byte for byte
     (the map beside the agent's view); an episode whose actions no longer lead to its logged
     observations keeps its pictures up to there and says where it diverged."""
@@ -76,7 +74,7 @@ def test_a_replay_redraws_the_logged_frames_exactly_and_says_where_a_log_leaves_
     assert shown == set(range(moved + 1)) | set(frames)
 
 
-def test_the_viewer_is_self_contained_and_filters_by_worker_outcome_library(run_dir,  # noqa: F811
+def test_the_viewer_is_self_contained_and_filters_by_worker_outcome_library(run_dir,
                                                                             tmp_path):
     out, _ = run_dir
     pages = write_view(out, tmp_path / "view")
@@ -93,13 +91,13 @@ def test_the_viewer_is_self_contained_and_filters_by_worker_outcome_library(run_
     assert [p.name for p in only] == ["index.html", "w1-00001.html"]
 
 
-def test_a_browser_draws_the_index_and_an_episode_at_a_step(run_dir, tmp_path):  # noqa: F811
+def test_a_browser_draws_the_index_and_an_episode_at_a_step(boss, run_dir, tmp_path):
     out, _ = run_dir
     seen = assert_viewer_shows_the_run(out, tmp_path / "view", boss, expect_llm=True)
     assert seen["index"].stat().st_size > 0 and seen["episode"].stat().st_size > 0
 
 
-def test_view_refuses_bad_input_in_one_line(run_dir, tmp_path):  # noqa: F811
+def test_view_refuses_bad_input_in_one_line(boss, run_dir, tmp_path):
     out, _ = run_dir
     empty = boss("episodes", "view", str(tmp_path))
     assert empty.returncode == 1 and "has no episode logs" in empty.stderr
@@ -110,7 +108,7 @@ def test_view_refuses_bad_input_in_one_line(run_dir, tmp_path):  # noqa: F811
     assert wrong.returncode != 0 and wrong.stdout == ""
 
 
-def test_serve_answers_on_loopback(run_dir, tmp_path):  # noqa: F811
+def test_serve_answers_on_loopback(run_dir, tmp_path):
     import threading
     from http.server import ThreadingHTTPServer
 
@@ -149,7 +147,7 @@ def test_serve_answers_on_loopback(run_dir, tmp_path):  # noqa: F811
 
 
 @pytest.mark.slow  # ~3 min: a real run long enough for the shipped policy to chain skills
-def test_a_real_boss_run_s_pages_show_the_llm_at_the_steps_it_was_asked(household_dataset,
+def test_a_real_boss_run_s_pages_show_the_llm_at_the_steps_it_was_asked(boss, household_dataset,
                                                                           tmp_path):
     """The shipped policy practising with the packaged Gemma for 800 steps completes
     primitives, so the LLM is asked for next skills and names: the browser must show those

@@ -15,27 +15,20 @@ import time
 from pathlib import Path
 
 import pytest
-from test_cli import boss
+import support
+from support import FAST_RUN, run_flags
 
 from boss.episode_log import read_episodes
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _run_flags(checkpoint_every_s: int) -> list[str]:
-    return ["--num-workers", "2", "--envs-per-worker", "2", "--updates-per-episode", "2",
-            "--warmup-episodes", "0", "--max-steps-per-primitive", "20", "--frame-every", "0",
-            "--next-skill", "random", "--no-llm", "--checkpoint-every-s",
-            str(checkpoint_every_s), "--episodes-per-file", "4"]
-
-
-FAST_RUN = _run_flags(checkpoint_every_s=3)
 # a run a fault is injected into: its workers must still be running once episodes are logged
 # and a periodic checkpoint is written, on a busy machine or an idle one (600 steps took about
 # a minute on a busy 2-core machine and 7 s on the same machine idle, where the run had ended
 # before its first periodic checkpoint, so there was no worker left to kill)
 MID_RUN_STEPS = 1500
-MID_RUN = _run_flags(checkpoint_every_s=1)
+MID_RUN = run_flags(checkpoint_every_s=1)
 
 
 def _start(checkpoint, run, steps, *extra, flags=FAST_RUN):
@@ -116,7 +109,7 @@ def _signal_mid_run(checkpoint, run: Path, actor: str, sig: int, episodes: int, 
 
 
 def _verify(run: Path) -> dict:
-    checked = boss("episodes", "verify", str(run), "--json")
+    checked = support.boss("episodes", "verify", str(run), "--json")
     assert checked.returncode == 0, checked.stdout + checked.stderr
     return json.loads(checked.stdout)
 
@@ -226,7 +219,7 @@ def test_a_learner_rank_killed_mid_run_restarts_the_group_from_its_checkpoint(
 
 @pytest.mark.slow  # ~1.5 min
 def test_a_killed_driver_resumes_to_the_total_budget_without_changing_earlier_files(
-        household_checkpoint, tmp_path):
+        boss, household_checkpoint, tmp_path):
     run = tmp_path / "run"
     proc = _start(household_checkpoint, run, MID_RUN_STEPS, flags=MID_RUN)
     try:
@@ -264,7 +257,7 @@ def test_a_killed_driver_resumes_to_the_total_budget_without_changing_earlier_fi
 
 
 @pytest.mark.slow  # ~1 min
-def test_sigterm_stops_gracefully_and_the_run_resumes(household_checkpoint, tmp_path):
+def test_sigterm_stops_gracefully_and_the_run_resumes(boss, household_checkpoint, tmp_path):
     run = tmp_path / "run"
     proc = _start(household_checkpoint, run, 4000)
     try:
@@ -293,7 +286,7 @@ def test_sigterm_stops_gracefully_and_the_run_resumes(household_checkpoint, tmp_
 
 @pytest.mark.slow  # ~1 min
 def test_a_dead_llm_stops_the_run_with_one_line_instead_of_random_chaining(
-        household_checkpoint, tmp_path):
+        boss, household_checkpoint, tmp_path):
     run = tmp_path / "run"
     # the LLM is asked only after a first skill succeeds, which the barely trained policy
     # rarely manages: long primitive budgets and a breaker at 2 make the stop certain
@@ -418,7 +411,8 @@ def test_a_run_without_ray_authentication_is_refused(household_checkpoint, tmp_p
     (["--resume", "--resume-auto"], "not both"), (["--max-worker-restarts", "-1"], ">= 0"),
     (["--num-learners", "0"], "at least 1"),
     (["--num-learners", "2", "--transport", "local"], "needs Ray")])
-def test_bad_fault_settings_fail_with_one_line(household_checkpoint, tmp_path, flags, message):
+def test_bad_fault_settings_fail_with_one_line(boss, household_checkpoint, tmp_path, flags,
+                                               message):
     bad = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
                str(tmp_path / "r"), *flags)
     assert bad.returncode == 1 and message in bad.stderr

@@ -210,9 +210,7 @@ def test_a_replay_saved_before_label_success_existed_still_samples_and_grows(jac
 
 
 @pytest.mark.slow  # the end-to-end test below runs `boss bootstrap jaco` on Ray in CI
-def test_boss_bootstrap_jaco_runs_on_ray_and_its_logs_verify(jaco_checkpoint, tmp_path):
-    from test_cli import boss
-
+def test_boss_bootstrap_jaco_runs_on_ray_and_its_logs_verify(boss, jaco_checkpoint, tmp_path):
     run = tmp_path / "run"
     result = boss("bootstrap", "jaco", "--checkpoint", str(jaco_checkpoint), "--out", str(run),
                   "--num-env-steps", "160", "--num-workers", "1", "--envs-per-worker", "2",
@@ -232,10 +230,10 @@ def test_boss_bootstrap_jaco_runs_on_ray_and_its_logs_verify(jaco_checkpoint, tm
     assert "holds a jaco policy; unseen-0 needs a household one" in wrong.stderr
 
 
-def test_pretrain_bootstrap_eval_end_to_end_through_the_cli(tmp_path):
+def test_pretrain_bootstrap_eval_end_to_end_through_the_cli(boss, tmp_path):
     """The issue's tiny pipeline: dataset -> pretrain -> bootstrap (BOSS with the packaged
     LLM) -> zero-shot eval on the four tasks, with and without ProgPrompt."""
-    from test_cli import assert_no_ray_log_line, boss
+    from support import assert_no_ray_log_line
     from viewer_check import (
         assert_logs_pass_the_checker,
         assert_replay_redraws_the_logged_frames,
@@ -284,11 +282,9 @@ def test_pretrain_bootstrap_eval_end_to_end_through_the_cli(tmp_path):
 
 
 @pytest.mark.slow  # ~2 min
-def test_boss_report_jaco_compares_methods_with_success_by_task_length(jaco_checkpoint,
+def test_boss_report_jaco_compares_methods_with_success_by_task_length(boss, jaco_checkpoint,
                                                                         tmp_path):
     """On the validation layout, where settings are chosen."""
-    from test_cli import boss
-
     out = tmp_path / "report"
     methods = {"no-bootstrap", "boss-rand", "progprompt", "oracle"}
     result = boss("report", "jaco", "--out", str(out), "--checkpoint", str(jaco_checkpoint),
@@ -322,7 +318,7 @@ def test_boss_report_jaco_compares_methods_with_success_by_task_length(jaco_chec
 
 
 @pytest.mark.slow  # ~4 min idle: a policy that picks the bowl needs a real (if short) pretraining
-def test_a_real_kitchen_run_s_pages_show_the_cameras_and_the_llm_at_its_steps(tmp_path):
+def test_a_real_kitchen_run_s_pages_show_the_cameras_and_the_llm_at_its_steps(boss, tmp_path):
     """The tiny end-to-end run's 10-update policy completes no primitive, so its kitchen
     pages may hold no LLM call. A policy pretrained on 1,500 trajectories for 6,000 updates
     picks the bowl in the validation arrangement now and then (seed 0: 4 of 12 sampled
@@ -330,7 +326,6 @@ def test_a_real_kitchen_run_s_pages_show_the_cameras_and_the_llm_at_its_steps(tm
     jaco-val (~37 episodes that start with the pick) BOSS asks the packaged Gemma for a next
     skill and a name; a browser must show those transcripts, and the cameras of every step
     re-rendered from the logs alone (no /frame logged). The held-out `jaco` is not used."""
-    from test_cli import boss
     from viewer_check import assert_logs_pass_the_checker, assert_viewer_shows_the_run
 
     data, pre, run = tmp_path / "ds", tmp_path / "pre", tmp_path / "run"

@@ -6,37 +6,14 @@ import pickle
 import numpy as np
 import pytest
 import torch
+from support import TINY, household_batch
 from tensordict import TensorDict
 from tiny import TINY_NETWORK
 
 from boss.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from boss.config import IQLConfig, NetworkConfig
 from boss.envs.household.spec import DatasetConfig
-from boss.envs.household.world import NUM_ACTIONS
 from learner.iql import IQLLearner, NonFiniteLossError
-
-TINY = NetworkConfig(**TINY_NETWORK)
-
-
-def household_batch(n=16, history=1, seed=0) -> TensorDict:
-    g = torch.Generator().manual_seed(seed)
-
-    def obs():
-        view = torch.zeros(n, history, 7, 7, 10, dtype=torch.uint8)
-        view[..., 0] = torch.randint(0, 8, (n, history, 7, 7), generator=g, dtype=torch.uint8)
-        view[..., 2] = torch.randint(0, 5, (n, history, 7, 7), generator=g, dtype=torch.uint8)
-        return {"view": view,
-                "held": torch.randint(0, 5, (n, history, 2), generator=g, dtype=torch.uint8),
-                "direction": torch.randint(0, 4, (n, history), generator=g),
-                "language": torch.randn(n, 384, generator=g)}
-
-    mask = torch.rand(n, NUM_ACTIONS, generator=g) < 0.05
-    mask[:, :3] = True
-    action = torch.multinomial(mask.float(), 1, generator=g).squeeze(-1)
-    done = torch.rand(n, 1, generator=g) < 0.2
-    return TensorDict({**obs(), "action_mask": mask, "action": action,
-                       "next": {**obs(), "reward": done.float(), "done": done,
-                                "terminated": done}}, batch_size=[n])
 
 
 def test_non_default_config_values_reach_the_loss_and_optimiser():

@@ -6,7 +6,7 @@ takes on the B rows, in processes of their own (torch.distributed over gloo) and
 import pytest
 import torch
 import torch.multiprocessing as mp
-from test_learner import household_batch
+from support import household_batch
 from tiny import TINY_NETWORK
 
 from boss.config import IQLConfig, NetworkConfig

@@ -5,11 +5,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import ExactMatchEmbedder, ScriptedLLM
 
 from boss.config import LLMConfig
 from boss.envs.household.prompt_examples import training_examples
 from boss.envs.scene import get_scene
-from llm_service.backends import BackendError, Sample
+from llm_service.backends import Sample
 from llm_service.matching import main_verb, with_verb_prefix
 from llm_service.prompts import proposal_prompt, summary_prompt
 from llm_service.service import LLMService, concatenation, valid_summary
@@ -18,49 +19,6 @@ PROMPTS = get_scene("household").prompt_context()
 
 LIBRARY = ["Pick up the knife.", "Slice the tomato.", "Turn on the lamp.",
            "Put the knife in the drawer."]
-
-
-class ScriptedLLM:
-    """Returns scripted samples in turn; scores by a fixed table."""
-
-    name = "scripted"
-
-    def __init__(self, samples=(), scores=None, fail=False):
-        self.samples = list(samples)
-        self.scores = scores or {}
-        self.fail = fail
-        self.sample_calls = 0
-        self.score_calls = 0
-
-    def sample(self, prompt, max_tokens, temperature, seed=0):
-        if self.fail:
-            raise BackendError("server down")
-        self.sample_calls += 1
-        text, p = self.samples[(self.sample_calls - 1) % len(self.samples)]
-        return Sample(text, [__import__("math").log(p)] * 3)
-
-    def score(self, prompt, continuations):
-        self.score_calls += 1
-        table = self.scores(prompt) if callable(self.scores) else self.scores
-        return [(table.get(c.strip(), -10.0), 4) for c in continuations]
-
-
-class ExactMatchEmbedder:
-    """Embeds by word overlap (a hashed bag of words): enough to check matching without the
-    sentence model."""
-
-    def embed(self, texts):
-        import zlib
-
-        import torch
-        rows = []
-        for t in texts:
-            v = torch.full((512,), 1e-6)
-            for w in t.lower().replace(".", "").split():
-                if ":" not in w:
-                    v[zlib.crc32(w.encode()) % 512] = 1.0
-            rows.append(v / v.norm())
-        return torch.stack(rows)
 
 
 def service(backend, **config):

@@ -4,8 +4,8 @@ one-step advantage cannot tell rows apart."""
 
 import pytest
 import torch
+from support import TINY
 from tensordict import TensorDict
-from test_learner import TINY
 
 from boss.config import IQLConfig
 from boss.data.dataset import SkillDataset

@@ -4,20 +4,20 @@ import json
 from pathlib import Path
 
 import pytest
+import support
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-from test_cli import boss
 from tiny import TINY_NETWORK_FLAGS as TINY
 
 from boss.pretrained import SHIPPED
 
 
 def pretrain(household_dataset, run, *extra):
-    return boss("pretrain", "--dataset", str(household_dataset), "--out", str(run), *TINY,
-                "--checkpoint-every", "20", "--log-every", "10", *extra)
+    return support.boss("pretrain", "--dataset", str(household_dataset), "--out", str(run),
+                        *TINY, "--checkpoint-every", "20", "--log-every", "10", *extra)
 
 
 @pytest.mark.slow  # ~1.5 min
-def test_pretrain_resume_and_evaluate(household_dataset, tmp_path):
+def test_pretrain_resume_and_evaluate(boss, household_dataset, tmp_path):
     run = tmp_path / "run"
     first = pretrain(household_dataset, run, "--num-updates", "40", "--expectile", "0.7")
     assert first.returncode == 0, first.stderr
@@ -80,7 +80,7 @@ def test_pretrain_resume_and_evaluate(household_dataset, tmp_path):
      "is a directory, not a checkpoint file"),
     ("none", ["eval-skills", "--checkpoint", "absent.pt"], "does not exist"),
 ])
-def test_bad_inputs_exit_1_with_one_line(tmp_path, setup, args, message):
+def test_bad_inputs_exit_1_with_one_line(boss, tmp_path, setup, args, message):
     (tmp_path / "bad.pt").write_bytes(b"\x00" * 100)
     (tmp_path / "junk.pt").write_bytes(b"junkjunkjunk" * 100)
     (tmp_path / "cut.pt").write_bytes(SHIPPED.verify().read_bytes()[:100_000])
@@ -91,7 +91,7 @@ def test_bad_inputs_exit_1_with_one_line(tmp_path, setup, args, message):
 
 
 @pytest.mark.slow  # ~1 min; the kitchen's end-to-end test pretrains and evaluates in CI
-def test_jaco_pretrain_resume_and_evaluate_skills(jaco_dataset, household_dataset, tmp_path):
+def test_jaco_pretrain_resume_and_evaluate_skills(boss, jaco_dataset, household_dataset, tmp_path):
     """The hybrid-action path: the checkpoint records its scene and the gripper weights from
     the dataset's command counts, resumes, and `boss eval-skills` evaluates every primitive
     in the kitchen."""

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from test_llm_service import ExactMatchEmbedder, ScriptedLLM
+from support import ExactMatchEmbedder, ScriptedLLM
 
 import boss.envs.jaco.plugin as plugin
 from boss.config import LLMConfig, TaskEvalConfig

@@ -5,7 +5,7 @@ is an evaluation task."""
 import re
 
 import pytest
-from test_llm_service import ExactMatchEmbedder, ScriptedLLM
+from support import ExactMatchEmbedder, ScriptedLLM
 
 from boss.config import LLMConfig, TaskEvalConfig
 from boss.envs.scene import PromptContext, get_scene

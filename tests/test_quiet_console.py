@@ -9,7 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from test_cli import assert_no_ray_log_line
+from support import assert_no_ray_log_line
 
 BOSS = str(Path(sys.executable).parent / "boss")
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from test_faults_ray import FAST_RUN
+from support import FAST_RUN
 
 from boss.episode_log import read_episodes
 

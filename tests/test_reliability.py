@@ -8,14 +8,13 @@ import shutil
 
 import pytest
 import torch
-from test_bootstrap import (
+from support import (
     HEAT_MUG,
     PICK_MUG,
     Scripted,
     bootstrapper,
     run_episodes,
 )
-from test_cli import boss
 
 from boss.checkpoint import CheckpointError
 from boss.episode import labelled_transitions
@@ -217,7 +216,7 @@ def verified_run(household_checkpoint, episodes, tmp_path):
     return tmp_path
 
 
-def test_verify_passes_a_consistent_run_and_names_what_breaks(verified_run):
+def test_verify_passes_a_consistent_run_and_names_what_breaks(boss, verified_run):
     ok = boss("episodes", "verify", str(verified_run), "--json")
     assert ok.returncode == 0, ok.stdout + ok.stderr
     result = json.loads(ok.stdout)
@@ -234,7 +233,7 @@ def test_verify_passes_a_consistent_run_and_names_what_breaks(verified_run):
 
 
 def test_a_run_that_finished_no_episode_verifies_and_a_folder_that_is_no_run_does_not(
-        household_checkpoint, tmp_path):
+        boss, household_checkpoint, tmp_path):
     """A budget too small for any episode to end leaves a checkpoint and no log file: a run
     with 0 episodes (`boss report` tables it so), not a broken one."""
     run = tmp_path / "run"
@@ -253,7 +252,7 @@ def test_a_run_that_finished_no_episode_verifies_and_a_folder_that_is_no_run_doe
     assert len(empty.stderr.strip().splitlines()) == 1
 
 
-def test_a_log_file_that_is_no_mcap_is_named_and_one_cut_at_its_start_is_not(verified_run):
+def test_a_log_file_that_is_no_mcap_is_named_and_one_cut_at_its_start_is_not(boss, verified_run):
     junk = verified_run / "episodes" / "worker07-i01-00000.mcap"
     junk.write_bytes(b"garbage" * 50)
     failed = boss("episodes", "verify", str(verified_run), "--json")
@@ -271,7 +270,7 @@ def test_a_log_file_that_is_no_mcap_is_named_and_one_cut_at_its_start_is_not(ver
     assert json.loads(ok.stdout)["files_cut_short"] == [junk.name]
 
 
-def test_verify_counts_logged_but_unstored_episodes_only_for_unfinished_runs(verified_run,
+def test_verify_counts_logged_but_unstored_episodes_only_for_unfinished_runs(boss, verified_run,
                                                                               episodes):
     extra = episodes[0]
     saved_id = extra.episode_id

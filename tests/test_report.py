@@ -7,7 +7,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-from test_cli import boss
 from tiny import HOUSEHOLD_PRETRAIN_UPDATES
 
 TINY = ["--seeds", "0,1", "--num-env-steps", "240", "--warmup-episodes", "2",
@@ -52,7 +51,7 @@ def _check_report(out: Path, methods: set[str], seeds=(0, 1)):
 
 @pytest.mark.slow  # ~5 min; in CI the quickstart runs the main job's comparison
 def test_tiny_report_writes_every_artefact_and_a_rerun_skips_every_cell(
-        household_checkpoint, tmp_path):
+        boss, household_checkpoint, tmp_path):
     out = tmp_path / "report"
     args = ["report", "household", "--out", str(out), "--checkpoint", str(household_checkpoint),
             "--methods", "no-bootstrap-matched,saycan", *TINY]
@@ -152,7 +151,7 @@ def test_tiny_report_writes_every_artefact_and_a_rerun_skips_every_cell(
     (["--floorplans", "unseen-9"], "unseen-9"),
     ([], "--checkpoint is required"),
 ])
-def test_bad_report_input_is_one_line(args, message, tmp_path):
+def test_bad_report_input_is_one_line(boss, args, message, tmp_path):
     result = boss("report", "household", "--out", str(tmp_path / "r"), *args, cwd=tmp_path)
     assert result.returncode == (2 if args[:1] == ["--seeds"] else 1)
     lines = result.stderr.strip().splitlines()
@@ -160,7 +159,7 @@ def test_bad_report_input_is_one_line(args, message, tmp_path):
     assert not (tmp_path / "r").exists()
 
 
-def test_no_llm_with_llm_proposals_is_refused(household_checkpoint, tmp_path):
+def test_no_llm_with_llm_proposals_is_refused(boss, household_checkpoint, tmp_path):
     result = boss("bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
                   str(tmp_path / "run"), "--no-llm")
     assert result.returncode == 1 and "--no-llm needs --next-skill random or oracle" in \
@@ -197,7 +196,7 @@ def test_no_llm_starts_no_llm_actor(household_checkpoint, tmp_path, monkeypatch)
 
 
 @pytest.mark.slow
-def test_every_method_in_a_tiny_report(household_checkpoint, tmp_path):
+def test_every_method_in_a_tiny_report(boss, household_checkpoint, tmp_path):
     from boss.methods import DEFAULT_METHODS
 
     out = tmp_path / "report"
@@ -264,7 +263,7 @@ def test_a_plan_records_the_practice_rules_its_runs_resolve_and_still_matches_ol
         ("successful", 15)}
 
 
-def test_bad_publish_input_is_one_line(tmp_path):
+def test_bad_publish_input_is_one_line(boss, tmp_path):
     result = boss("report", "publish", str(tmp_path / "nothing"), str(tmp_path / "dest"))
     assert result.returncode == 1
     lines = result.stderr.strip().splitlines()

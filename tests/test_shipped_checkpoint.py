@@ -57,11 +57,10 @@ def test_a_dataset_regenerated_with_the_same_settings_has_the_same_content(tmp_p
 
 
 def test_a_slim_checkpoint_drops_only_the_optimiser_and_training_continues_from_it(
-        household_checkpoint, tmp_path):
+        boss, household_checkpoint, tmp_path):
     import json
 
     import torch
-    from test_cli import boss
 
     from boss.checkpoint import load_checkpoint
     from boss.config import PretrainConfig
