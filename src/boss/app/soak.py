@@ -62,6 +62,8 @@ class SoakConfig:
     """LLM replicas."""
     num_learners: int = 2
     """Learner ranks (the learner and its peers)."""
+    envs_per_worker: int = 4
+    """Households each rollout worker steps together."""
     checkpoint_every_s: float = 10.0
     """The run's seconds between checkpoints (often, so that kills meet checkpoint writes)."""
     write_kill_share: float = 0.3
@@ -85,6 +87,9 @@ class Kill:
     pid: int
     at_s: float  # since the soak began
     during_write: bool = False
+    # episodes the kill cut short: a worker's households, every worker's for the driver
+    in_progress: int = 0
+    replaced: bool = False  # a process of its kind that was not there at the kill came up
     recovered_s: float | None = None
     _others: frozenset[int] = field(default=frozenset(), repr=False)  # that kind's pids then
     _replaced_at: float | None = field(default=None, repr=False)
@@ -110,6 +115,19 @@ def processes(root: int) -> list[tuple[int, str]]:
         found += [(p, cmdline.get(p, "")) for p in children]
         frontier = children
     return found
+
+
+def _orphaned_ray_processes() -> dict[int, str]:
+    """Ray processes whose parent is init: no driver or raylet owns them any more."""
+    return {pid: cmd for pid, cmd in processes(1)
+            if cmd.startswith("ray::") and _parent(pid) == 1}
+
+
+def _parent(pid: int) -> int | None:
+    try:
+        return int((Path(f"/proc/{pid}") / "stat").read_text().rsplit(")", 1)[1].split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def _of_kind(listed: list[tuple[int, str]], kind: str) -> list[int]:
@@ -150,6 +168,8 @@ class Soak:
         self.attempts = 0
         self.driver: subprocess.Popen | None = None
         self.started = time.monotonic()
+        self._ray_before = set(_orphaned_ray_processes())
+        self.orphans_killed: dict[str, int] = {}
 
     # --- the run ----------------------------------------------------------------------------
 
@@ -160,6 +180,7 @@ class Soak:
                  "--out", str(self.run_dir), "--floorplan", c.floorplan,
                  "--num-env-steps", str(num_env_steps), "--num-workers", str(c.num_workers),
                  "--llm-replicas", str(c.llm_replicas), "--num-learners", str(c.num_learners),
+                 "--envs-per-worker", str(c.envs_per_worker),
                  "--checkpoint-every-s", str(c.checkpoint_every_s), "--episodes-per-file", "4",
                  "--seed", str(c.seed),
                  # kills are what the soak is about: no restart budget may run out first
@@ -211,9 +232,11 @@ class Soak:
             listed = processes(self.driver.pid)
             if not _of_kind(listed, kind):
                 return  # it died meanwhile (a restart of the group)
+        households = self.config.envs_per_worker
         if kind == "driver":
-            kill = Kill(kind, self.driver.pid, self._now(), _logged_then=_logged_bytes(
-                self.run_dir))
+            kill = Kill(kind, self.driver.pid, self._now(),
+                        in_progress=households * len(_of_kind(listed, "rollout worker")),
+                        replaced=True, _logged_then=_logged_bytes(self.run_dir))
             _kill_tree(self.driver.pid, listed)
             self.driver.wait()
             self.kills.append(kill)
@@ -227,8 +250,9 @@ class Soak:
             os.kill(pid, signal.SIGKILL)
         except ProcessLookupError:
             return
-        self.kills.append(Kill(kind, pid, self._now(), during_write, _others=frozenset(pids),
-                               _logged_then=_logged_bytes(self.run_dir)))
+        self.kills.append(Kill(kind, pid, self._now(), during_write,
+                               households if kind == "rollout worker" else 0,
+                               _others=frozenset(pids), _logged_then=_logged_bytes(self.run_dir)))
 
     def _note_recoveries(self) -> None:
         """A kill has recovered once a process of its kind that was not there at the kill runs
@@ -240,7 +264,7 @@ class Soak:
             if kill._replaced_at is None:
                 listed = listed if listed is not None else processes(self.driver.pid)
                 if set(_of_kind(listed, kill.kind)) - kill._others:
-                    kill._replaced_at = time.monotonic()
+                    kill.replaced, kill._replaced_at = True, time.monotonic()
                     kill._logged_then = _logged_bytes(self.run_dir)
             elif _logged_bytes(self.run_dir) > kill._logged_then:
                 kill.recovered_s = round(self._now() - kill.at_s, 1)
@@ -271,7 +295,21 @@ class Soak:
         chaos_s = self._now()
         self._stop()
         self._finish()
+        self._sweep_orphans()
         return self._report(chaos_s)
+
+    def _sweep_orphans(self) -> None:
+        """Ray processes of the soak's runs that outlived their driver (a Ray worker whose
+        raylet was killed is re-parented to init and may keep running): killed, counted."""
+        for pid, cmd in _orphaned_ray_processes().items():
+            if pid in self._ray_before:
+                continue
+            kind = next((k for k, name in KINDS.items() if name and name in cmd), "other")
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                continue
+            self.orphans_killed[kind] = self.orphans_killed.get(kind, 0) + 1
 
     def _stop(self) -> None:
         """SIGTERM: the run stops its workers and writes a checkpoint (status interrupted)."""
@@ -299,11 +337,12 @@ class Soak:
         path = self.run_dir / "checkpoints" / "latest.pt"
         state = load_checkpoint(path)["bootstrap"]
         check_replay_files(path.parent / state["replay"], state.get("replay_files"), path)
-        summaries = [json.loads(p.read_text()) for p in sorted(self.run_dir.glob("summary*.json"))]
-        final = json.loads((self.run_dir / "summary.json").read_text())
+        final = json.loads((self.run_dir / "summary.json").read_text())  # the last attempt's
         kills: dict[str, int] = {}
+        restarts: dict[str, int] = {}
         for kill in self.kills:
             kills[kill.kind] = kills.get(kill.kind, 0) + 1
+            restarts[kill.kind] = restarts.get(kill.kind, 0) + kill.replaced
         recovery = {}
         for kind in kills:
             times = [k.recovered_s for k in self.kills if k.kind == kind
@@ -317,27 +356,38 @@ class Soak:
             "seconds": round(chaos_s, 1),
             "kills": kills, "kills_total": len(self.kills),
             "kills_during_checkpoint_write": sum(k.during_write for k in self.kills),
-            "restarts": {
-                "rollout_worker": sum(s.get("worker_restarts", 0) for s in summaries),
-                "learner": sum(s.get("learner_restarts", 0) for s in summaries),
-                "driver_resumes": self.attempts - 2},  # the first start and the last resume
+            # a replacement seen by the soak: Ray's restart of an actor, the driver's of a
+            # worker, the soak's resume of the driver (a killed driver writes no summary, so
+            # the runs' own counters are not summed)
+            "restarts": restarts,
+            "attempts": self.attempts,
             "episodes_logged": len(logged), "episodes_stored": len(stored),
             # an episode logged but never stored, or stored without its log (the run ended
             # complete: every logged one has been stored again from the logs by now)
             "episodes_lost": len(logged ^ stored),
-            "episodes_lost_in_progress": sum(s.get("episodes_lost_in_progress", 0)
-                                             for s in summaries),
-            "episodes_recovered_from_logs": sum(s.get("episodes_recovered_from_logs", 0)
-                                                for s in summaries),
-            "env_steps": final.get("env_steps"),
+            # the episodes the kills cut short (never logged, by design): a killed worker's
+            # households, every worker's when the driver was killed
+            "episodes_lost_in_progress": sum(k.in_progress for k in self.kills),
+            "env_steps_stored": state["env_steps"],
+            "last_attempt": {k: final.get(k) for k in (
+                "status", "episodes_recovered_from_logs", "worker_restarts",
+                "learner_restarts", "episodes_lost_in_progress")},
+            "orphans_killed": self.orphans_killed,
             "verify": {"ok": verdict["ok"], "failures": failures,
                        "files_cut_short": len(verdict["files_cut_short"])},
             "recovery_s": recovery,
             "kill_log": [{k: v for k, v in asdict(kill).items() if not k.startswith("_")}
                          for kill in self.kills],
-            "settings": {k: str(v) if isinstance(v, Path) else v
+            "settings": {k: _portable(v) if isinstance(v, Path) else v
                          for k, v in asdict(self.config).items()},
         }
+
+
+def _portable(path: Path) -> str:
+    """A path as the soak's results name it: relative to the working directory if under it,
+    else its last part (committed results name no machine's directories)."""
+    path = Path(path).absolute()
+    return str(path.relative_to(Path.cwd())) if path.is_relative_to(Path.cwd()) else path.name
 
 
 def run_soak(config: SoakConfig, progress: bool = True) -> dict:
