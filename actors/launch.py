@@ -172,13 +172,19 @@ class BootstrapRunConfig:
                              "--ray-address")
         if self.resume and self.resume_auto:
             raise ValueError("pass --resume or --resume-auto, not both")
+        from boss.episode_log import log_files
+
         existing = Path(self.out) / "checkpoints" / "latest.pt"
         if self.resume_auto:
             return
         if existing.exists() and not self.resume:
             raise FileExistsError(f"{self.out} already holds a run; pass --resume to continue "
                                   "it or choose another --out")
-        if self.resume and not existing.exists():
+        if log_files(self.out) and not existing.exists() and not self.resume:
+            raise FileExistsError(f"{self.out} holds the episode logs of a run that wrote no "
+                                  "checkpoint; pass --resume to store them and continue it, or "
+                                  "choose another --out")
+        if self.resume and not existing.exists() and not log_files(self.out):
             raise FileNotFoundError(f"nothing to resume: {existing} does not exist")
 
 
@@ -418,7 +424,7 @@ def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset
     learner = LearnerArgs(
         run.checkpoint, dataset, loop.floorplan, run.updates_per_episode,
         CpuPlan.learner_threads(run, cpus.learner),
-        checkpoint if previous is not None else None,
+        checkpoint if previous is not None and not previous.get("from_logs_only") else None,
         run.budget.warmup_episodes, run.budget.learner_mode, run.samples_per_insert,
         run.rate_tolerance_updates, checkpoint, run.imitate, run.advantage_steps, loop.seed,
         run.num_learners, device)
@@ -525,8 +531,14 @@ def _reads_token(path: str, token: str) -> bool:
 def _previous_attempt(run: BootstrapRunConfig) -> dict | None:
     """The checkpoint's bootstrapping state when this invocation resumes a run, else None."""
     from boss.checkpoint import load_checkpoint
+    from boss.episode_log import log_files
 
     path = Path(run.out) / "checkpoints" / "latest.pt"
+    if not path.exists() and log_files(run.out) and (run.resume or run.resume_auto):
+        # killed before its first checkpoint: it starts again from the pretrained policy and
+        # stores what its logs hold first (left alone, those episodes would be lost)
+        attempts = len(list(Path(run.out).glob("config*.json")))
+        return {"attempt": max(attempts - 1, 0), "budget_done": 0, "from_logs_only": True}
     if not (run.resume or (run.resume_auto and path.exists())):
         return None
     state = load_checkpoint(path).get("bootstrap")

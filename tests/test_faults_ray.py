@@ -257,6 +257,41 @@ def test_a_killed_driver_resumes_to_the_total_budget_without_changing_earlier_fi
 
 
 @pytest.mark.slow  # ~1 min
+def test_a_run_killed_before_its_first_checkpoint_resumes_from_its_logs(
+        boss, household_checkpoint, tmp_path):
+    """The driver SIGKILLed once episodes are logged but before any checkpoint: starting
+    afresh in that directory is refused (those episodes would never be stored); --resume
+    starts from the pretrained policy and stores them first, and so does --resume-auto (how
+    `boss report` continues a cell)."""
+    run = tmp_path / "run"
+    flags = run_flags(checkpoint_every_s=600)
+    proc = _start(household_checkpoint, run, MID_RUN_STEPS, flags=flags)
+    try:
+        deadline = time.time() + 240
+        while time.time() < deadline and not (
+                (run / "episodes").exists() and len(read_episodes(run)) >= 4):
+            assert proc.poll() is None, proc.stderr.read()[-2000:]
+            time.sleep(0.5)
+        assert not (run / "checkpoints" / "latest.pt").exists()
+        ray_processes = [pid for pid, _ in _descendants(proc.pid)]
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    _reap(ray_processes)
+    logged = {e["episode_id"] for e in read_episodes(run)}
+    command = ["bootstrap", "household", "--checkpoint", str(household_checkpoint), "--out",
+               str(run), "--num-env-steps", str(MID_RUN_STEPS), *flags]
+    fresh = boss(*command)
+    assert fresh.returncode == 1 and "pass --resume to store them" in fresh.stderr
+    resumed = boss(*command, "--resume-auto", timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["attempt"] == 1 and summary["episodes_recovered_from_logs"] >= len(logged)
+    result = _verify(run)
+    assert result["episodes_stored"] == result["episodes_logged"] > len(logged)
+
+
+@pytest.mark.slow  # ~1 min
 def test_sigterm_stops_gracefully_and_the_run_resumes(boss, household_checkpoint, tmp_path):
     run = tmp_path / "run"
     proc = _start(household_checkpoint, run, 4000)
