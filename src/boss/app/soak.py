@@ -33,8 +33,8 @@ from boss.pretrained import SHIPPED
 
 # process kind -> what its command line holds (Ray names a process after its actor's class;
 # the driver is the soak's own child)
-KINDS = {"rollout worker": "ray::RolloutWorker", "LLM replica": "ray::LLMReplica",
-         "learner": "ray::OnlineLearner", "learner peer": "ray::LearnerPeer", "driver": None}
+KINDS = {"rollout_worker": "ray::RolloutWorker", "llm_replica": "ray::LLMReplica",
+         "learner": "ray::OnlineLearner", "learner_peer": "ray::LearnerPeer", "driver": None}
 EXTRA_STEPS_TO_FINISH = 400  # the last resume's budget above what the run stored
 
 
@@ -218,7 +218,7 @@ class Soak:
         # a run would never come back)
         victims = [(kind, pid) for kind in KINDS if kind != "driver"
                    for pid in _of_kind(listed, kind)]
-        if _of_kind(listed, "rollout worker"):
+        if _of_kind(listed, "rollout_worker"):
             victims.append(("driver", self.driver.pid))
         if not victims:
             return
@@ -235,7 +235,7 @@ class Soak:
         households = self.config.envs_per_worker
         if kind == "driver":
             kill = Kill(kind, self.driver.pid, self._now(),
-                        in_progress=households * len(_of_kind(listed, "rollout worker")),
+                        in_progress=households * len(_of_kind(listed, "rollout_worker")),
                         replaced=True, _logged_then=_logged_bytes(self.run_dir))
             _kill_tree(self.driver.pid, listed)
             self.driver.wait()
@@ -251,7 +251,7 @@ class Soak:
         except ProcessLookupError:
             return
         self.kills.append(Kill(kind, pid, self._now(), during_write,
-                               households if kind == "rollout worker" else 0,
+                               households if kind == "rollout_worker" else 0,
                                _others=frozenset(pids), _logged_then=_logged_bytes(self.run_dir)))
 
     def _note_recoveries(self) -> None:
