@@ -33,7 +33,6 @@ from pathlib import Path
 from typing import Literal
 
 from actors.supervisor import RunError, Supervisor, attempt_file, disk_full, first_line
-from boss.checkpoint import check_checkpoint_file
 from boss.config import (
     BootstrapConfig,
     ImitateRows,
@@ -151,6 +150,8 @@ class BootstrapRunConfig:
             raise ValueError("rate_tolerance_updates must be at least 1")
         if self.advantage_steps is not None and self.advantage_steps < 1:
             raise ValueError(f"advantage_steps must be at least 1, got {self.advantage_steps}")
+        from boss.checkpoint import check_checkpoint_file  # torch: lazily
+
         check_checkpoint_file(self.checkpoint)
         if self.dataset is not None and not (Path(self.dataset) / "manifest.json").is_file():
             raise FileNotFoundError(f"{self.dataset} is not a boss dataset")

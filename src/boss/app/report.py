@@ -25,7 +25,6 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from boss.app.flags import Layouts, Methods, Seeds
-from boss.checkpoint import check_checkpoint_file
 from boss.config import ImitateRows, LLMConfig, PracticeBudget, PretrainConfig, flat_asdict
 from boss.envs.scene import get_scene, prompt_fingerprint, scene_of
 from boss.methods import DEFAULT_METHODS, Method, resolve_methods
@@ -111,6 +110,8 @@ class ReportConfig:
             if self.checkpoint is None:
                 raise ValueError("--checkpoint is required (the pretrained policy every "
                                  "method starts from), unless --aggregate-only")
+            from boss.checkpoint import check_checkpoint_file  # torch: lazily
+
             check_checkpoint_file(self.checkpoint)
 
 

@@ -28,7 +28,6 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from boss.checkpoint import check_checkpoint_file, load_checkpoint
 from boss.pretrained import SHIPPED
 
 # process kind -> what its command line holds (Ray names a process after its actor's class;
@@ -78,6 +77,8 @@ class SoakConfig:
         if not 0.0 <= self.write_kill_share <= 1.0:
             raise ValueError("--write-kill-share must be in [0, 1]")
         if self.checkpoint is not None:
+            from boss.checkpoint import check_checkpoint_file  # torch: not for `boss --help`
+
             check_checkpoint_file(self.checkpoint)
 
 
@@ -323,12 +324,15 @@ class Soak:
     def _finish(self) -> None:
         """Resume to a little more than was stored: the run ends complete, having stored what
         its logs hold that the last checkpoint lacked."""
+        from boss.checkpoint import load_checkpoint
+
         state = load_checkpoint(self.run_dir / "checkpoints" / "latest.pt")["bootstrap"]
         self._start_driver(state["env_steps"] + EXTRA_STEPS_TO_FINISH, resume=True)
         if self.driver.wait() != 0:
             raise RuntimeError(f"the run's last resume failed: {self._driver_failed()}")
 
     def _report(self, chaos_s: float) -> dict:
+        from boss.checkpoint import load_checkpoint
         from boss.episode_log import read_episodes
         from boss.episode_verify import verify_run
         from learner.trainer import check_replay_files
