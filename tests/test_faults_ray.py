@@ -18,6 +18,7 @@ import pytest
 import support
 from support import FAST_RUN, run_flags
 
+from boss.app.soak import processes
 from boss.episode_log import read_episodes
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,23 +39,6 @@ def _start(checkpoint, run, steps, *extra, flags=FAST_RUN):
          str(checkpoint), "--out", str(run), "--num-env-steps", str(steps), *flags, *extra],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True)
-
-
-def _descendants(pid: int) -> list[tuple[int, str]]:
-    """(pid, command line) of every process below ``pid``."""
-    parent, cmdline = {}, {}
-    for proc in Path("/proc").glob("[0-9]*"):
-        try:
-            parent[int(proc.name)] = int((proc / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            cmdline[int(proc.name)] = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except (OSError, ValueError, IndexError):
-            pass
-    found, frontier = [], {pid}
-    while frontier:
-        children = {p for p, pp in parent.items() if pp in frontier}
-        found += [(p, cmdline.get(p, "")) for p in children]
-        frontier = children
-    return found
 
 
 def _wait_for_episodes(run: Path, proc, n: int, timeout_s: float = 240) -> list[dict]:
@@ -98,8 +82,8 @@ def _signal_mid_run(checkpoint, run: Path, actor: str, sig: int, episodes: int, 
     proc = _start(checkpoint, run, MID_RUN_STEPS, *extra, flags=MID_RUN)
     try:
         _wait_for_episodes(run, proc, episodes)
-        found = [pid for pid, cmd in _descendants(proc.pid) if actor in cmd]
-        assert found, _descendants(proc.pid)
+        found = [pid for pid, cmd in processes(proc.pid) if actor in cmd]
+        assert found, processes(proc.pid)
         os.kill(found[0], sig)
         code, stderr = _finish(proc)
     finally:
@@ -151,10 +135,10 @@ def test_a_worker_failing_again_and_again_stops_the_run_with_one_line_and_a_chec
                   flags=MID_RUN)
     try:
         _wait_for_episodes(run, proc, 2)
-        first = {pid for pid, cmd in _descendants(proc.pid) if "ray::RolloutWorker" in cmd}
+        first = {pid for pid, cmd in processes(proc.pid) if "ray::RolloutWorker" in cmd}
         os.kill(min(first), signal.SIGKILL)
         deadline = time.time() + 120
-        while not (again := {pid for pid, cmd in _descendants(proc.pid)
+        while not (again := {pid for pid, cmd in processes(proc.pid)
                              if "ray::RolloutWorker" in cmd} - first):
             assert time.time() < deadline and proc.poll() is None, "no restarted worker"
             time.sleep(0.2)
@@ -225,7 +209,7 @@ def test_a_killed_driver_resumes_to_the_total_budget_without_changing_earlier_fi
     try:
         _wait_for_episodes(run, proc, 6)
         time.sleep(1.5)  # past a periodic checkpoint, so some episodes are only in the logs
-        ray_processes = [pid for pid, _ in _descendants(proc.pid)]
+        ray_processes = [pid for pid, _ in processes(proc.pid)]
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
@@ -273,7 +257,7 @@ def test_a_run_killed_before_its_first_checkpoint_resumes_from_its_logs(
             assert proc.poll() is None, proc.stderr.read()[-2000:]
             time.sleep(0.5)
         assert not (run / "checkpoints" / "latest.pt").exists()
-        ray_processes = [pid for pid, _ in _descendants(proc.pid)]
+        ray_processes = [pid for pid, _ in processes(proc.pid)]
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
@@ -421,7 +405,7 @@ def test_a_local_run_listens_on_loopback_only(household_checkpoint, tmp_path):
     proc = _start(household_checkpoint, run, 4000)
     try:
         _wait_for_episodes(run, proc, 2)
-        sockets = _listening([proc.pid, *(pid for pid, _ in _descendants(proc.pid))])
+        sockets = _listening([proc.pid, *(pid for pid, _ in processes(proc.pid))])
         os.kill(proc.pid, signal.SIGTERM)
         _finish(proc, timeout_s=120)
     finally:

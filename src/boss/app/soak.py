@@ -35,6 +35,7 @@ from boss.pretrained import SHIPPED
 KINDS = {"rollout_worker": "ray::RolloutWorker", "llm_replica": "ray::LLMReplica",
          "learner": "ray::OnlineLearner", "learner_peer": "ray::LearnerPeer", "driver": None}
 EXTRA_STEPS_TO_FINISH = 400  # the last resume's budget above what the run stored
+UNENDING_BUDGET = 100_000_000  # env steps: more than any soak practises, the time ends it
 
 
 @dataclass(frozen=True)
@@ -97,38 +98,36 @@ class Kill:
     _logged_then: int = field(default=0, repr=False)
 
 
-def processes(root: int) -> list[tuple[int, str]]:
-    """(pid, command line) of every living process below ``root``."""
-    parent, cmdline = {}, {}
+def _process_table() -> dict[int, tuple[int, str]]:
+    """pid -> (parent pid, command line) of every living process (zombies left out)."""
+    table = {}
     for proc in Path("/proc").glob("[0-9]*"):
         try:
-            stat = (proc / "stat").read_text()
-            if stat.rsplit(")", 1)[1].split()[0] == "Z":  # a zombie: dead, not reaped yet
+            fields = (proc / "stat").read_text().rsplit(")", 1)[1].split()
+            if fields[0] == "Z":  # dead, not reaped yet
                 continue
-            parent[int(proc.name)] = int(stat.rsplit(")", 1)[1].split()[1])
-            cmdline[int(proc.name)] = (proc / "cmdline").read_bytes().replace(b"\0", b" "
-                                                                              ).decode()
+            table[int(proc.name)] = (int(fields[1]), (proc / "cmdline").read_bytes().replace(
+                b"\0", b" ").decode())
         except (OSError, ValueError, IndexError):
             pass
+    return table
+
+
+def processes(root: int) -> list[tuple[int, str]]:
+    """(pid, command line) of every living process below ``root``."""
+    table = _process_table()
     found, frontier = [], {root}
     while frontier:
-        children = {p for p, pp in parent.items() if pp in frontier}
-        found += [(p, cmdline.get(p, "")) for p in children]
+        children = {p for p, (pp, _) in table.items() if pp in frontier}
+        found += [(p, table[p][1]) for p in children]
         frontier = children
     return found
 
 
 def _orphaned_ray_processes() -> dict[int, str]:
     """Ray processes whose parent is init: no driver or raylet owns them any more."""
-    return {pid: cmd for pid, cmd in processes(1)
-            if cmd.startswith("ray::") and _parent(pid) == 1}
-
-
-def _parent(pid: int) -> int | None:
-    try:
-        return int((Path(f"/proc/{pid}") / "stat").read_text().rsplit(")", 1)[1].split()[1])
-    except (OSError, ValueError, IndexError):
-        return None
+    return {pid: cmd for pid, (parent, cmd) in _process_table().items()
+            if parent == 1 and cmd.startswith("ray::")}
 
 
 def _of_kind(listed: list[tuple[int, str]], kind: str) -> list[int]:
@@ -241,7 +240,7 @@ class Soak:
             _kill_tree(self.driver.pid, listed)
             self.driver.wait()
             self.kills.append(kill)
-            self._start_driver(self._budget(), resume=True)
+            self._start_driver(UNENDING_BUDGET, resume=True)
             kill._replaced_at = time.monotonic()
             return
         pids = _of_kind(listed, kind)
@@ -270,15 +269,12 @@ class Soak:
             elif _logged_bytes(self.run_dir) > kill._logged_then:
                 kill.recovered_s = round(self._now() - kill.at_s, 1)
 
-    def _budget(self) -> int:
-        return 100_000_000  # more than any soak practises: the time ends it
-
     # --- the whole soak ---------------------------------------------------------------------
 
     def run(self, progress: bool = True) -> dict:
         c = self.config
         deadline = self.started + 60 * c.minutes
-        self._start_driver(self._budget(), resume=False)
+        self._start_driver(UNENDING_BUDGET, resume=False)
         next_kill = time.monotonic() + self.rng.expovariate(1 / c.kill_every_s)
         while time.monotonic() < deadline:
             if self.driver.poll() is not None:
