@@ -38,6 +38,7 @@ from boss.config import (
     ImitateRows,
     LearnerSettings,
     LLMConfig,
+    NetworkConfig,
     PracticeBudget,
     TrainedConfig,
     load_dataclass,
@@ -207,14 +208,17 @@ class CpuPlan:
         return max(1, int(cpus + 1e-9))
 
     @staticmethod
-    def learner_threads(run: BootstrapRunConfig, learner_cpus: float) -> int:
+    def learner_threads(run: BootstrapRunConfig, learner_cpus: float,
+                        network: NetworkConfig) -> int:
         """Torch threads per learner rank: ``--learner-threads``; else a lone learner two at
         least (its update's actor and critic halves side by side, IQLLearner.
         run_halves_in_parallel: faster than one thread beside 2 workers on 2 cores,
-        docs/results/benchmarks/practice-speed-*.json), ranks of a group their reservation."""
+        docs/results/benchmarks/practice-speed-*.json) unless its policy reads the critic's
+        trunk (no halves; two intra-op threads cost twice the CPU for a fifth less time,
+        docs/results/benchmarks/shared-trunk-*.json), ranks of a group their reservation."""
         if run.learner_threads is not None:
             return run.learner_threads
-        if run.num_learners == 1:
+        if run.num_learners == 1 and not network.shared_trunk:
             return max(LONE_LEARNER_THREADS, CpuPlan.threads(learner_cpus))
         return CpuPlan.threads(learner_cpus)
 
@@ -393,16 +397,16 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
     _write_config(out, run, loop, llm, pretrained, attempt)
     try:
         if run.transport == "local":
-            return _run(run, loop, llm, dataset, use_llm, previous, attempt, progress,
-                        local_cpus=os.cpu_count() or 2)
+            return _run(run, loop, llm, dataset, pretrained.network, use_llm, previous,
+                        attempt, progress, local_cpus=os.cpu_count() or 2)
         import ray.exceptions
 
         try:
             local_cpus = _init_ray(run.ray_address, run.allow_unauthenticated_ray)
             # after ray.init, which resets Ray's logger
             _ray_logs_to(out / attempt_file("ray.log", attempt))
-            return _run(run, loop, llm, dataset, use_llm, previous, attempt, progress,
-                        local_cpus)
+            return _run(run, loop, llm, dataset, pretrained.network, use_llm, previous,
+                        attempt, progress, local_cpus)
         except ray.exceptions.RayError as err:
             raise disk_full(err, out) or RunError(f"the run failed: {first_line(err)}"
                                                   ) from None
@@ -414,8 +418,8 @@ def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
 
 
 def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset: Path,
-         use_llm: bool, previous: dict | None, attempt: int, progress: bool,
-         local_cpus: int | None) -> dict:
+         network: NetworkConfig, use_llm: bool, previous: dict | None, attempt: int,
+         progress: bool, local_cpus: int | None) -> dict:
     """Start the learner, the LLM and the workers on the run's transport, supervise them to
     the budget, and write the summary."""
     from actors.transport import LearnerArgs, LLMArgs, LocalTransport, RayTransport
@@ -429,7 +433,8 @@ def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset
         samples_per_insert=run.samples_per_insert,
         rate_tolerance_updates=run.rate_tolerance_updates, imitate=run.imitate,
         advantage_steps=run.advantage_steps, seed=loop.seed,
-        num_threads=CpuPlan.learner_threads(run, cpus.learner), num_learners=run.num_learners,
+        num_threads=CpuPlan.learner_threads(run, cpus.learner, network),
+        num_learners=run.num_learners,
         device=learner_device(run))
     learner = LearnerArgs(
         settings, run.checkpoint, dataset, loop.floorplan, restart_from=checkpoint,
@@ -564,9 +569,8 @@ def _validated(run: BootstrapRunConfig, loop: BootstrapConfig,
     if run.no_llm and loop.next_skill == "llm":
         raise ValueError("--no-llm needs --next-skill random or oracle (BOSS proposes next "
                          "skills with the LLM)")
-    from boss.checkpoint import load_checkpoint
+    from boss.checkpoint import load_checkpoint, trained_config
     from boss.pretrained import dataset_for
-    from learner.checkpoint import trained_config
 
     # fails early, with one line, if unusable
     pretrained = trained_config(load_checkpoint(run.checkpoint), run.checkpoint)

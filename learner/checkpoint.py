@@ -12,8 +12,8 @@ from pathlib import Path
 
 import torch
 
-from boss.checkpoint import CheckpointError, load_checkpoint
-from boss.config import ConfigError, ImitateRows, TrainedConfig
+from boss.checkpoint import CheckpointError, load_checkpoint, trained_config
+from boss.config import ImitateRows, TrainedConfig
 from boss.envs.scene import get_scene
 from boss.models.language import LanguageEmbedder, default_cache_dir
 from learner.iql import IQLLearner
@@ -23,14 +23,6 @@ def new_learner(config: TrainedConfig, device: str = "cpu") -> IQLLearner:
     """Untrained networks of the checkpoint's scene, on ``device``."""
     return IQLLearner.of(config.scene, config.network, config.iql, config.gripper_weights,
                          device=device)
-
-
-def trained_config(payload: dict, checkpoint: Path) -> TrainedConfig:
-    """The typed configuration of a loaded checkpoint payload."""
-    try:
-        return TrainedConfig.from_dict(payload["config"], where=f"checkpoint {checkpoint}")
-    except ConfigError as err:
-        raise CheckpointError(str(err)) from None
 
 
 def load_learner(checkpoint: Path, imitate: ImitateRows | None = None,

@@ -53,6 +53,7 @@ class _Parts:
     loss: IQLLoss
     critic_in_keys: tuple[str, ...]
     gripper_weights: torch.Tensor | None = None  # HybridAction's, for a DeltaGripper space
+    shared_trunk: bool = False  # the policy reads the critic trunk's features
 
 
 def _discrete_parts(scene: Scene, network: NetworkConfig, iql: IQLConfig) -> _Parts:
@@ -61,8 +62,10 @@ def _discrete_parts(scene: Scene, network: NetworkConfig, iql: IQLConfig) -> _Pa
     num_actions = scene.actions.num_actions
     policy = scene.policy_network(network)
     trunk = scene.critic_trunk(network)
+    # a shared trunk: the actor reads the features TorchRL's actor loss gets detached
+    actor_in_keys = ["critic_features"] if network.shared_trunk else list(in_keys)
     actor = ProbabilisticActor(
-        TensorDictModule(policy, in_keys=list(in_keys), out_keys=["logits"]),
+        TensorDictModule(policy, in_keys=actor_in_keys, out_keys=["logits"]),
         in_keys={"logits": "logits", "mask": "action_mask"}, out_keys=["action"],
         distribution_class=MaskedCategorical)
     h = trunk.output_dim
@@ -73,7 +76,7 @@ def _discrete_parts(scene: Scene, network: NetworkConfig, iql: IQLConfig) -> _Pa
     loss = DiscreteIQLLoss(actor, qvalue, value, action_space="categorical", num_qvalue_nets=2,
                            loss_function=iql.q_loss, temperature=iql.beta,
                            expectile=iql.expectile)
-    return _Parts(policy, trunk, loss, in_keys)
+    return _Parts(policy, trunk, loss, in_keys, shared_trunk=network.shared_trunk)
 
 
 class HybridAction(D.Distribution):
@@ -217,6 +220,7 @@ class IQLLearner:
         self.loss = parts.loss.to(self.device)  # its parameters, the policy's among them
         self.critic_in_keys = parts.critic_in_keys
         self._gripper_weights = parts.gripper_weights
+        self.shared_trunk = parts.shared_trunk
         self.loss.make_value_estimator(gamma=iql.gamma)
         self.target_updater = SoftUpdate(self.loss, tau=iql.polyak)
         # each parameter once (a group's all-reduce packs their gradients in this order)
@@ -284,13 +288,15 @@ class IQLLearner:
         without dropout the terms and their gradients equal TorchRL's, which
         ``tests/test_learner.py`` checks."""
         batch = self._on_device(batch)
-        q_loss, v_loss, min_q_target, value = self._critic_terms(batch)
+        q_loss, v_loss, min_q_target, value, features = self._critic_terms(batch)
+        log_prob = self._log_prob(batch, features) if self.shared_trunk else None
         return {"loss_qvalue": q_loss, "loss_value": v_loss,
-                "loss_actor": self._actor_loss(batch, min_q_target.detach(), value.detach())}
+                "loss_actor": self._actor_loss(batch, min_q_target.detach(), value.detach(),
+                                               log_prob)}
 
     def _critic_terms(self, batch: TensorDict) -> tuple[torch.Tensor, ...]:
-        """(Q loss, V loss, min Q_target(s, a), V(s)) of a batch on the device: the critic's
-        half of :meth:`losses`."""
+        """(Q loss, V loss, min Q_target(s, a), V(s), the trunk's features of s) of a batch on
+        the device: the critic's half of :meth:`losses`."""
         loss = self.loss
         keys = self.critic_in_keys
         features = self.critic_trunk(*(batch[k] for k in keys))
@@ -314,7 +320,7 @@ class IQLLearner:
                                ).sum(0).mean()
         value = self._value(features)
         v_loss = loss.loss_value_diff(min_q_target - value, loss.expectile).mean()
-        return q_loss, v_loss, min_q_target, value
+        return q_loss, v_loss, min_q_target, value, features
 
     def _q(self, features: torch.Tensor, action: torch.Tensor, params) -> torch.Tensor:
         """Q(s, a) of the data action under every Q head of ``params`` (the online or the
@@ -369,10 +375,17 @@ class IQLLearner:
             return (terms * rows).sum() / rows.sum()
         return terms.mean()
 
-    def _log_prob(self, batch: TensorDict) -> torch.Tensor:
+    def _log_prob(self, batch: TensorDict, features: torch.Tensor | None = None
+                  ) -> torch.Tensor:
         """log π(a|s,z) of the data action: the masked categorical's (TorchRL's
-        MaskedCategorical: masked logits at -inf, cross-entropy), or :class:`HybridAction`'s."""
+        MaskedCategorical: masked logits at -inf, cross-entropy), or :class:`HybridAction`'s.
+        With a shared trunk the policy reads ``features`` (the trunk's on s; computed here
+        without gradient if not given), detached."""
         inputs = [batch[k] for k in self.critic_in_keys]
+        if self.shared_trunk:
+            if features is None:
+                features = self._critic_features(batch, grad=False)
+            inputs = [features.detach()]
         if self._discrete:
             logits = self.policy(*inputs).masked_fill(~batch["action_mask"], float("-inf"))
             log_prob = -nn.functional.cross_entropy(logits, batch["action"].long(),
@@ -418,7 +431,7 @@ class IQLLearner:
         :class:`learner.group.GradientGroup`) ``batch`` is this rank's shard of the group's
         batch: the step is the one a single learner takes on the whole batch."""
         self._mode(training=True)
-        if self._halves is not None and group is None:
+        if self._halves is not None and group is None:  # never with a shared trunk
             terms = self._halves_update(batch)
         else:
             terms = self.losses(batch)  # moves the batch to the device
@@ -441,12 +454,20 @@ class IQLLearner:
         cannot use two cores (two intra-op threads were slower than one), two threads of
         one kernel stream each can. Dropout then draws from two generators seeded from torch's
         global one every update, so a seeded run stays reproducible (its masks differ from
-        the one-thread update's). A group of learners keeps the one-thread update."""
+        the one-thread update's). A group of learners keeps the one-thread update, and so
+        does a shared trunk (:attr:`has_halves`)."""
+        enabled = enabled and self.has_halves
         if enabled and self._halves is None:
             self._halves = ThreadPoolExecutor(1, thread_name_prefix="actor-half")
         elif not enabled and self._halves is not None:
             self._halves.shutdown()
             self._halves = None
+
+    @property
+    def has_halves(self) -> bool:
+        """Whether the update has two independent halves: not with a shared trunk, whose
+        actor reads the features the critic's half computes first."""
+        return not self.shared_trunk
 
     def _halves_update(self, batch: TensorDict) -> dict[str, torch.Tensor]:
         """:meth:`losses` and their gradients with the actor's half on the second thread:
@@ -463,7 +484,7 @@ class IQLLearner:
 
         pending = self._halves.submit(log_prob)
         with networks.dropout_generator(critic_rng):
-            q_loss, v_loss, min_q_target, value = self._critic_terms(batch)
+            q_loss, v_loss, min_q_target, value, _ = self._critic_terms(batch)
             actor = self._actor_loss(batch, min_q_target.detach(), value.detach(),
                                      pending.result())
         terms = {"loss_qvalue": q_loss, "loss_value": v_loss, "loss_actor": actor}
@@ -579,9 +600,12 @@ class IQLLearner:
         language), in evaluation mode: discrete logits, or a DeltaGripper space's (loc, scale,
         gripper logits)."""
         self._mode(training=False)
+        inputs = [x.to(self.device) for x in inputs]
+        if self.shared_trunk:
+            inputs = [self.critic_trunk(*inputs)]
         params = self.loss.actor_network_params
         with params.to_module(self.loss.actor_network):
-            outputs = self.policy(*(x.to(self.device) for x in inputs))
+            outputs = self.policy(*inputs)
         if self.device.type == "cpu":
             return outputs
         return (outputs.cpu() if torch.is_tensor(outputs)

@@ -43,13 +43,14 @@ class OnlineLearner:
                  settings: LearnerSettings, resume_from: Path | None = None,
                  restart_from: Path | None = None, publish=None, peers=None):
         self.settings = settings
+        self.trainer = Trainer(checkpoint, dataset, settings, publish)
         # two threads or more on a CPU, alone: the update's actor and critic halves side by
         # side, each on half of them (IQLLearner.run_halves_in_parallel); a learner group
-        # keeps one stream of kernels per rank
+        # keeps one stream of kernels per rank, and so does a policy on the critic's trunk
         threads = settings.num_threads
-        self.parallel_halves = threads >= 2 and peers is None and settings.device == "cpu"
+        self.parallel_halves = (threads >= 2 and peers is None and settings.device == "cpu"
+                                and self.trainer.learner.has_halves)
         torch.set_num_threads(threads // 2 if self.parallel_halves else threads)
-        self.trainer = Trainer(checkpoint, dataset, settings, publish)
         self.trainer.learner.run_halves_in_parallel(self.parallel_halves)
         # the replay's samplers and dropout draw from torch's global generator: seeded, the
         # same episodes train the same weights (a resume restores the generator's state)

@@ -23,6 +23,7 @@ from boss.checkpoint import (
     load_checkpoint,
     restore_rng_state,
     save_checkpoint,
+    trained_config,
 )
 from boss.config import (
     DatasetRef,
@@ -34,7 +35,7 @@ from boss.config import (
 from boss.data.dataset import SkillDataset, dataset_fingerprint
 from boss.envs.scene import get_scene
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
-from learner.checkpoint import new_learner, trained_config
+from learner.checkpoint import new_learner
 from learner.iql import inverse_frequency_weights
 from learner.replay import MixedReplay
 

@@ -261,7 +261,7 @@ def test_a_local_runs_cpu_reservations_add_up_to_the_cores_with_a_thread_each(
     from dataclasses import replace
 
     from actors.launch import BootstrapRunConfig, CpuPlan
-    from boss.config import LLMConfig, PracticeBudget
+    from boss.config import LLMConfig, NetworkConfig, PracticeBudget
 
     run = BootstrapRunConfig(checkpoint=household_checkpoint, out=tmp_path,
                              budget=PracticeBudget(num_workers=workers), llm_replicas=replicas)
@@ -271,13 +271,16 @@ def test_a_local_runs_cpu_reservations_add_up_to_the_cores_with_a_thread_each(
     threads = plan.threads(plan.learner) + workers * plan.threads(plan.worker) + (
         replicas * plan.threads(plan.llm) if use_llm else 0)
     assert threads == max(actors, threads) and threads <= max(cores, actors)
-    # a lone learner runs its update's two halves on two threads
-    assert CpuPlan.learner_threads(run, plan.learner) == max(2, plan.threads(plan.learner))
+    # a lone learner runs its update's two halves on two threads; one whose policy reads
+    # the critic's trunk has no halves and keeps its reservation
+    own, shared = NetworkConfig(), NetworkConfig(shared_trunk=True)
+    assert CpuPlan.learner_threads(run, plan.learner, own) == max(2, plan.threads(plan.learner))
+    assert CpuPlan.learner_threads(run, plan.learner, shared) == plan.threads(plan.learner)
     # on a cluster: a CPU per actor, an LLM replica one per llama.cpp thread; the ranks of a
     # group one thread each
     cluster = CpuPlan.for_run(run, LLMConfig(n_threads=3), use_llm, local_cpus=None)
     assert (cluster.learner, cluster.worker, cluster.llm) == (1.0, 1.0, 3.0)
-    assert CpuPlan.learner_threads(replace(run, num_learners=2), 1.0) == 1
+    assert CpuPlan.learner_threads(replace(run, num_learners=2), 1.0, own) == 1
 
 
 def test_weights_are_served_while_every_workers_ingests_wait_for_the_learner():

@@ -54,14 +54,18 @@ def test_torchrl_clips_the_advantage_weight_at_100():
     assert fused.item() == pytest.approx((-100.0 * log_prob).mean().item(), rel=1e-5)
 
 
-@pytest.mark.parametrize("scene", ["household", "jaco"])
+@pytest.mark.parametrize("scene", ["household", "jaco", "household-shared-trunk"])
 @pytest.mark.parametrize("imitate", ["all", "successful"])
 def test_the_fused_losses_equal_torchrl_s_three_loss_calls(scene, imitate):
     """``losses`` computes the target Q heads and V(s) once for all three terms; without
     dropout (the one thing the shared evaluation changes) it must be TorchRL's loss, for
-    both action spaces, after some training (so the heads are not at their initial values)."""
+    both action spaces and for a household policy on the critic's trunk, after some training
+    (so the heads are not at their initial values)."""
     torch.manual_seed(0)
-    learner = IQLLearner.of(scene, TINY, IQLConfig(imitate=imitate))
+    network = TINY
+    if scene == "household-shared-trunk":
+        scene, network = "household", NetworkConfig(**{**TINY_NETWORK, "shared_trunk": True})
+    learner = IQLLearner.of(scene, network, IQLConfig(imitate=imitate))
     batch = household_batch(32) if scene == "household" else _jaco_batch(
         32, torch.Generator().manual_seed(0))
     batch["label_success"] = (torch.arange(32) % 3 > 0).float()
@@ -81,6 +85,45 @@ def test_the_fused_losses_equal_torchrl_s_three_loss_calls(scene, imitate):
     assert grads[0].keys() == grads[1].keys()
     for key, grad in grads[0].items():
         assert torch.allclose(grad, grads[1][key], rtol=1e-4, atol=1e-6)
+
+
+def test_a_policy_on_the_shared_trunk_has_no_encoder_and_never_trains_the_trunk():
+    """``shared_trunk``: the policy's one input is the critic trunk's features, detached, so
+    the actor loss reaches the policy's own layers and nothing of the trunk; acting runs the
+    trunk once under the policy; the acting state carries what a worker needs; the update has
+    no halves to overlap."""
+    torch.manual_seed(0)
+    network = NetworkConfig(**{**TINY_NETWORK, "shared_trunk": True})
+    learner = IQLLearner.of("household", network, IQLConfig())
+    own = IQLLearner.of("household", TINY, IQLConfig())
+    assert learner.policy.encoder is None and own.policy.encoder is not None
+    assert learner.num_parameters() < own.num_parameters()
+    assert not learner.has_halves and own.has_halves
+    learner.run_halves_in_parallel(True)
+    assert learner._halves is None  # nothing to overlap: the one-thread update
+    batch = household_batch(16)
+    learner._mode(training=False)
+    terms = learner.losses(batch)
+    learner.optimizer.zero_grad(set_to_none=True)
+    terms["loss_actor"].backward()
+    assert all(p.grad is None for p in learner.critic_trunk.parameters())
+    assert any(p.grad is not None and p.grad.abs().sum() > 0
+               for p in learner.loss.actor_network_params.values(True, True))
+    obs = [batch[k] for k in learner.critic_in_keys]
+    with torch.no_grad():
+        expected = learner.policy(learner.critic_trunk(*obs))
+    assert torch.allclose(learner.policy_outputs(*obs), expected)
+    learner.update(batch)
+    worker = IQLLearner.of("household", network, IQLConfig())
+    worker.load_acting_state(learner.acting_state())
+    assert torch.allclose(worker.policy_outputs(*obs), learner.policy_outputs(*obs))
+    assert torch.allclose(worker.values(batch), learner.values(batch))
+
+
+def test_the_kitchen_refuses_a_shared_trunk():
+    with pytest.raises(ValueError, match="household network"):
+        IQLLearner.of("jaco", NetworkConfig(**{**TINY_NETWORK, "shared_trunk": True}),
+                      IQLConfig())
 
 
 def _after_updates(scene: str, network: NetworkConfig, halves: bool, n: int = 4,

@@ -62,9 +62,8 @@ def test_a_slim_checkpoint_drops_only_the_optimiser_and_training_continues_from_
 
     import torch
 
-    from boss.checkpoint import load_checkpoint
+    from boss.checkpoint import load_checkpoint, trained_config
     from boss.config import PretrainConfig
-    from learner.checkpoint import trained_config
     from learner.pretrain import pretrain
 
     slim = tmp_path / "slim.pt"

@@ -15,12 +15,23 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from boss.config import ConfigError, TrainedConfig
+
 FORMAT = "boss-checkpoint"
 FORMAT_VERSION = 1
 
 
 class CheckpointError(ValueError):
     """A checkpoint is missing, unreadable or does not fit the requested configuration."""
+
+
+def trained_config(payload: dict, checkpoint: Path) -> TrainedConfig:
+    """The typed configuration of a loaded checkpoint payload (no networks are built: a
+    driver that only checks a checkpoint imports neither TorchRL nor TensorDict)."""
+    try:
+        return TrainedConfig.from_dict(payload["config"], where=f"checkpoint {checkpoint}")
+    except ConfigError as err:
+        raise CheckpointError(str(err)) from None
 
 
 def first_sentence(err: BaseException, limit: int = 120) -> str:

@@ -96,6 +96,11 @@ class NetworkConfig:
     """Side of the egocentric view; must match the dataset."""
     stride: int = 1
     """Stride of the second view convolution (2 shrinks the feature map of large views)."""
+    shared_trunk: bool = False
+    """The policy reads the critic trunk's features (detached: the actor loss still never
+    trains the critic) instead of encoding the observation with an encoder of its own, so
+    π, Q and V share one encoder pass (household only; an update then costs about two thirds
+    as much)."""
 
     def validate(self) -> None:
         if min(self.hidden, self.channels, self.language_hidden, self.history, self.stride) < 1:

@@ -271,9 +271,8 @@ def _jsonable(d: dict) -> dict:
 
 
 def _write_plan(config: ReportConfig, llm: LLMConfig) -> dict:
-    from boss.checkpoint import load_checkpoint
+    from boss.checkpoint import load_checkpoint, trained_config
     from boss.data.dataset import dataset_fingerprint
-    from learner.checkpoint import trained_config
 
     out = Path(config.out)
     pretrained = load_checkpoint(config.checkpoint)
@@ -519,8 +518,7 @@ class _Cells:
 
     def _offline_matched(self, method: Method, floorplan: str, seed: int, run_dir: Path
                          ) -> dict:
-        from boss.checkpoint import load_checkpoint
-        from learner.checkpoint import trained_config
+        from boss.checkpoint import load_checkpoint, trained_config
         from learner.pretrain import pretrain
 
         source = cell_dir(self.out, method.matched_to, floorplan, seed) / "train"

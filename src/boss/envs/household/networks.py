@@ -102,12 +102,15 @@ class HouseholdPolicy(nn.Module):
     Interaction logits are factorised: for each verb the network emits a query that is
     matched against a learned embedding of every type, so "pick up the X" shares what it
     learns across object types instead of learning one output unit per (verb, type) pair.
+
+    With ``own_encoder=False`` (``NetworkConfig.shared_trunk``) the policy has no encoder: its
+    one input is the critic trunk's features of (s, z), already conditioned on the language.
     """
 
-    def __init__(self, num_actions: int, **encoder_kwargs):
+    def __init__(self, num_actions: int, own_encoder: bool = True, **encoder_kwargs):
         super().__init__()
-        self.encoder = HouseholdEncoder(**encoder_kwargs)
-        h = self.encoder.output_dim
+        self.encoder = HouseholdEncoder(**encoder_kwargs) if own_encoder else None
+        h = encoder_kwargs.get("hidden", 256)
         dropout = encoder_kwargs.get("dropout", 0.1)
         self.num_verbs = (num_actions - _NUM_NAV) // NUM_TYPES
         self.trunk = nn.Sequential(nn.Linear(h, h), nn.ReLU(), Dropout(dropout))
@@ -116,8 +119,10 @@ class HouseholdPolicy(nn.Module):
         self.action_types = nn.Embedding(NUM_TYPES, _TYPE_EMBED)
         self.bias = nn.Parameter(torch.zeros(self.num_verbs, NUM_TYPES))
 
-    def forward(self, view, held, direction, language) -> torch.Tensor:
-        x = self.trunk(self.encoder(view, held, direction, language))
+    def forward(self, *inputs) -> torch.Tensor:
+        """``(view, held, direction, language)``, or the critic trunk's features alone."""
+        features = self.encoder(*inputs) if self.encoder is not None else inputs[0]
+        x = self.trunk(features)
         queries = self.verb_queries(x).view(len(x), self.num_verbs, _TYPE_EMBED)
         interact = queries @ self.action_types.weight.T + self.bias  # [B, verbs, types]
         return torch.cat([self.navigation(x), interact.flatten(1)], dim=-1)

@@ -116,7 +116,8 @@ class HouseholdScene(PackagedScene):
     def policy_network(self, network):
         from boss.envs.household.networks import HouseholdPolicy, network_kwargs
 
-        return HouseholdPolicy(NUM_ACTIONS, **network_kwargs(network))
+        return HouseholdPolicy(NUM_ACTIONS, own_encoder=not network.shared_trunk,
+                               **network_kwargs(network))
 
     def critic_trunk(self, network):
         from boss.envs.household.networks import HouseholdEncoder, network_kwargs

@@ -149,8 +149,12 @@ class SuiteFloorplan:
     skill_library: tuple[str, ...]
 
 
-def run_expert(plan: F.Floorplan, arrangement, start, skills, max_steps_per_skill: int = 40,
-               world=None):
+EXPERT_STEPS_PER_SKILL = 40
+"""The step budget per skill a task's expert run has (an evaluation task's check)."""
+
+
+def run_expert(plan: F.Floorplan, arrangement, start, skills,
+               max_steps_per_skill: int = EXPERT_STEPS_PER_SKILL, world=None):
     """Roll the expert through a chain from a start state (in env 0 of ``world``, a
     one-household world reused between calls, if given).
 
@@ -182,45 +186,46 @@ def run_expert(plan: F.Floorplan, arrangement, start, skills, max_steps_per_skil
     return annotations, steps, True
 
 
-def _task_from_spec(plan: F.Floorplan, spec: F.TaskSpec) -> Task:
+def _task_from_spec(plan: F.Floorplan, spec: F.TaskSpec, world=None) -> Task:
     skills = [s for family, args in spec.segments for s in family_skills(family, args)]
-    annotations, steps, ok = run_expert(plan, plan.arrangement, spec.start, skills)
+    annotations, steps, ok = run_expert(plan, plan.arrangement, spec.start, skills, world=world)
     if not ok:
         raise RuntimeError(f"{plan.id}: the expert cannot solve {spec.instruction!r}")
     return Task(plan.id, spec.instruction, tuple(skills), tuple(annotations), plan.arrangement,
                 spec.start, spec.segments, tuple(steps))
 
 
-def _suite(floorplan_ids) -> tuple[SuiteFloorplan, ...]:
-    suite = []
-    for floorplan_id in floorplan_ids:
-        plan = F.get_floorplan(floorplan_id)
-        tasks = tuple(_task_from_spec(plan, spec) for spec in plan.tasks)
-        library = tuple(dict.fromkeys(a for t in tasks for a in t.primitives))
-        suite.append(SuiteFloorplan(floorplan_id, tasks, library))
-    return tuple(suite)
-
-
 @functools.cache
+def _suite_floorplan(floorplan_id: str) -> SuiteFloorplan:
+    """One floorplan's tasks, each checked by the expert: built once per process and only for
+    the floorplan asked for (a rollout worker needs one of the five), in one reused world (a
+    world computes its floorplan's line of sight once, which is most of loading one)."""
+    from boss.envs.household.world import HouseholdWorld
+
+    plan = F.get_floorplan(floorplan_id)
+    world = HouseholdWorld(1, max_steps_per_skill=EXPERT_STEPS_PER_SKILL)
+    tasks = tuple(_task_from_spec(plan, spec, world) for spec in plan.tasks)
+    library = tuple(dict.fromkeys(a for t in tasks for a in t.primitives))
+    return SuiteFloorplan(floorplan_id, tasks, library)
+
+
 def evaluation_suite() -> tuple[SuiteFloorplan, ...]:
     """The held-out evaluation tasks: 10 per unseen floorplan, with their skill libraries."""
-    return _suite(F.UNSEEN_IDS)
+    return tuple(_suite_floorplan(i) for i in F.UNSEEN_IDS)
 
 
-@functools.cache
 def validation_suite() -> tuple[SuiteFloorplan, ...]:
     """The validation floorplans' tasks (``val-0``), made like the evaluation suite's: where
     settings are chosen, never reported."""
-    return _suite(F.VALIDATION_IDS)
+    return tuple(_suite_floorplan(i) for i in F.VALIDATION_IDS)
 
 
 def suite_floorplan(floorplan_id: str) -> SuiteFloorplan:
     """The tasks of an unseen (evaluation) or validation floorplan."""
-    for entry in (*evaluation_suite(), *validation_suite()):
-        if entry.id == floorplan_id:
-            return entry
-    raise ValueError(f"{floorplan_id!r} has no tasks; expected one of "
-                     f"{', '.join((*F.UNSEEN_IDS, *F.VALIDATION_IDS))}")
+    if floorplan_id not in (*F.UNSEEN_IDS, *F.VALIDATION_IDS):
+        raise ValueError(f"{floorplan_id!r} has no tasks; expected one of "
+                         f"{', '.join((*F.UNSEEN_IDS, *F.VALIDATION_IDS))}")
+    return _suite_floorplan(floorplan_id)
 
 
 # ----------------------------------------------------------------------------------------------

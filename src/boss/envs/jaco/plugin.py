@@ -131,6 +131,9 @@ class KitchenScene(PackagedScene):
         from boss.envs.jaco.networks import encoder
         from boss.models.networks import DeltaGripperPolicy
 
+        if network.shared_trunk:  # its policy already reads the trunk's features beside its own
+            raise ValueError("--shared-trunk is a household network; the kitchen's policy "
+                             "has its own encoder")
         return DeltaGripperPolicy(encoder(network), len(self.actions.commands),
                                   len(self.obs_keys) + 1)
 
