@@ -214,8 +214,8 @@ class CpuPlan:
         least (its update's actor and critic halves side by side, IQLLearner.
         run_halves_in_parallel: faster than one thread beside 2 workers on 2 cores,
         docs/results/benchmarks/practice-speed-*.json) unless its policy reads the critic's
-        trunk (no halves; two intra-op threads cost twice the CPU for a fifth less time,
-        docs/results/benchmarks/shared-trunk-*.json), ranks of a group their reservation."""
+        trunk (its update has no halves: it keeps its reservation, as intra-op threads),
+        ranks of a group their reservation."""
         if run.learner_threads is not None:
             return run.learner_threads
         if run.num_learners == 1 and not network.shared_trunk:

@@ -16,7 +16,9 @@ shipped policy at another size would buy).
 Each version times its own shipped policy (a version whose networks changed ships a policy
 retrained on the same dataset) unless ``--checkpoint`` names one for all; ``--variant
 NAME=THREADS`` adds this commit at another thread count (2 or more: the update's actor and
-critic halves side by side, as a learner with that many threads runs them). Prints one JSON
+critic halves side by side, as a learner with that many threads runs them; a policy on the
+critic's trunk has no halves, its threads are torch's intra-op threads). Each size reports the
+median wall and CPU milliseconds (``cpu_ms_per_update``: every thread's). Prints one JSON
 object; ``fixed_ms_ratio`` and ``ms_per_update_ratio_at_64`` are the base's over each other
 version's.
 
@@ -47,8 +49,10 @@ from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_
 from learner.checkpoint import load_learner
 from learner.replay import MixedReplay
 learner, config = load_learner(sys.argv[2])
-# as the online learner does: 2 threads or more run the update's halves side by side
-halves = threads >= 2 and hasattr(learner, "run_halves_in_parallel")
+# as the online learner does: 2 threads or more run the update's halves side by side, if it
+# has them (a policy on the critic's trunk has none: its threads are intra-op threads)
+halves = threads >= 2 and getattr(learner, "has_halves",
+                                  hasattr(learner, "run_halves_in_parallel"))
 if halves:
     learner.run_halves_in_parallel()
 torch.set_num_threads(threads // 2 if halves else threads)
@@ -61,22 +65,24 @@ for size in map(int, sys.argv[4].split(",")):
     batches = [replay.sample() for _ in range(int(sys.argv[5]) + 3)]
     for batch in batches[:3]:
         learner.update(batch)
-    times = []
+    times, cpu = [], []
     for batch in batches[3:]:
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         learner.update(batch)
         times.append(1000 * (time.perf_counter() - start))
-    out[size] = sorted(times)[len(times) // 2]
+        cpu.append(1000 * (time.process_time() - cpu_start))
+    out[size] = [sorted(times)[len(times) // 2], sorted(cpu)[len(cpu) // 2]]
 print(json.dumps(out))
 """
 
 
-def time_version(tree: Path, threads: int, args) -> dict[int, float]:
+def time_version(tree: Path, threads: int, args) -> dict[int, list[float]]:
+    """Per batch size [median wall ms, median CPU ms (all threads)] per update."""
     checkpoint = args.checkpoint.resolve() if args.checkpoint else tree / SHIPPED
     times = run_in_tree(tree, ["-c", _TIMER, str(threads), str(checkpoint),
                                str(args.dataset.resolve()), args.sizes, str(args.repeats)],
                         "update_cost")
-    return {int(k): v for k, v in times.items()}
+    return {int(k): v if isinstance(v, list) else [v, None] for k, v in times.items()}
 
 
 def fit(times: dict[int, float]) -> tuple[float, float]:
@@ -117,7 +123,8 @@ def profile(args) -> list[dict]:
 
 
 CANDIDATES = ({}, {"stride": 2}, {"channels": 16}, {"hidden": 128},
-              {"channels": 16, "stride": 2}, {"hidden": 128, "channels": 16, "stride": 2})
+              {"channels": 16, "stride": 2}, {"hidden": 128, "channels": 16, "stride": 2},
+              {"hidden": 128, "channels": 16, "stride": 2, "shared_trunk": True})
 
 
 def network_candidates(args) -> list[dict]:
@@ -195,11 +202,15 @@ def main() -> None:
                              else str(args.checkpoint)),
               "cores": os.cpu_count()}
     for name, runs in rounds.items():
-        medians = {size: round(statistics.median(run[size] for run in runs), 2)
+        medians = {size: round(statistics.median(run[size][0] for run in runs), 2)
                    for size in runs[0]}
+        cpu = [run[size][1] for run in runs for size in run]
         a, b = fit(medians)
         result[name] = {"ms_per_update": medians, "fixed_ms": round(a, 2),
-                        "ms_per_row": round(b, 4)}
+                        "ms_per_row": round(b, 4),
+                        "cpu_ms_per_update": None if None in cpu else {
+                            size: round(statistics.median(run[size][1] for run in runs), 2)
+                            for size in runs[0]}}
     result["fixed_ms_ratio"] = {
         name: round(result["base"]["fixed_ms"] / result[name]["fixed_ms"], 2)
         for name in trees if name != "base"}

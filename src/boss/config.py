@@ -100,7 +100,8 @@ class NetworkConfig:
     """The policy reads the critic trunk's features (detached: the actor loss still never
     trains the critic) instead of encoding the observation with an encoder of its own, so
     π, Q and V share one encoder pass (household only; an update then costs about two thirds
-    as much)."""
+    as much, but trained like the shipped policy its primitives fell from 0.72 to 0.47 on
+    the validation floorplans: docs/results/household-network-2)."""
 
     def validate(self) -> None:
         if min(self.hidden, self.channels, self.language_hidden, self.history, self.stride) < 1:
