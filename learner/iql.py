@@ -22,7 +22,6 @@ The interface is Acme-like: ``update(batch) -> metrics``, ``state_dict()``,
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -295,18 +294,15 @@ class IQLLearner:
                 "loss_actor": self._actor_loss(batch, min_q_target.detach(), value.detach(),
                                                log_prob)}
 
-    def _critic_terms(self, batch: TensorDict, next_features: Callable | None = None
-                      ) -> tuple[torch.Tensor, ...]:
+    def _critic_terms(self, batch: TensorDict) -> tuple[torch.Tensor, ...]:
         """(Q loss, V loss, min Q_target(s, a), V(s), the trunk's features of s) of a batch on
-        the device: the critic's half of :meth:`losses`. ``next_features``: a call that
-        returns the trunk's features of s' (computed elsewhere: another thread), if given."""
+        the device: the critic's half of :meth:`losses`."""
         loss = self.loss
         keys = self.critic_in_keys
         features = self.critic_trunk(*(batch[k] for k in keys))
         action = batch["action"]
         with torch.no_grad():
-            next_features = (self._next_features(batch) if next_features is None
-                             else next_features())
+            next_features = self.critic_trunk(*(batch["next", k] for k in keys))
             reward, terminated = batch["next", "reward"], batch["next", "terminated"]
             next_value = self._value(next_features, loss.target_value_network_params)
             # TorchRL's TD(0): r + γ (1 - terminated) V(s')
@@ -325,11 +321,6 @@ class IQLLearner:
         value = self._value(features)
         v_loss = loss.loss_value_diff(min_q_target - value, loss.expectile).mean()
         return q_loss, v_loss, min_q_target, value, features
-
-    @torch.no_grad()
-    def _next_features(self, batch: TensorDict) -> torch.Tensor:
-        """The critic trunk's features of s' (no gradient: they only enter the TD target)."""
-        return self.critic_trunk(*(batch["next", k] for k in self.critic_in_keys))
 
     def _q(self, features: torch.Tensor, action: torch.Tensor, params) -> torch.Tensor:
         """Q(s, a) of the data action under every Q head of ``params`` (the online or the
@@ -480,27 +471,20 @@ class IQLLearner:
 
     def _halves_update(self, batch: TensorDict) -> dict[str, torch.Tensor]:
         """:meth:`losses` and their gradients with the actor's half on the second thread:
-        there the trunk's features of s' (the critic's no-gradient pass, moved to even out
-        the halves: the critic's is the larger) and then log π(a|s,z), while the critic's
-        terms are computed here; then the actor's backward there while the critic's runs
-        here."""
+        log π(a|s,z) there while the critic's terms are computed here, then the actor's
+        backward there while the critic's runs here."""
         batch = self._on_device(batch)
         seeds = torch.randint(2**62, (2,)).tolist()  # from the global generator: seeded runs
         actor_rng = torch.Generator().manual_seed(seeds[0])
         critic_rng = torch.Generator().manual_seed(seeds[1])
 
-        def next_features() -> torch.Tensor:
-            with networks.dropout_generator(actor_rng):
-                return self._next_features(batch)
-
         def log_prob() -> torch.Tensor:
             with networks.dropout_generator(actor_rng):
                 return self._log_prob(batch)
 
-        # one thread runs them in this order: s' features first, which the critic waits for
-        later, pending = self._halves.submit(next_features), self._halves.submit(log_prob)
+        pending = self._halves.submit(log_prob)
         with networks.dropout_generator(critic_rng):
-            q_loss, v_loss, min_q_target, value, _ = self._critic_terms(batch, later.result)
+            q_loss, v_loss, min_q_target, value, _ = self._critic_terms(batch)
             actor = self._actor_loss(batch, min_q_target.detach(), value.detach(),
                                      pending.result())
         terms = {"loss_qvalue": q_loss, "loss_value": v_loss, "loss_actor": actor}
