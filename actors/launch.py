@@ -381,16 +381,16 @@ def with_scene_defaults(run: BootstrapRunConfig, floorplan: str) -> BootstrapRun
 
 def bootstrap(run: BootstrapRunConfig, loop: BootstrapConfig | None = None,
               llm: LLMConfig | None = None, progress: bool = True) -> dict:
-    """Run BOSS (or BOSS-Rand, ``loop.next_skill="random"``) on ``loop.floorplan`` to
-    ``run.budget.num_env_steps`` steps in all (a resumed run: in all its attempts) and return the
-    run's summary (``status``: complete or interrupted)."""
+    """Run BOSS (or BOSS-Rand, ``loop.next_skill="random"``; the oracle; CIC, ``"cic"``) on
+    ``loop.floorplan`` to ``run.budget.num_env_steps`` steps in all (a resumed run: in all its
+    attempts) and return the run's summary (``status``: complete or interrupted)."""
     loop, llm = loop or BootstrapConfig(), llm or LLMConfig()
     run = with_scene_defaults(run, loop.floorplan)  # as recorded
     dataset, pretrained = _validated(run, loop, llm)
     previous = _previous_attempt(run)
     if previous is not None:
         check_same_loop(Path(run.out), loop)
-    use_llm = not run.no_llm and loop.next_skill != "oracle"
+    use_llm = not run.no_llm and loop.next_skill not in ("oracle", "cic")
     out = Path(run.out)
     out.mkdir(parents=True, exist_ok=True)
     attempt = 0 if previous is None else previous.get("attempt", 0) + 1
@@ -435,7 +435,7 @@ def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset
         advantage_steps=run.advantage_steps, seed=loop.seed,
         num_threads=CpuPlan.learner_threads(run, cpus.learner, network),
         num_learners=run.num_learners,
-        device=learner_device(run))
+        device=learner_device(run), cic=loop.cic if loop.next_skill == "cic" else None)
     learner = LearnerArgs(
         settings, run.checkpoint, dataset, loop.floorplan, restart_from=checkpoint,
         resume_from=(checkpoint if previous is not None and not previous.get("from_logs_only")
@@ -567,8 +567,8 @@ def _validated(run: BootstrapRunConfig, loop: BootstrapConfig,
     loop.validate()
     llm.validate()
     if run.no_llm and loop.next_skill == "llm":
-        raise ValueError("--no-llm needs --next-skill random or oracle (BOSS proposes next "
-                         "skills with the LLM)")
+        raise ValueError("--no-llm needs --next-skill random or oracle (or cic; BOSS "
+                         "proposes next skills with the LLM)")
     from boss.checkpoint import load_checkpoint, trained_config
     from boss.pretrained import dataset_for
 
@@ -578,10 +578,41 @@ def _validated(run: BootstrapRunConfig, loop: BootstrapConfig,
     if pretrained.scene != scene:
         raise ValueError(f"checkpoint {run.checkpoint} holds a {pretrained.scene} policy; "
                          f"{loop.floorplan} needs a {scene} one")
+    if loop.next_skill == "cic":
+        check_cic_run(run, loop, pretrained)
     dataset = dataset_for(pretrained.dataset, run.dataset)
     if not (dataset / "manifest.json").is_file():
         raise FileNotFoundError(f"{dataset} holds no dataset (no manifest.json)")
     return dataset, pretrained
+
+
+def check_cic_run(run: BootstrapRunConfig, loop: BootstrapConfig,
+                  pretrained: TrainedConfig) -> None:
+    """Refuse the settings a CIC run (``--next-skill cic``) cannot honour, with one line each:
+    every row of a CIC episode belongs to a non-terminal label whose reward the learner
+    computes, so the rules that read labels' success or stored returns would silently change
+    what CIC trains on."""
+    from boss.models.language import EMBEDDING_DIM
+
+    scene = scene_of(loop.floorplan)
+    scene.state_feature_dim(pretrained.observation)  # a scene without state features: refused
+    if loop.cic.skill_dim != EMBEDDING_DIM:
+        raise ValueError(f"--cic.skill-dim must be the policy's language width "
+                         f"{EMBEDDING_DIM} (the skills condition it), got {loop.cic.skill_dim}")
+    if run.num_learners > 1:
+        raise ValueError("--next-skill cic trains its discriminator on one learner; "
+                         "--num-learners must be 1")
+    if run.imitate == "successful":
+        raise ValueError("--next-skill cic labels no row successful (its episodes end when "
+                         "their time is up); use --imitate all")
+    if run.advantage_steps > 1:
+        raise ValueError("--next-skill cic rewards each row when it is trained on, so the "
+                         "n-step returns stored with the rows would miss the intrinsic reward; "
+                         "use --advantage-steps 1")
+    if pretrained.iql.batch_size < loop.cic.knn_k:
+        raise ValueError(f"CIC's reward with --cic.knn-k {loop.cic.knn_k} needs batches of "
+                         f"at least that many rows; the checkpoint's batch_size is "
+                         f"{pretrained.iql.batch_size}")
 
 
 def read_run_config(out: Path) -> tuple[BootstrapRunConfig, BootstrapConfig, LLMConfig]:

@@ -1,9 +1,10 @@
 """Rollout workers: several households and a policy copy each, streaming episodes to the learner.
 
 A :class:`RolloutWorker` runs the BOSS loop (:class:`boss.bootstrap.Practice`, the same code a
-one-process run uses) over ``num_envs`` environments with one batched forward pass per step,
-logs every finished episode to its own MCAP files, and hands the episode to the learner.
-Weights come back from the learner stamped with a ``policy_version`` (Ray's object store
+one-process run uses; with ``--next-skill cic`` around CIC's rollouts,
+:class:`boss.cic_practice.CICPractice`) over ``num_envs`` environments with one batched forward
+pass per step, logs every finished episode to its own MCAP files, and hands the episode to the
+learner. Weights come back from the learner stamped with a ``policy_version`` (Ray's object store
 carries them); every episode records the version it was collected with, so the learner can
 measure policy lag. The skill library lives in the learner: new composites are sent there, and
 the worker acts on the snapshot it returns.
@@ -31,6 +32,7 @@ from boss.bootstrap import (
     llm_callables,
     no_llm_callables,
 )
+from boss.cic_practice import CICPractice
 from boss.envs.scene import scene_of
 from boss.episode_log import EpisodeLogWriter, episode_id
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
@@ -123,10 +125,15 @@ class RolloutWorker:
         env = scene_of(config.floorplan).skill_env(
             config.floorplan, num_envs, config.max_steps_per_primitive,
             asdict(checkpoint_config.observation), seed=config.seed)
-        loop = Bootstrapper(config, env, learner.library_snapshot(), policy, values,
-                            table.lookup, propose, summarize,
-                            history=checkpoint_config.network.history,
-                            frame_every=frame_every, log_values=log_values)
+        if config.next_skill == "cic":  # skills are vectors z the loop samples, no texts
+            loop = CICPractice(config, env, learner.library_snapshot(), policy,
+                               history=checkpoint_config.network.history,
+                               frame_every=frame_every)
+        else:
+            loop = Bootstrapper(config, env, learner.library_snapshot(), policy, values,
+                                table.lookup, propose, summarize,
+                                history=checkpoint_config.network.history,
+                                frame_every=frame_every, log_values=log_values)
         self.practice = Practice(loop, learner, load_weights=self.policy.load_acting_state,
                                  on_episode=self._log)
         self.log = EpisodeLogWriter(Path(run_dir) / "episodes", worker_id, episodes_per_file,
@@ -149,8 +156,9 @@ class RolloutWorker:
             "library_version": episode.library_version, "worker_env_steps": env_steps})
         episode.images = []  # the log has them; the learner does not need them
         episode.rows = self._rows_of(episode)
-        texts = [label.language for label in episode.labels]
-        episode.label_embeddings = self._embedder.embed(texts)  # the learner runs no model
+        if episode.skill is None:  # a CIC episode's rows are conditioned on its z, not text
+            texts = [label.language for label in episode.labels]
+            episode.label_embeddings = self._embedder.embed(texts)  # the learner runs no model
         episode.frames = []  # in the rows now
         self.llm_ms += episode.llm_ms
 

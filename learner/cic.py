@@ -16,73 +16,29 @@ the policy is conditioned on. CIC has two parts, both here:
    entropy term alone; the contrastive loss shapes the embedding the entropy is measured in.
 
 Where it sits: plain PyTorch in the learner layer, with no scene, no replay and no Ray. It
-takes observation features that the caller has already encoded, so the later wiring into
-``boss bootstrap`` decides where they come from (see :class:`CICDiscriminator`). The
-interface is the learner's: ``update(...) -> metrics``, ``state_dict()``,
+takes observation features that the caller has already encoded: in ``boss bootstrap
+--next-skill cic`` the learner's trainer (``learner/trainer.py``) encodes each batch with the
+scene's skill-independent ``Scene.state_features``, calls :meth:`CICObjective.train_and_reward`
+and hands IQL the batch with these rewards. The settings are :class:`boss.config.CICConfig`;
+the skill prior :func:`~boss.cic_practice.sample_skills` lives with the rollouts that draw
+from it. The interface is the learner's: ``update(...) -> metrics``, ``state_dict()``,
 ``load_state_dict()``, plus ``intrinsic_reward(...)`` for relabelling practice's rows.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-from typing import Literal
+from dataclasses import asdict
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from boss.cic_practice import sample_skills
+from boss.config import CICConfig
 from boss.models.language import EMBEDDING_DIM
 
-RewardEmbedding = Literal["next_state", "transition"]
-
-
-@dataclass(frozen=True)
-class CICConfig:
-    """CIC's settings: the paper's appendix table "CIC-specific hyperparameters", with the
-    latent skill dimension our sentence embedding's (384, all-MiniLM-L6-v2; the paper's 768 is
-    all-mpnet-base-v2's). It lives here until CIC is wired into ``boss bootstrap``; then it
-    moves into ``boss/config.py`` beside :class:`boss.config.IQLConfig`."""
-
-    skill_dim: int = EMBEDDING_DIM
-    """Latent skill dimension: the skills are sentence embeddings, so the embedding's."""
-    hidden: int = 1024
-    """Hidden width of the discriminator's MLPs ("CIC Hidden Dim")."""
-    temperature: float = 0.5
-    """Temperature of the contrastive loss's cosine logits ("CIC Temp")."""
-    knn_k: int = 12
-    """Neighbours of the particle-entropy reward (the paper's "CIC K-means K": CIC has no
-    k-means; it is the k of the k-nearest-neighbour estimate)."""
-    knn_average: bool = True
-    """Reward the mean of the k nearest distances (True, "CIC K-means avg") or the k-th."""
-    skill_projection: bool = True
-    """Project z with an MLP before the contrastive loss ("CIC Skill Projection Layer");
-    False compares the raw z with the transition embedding."""
-    skill_rollout_steps: int = 200
-    """Environment steps a sampled skill is followed before the environment is reset ("#
-    Timesteps for each skill rollout before reset"). The rollout reads it, not this module."""
-    learning_rate: float = 1e-4
-    """Adam(W) learning rate of the discriminator: IQLConfig.lr's default (boss/config.py),
-    which is also the CIC reference's ``lr: 1e-4`` (agent/cic.yaml)."""
-    weight_decay: float = 0.0
-    """AdamW weight decay; 0 is the reference's plain Adam."""
-    reward_embedding: RewardEmbedding = "next_state"
-    """What the k-nearest-neighbour entropy is measured on: ``next_state``, state_net(s') as
-    CIC's reference code and the BOSS authors' CIC do (``compute_apt_reward(next_obs,
-    next_obs)`` embeds both sides with ``state_net``), or ``transition``, g(s, s'), the
-    embedding of τ = (s, s') the CIC paper's H(τ) is written over."""
-
-    def validate(self) -> None:
-        for name in ("skill_dim", "hidden", "knn_k", "skill_rollout_steps"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
-        if not self.temperature > 0:
-            raise ValueError(f"temperature must be > 0, got {self.temperature}")
-        if not self.learning_rate > 0 or self.weight_decay < 0:
-            raise ValueError(f"learning_rate must be > 0 and weight_decay >= 0, got "
-                             f"{self.learning_rate} and {self.weight_decay}")
-        if self.reward_embedding not in ("next_state", "transition"):
-            raise ValueError(f"reward_embedding must be next_state or transition, not "
-                             f"{self.reward_embedding!r}")
+__all__ = ["CICConfig", "CICDiscriminator", "CICObjective", "contrastive_loss",
+           "knn_intrinsic_reward", "sample_skills"]
 
 
 def _mlp(in_dim: int, hidden: int, out_dim: int) -> nn.Sequential:
@@ -219,21 +175,6 @@ def knn_intrinsic_reward(source: torch.Tensor, target: torch.Tensor, k: int,
     return torch.log1p(spread)
 
 
-def sample_skills(n: int, dim: int = EMBEDDING_DIM,
-                  generator: torch.Generator | None = None) -> torch.Tensor:
-    """The skill prior p(z): n skills [n, dim], each u / |u| with u ~ Uniform[0, 1]^dim.
-
-    A departure from CIC, which samples z ~ Uniform[0, 1]^dim and feeds it unnormalised (the
-    reference's ``init_meta``, the BOSS authors' ``sample_skill``): our policy and critics
-    read unit-norm sentence embeddings (``normalize_embeddings=True``), so a skill is scaled
-    onto the unit sphere to stay in the range of inputs the pretrained networks have seen.
-    Its direction is the reference's; only its length changes.
-    """
-    if n < 0 or dim < 1:
-        raise ValueError(f"need n >= 0 skills of dim >= 1, got n = {n}, dim = {dim}")
-    return F.normalize(torch.rand(n, dim, generator=generator), dim=1)
-
-
 class CICObjective:
     """The discriminator and its AdamW optimiser: one contrastive update per call of
     :meth:`update`, and the intrinsic reward of transitions. Shapes: features, next_features
@@ -285,6 +226,16 @@ class CICObjective:
             embedding = self.discriminator.embed_transition(features, next_features)
         return knn_intrinsic_reward(embedding, embedding, self.config.knn_k,
                                     self.config.knn_average)
+
+    def train_and_reward(self, features: torch.Tensor, next_features: torch.Tensor,
+                         skills: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+        """One CIC step on a batch, in the reference's order (``agent/cic.py``, ``update``):
+        the contrastive update first, then the intrinsic reward of every row measured with
+        the updated discriminator. Returns (reward [B], without gradient, metrics with
+        cic_reward_mean)."""
+        metrics = self.update(features, next_features, skills)
+        reward = self.intrinsic_reward(features, next_features)
+        return reward, {**metrics, "cic_reward_mean": reward.mean().item()}
 
     # --- state ------------------------------------------------------------------------------
 

@@ -13,8 +13,8 @@ together, each in its own module:
 * :class:`~learner.run_stats.RunStats`: policy lag, LLM time, first-skill feasible mass, how
   the LLM's proposals were mapped.
 
-and checkpoints them together (:meth:`OnlineLearner.save`): a resumed or restarted learner
-continues where the checkpoint was written.
+and checkpoints them together (:meth:`OnlineLearner.save`; a CIC run's discriminator too): a
+resumed or restarted learner continues where the checkpoint was written.
 """
 
 from __future__ import annotations
@@ -26,7 +26,12 @@ from pathlib import Path
 
 import torch
 
-from boss.checkpoint import load_checkpoint, restore_rng_state, save_checkpoint
+from boss.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    restore_rng_state,
+    save_checkpoint,
+)
 from boss.config import LearnerSettings
 from boss.episode import Episode
 from boss.library import LibrarySkill, SkillLibrary
@@ -161,16 +166,26 @@ class OnlineLearner:
         with trainer.networks, trainer.lock:
             replay = trainer.dump_replay(path)
             files = replay_files(path.parent / replay) if replay else None
+            # CIC: the discriminator, its optimiser and step, beside the policy's learner
+            cic = {"cic": trainer.cic.state_dict()} if trainer.cic is not None else {}
             save_checkpoint(path, trainer.learner.state_dict(), trainer.config.to_dict(), extra={
                 "bootstrap": {**trainer.state(), "library": self.library.state(),
                               "attempt": self.attempt, "budget_done": self.budget_done,
                               "ledger": self.ledger.entries(), "replay": replay,
-                              "replay_files": files}})
+                              "replay_files": files}, **cic})
             remove_stale_replays(path, keep=replay)
 
     def _resume(self, path: Path) -> None:
         payload = load_checkpoint(path)
         self.trainer.learner.load_state_dict(payload["learner"])
+        if "cic" in payload and self.trainer.cic is None:
+            raise CheckpointError(f"checkpoint {path} was written by a CIC run (--next-skill "
+                                  "cic); this learner does not practise CIC")
+        if self.trainer.cic is not None and "cic" not in payload:
+            raise CheckpointError(f"checkpoint {path} holds no CIC discriminator: it was not "
+                                  "written by a CIC run (--next-skill cic)")
+        if self.trainer.cic is not None:
+            self.trainer.cic.load_state_dict(payload["cic"])
         state = payload["bootstrap"]
         self.library = LibraryStore.from_state(state["library"], self.trainer.config.scene)
         # checkpoints before the ledger kept no replay

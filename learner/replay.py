@@ -29,6 +29,10 @@ def episode_rows(episode: Episode, history: int, advantage_steps: int = 1, gamma
     them once per episode, so the learner's process only stores them."""
     parts = [TensorDict(labelled_transitions(episode, label, -1, history),
                         batch_size=[label.end - label.start]) for label in episode.labels]
+    if episode.skill is not None:  # CIC: every row is conditioned on the episode's z
+        skill = torch.as_tensor(episode.skill, dtype=torch.float32)
+        for part in parts:
+            part["skill"] = skill.expand(len(part), -1).clone()
     if advantage_steps > 1:
         parts = [label_nstep(part, advantage_steps, gamma, obs_keys) for part in parts]
     return parts
@@ -42,12 +46,17 @@ def with_language_ids(parts: list[TensorDict], ids: list[int]) -> list[TensorDic
 
 
 class MixedReplay:
-    """Samples batches half from the offline dataset and half from online data."""
+    """Samples batches half from the offline dataset and half from online data; with
+    ``skill_rows`` (CIC) online rows only, each conditioned on the skill vector stored in
+    it (``skill``) instead of a language id: the paper mixes no offline data into CIC's
+    batches, "because the language embeddings from the old data are not compatible with the
+    online collected data labeled with CIC-learned skill embeddings"."""
 
     def __init__(self, dataset: SkillDataset, language: LanguageTable, batch_size: int,
                  history: int = 1, online_capacity: int = 200_000, advantage_steps: int = 1,
-                 gamma: float = 0.97):
+                 gamma: float = 0.97, skill_rows: bool = False):
         self.dataset = dataset
+        self.skill_rows = skill_rows
         self.language = language
         self.batch_size = batch_size
         self.history = history
@@ -58,7 +67,8 @@ class MixedReplay:
                  if advantage_steps > 1 else ())
         # the row layout of boss.trajectory, for this scene's observations and actions
         self.transition_keys = (*self.obs_keys, "action", "language_id", "label_success",
-                                *(("action_mask",) if dataset.discrete_actions else ()), *nstep)
+                                *(("action_mask",) if dataset.discrete_actions else ()), *nstep,
+                                *(("skill",) if skill_rows else ()))
         self.next_keys = (*self.obs_keys, "reward", "done", "terminated")
         # dataset annotation id -> row of the language table
         self.offline_language = torch.tensor(language.add(dataset.annotations))
@@ -98,6 +108,8 @@ class MixedReplay:
         return stored
 
     def sample(self) -> TensorDict:
+        if self.skill_rows:
+            return self._skill_batch()
         online_n = self.batch_size // 2 if len(self.online) else 0
         parts = [self._offline_batch(self.batch_size - online_n)]
         if online_n:
@@ -107,6 +119,19 @@ class MixedReplay:
             parts.append(online)
         batch = torch.cat(parts) if len(parts) > 1 else parts[0]
         return self._with_language(batch)
+
+    def _skill_batch(self) -> TensorDict:
+        """A batch of online rows only, conditioned on their skills (CIC)."""
+        if not len(self.online):
+            raise ValueError("a CIC batch is drawn from online rows only, and none is stored "
+                             "yet")
+        batch = self.online.sample(self.batch_size)
+        if "skill" not in batch.keys():
+            raise ValueError("the online rows carry no skill vectors: this replay was not "
+                             "stored by a CIC run")
+        batch["language"] = batch["skill"]
+        batch["next", "language"] = batch["skill"]
+        return batch
 
     def _offline_batch(self, n: int) -> TensorDict:
         rows, info = self.offline.sample(n, return_info=True)

@@ -17,6 +17,11 @@ episodes (the paper's 50 initial rollouts) have been stored:
 Either way a new policy version is published every ``updates_per_episode`` updates: the acting
 weights go through ``publish`` once (``ray.put`` on Ray, a copy in one process) and workers
 fetch them only when the version changed.
+
+CIC practice (``settings.cic``, ``--next-skill cic``) changes what an update sees, not when it
+runs: batches are online rows only, conditioned on the skill vectors they were collected with;
+before every IQL update the CIC discriminator takes its contrastive step on the batch and the
+batch's rewards are replaced by CIC's intrinsic ones (:meth:`Trainer.cic_batch`).
 """
 
 from __future__ import annotations
@@ -34,10 +39,12 @@ from tensordict import TensorDict
 from boss.checkpoint import CheckpointError, first_sentence
 from boss.config import LearnerSettings
 from boss.data.dataset import SkillDataset
+from boss.envs.scene import get_scene
 from boss.episode import Episode
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
 from boss.pretrained import dataset_for
 from learner.checkpoint import load_learner
+from learner.cic import CICObjective
 from learner.group import GroupFailed
 from learner.rate_limiter import SampleToInsertRatio
 from learner.replay import MixedReplay, episode_rows, with_language_ids
@@ -56,7 +63,16 @@ class Trainer:
         iql = self.config.iql
         self.replay = MixedReplay(SkillDataset.load(dataset), self.table, iql.batch_size,
                                   self.history, advantage_steps=iql.advantage_steps,
-                                  gamma=iql.gamma)
+                                  gamma=iql.gamma, skill_rows=settings.cic is not None)
+        self.scene = get_scene(self.config.scene)
+        # CIC: its discriminator reads the scene's skill-independent state features
+        self.cic = (CICObjective(self.scene.state_feature_dim(self.config.observation),
+                                 settings.cic, settings.device)
+                    if settings.cic is not None else None)
+        if self.cic is not None and iql.batch_size < settings.cic.knn_k:
+            raise ValueError(f"CIC's k-nearest-neighbour reward with k = {settings.cic.knn_k} "
+                             f"needs batches of at least k rows; the checkpoint's batch_size "
+                             f"is {iql.batch_size}")
         self.limiter: SampleToInsertRatio | None = None
         # in one process: a copy, so that later updates do not change a published version
         self._publish = publish or copy.deepcopy
@@ -87,7 +103,22 @@ class Trainer:
         self.group = peers.start(self.learner, checkpoint, self.settings)
         self._peers = peers
 
+    def cic_batch(self, batch: TensorDict) -> tuple[TensorDict, dict[str, float]]:
+        """CIC's step on ``batch``: the discriminator's contrastive update on (s, s', z),
+        then ``batch`` with its rewards replaced by the intrinsic reward of each row
+        (``learner.cic.CICObjective.train_and_reward``; the scene's rewards are ignored)."""
+        keys = self.scene.obs_keys
+        features = self.scene.state_features({k: batch[k] for k in keys})
+        next_features = self.scene.state_features({k: batch["next", k] for k in keys})
+        reward, metrics = self.cic.train_and_reward(features, next_features, batch["skill"])
+        stored = batch["next", "reward"]
+        batch["next", "reward"] = reward.reshape(stored.shape).to(stored.device, stored.dtype)
+        return batch, metrics
+
     def _update(self, batch: TensorDict) -> dict[str, float]:
+        if self.cic is not None:
+            batch, cic_metrics = self.cic_batch(batch)
+            return {**self.learner.update(batch), **cic_metrics}
         if self.group is None:
             return self.learner.update(batch)
         try:
@@ -123,6 +154,8 @@ class Trainer:
         rows its worker built (``episode.rows``, :func:`~learner.replay.episode_rows`) or,
         for an episode without them (read back from the logs), built here."""
         started = time.perf_counter()
+        if self.cic is not None:
+            return self._skill_transitions(episode, started)
         texts = [label.language for label in episode.labels]
         # new names (every chain's): embedded by the worker that sent the episode, else here,
         # outside the replay's lock, which every batch takes; the table then only grows
@@ -144,6 +177,23 @@ class Trainer:
             parts = episode_rows(episode, self.history, iql.advantage_steps, iql.gamma,
                                  self.replay.obs_keys)
         parts = with_language_ids(parts, ids)
+        self.seconds["relabel"] += time.perf_counter() - started
+        return parts
+
+    def _skill_transitions(self, episode: Episode, started: float) -> list[TensorDict]:
+        """A CIC episode's rows: conditioned on its skill vector, so no language is looked
+        up."""
+        if episode.skill is None:
+            raise ValueError(f"episode {episode.episode_id or '?'} has no skill vector; a CIC "
+                             "learner stores only CIC episodes (--next-skill cic)")
+        iql = self.config.iql
+        parts = episode.rows
+        if parts is None or len(parts) != len(episode.labels):
+            if not episode.frames:
+                raise ValueError(f"episode {episode.episode_id or '?'} came without its "
+                                 "frames and without rows")
+            parts = episode_rows(episode, self.history, iql.advantage_steps, iql.gamma,
+                                 self.replay.obs_keys)
         self.seconds["relabel"] += time.perf_counter() - started
         return parts
 
@@ -199,7 +249,8 @@ class Trainer:
         return batch
 
     def _online_rows_per_batch(self) -> int:
-        return self.config.iql.batch_size // 2
+        batch_size = self.config.iql.batch_size
+        return batch_size if self.cic is not None else batch_size // 2  # CIC: online only
 
     def _counts_rows(self) -> bool:
         """Whether the limiter counts online rows (an explicit ``samples_per_insert``, or a

@@ -14,7 +14,7 @@ from typing import Annotated, Literal, get_args
 
 import tyro
 
-NEXT_SKILL_MODES = ("llm", "random", "oracle")
+NEXT_SKILL_MODES = ("llm", "random", "oracle", "cic")
 
 ImitateRows = Literal["all", "successful"]
 IMITATE_ROWS: tuple[str, ...] = get_args(ImitateRows)
@@ -211,6 +211,59 @@ class LLMConfig:
             raise ValueError("sample_vocab_frequent must be >= 0, or -1 for the whole "
                              f"vocabulary, got {self.sample_vocab_frequent}")
 
+RewardEmbedding = Literal["next_state", "transition"]
+SKILL_DIM = 384
+"""The sentence embedding's width (all-MiniLM-L6-v2; ``boss.models.language.EMBEDDING_DIM``,
+which imports torch, so this module cannot read it: a test pins that the two agree)."""
+
+
+@dataclass(frozen=True)
+class CICConfig:
+    """CIC's settings (the paper's appendix table "CIC-specific hyperparameters"; used when
+    ``--next-skill cic``), with the latent skill dimension our sentence embedding's (384,
+    all-MiniLM-L6-v2; the paper's 768 is all-mpnet-base-v2's: docs/departures.md)."""
+
+    skill_dim: int = SKILL_DIM
+    """Latent skill dimension: the skills are vectors in the sentence-embedding space the
+    policy is conditioned on, so the embedding's."""
+    hidden: int = 1024
+    """Hidden width of the discriminator's MLPs ("CIC Hidden Dim")."""
+    temperature: float = 0.5
+    """Temperature of the contrastive loss's cosine logits ("CIC Temp")."""
+    knn_k: int = 12
+    """Neighbours of the particle-entropy reward (the paper's "CIC K-means K": CIC has no
+    k-means; it is the k of the k-nearest-neighbour estimate)."""
+    knn_average: bool = True
+    """Reward the mean of the k nearest distances (True, "CIC K-means avg") or the k-th."""
+    skill_projection: bool = True
+    """Project z with an MLP before the contrastive loss ("CIC Skill Projection Layer");
+    False compares the raw z with the transition embedding."""
+    skill_rollout_steps: int = 200
+    """Environment steps a sampled skill is followed before the environment is reset ("#
+    Timesteps for each skill rollout before reset"): the length of every CIC episode."""
+    learning_rate: float = 1e-4
+    """Adam(W) learning rate of the discriminator: IQLConfig.lr's default, which is also the
+    CIC reference's ``lr: 1e-4`` (agent/cic.yaml)."""
+    weight_decay: float = 0.0
+    """AdamW weight decay of the discriminator; 0 is the reference's plain Adam."""
+    reward_embedding: RewardEmbedding = "next_state"
+    """What the k-nearest-neighbour entropy is measured on: next_state, state_net(s') as
+    CIC's reference code and the BOSS authors' CIC do, or transition, g(s, s'), the embedding
+    of (s, s') the CIC paper's H(tau) is written over."""
+
+    def validate(self) -> None:
+        for name in ("skill_dim", "hidden", "knn_k", "skill_rollout_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if not self.temperature > 0:
+            raise ValueError(f"temperature must be > 0, got {self.temperature}")
+        if not self.learning_rate > 0 or self.weight_decay < 0:
+            raise ValueError(f"learning_rate must be > 0 and weight_decay >= 0, got "
+                             f"{self.learning_rate} and {self.weight_decay}")
+        if self.reward_embedding not in get_args(RewardEmbedding):
+            raise ValueError(f"reward_embedding must be next_state or transition, not "
+                             f"{self.reward_embedding!r}")
+
 
 LearnerMode = Literal["async", "sync"]
 
@@ -275,6 +328,10 @@ class LearnerSettings:
     """Learner ranks sharing every update (1: one learner)."""
     device: Literal["cpu", "cuda"]
     """Where every rank updates."""
+    cic: CICConfig | None = None
+    """CIC practice (``--next-skill cic``): batches of online rows only, each conditioned on
+    the skill vector it was collected with, their rewards CIC's intrinsic ones, and a
+    contrastive discriminator trained beside IQL; None: BOSS's learner."""
 
     @property
     def gpus_per_rank(self) -> int:
@@ -325,6 +382,8 @@ class BootstrapConfig:
     repeat_next_skill: bool = False
     """Allow the next skill to be the one just executed (the paper does not exclude it; a
     repeated primitive, e.g. picking up the knife twice, teaches no new chain)."""
+    cic: CICConfig = CICConfig()
+    """CIC's settings (read only with --next-skill cic; flags --cic.hidden, ...)."""
     seed: int = 0
 
     def validate(self) -> None:
@@ -338,6 +397,7 @@ class BootstrapConfig:
             raise ValueError("max_chain_skills and max_steps_per_primitive must be positive")
         if not 0 <= self.epsilon <= 1 or self.first_skill_temperature <= 0:
             raise ValueError("epsilon must be in [0, 1] and first_skill_temperature > 0")
+        self.cic.validate()
 
 
 @dataclass(frozen=True)

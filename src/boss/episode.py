@@ -80,6 +80,10 @@ class Episode:
     # its labels' sentence embeddings [labels, 384], from the same worker's embedder, so that
     # the learner's process does not run the language model on every new chain name
     label_embeddings: object = None
+    # CIC's skill vector z [skill_dim] float32, what the policy was conditioned on for the
+    # whole episode (boss.cic_practice); None in every other method's episodes, which are
+    # conditioned on language
+    skill: np.ndarray | None = None
 
     @property
     def language_spans(self) -> list[tuple[str, int, int]]:

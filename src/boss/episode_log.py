@@ -71,6 +71,8 @@ SCHEMAS = {
         "outcome": {"type": "string"}, "summary": {"type": ["string", "null"]},
         "added_skill": {"type": ["string", "null"]}, "library_version": {"type": "integer"},
         "task": {"type": ["string", "null"], "description": "oracle episodes: the task"},
+        "skill": {"type": "array", "items": {"type": "number"},
+                  "description": "CIC episodes: the skill vector z the policy followed"},
         "worker_env_steps": {"type": "integer",
                              "description": "the worker's environment steps so far"},
         "labels": {"type": "array", "description": "the relabelled trajectories stored: "
@@ -277,6 +279,7 @@ class EpisodeLogWriter:
             "final_observation": _observation_json(last),
             "added_primitives": [str(p) for p in episode.added_primitives],
             "start_state": episode.start_state,
+            **({"skill": episode.skill.tolist()} if episode.skill is not None else {}),
             "llm_ms": round(episode.llm_ms, 1), **meta}))
         messages += self._log_lines(messages, episode_id)
         for log_time_ns, topic, payload in sorted(messages, key=lambda m: m[0]):  # stable
@@ -390,7 +393,8 @@ def iter_logged_episodes(path: Path) -> Iterator:
             values=[r["value"] for r in rows] if all("value" in r for r in rows) else [],
             added_primitives=tuple(scene.parse_primitive(p)
                                    for p in payload["added_primitives"]),
-            start_state=payload.get("start_state", {}))
+            start_state=payload.get("start_state", {}),
+            skill=np.asarray(payload["skill"], np.float32) if "skill" in payload else None)
 
 
 def _observation_json(frame: dict[str, np.ndarray]) -> dict:

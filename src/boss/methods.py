@@ -75,6 +75,11 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "(example tasks as functions), its calls mapped to skills and executed in order, "
            "open-loop, on the pretrained policy (the paper's real-robot baseline)",
            planner="progprompt"),
+    Method("cic", "CIC", "bootstrap",
+           "CIC (unsupervised RL): the pretrained policy fine-tuned by IQL on CIC's intrinsic "
+           "reward, each episode following a random skill vector in the sentence-embedding "
+           "space for 200 steps; online rows only; no library, no LLM",
+           next_skill="cic", no_llm=True, max_chain_skills=1),
     Method("oracle", "Oracle", "bootstrap",
            "bootstrapping on the floorplan's evaluation tasks themselves (true primitive "
            "order, also labelled with the instruction; no LLM): the upper bound and the "

@@ -31,7 +31,7 @@ CLAIMS = (("boss", "boss-rand"), ("boss", "boss-rand-llm-names"),
           ("boss", "no-bootstrap-matched"),
           ("boss", "saycan"), ("boss", "saycan-p"), ("boss", "saycan-pf"),
           ("saycan-p", "saycan"), ("saycan-pf", "saycan-p"), ("saycan-boss", "saycan-pf"),
-          ("boss", "boss-weak"), ("boss", "progprompt"),
+          ("boss", "boss-weak"), ("boss", "progprompt"), ("boss", "cic"),
           *(("oracle", m) for m in METHODS if m != "oracle"))
 
 

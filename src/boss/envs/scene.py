@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 if TYPE_CHECKING:
     import numpy as np
+    import torch
     from torch import nn
 
     from boss.config import NetworkConfig, ObservationConfig
@@ -172,6 +173,16 @@ class Scene(Protocol):
     def critic_trunk(self, network: NetworkConfig) -> nn.Module:
         """The critics' shared trunk: (observation keys, language) -> features
         [B, ``output_dim``]; the learner puts the Q and V heads on it."""
+
+    def state_features(self, obs: dict) -> torch.Tensor:
+        """A fixed encoding of observations that does not depend on the skill: obs [B, K,
+        ...] per observation key (K: the history) -> [B, ``state_feature_dim``] float32.
+        What CIC's discriminator reads (``learner/cic.py``); ValueError in a scene that has
+        none."""
+
+    def state_feature_dim(self, observation: ObservationConfig) -> int:
+        """The width of :meth:`state_features` for a policy that observes per
+        ``observation``."""
 
     def prompt_context(self) -> PromptContext:
         """The scene's robot, setting and in-context examples for the LLM (deterministic:

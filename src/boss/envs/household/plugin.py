@@ -124,6 +124,16 @@ class HouseholdScene(PackagedScene):
 
         return HouseholdEncoder(**network_kwargs(network))
 
+    def state_features(self, obs: dict):
+        from boss.envs.household.features import state_features
+
+        return state_features(obs)
+
+    def state_feature_dim(self, observation) -> int:
+        from boss.envs.household.features import state_feature_dim
+
+        return state_feature_dim(observation.view_size)
+
     def observation_config(self, manifest: dict, network):
         from boss.config import ObservationConfig
 

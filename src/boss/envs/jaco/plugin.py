@@ -30,6 +30,11 @@ from boss.envs.jaco.spec import (
 )
 from boss.envs.scene import PackagedScene
 
+# CIC's discriminator needs a skill-independent encoding of the observation; the kitchen's
+# has not been chosen (its camera features would want a frozen encoder)
+NO_STATE_FEATURES = ("--next-skill cic is wired for the household only: the Jaco kitchen has "
+                     "no skill-independent state features for CIC's discriminator")
+
 
 class KitchenScene(PackagedScene):
     package = "boss.envs.jaco"
@@ -141,6 +146,12 @@ class KitchenScene(PackagedScene):
         from boss.envs.jaco.networks import encoder
 
         return encoder(network)
+
+    def state_features(self, obs: dict):
+        raise ValueError(NO_STATE_FEATURES)
+
+    def state_feature_dim(self, observation) -> int:
+        raise ValueError(NO_STATE_FEATURES)
 
     def observation_config(self, manifest: dict, network):
         from boss.config import ObservationConfig
