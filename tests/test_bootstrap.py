@@ -7,7 +7,7 @@ from support import HEAT_MUG, PICK_MUG, Scripted, bootstrapper, learner_settings
 from tiny import HOUSEHOLD_PRETRAIN_UPDATES
 
 from boss.bootstrap import Bootstrapper
-from boss.config import BootstrapConfig
+from boss.config import BootstrapConfig, CICConfig
 from boss.envs.scene import get_scene, scene_of
 from boss.episode import Episode, Label, Segment, labelled_transitions, relabel
 from boss.library import LibrarySkill, SkillLibrary
@@ -484,6 +484,16 @@ def _observe(field: str, value):
         boss = bootstrapper(script, **config)
         run_episodes(boss, 1)
         return boss.library.version
+    if field == "cic":  # read by CIC practice (and its learner): episode length, skill width
+        from boss.cic_practice import CICPractice
+
+        loop_config = BootstrapConfig(next_skill="cic", **config)
+        env = scene_of("unseen-0").skill_env("unseen-0", 1, 40)
+        loop = CICPractice(loop_config, env, SkillLibrary.initial("unseen-0"),
+                           lambda obs, skills: torch.zeros(len(skills),
+                                                             env.action_mask().shape[1]))
+        (episode,) = run_episodes(loop, 1)
+        return episode.length, episode.skill.shape
     if field == "seed":  # flat values: the first skills are a uniform draw
         episodes = run_episodes(bootstrapper(Scripted("-", {}, {}, False), **config), 3,
                                 max_steps=4000)
@@ -494,7 +504,8 @@ def _observe(field: str, value):
 NON_DEFAULT = {"floorplan": "unseen-1", "next_skill": "random", "max_chain_skills": 1,
                "next_skill_primitives_only": False, "max_steps_per_primitive": 10,
                "epsilon": 1.0, "first_skill_rule": "softmax", "first_skill_temperature": 3.0,
-               "add_only_successful_chains": False, "repeat_next_skill": True, "seed": 1}
+               "add_only_successful_chains": False, "repeat_next_skill": True, "seed": 1,
+               "cic": CICConfig(skill_rollout_steps=7, skill_dim=8)}
 
 
 def test_every_config_field_has_a_wiring_check():

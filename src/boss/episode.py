@@ -88,7 +88,8 @@ class Episode:
     @property
     def language_spans(self) -> list[tuple[str, int, int]]:
         """(language the policy was given, first step, end step) per chain skill."""
-        ends = [*self.skill_starts[1:], self.length]
+        # none in a CIC episode, which follows a skill vector and no text
+        ends = [*self.skill_starts[1:], self.length] if self.skill_starts else []
         return list(zip(self.chain, self.skill_starts, ends, strict=True))
 
     @property
