@@ -383,7 +383,8 @@ class BootstrapConfig:
     """Allow the next skill to be the one just executed (the paper does not exclude it; a
     repeated primitive, e.g. picking up the knife twice, teaches no new chain)."""
     cic: CICConfig = CICConfig()
-    """CIC's settings (read only with --next-skill cic; flags --cic.hidden, ...)."""
+    """CIC's settings, read only with --next-skill cic (flags --skill-rollout-steps,
+    --knn-k, --hidden, --temperature, ...: the loop's flags carry no prefix)."""
     seed: int = 0
 
     def validate(self) -> None:
