@@ -80,11 +80,16 @@ class Episode:
     # its labels' sentence embeddings [labels, 384], from the same worker's embedder, so that
     # the learner's process does not run the language model on every new chain name
     label_embeddings: object = None
+    # CIC's skill vector z [skill_dim] float32, what the policy was conditioned on for the
+    # whole episode (boss.cic_practice); None in every other method's episodes, which are
+    # conditioned on language
+    skill: np.ndarray | None = None
 
     @property
     def language_spans(self) -> list[tuple[str, int, int]]:
         """(language the policy was given, first step, end step) per chain skill."""
-        ends = [*self.skill_starts[1:], self.length]
+        # none in a CIC episode, which follows a skill vector and no text
+        ends = [*self.skill_starts[1:], self.length] if self.skill_starts else []
         return list(zip(self.chain, self.skill_starts, ends, strict=True))
 
     @property
