@@ -597,7 +597,7 @@ def check_cic_run(run: BootstrapRunConfig, loop: BootstrapConfig,
     scene = scene_of(loop.floorplan)
     scene.state_feature_dim(pretrained.observation)  # a scene without state features: refused
     if loop.cic.skill_dim != EMBEDDING_DIM:
-        raise ValueError(f"--skill-dim must be the policy's language width "
+        raise ValueError(f"--cic-skill-dim must be the policy's language width "
                          f"{EMBEDDING_DIM} (the skills condition it), got {loop.cic.skill_dim}")
     if run.num_learners > 1:
         raise ValueError("--next-skill cic trains its discriminator on one learner; "
@@ -610,7 +610,7 @@ def check_cic_run(run: BootstrapRunConfig, loop: BootstrapConfig,
                          "n-step returns stored with the rows would miss the intrinsic reward; "
                          "use --advantage-steps 1")
     if pretrained.iql.batch_size < loop.cic.knn_k:
-        raise ValueError(f"CIC's reward with --knn-k {loop.cic.knn_k} needs batches of "
+        raise ValueError(f"CIC's reward with --cic-knn-k {loop.cic.knn_k} needs batches of "
                          f"at least that many rows; the checkpoint's batch_size is "
                          f"{pretrained.iql.batch_size}")
 

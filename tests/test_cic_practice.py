@@ -257,7 +257,7 @@ def test_boss_bootstrap_next_skill_cic_practises_checkpoints_and_resumes(
 
 
 @pytest.mark.parametrize("change, message", [
-    ({"cic": replace(SMALL_CIC, skill_dim=8)}, "--skill-dim must be the policy's language "
+    ({"cic": replace(SMALL_CIC, skill_dim=8)}, "--cic-skill-dim must be the policy's language "
                                                "width 384"),
     ({"cic": replace(SMALL_CIC, knn_k=17)}, "needs batches of at least that many rows; the "
                                             "checkpoint's batch_size is 16"),

@@ -213,7 +213,7 @@ def test_a_replay_saved_before_label_success_existed_still_samples_and_grows(jac
     assert len(replay.online) == 2 * (label.end - label.start)
 
 
-@pytest.mark.slow  # the end-to-end test below runs `boss bootstrap jaco` on Ray in CI
+@pytest.mark.slow  # like the end-to-end test below: the kitchen on Ray runs with -m slow
 def test_boss_bootstrap_jaco_runs_on_ray_and_its_logs_verify(boss, jaco_checkpoint, tmp_path):
     run = tmp_path / "run"
     result = boss("bootstrap", "jaco", "--checkpoint", str(jaco_checkpoint), "--out", str(run),
@@ -234,6 +234,7 @@ def test_boss_bootstrap_jaco_runs_on_ray_and_its_logs_verify(boss, jaco_checkpoi
     assert "holds a jaco policy; unseen-0 needs a household one" in wrong.stderr
 
 
+@pytest.mark.slow  # ~3 min beside other jobs, a third of the default suite's end-to-end time
 def test_pretrain_bootstrap_eval_end_to_end_through_the_cli(boss, tmp_path):
     """The issue's tiny pipeline: dataset -> pretrain -> bootstrap (BOSS with the packaged
     LLM) -> zero-shot eval on the four tasks, with and without ProgPrompt."""

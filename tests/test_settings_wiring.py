@@ -144,8 +144,10 @@ def _settings(cls, prefix: str = "", path=(), omit: bool = False, in_config=Fals
                                  (*path, f.name), omitted, in_config=True,
                                  instance=default if dataclasses.is_dataclass(default) else None)
         elif default is not dataclasses.MISSING:  # a required input is in every run's args
-            yield Setting(f"--{prefix}{f.name.replace('_', '-')}", (*path, f.name), hint,
-                          default, in_config)
+            # a name of its own (tyro.conf.arg(name=...): CIC's --cic-* flags), else the field's
+            named = next((m.name for m in markers if getattr(m, "name", None)), None)
+            yield Setting(f"--{prefix}{named or f.name.replace('_', '-')}", (*path, f.name),
+                          hint, default, in_config)
 
 
 def _other_value(setting: Setting, scene: str = "household") -> tuple[list[str], object]:

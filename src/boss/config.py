@@ -223,30 +223,31 @@ class CICConfig:
     ``--next-skill cic``), with the latent skill dimension our sentence embedding's (384,
     all-MiniLM-L6-v2; the paper's 768 is all-mpnet-base-v2's: docs/departures.md)."""
 
-    skill_dim: int = SKILL_DIM
+    skill_dim: Annotated[int, tyro.conf.arg(name="cic-skill-dim")] = SKILL_DIM
     """Latent skill dimension: the skills are vectors in the sentence-embedding space the
     policy is conditioned on, so the embedding's."""
-    hidden: int = 1024
+    hidden: Annotated[int, tyro.conf.arg(name="cic-hidden")] = 1024
     """Hidden width of the discriminator's MLPs ("CIC Hidden Dim")."""
-    temperature: float = 0.5
+    temperature: Annotated[float, tyro.conf.arg(name="cic-temperature")] = 0.5
     """Temperature of the contrastive loss's cosine logits ("CIC Temp")."""
-    knn_k: int = 12
+    knn_k: Annotated[int, tyro.conf.arg(name="cic-knn-k")] = 12
     """Neighbours of the particle-entropy reward (the paper's "CIC K-means K": CIC has no
     k-means; it is the k of the k-nearest-neighbour estimate)."""
-    knn_average: bool = True
+    knn_average: Annotated[bool, tyro.conf.arg(name="cic-knn-average")] = True
     """Reward the mean of the k nearest distances (True, "CIC K-means avg") or the k-th."""
-    skill_projection: bool = True
+    skill_projection: Annotated[bool, tyro.conf.arg(name="cic-skill-projection")] = True
     """Project z with an MLP before the contrastive loss ("CIC Skill Projection Layer");
     False compares the raw z with the transition embedding."""
-    skill_rollout_steps: int = 200
+    skill_rollout_steps: Annotated[int, tyro.conf.arg(name="cic-skill-rollout-steps")] = 200
     """Environment steps a sampled skill is followed before the environment is reset ("#
     Timesteps for each skill rollout before reset"): the length of every CIC episode."""
-    learning_rate: float = 1e-4
+    learning_rate: Annotated[float, tyro.conf.arg(name="cic-learning-rate")] = 1e-4
     """Adam(W) learning rate of the discriminator: IQLConfig.lr's default, which is also the
     CIC reference's ``lr: 1e-4`` (agent/cic.yaml)."""
-    weight_decay: float = 0.0
+    weight_decay: Annotated[float, tyro.conf.arg(name="cic-weight-decay")] = 0.0
     """AdamW weight decay of the discriminator; 0 is the reference's plain Adam."""
-    reward_embedding: RewardEmbedding = "next_state"
+    reward_embedding: Annotated[RewardEmbedding,
+                                tyro.conf.arg(name="cic-reward-embedding")] = "next_state"
     """What the k-nearest-neighbour entropy is measured on: next_state, state_net(s') as
     CIC's reference code and the BOSS authors' CIC do, or transition, g(s, s'), the embedding
     of (s, s') the CIC paper's H(tau) is written over."""
@@ -383,8 +384,8 @@ class BootstrapConfig:
     """Allow the next skill to be the one just executed (the paper does not exclude it; a
     repeated primitive, e.g. picking up the knife twice, teaches no new chain)."""
     cic: CICConfig = CICConfig()
-    """CIC's settings, read only with --next-skill cic (flags --skill-rollout-steps,
-    --knn-k, --hidden, --temperature, ...: the loop's flags carry no prefix)."""
+    """CIC's settings, read only with --next-skill cic (flags --cic-skill-rollout-steps,
+    --cic-knn-k, --cic-hidden, --cic-temperature, ...)."""
     seed: int = 0
 
     def validate(self) -> None:
