@@ -200,6 +200,7 @@ def test_online_learner_ingests_versions_weights_and_resumes_the_library(
 
 
 
+@pytest.mark.slow  # ~50 s: two runs with the real SmolLM2; one tenth of the default suite
 def test_a_local_transport_run_writes_the_same_records_as_the_same_run_on_ray(
         household_dataset, tmp_path):
     """`boss bootstrap --transport local` (learner, worker and the real SmolLM2 in this
