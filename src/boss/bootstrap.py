@@ -39,7 +39,7 @@ from boss.episode import (
     relabel,
 )
 from boss.library import LibrarySkill, SkillLibrary
-from boss.trajectory import FrameHistory, repeated
+from boss.trajectory import FrameHistory, LockstepEpisodes, repeated
 
 # the rules whose mass on feasible first skills every episode records, for comparison
 DIAGNOSTIC_RULES = {"uniform": ("proportional", float("inf")),
@@ -64,7 +64,7 @@ def first_skill_distribution(values: np.ndarray, rule: str, temperature: float) 
 # --- the loop --------------------------------------------------------------------------------
 
 
-class Bootstrapper:
+class Bootstrapper(LockstepEpisodes):
     """Runs BOSS episodes in every environment of ``env``, in lockstep.
 
     ``policy(obs, language)`` and ``values(obs, language) -> [B]`` take observations with a
@@ -181,22 +181,9 @@ class Bootstrapper:
         choice = candidates[int(self.rng.choice(len(texts), p=probs / probs.sum()))]
         return self.library.skills[choice]
 
-    def unfinished_episodes(self) -> int:
-        """Episodes begun and not finished (they are dropped when practice stops)."""
-        return sum(e is not None and e.length > 0 for e in self._episodes)
-
     def step(self) -> list[Episode]:
         """One action in every environment; returns the episodes that finished."""
-        starting = [env for env in range(self.env.num_envs) if self._episodes[env] is None]
-        for env in starting:
-            self._reset(env)
-        if self._frames is None:
-            self._frames = FrameHistory(self.env.observations(), self.history)
-        self._frames.restart(np.array(starting, np.int64), self.env.observations())
-        for env in range(self.env.num_envs):
-            episode = self._episodes[env]
-            if self.frame_every and episode.length % self.frame_every == 0:
-                episode.images.append((episode.length, self.env.render(env)))
+        self._start_step()
         obs, language = self._frames.stacked(), self.embed(self._language)
         actions, mask = self._act(obs, language)
         if self.log_values:

@@ -26,7 +26,7 @@ from boss.config import BootstrapConfig
 from boss.envs.skill_env import SkillEnv
 from boss.episode import Episode, Label
 from boss.library import SkillLibrary
-from boss.trajectory import FrameHistory
+from boss.trajectory import FrameHistory, LockstepEpisodes
 
 SKILL_LABEL_KIND = "skill"  # the kind of a CIC episode's one label
 
@@ -52,7 +52,7 @@ def skill_label(episode: Episode) -> Label:
     return Label("", 0, episode.length, (), SKILL_LABEL_KIND, False)
 
 
-class CICPractice:
+class CICPractice(LockstepEpisodes):
     """Runs CIC episodes in every environment of ``env``, in lockstep.
 
     ``policy(obs, skills)`` takes observations with a history axis and skills [B, skill_dim]
@@ -88,22 +88,9 @@ class CICPractice:
         episode.start_state = self.env.start_state(env)
         self._episodes[env] = episode
 
-    def unfinished_episodes(self) -> int:
-        """Episodes begun and not finished (they are dropped when practice stops)."""
-        return sum(e is not None and e.length > 0 for e in self._episodes)
-
     def step(self) -> list[Episode]:
         """One action in every environment; returns the episodes that finished."""
-        starting = [env for env in range(self.env.num_envs) if self._episodes[env] is None]
-        for env in starting:
-            self._reset(env)
-        if self._frames is None:
-            self._frames = FrameHistory(self.env.observations(), self.history)
-        self._frames.restart(np.array(starting, np.int64), self.env.observations())
-        for env in range(self.env.num_envs):
-            episode = self._episodes[env]
-            if self.frame_every and episode.length % self.frame_every == 0:
-                episode.images.append((episode.length, self.env.render(env)))
+        self._start_step()
         actions, mask = self._act(self._frames.stacked(), self._skills.clone())
         outcome = self.env.step(actions)
         self._frames.push(self.env.observations())

@@ -58,3 +58,29 @@ class FrameHistory:
         """[B, K, ...] per key, oldest first."""
         return {k: torch.from_numpy(np.stack([f[k] for f in self.frames], axis=1))
                 for k in self.frames[0]}
+
+
+class LockstepEpisodes:
+    """What a practice loop over ``env.num_envs`` environments stepped in lockstep keeps per
+    environment (BOSS's :class:`~boss.bootstrap.Bootstrapper`, CIC's
+    :class:`~boss.cic_practice.CICPractice`): the episode in progress (``_episodes``, None
+    between episodes), the acting history (``_frames``), and the start of every step. The
+    loop provides ``env``, ``history``, ``frame_every`` and ``_reset(env)``."""
+
+    def unfinished_episodes(self) -> int:
+        """Episodes begun and not finished (they are dropped when practice stops)."""
+        return sum(e is not None and e.length > 0 for e in self._episodes)
+
+    def _start_step(self) -> None:
+        """Begin an episode in every environment without one, restart their histories, and
+        take the pictures due at this step (every ``frame_every`` steps, 0: never)."""
+        starting = [env for env in range(self.env.num_envs) if self._episodes[env] is None]
+        for env in starting:
+            self._reset(env)
+        if self._frames is None:
+            self._frames = FrameHistory(self.env.observations(), self.history)
+        self._frames.restart(np.array(starting, np.int64), self.env.observations())
+        for env in range(self.env.num_envs):
+            episode = self._episodes[env]
+            if self.frame_every and episode.length % self.frame_every == 0:
+                episode.images.append((episode.length, self.env.render(env)))
