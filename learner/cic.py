@@ -33,12 +33,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from boss.cic_practice import sample_skills
 from boss.config import CICConfig
 from boss.models.language import EMBEDDING_DIM
-
-__all__ = ["CICConfig", "CICDiscriminator", "CICObjective", "contrastive_loss",
-           "knn_intrinsic_reward", "sample_skills"]
 
 
 def _mlp(in_dim: int, hidden: int, out_dim: int) -> nn.Sequential:

@@ -69,10 +69,6 @@ class Trainer:
         self.cic = (CICObjective(self.scene.state_feature_dim(self.config.observation),
                                  settings.cic, settings.device)
                     if settings.cic is not None else None)
-        if self.cic is not None and iql.batch_size < settings.cic.knn_k:
-            raise ValueError(f"CIC's k-nearest-neighbour reward with k = {settings.cic.knn_k} "
-                             f"needs batches of at least k rows; the checkpoint's batch_size "
-                             f"is {iql.batch_size}")
         self.limiter: SampleToInsertRatio | None = None
         # in one process: a copy, so that later updates do not change a published version
         self._publish = publish or copy.deepcopy

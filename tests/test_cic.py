@@ -8,14 +8,9 @@ import math
 import pytest
 import torch
 
-from learner.cic import (
-    CICConfig,
-    CICDiscriminator,
-    CICObjective,
-    contrastive_loss,
-    knn_intrinsic_reward,
-    sample_skills,
-)
+from boss.cic_practice import sample_skills
+from boss.config import CICConfig
+from learner.cic import CICDiscriminator, CICObjective, contrastive_loss, knn_intrinsic_reward
 
 SMALL = CICConfig(skill_dim=8, hidden=64, knn_k=4)
 
