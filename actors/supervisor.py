@@ -24,6 +24,11 @@ import numpy as np
 from actors.transport import WorkerFailed, worker_kwargs
 
 
+# the run loop looks at its workers every ~2 s (its wait's timeout, then the learner's
+# stats); a look this much later means the driver was not running at all
+SUSPENDED_GAP_S = 60.0
+
+
 class RunError(RuntimeError):
     """The run cannot go on (an actor died for good, a worker keeps failing); one line."""
 
@@ -229,6 +234,8 @@ class Supervisor:
         self.stored_before = 0  # env steps in stored episodes when this invocation began
         self.learner_restarts = 0
         self.workers_hung = 0  # killed by the watchdog (then restarted)
+        self.suspended_s = 0.0  # time the driver did not run (the job stopped and continued)
+        self._watched_at: float | None = None  # the watchdog's last look
         self.updates_lost = 0  # trained since the checkpoint a restarted learner came back from
         self.status = "complete"
         self._learner_token: str | None = None
@@ -258,8 +265,19 @@ class Supervisor:
     def _watchdog(self, stored: dict[int, int]) -> None:
         """A worker whose stored steps (the learner's ``steps_by_worker``) did not grow for the
         stall timeout is hung: on Ray it is killed (its run() then fails and it is restarted
-        like a worker that died); a thread cannot be killed, so a local run stops."""
+        like a worker that died); a thread cannot be killed, so a local run stops.
+
+        A gap between two looks longer than :data:`SUSPENDED_GAP_S` means the driver itself
+        did not run (the job was stopped and continued: SIGSTOP, ^Z, a scheduler's suspend):
+        its workers were stopped too, so that time is nobody's stall and every worker's
+        clock moves on by it."""
         now = time.monotonic()
+        gap = 0.0 if self._watched_at is None else now - self._watched_at
+        self._watched_at = now
+        if gap > SUSPENDED_GAP_S:
+            self.suspended_s += gap
+            for slot in self.budget.slots.values():
+                slot.progress_at += gap
         for index in list(self.transport.workers):
             slot = self.budget.slots[index]
             if stored.get(index, 0) > slot.progress_steps:

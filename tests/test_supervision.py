@@ -256,6 +256,28 @@ def test_a_hung_worker_is_killed_on_ray_and_stops_a_local_run(tmp_path):
                 supervisor._watchdog({})
 
 
+def test_time_the_driver_was_suspended_is_no_workers_stall(tmp_path, monkeypatch):
+    """A job stopped and continued (SIGSTOP, ^Z) stops its workers too: on waking, the
+    watchdog must not take the pause for a hang; a real stall after it still counts."""
+    import actors.supervisor as supervision
+
+    clock = [1000.0]
+    monkeypatch.setattr(supervision.time, "monotonic", lambda: clock[0])
+    transport = _FakeTransport(_FakeLearner(), {0: [_result(0)]})
+    supervisor = _supervisor(tmp_path, transport, num_workers=1, stall_s=100.0)
+    supervisor.budget = Budget(100, 1, 0, {}, False, 3)
+    transport.start_worker(0, {}, 100, 1.0)
+    supervisor.budget.slots[0].progress_at = clock[0]
+    supervisor._watchdog({})
+    clock[0] += 900.0  # the whole job was stopped for 15 minutes
+    supervisor._watchdog({})
+    assert transport.killed == [] and supervisor.suspended_s == 900.0
+    for _ in range(60):  # then running, looking every 2 s, the worker storing nothing
+        clock[0] += 2.0
+        supervisor._watchdog({})
+    assert transport.killed == [0] and supervisor.workers_hung == 1
+
+
 def test_each_resumed_attempt_writes_files_of_its_own():
     assert attempt_file("ray.log", 0) == "ray.log"
     assert attempt_file("ray.log", 1) == "ray-01.log"
