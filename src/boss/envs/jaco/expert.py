@@ -10,7 +10,12 @@ Each skill is a small phase machine over targets recomputed from the current sta
 * ``put bowl in/on X``: up to carrying height, above the region (keeping the grasp's offset
   from the bowl's centre, so the bowl's centre lands on the region's), down to just above its
   floor, open, back up. In the sink and the rack the bowl goes 4 cm off the centre, away from
-  the wall the open fingers would hit when picking it up again.
+  the wall the open fingers would hit when picking it up again. If the bowl leaves the hand
+  before the release (it slips out of the rim grasp while carried) or comes to rest outside
+  the region after it, the put picks it up again the way ``pick bowl`` does and starts over
+  from carrying height (at most ``MAX_RECOVERIES`` times). Without this the put kept aiming
+  with the hand-to-bowl offset of a bowl lying on the table, a target that moves with the
+  hand, and drove the empty hand into a corner of the workspace for the rest of the episode.
 
 ``noise`` adds teleoperation-like jitter: Gaussian noise on the commanded displacement, and now
 and then a step with no motion.
@@ -21,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from boss.envs.jaco import scene as S
-from boss.envs.jaco.skills import JacoSkill, bowl_state, grasped
+from boss.envs.jaco.skills import AT_REST_M_S, JacoSkill, bowl_state, detect, grasped
 from boss.envs.jaco.world import GRIPPER_CLOSE, GRIPPER_OPEN, GRIPPER_STAY, MAX_DELTA_M
 
 CARRY_Z_M = 0.18
@@ -32,8 +37,10 @@ ALIGNED_M = 0.015  # over the rim closely enough to go straight down
 CLOSE_STEPS = 6
 OPEN_STEPS = 5
 MAX_RETRIES = 2
+MAX_RECOVERIES = 2  # a put picks a lost or misplaced bowl up again at most this often
 PLACE_SHIFT_X_M = -0.04
 SETTLED_M = 0.003  # lower a carried bowl only once it moves less than this per step in the hand
+LIFTED_M = 0.05  # a bowl picked up again this high (its base above the table) is carried on
 
 
 class JacoExpert:
@@ -47,10 +54,14 @@ class JacoExpert:
         self.count = 0
         self.retries = 0
         self.offset: np.ndarray | None = None
+        self.recoveries = 0
+        self.recovering = False  # a put picking up the bowl it lost
 
     def act(self, world, contacts) -> dict:
-        delta_m, gripper = (self._pick if self.skill.verb == "pick" else self._put)(
-            world, contacts)
+        if self.skill.verb == "put":
+            self._check_put(world, contacts)
+        picking = self.skill.verb == "pick" or self.recovering
+        delta_m, gripper = (self._pick if picking else self._put)(world, contacts)
         delta = np.clip(delta_m / MAX_DELTA_M, -1.0, 1.0)
         if self.noise:
             delta = np.clip(delta + self.rng.normal(0.0, self.noise, 3), -1.0, 1.0)
@@ -102,6 +113,28 @@ class JacoExpert:
             return np.zeros(3), GRIPPER_OPEN
         lift = np.array([world.target_m[0], world.target_m[1], CARRY_Z_M])
         return lift - world.target_m, GRIPPER_STAY
+
+    def _check_put(self, world, contacts) -> None:
+        """Switch a put to picking the bowl up again when it is lost (resting on something
+        with no finger pair holding it before the release, other than on the region's floor
+        while lowering: that is a set-down) or misplaced (at rest and let go, after the
+        release, but not counted as put); back to the put once it is lifted again."""
+        state = bowl_state(world, contacts)
+        if self.recovering:
+            if grasped(state) and state.pos_m[2] >= LIFTED_M and not state.other_touches:
+                self.recovering, self.phase, self.offset = False, "carry", None
+            return
+        if self.recoveries >= MAX_RECOVERIES:
+            return
+        resting = bool(state.other_touches) and not grasped(state)
+        lost = resting and (self.phase in ("carry", "over") or (
+            self.phase == "lower" and self.skill.target not in state.other_touches))
+        misplaced = (self.phase == "retreat" and not state.hand_touches
+                     and state.speed_m_s <= AT_REST_M_S
+                     and not detect(self.skill, world, state))
+        if lost or misplaced:
+            self.recoveries += 1
+            self.recovering, self.phase, self.retries, self.offset = True, "above", 0, None
 
     def _put(self, world, contacts) -> tuple[np.ndarray, int]:
         # the bowl hangs from a rim grasp and can swing or slip while carried: the hand aims
