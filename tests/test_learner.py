@@ -126,6 +126,38 @@ def test_the_kitchen_refuses_a_shared_trunk():
                       IQLConfig())
 
 
+def test_the_kitchens_relative_positions_are_the_objects_seen_from_the_hand_and_the_bowl():
+    """``relative_positions``: the encoder sees no table position of an object, only where the
+    bowl and the statics are from the hand and the statics from the bowl (moving the whole
+    arrangement and the hand together changes none of it); the household refuses it."""
+    from boss.envs.jaco.networks import RELATIVE_OBJECTS_DIM, encoder, relative_objects
+
+    ee = torch.tensor([[0.5, 0.1, 0.2, 0, 0, 0, 1, 0, 0]])
+    objects = torch.tensor([[0.4, 0.0, 0.05, 0.9, 0.01, 0.02, 0.03,
+                             0.6, 0.0, 0.45, -0.3, 0.5, 0.3]])
+    relative = relative_objects(ee, objects)
+    assert relative.shape == (1, RELATIVE_OBJECTS_DIM)
+    expected = [0.9, 0.01, 0.02, 0.03,  # uprightness, velocity
+                -0.1, -0.1, -0.15,  # bowl - hand
+                0.1, -0.1, -0.05, -0.4, 0.0, 0.2,  # plate, sink, rack - hand (x, y)
+                0.2, 0.0, 0.05, -0.3, 0.1, 0.3]  # plate, sink, rack - bowl
+    assert torch.allclose(relative, torch.tensor([expected]), atol=1e-6)
+    shift = torch.tensor([0.07, -0.04])
+    moved_ee, moved = ee.clone(), objects.clone()
+    moved_ee[:, :2] += shift
+    moved[:, :2] += shift
+    moved[:, 7:] += shift.repeat(3)
+    assert torch.allclose(relative_objects(moved_ee, moved), relative, atol=1e-6)
+    net = encoder(NetworkConfig(**{**TINY_NETWORK, "relative_positions": True}))
+    assert net.vector.inp.in_features == 9 + RELATIVE_OBJECTS_DIM + 6  # no table positions
+    learner = IQLLearner.of("jaco", NetworkConfig(**{**TINY_NETWORK, "relative_positions": True}),
+                            IQLConfig(lr=1e-3))
+    learner.update(_jaco_batch(16, torch.Generator().manual_seed(0)))
+    with pytest.raises(ValueError, match="kitchen network"):
+        IQLLearner.of("household",
+                      NetworkConfig(**{**TINY_NETWORK, "relative_positions": True}), IQLConfig())
+
+
 def _after_updates(scene: str, network: NetworkConfig, halves: bool, n: int = 4,
                    seed: int = 0) -> tuple[list[dict], list[torch.Tensor]]:
     torch.manual_seed(seed)

@@ -103,6 +103,13 @@ class NetworkConfig:
     as much, but trained like the shipped policy its primitives fell from 0.72 to 0.47 on
     the validation floorplans: docs/results/household-network-2)."""
 
+    relative_positions: bool = False
+    """The encoder reads where the bowl, plate, sink and rack are relative to the hand, and
+    the plate, sink and rack relative to the bowl, instead of where they are on the table
+    (Jaco kitchen only; the observation is the same, the encoder computes the differences):
+    with four training arrangements, absolute positions let a policy tell the arrangements
+    apart instead of learning to move toward a target."""
+
     def validate(self) -> None:
         if min(self.hidden, self.channels, self.language_hidden, self.history, self.stride) < 1:
             raise ValueError("network sizes and history must be positive")

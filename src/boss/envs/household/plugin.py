@@ -116,6 +116,9 @@ class HouseholdScene(PackagedScene):
     def policy_network(self, network):
         from boss.envs.household.networks import HouseholdPolicy, network_kwargs
 
+        if network.relative_positions:
+            raise ValueError("--relative-positions is a kitchen network; the household's "
+                             "egocentric view is already relative to the agent")
         return HouseholdPolicy(NUM_ACTIONS, own_encoder=not network.shared_trunk,
                                **network_kwargs(network))
 
