@@ -23,7 +23,6 @@ import numpy as np
 
 from actors.transport import WorkerFailed, worker_kwargs
 
-
 # the run loop looks at its workers every ~2 s (its wait's timeout, then the learner's
 # stats); a look this much later means the driver was not running at all
 SUSPENDED_GAP_S = 60.0
