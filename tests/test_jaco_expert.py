@@ -51,11 +51,16 @@ def test_a_put_that_drops_the_bowl_on_the_way_picks_it_up_again(put):
     env.close()
 
 
-def test_a_put_begun_with_the_bowl_on_the_table_picks_it_up_first():
-    env = JacoKitchenEnv("val", max_steps_per_primitive=300)
+def test_a_put_begun_with_the_bowl_on_the_table_waits_and_fails():
+    """Nothing in the hand to put down: the put is not the pick, so the expert neither picks
+    the bowl up nor chases a target with the hand (the skill env's completability and an
+    open-loop program's put after a failed pick rely on it failing)."""
+    env = JacoKitchenEnv("val", max_steps_per_primitive=60)
     env.reset(seed=0, options={"skills": ["put bowl on plate"]})
-    done, corner = _finish(env, 300)
-    assert done and not corner
+    start = env.world.pinch_m.copy()
+    done, corner = _finish(env, 60)
+    assert not done and not corner
+    assert np.linalg.norm(env.world.pinch_m - start) < 0.01
     env.close()
 
 
@@ -64,7 +69,8 @@ def test_a_bowl_let_go_outside_the_region_is_picked_up_again():
     env.reset(seed=0, options={"skills": ["put bowl on plate"]})  # the bowl 24 cm off the plate
     expert = JacoExpert(JacoSkill.parse("put bowl on plate"))
     for recoveries in range(1, MAX_RECOVERIES + 2):
-        expert.recovering, expert.phase = False, "retreat"  # as if it had just let go there
+        # as if it had carried the bowl here and just let go
+        expert.recovering, expert.phase, expert.held_bowl = False, "retreat", True
         action = expert.act(env.world, env.contacts)
         if recoveries <= MAX_RECOVERIES:
             assert expert.recovering and expert.phase == "above"  # back over the bowl's rim

@@ -197,7 +197,7 @@ def test_programs_run_open_loop_and_end_with_their_last_call(kitchen):
     rows = {r["instruction"]: r for r in evaluate_tasks(kitchen, kitchen.embed, config,
                                                         planner=planner)["tasks"]}
     clean = rows[TASKS[0].instruction]  # 60 steps on the rack, then 60 left for the task
-    assert clean["mean_steps"] == 120 and clean["mean_return"] >= 1
+    assert 60 + 30 < clean["mean_steps"] <= 120 and clean["mean_return"] >= 1
     rack = rows[TASKS[1].instruction]
     assert rack["mean_return"] == 1 and rack["mean_steps"] < 60  # the pick, then nothing
     assert rack["episodes_by_primitives_completed"] == [0, 1, 0]  # stopped after the pick

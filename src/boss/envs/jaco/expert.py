@@ -13,7 +13,9 @@ Each skill is a small phase machine over targets recomputed from the current sta
   the wall the open fingers would hit when picking it up again. If the bowl leaves the hand
   before the release (it slips out of the rim grasp while carried) or comes to rest outside
   the region after it, the put picks it up again the way ``pick bowl`` does and starts over
-  from carrying height (at most ``MAX_RECOVERIES`` times). Without this the put kept aiming
+  from carrying height (at most ``MAX_RECOVERIES`` times); a put that never held the bowl
+  does not pick it up: it has nothing to put down, so the hand waits and the put fails (what
+  ``completable`` and an open-loop program rely on). Without this the put kept aiming
   with the hand-to-bowl offset of a bowl lying on the table, a target that moves with the
   hand, and drove the empty hand into a corner of the workspace for the rest of the episode.
 
@@ -56,10 +58,15 @@ class JacoExpert:
         self.offset: np.ndarray | None = None
         self.recoveries = 0
         self.recovering = False  # a put picking up the bowl it lost
+        # only a put that held the bowl can lose it: one that starts with the bowl on the
+        # table has nothing to put down and fails, as the skill's definition says
+        self.held_bowl = False
 
     def act(self, world, contacts) -> dict:
         if self.skill.verb == "put":
             self._check_put(world, contacts)
+            if not self.held_bowl:  # nothing to put down: wait, do not chase a target
+                return {"delta": np.zeros(3, np.float32), "gripper": GRIPPER_STAY}
         picking = self.skill.verb == "pick" or self.recovering
         delta_m, gripper = (self._pick if picking else self._put)(world, contacts)
         delta = np.clip(delta_m / MAX_DELTA_M, -1.0, 1.0)
@@ -120,6 +127,9 @@ class JacoExpert:
         while lowering: that is a set-down) or misplaced (at rest and let go, after the
         release, but not counted as put); back to the put once it is lifted again."""
         state = bowl_state(world, contacts)
+        self.held_bowl = self.held_bowl or grasped(state)
+        if not self.held_bowl:
+            return
         if self.recovering:
             if grasped(state) and state.pos_m[2] >= LIFTED_M and not state.other_touches:
                 self.recovering, self.phase, self.offset = False, "carry", None
