@@ -108,7 +108,8 @@ class NetworkConfig:
     the plate, sink and rack relative to the bowl, instead of where they are on the table
     (Jaco kitchen only; the observation is the same, the encoder computes the differences):
     with four training arrangements, absolute positions let a policy tell the arrangements
-    apart instead of learning to move toward a target."""
+    apart instead of learning to move toward a target (pretrained alike, its primitives on
+    jaco-val went from 0.25 to 0.61, the plate's stayed 0: docs/results/jaco-primitives)."""
 
     def validate(self) -> None:
         if min(self.hidden, self.channels, self.language_hidden, self.history, self.stride) < 1:
