@@ -30,6 +30,27 @@ def network_kwargs(network: NetworkConfig) -> dict:
                 dropout=network.dropout, stride=network.stride)
 
 
+def _rows(weight: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``weight[index]`` as an embedding lookup ([*index.shape, E]) whose backward is an
+    index_add rather than an embedding's sort: several times faster on a CPU at a batch's
+    few thousand indices into a small table."""
+    return torch.index_select(weight, 0, index.reshape(-1)).view(*index.shape, weight.shape[1])
+
+
+def _per_sample_rows(table: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """[B, V, Q] table, [B, N] index -> [B, N, Q]: each sample's own rows."""
+    return table.gather(1, index.unsqueeze(-1).expand(-1, -1, table.shape[-1]))
+
+
+def _padding_row_frozen(embedding: nn.Embedding) -> torch.Tensor:
+    """The table with its padding row cut off from the gradient, as ``padding_idx`` does for
+    an embedding's own lookups."""
+    weight, pad = embedding.weight, embedding.padding_idx
+    if pad is None:
+        return weight
+    return torch.cat([weight[:pad], weight[pad:pad + 1].detach(), weight[pad + 1:]])
+
+
 class HouseholdEncoder(nn.Module):
     """(view, held, direction, language) -> features.
 
@@ -68,19 +89,30 @@ class HouseholdEncoder(nn.Module):
         self.output_dim = hidden
 
     def embed_cells(self, view: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
-        """[B, K, k, k, C] uint8 and queries [B, 2, Q, E] -> [B, K * cell_dim, k, k] float."""
-        view = view.long()
-        cap = MAX_CAPACITY
-        kind = self.kind(view[..., 0])  # [B, K, k, k, E]
-        contents = self.content_type(view[..., 2:2 + cap])  # [B, K, k, k, cap, E]
-        content_states = self.content_state(view[..., 2 + cap:2 + 2 * cap])
-        kind_match = torch.einsum("bkyxe,bqe->bkyxq", kind, queries[:, 0])
-        content_match = torch.einsum("bkyxce,bqe->bkyxcq", contents, queries[:, 1])
-        content_match = content_match.amax(-2)  # the best-matching object in the cell
-        cells = torch.cat([kind, self.cell_state(view[..., 1]), contents.sum(-2),
-                           content_states.sum(-2), kind_match, content_match], dim=-1)
-        return cells.permute(0, 1, 4, 2, 3).reshape(len(cells), -1, self.view_size,
-                                                     self.view_size)
+        """[B, K, k, k, C] uint8 and queries [B, 2, Q, E] -> [B, K * cell_dim, k, k] float.
+
+        The lookups are row selections (backward: one index_add, where an embedding's backward
+        sorts its indices), and a cell's query matches are read from each type's scores
+        (types × queries per sample) instead of dotting every embedded object with every query:
+        the same function and gradients, at about half an encoder pass's cost in this method
+        (``tests/test_household_networks.py`` holds the direct form to compare).
+        """
+        batch, k, cap, num_queries = len(view), self.view_size, MAX_CAPACITY, self.queries
+        view = view.reshape(batch, -1, view.shape[-1]).long()  # [B, K·k·k, C]
+        kind_index, contents_index = view[..., 0], view[..., 2:2 + cap]
+        content_type = _padding_row_frozen(self.content_type)
+        kind_scores = self.kind.weight @ queries[:, 0].transpose(1, 2)  # [B, kinds, Q]
+        content_scores = content_type @ queries[:, 1].transpose(1, 2)  # [B, types, Q]
+        # the best-matching object in the cell (an empty slot scores 0: its row is zero)
+        content_match = _per_sample_rows(content_scores, contents_index.reshape(batch, -1))
+        content_match = content_match.view(batch, -1, cap, num_queries).amax(2)
+        cells = torch.cat([_rows(self.kind.weight, kind_index),
+                           _rows(self.cell_state.weight, view[..., 1]),
+                           _rows(content_type, contents_index).sum(-2),
+                           _rows(self.content_state.weight, view[..., 2 + cap:]).sum(-2),
+                           _per_sample_rows(kind_scores, kind_index), content_match], dim=-1)
+        return cells.view(batch, -1, k, k, cells.shape[-1]).permute(0, 1, 4, 2, 3).reshape(
+            batch, -1, k, k)
 
     def forward(self, view, held, direction, language) -> torch.Tensor:
         z = self.language(language)
@@ -89,10 +121,11 @@ class HouseholdEncoder(nn.Module):
         x = torch.relu(self.film2(self.conv2(x), z))
         x = torch.relu(self.project(x.flatten(1)))
         held = held.long()
-        held_type = self.held_type(held[..., 0])  # [B, K, E]
-        held_match = torch.einsum("bke,bqe->bkq", held_type, queries[:, 1])
-        agent = torch.cat([held_type, self.held_state(held[..., 1]),
-                           self.direction(direction.long()), held_match], dim=-1).flatten(1)
+        held_type = _rows(self.held_type.weight, held[..., 0])  # [B, K, E]
+        held_match = held_type @ queries[:, 1].transpose(1, 2)  # [B, K, Q]
+        agent = torch.cat([held_type, _rows(self.held_state.weight, held[..., 1]),
+                           _rows(self.direction.weight, direction.long()), held_match],
+                          dim=-1).flatten(1)
         return self.mix(torch.cat([x, agent, z], dim=-1))
 
 
