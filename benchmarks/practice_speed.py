@@ -15,7 +15,14 @@ Per run, from its ``summary.json`` and TensorBoard scalars: ``env_steps_per_s`` 
 steps over the seconds from the workers' start to the last stored episode, as the summary
 reports it), ``practice_env_steps_per_s`` (after the warm-up: steps per second between the
 first record with a trained episode and the last one, the rate a long run settles at), the
-learner's ``updates_per_trained_episode`` and ``learner_seconds``, LLM ms per episode. Prints one
+learner's ``updates_per_trained_episode`` and ``learner_seconds``, LLM ms per episode.
+
+Every run starts from the same sentence-embedding cache (``BOSS_CACHE_DIR``, a fresh copy per
+run): the embeddings of the dataset's annotations and of the floorplan's initial library,
+computed once at the start. So what a run embeds is only what it makes itself (its chains'
+names), whatever ran before it; with the user's shared cache, each run would find the names
+earlier runs of the same seed had embedded, and a version's cost of embedding would depend on
+its place in the rounds. Prints one
 JSON object: per method and version the medians over rounds, every round's values, and the
 ratio of this commit's medians over the base's (``speedup``) and over every other version
 (``speedup_over``: a ``--tree`` or a ``--variant``); ``hours_for_500k_steps`` projects
@@ -33,6 +40,7 @@ import argparse
 import json
 import os
 import shlex
+import shutil
 import statistics
 import subprocess
 import sys
@@ -66,7 +74,38 @@ def practice_rate(run: Path, warmup_episodes: int) -> float | None:
     return round((s1 - s0) / (t1 - t0), 1)
 
 
-def run_once(tree: Path, flags: list[str], args, out: Path) -> dict:
+# what the starting cache holds: every text a run embeds before it makes a chain of its own
+_SEED_CACHE = r"""
+import sys
+from boss.data.dataset import SkillDataset
+from boss.library import SkillLibrary
+from boss.models.language import LanguageEmbedder, LanguageTable
+embedder = LanguageEmbedder(sys.argv[1])  # BOSS_CACHE_DIR/embeddings
+texts = [*SkillDataset.load(sys.argv[2]).annotations, *SkillLibrary.initial(sys.argv[3]).texts]
+LanguageTable(embedder, texts)
+embedder.save()
+print(len(set(texts)))
+"""
+
+
+def user_cache_dir() -> Path:
+    """The cache the runs would share without this benchmark (as boss resolves it)."""
+    return Path(os.environ.get("BOSS_CACHE_DIR") or Path.home() / ".cache" / "boss")
+
+
+def seed_cache(args, cache: Path) -> int:
+    """Write the starting embedding cache into ``cache`` (this checkout's code); the number
+    of texts it holds."""
+    done = subprocess.run([sys.executable, "-c", _SEED_CACHE, str(cache / "embeddings"),
+                           str(args.dataset.resolve()), args.floorplan], cwd=ROOT,
+                          env=tree_env(ROOT), capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit("practice_speed: building the starting embedding cache failed: "
+                         f"{done.stderr.strip().splitlines()[-1:]}")
+    return int(done.stdout.strip().splitlines()[-1])
+
+
+def run_once(tree: Path, flags: list[str], args, out: Path, cache: Path | None = None) -> dict:
     checkpoint = args.checkpoint.resolve() if args.checkpoint else tree / SHIPPED
     command = [str(Path(sys.executable).parent / "boss"), "bootstrap", "household",
                "--checkpoint", str(checkpoint), "--dataset", str(args.dataset.resolve()),
@@ -74,8 +113,16 @@ def run_once(tree: Path, flags: list[str], args, out: Path) -> dict:
                "--num-env-steps", str(args.num_env_steps),
                "--num-workers", str(args.num_workers), "--seed", str(args.seed), *flags]
     started = time.perf_counter()
-    done = subprocess.run(command, cwd=tree, env=tree_env(tree), capture_output=True,
-                          text=True)
+    env = tree_env(tree)
+    if cache is not None:  # a copy of the starting embeddings, this run's own
+        run_cache = out.parent / f"{out.name}-cache"
+        shutil.copytree(cache / "embeddings", run_cache / "embeddings")
+        # the LLM's files (the assembled GGUF, its cut vocabularies) are the user's, shared
+        models = user_cache_dir() / "models"
+        models.mkdir(parents=True, exist_ok=True)
+        (run_cache / "models").symlink_to(models, target_is_directory=True)
+        env["BOSS_CACHE_DIR"] = str(run_cache)
+    done = subprocess.run(command, cwd=tree, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - started
     if done.returncode != 0:
         raise SystemExit(f"practice_speed: a run failed ({shlex.join(command)}): "
@@ -131,12 +178,14 @@ def main() -> None:
         versions[name] = (Path(path).resolve(), [])
     rounds: dict = {m: {v: [] for v in versions} for m in methods}
     with tempfile.TemporaryDirectory() as scratch:
+        cache = Path(scratch) / "seed-cache"
+        cached_texts = seed_cache(args, cache)
         for r in range(args.rounds):
             for method in methods:
                 for name in round_order(list(versions), r):
                     tree, flags = versions[name]
                     out = Path(scratch) / f"{method}-{name}-{r}"
-                    result = run_once(tree, [*METHODS[method], *flags], args, out)
+                    result = run_once(tree, [*METHODS[method], *flags], args, out, cache)
                     rounds[method][name].append(result)
                     print(json.dumps({"round": r, "method": method, "version": name,
                                       **result}), flush=True)
@@ -168,6 +217,9 @@ def main() -> None:
         "settings": {"floorplan": args.floorplan, "num_env_steps": args.num_env_steps,
                      "num_workers": args.num_workers, "seed": args.seed,
                      "rounds": args.rounds,
+                     "starting_embedding_cache": f"{cached_texts} texts: the dataset's "
+                                                 "annotations and the floorplan's initial "
+                                                 "library, copied afresh for every run",
                      "checkpoint": (f"each version's own {SHIPPED}" if args.checkpoint is None
                                     else str(args.checkpoint)),
                      "variants": {k: v[1] for k, v in versions.items()},
