@@ -332,16 +332,23 @@ def test_node_loss_workers_come_back_where_there_is_capacity(household_checkpoin
     from ray.cluster_utils import Cluster
     from ray.util.state import list_actors
 
+    from actors import launch
+
+    if ray.is_initialized():  # an earlier test's in-process `boss` kept its local Ray for reuse
+        ray.shutdown()
+        launch._started_local_ray = False
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1})
     try:
+        # 4,000 steps: long enough that the node goes while the run is still stepping (its
+        # workers start within seconds; 800 steps could be done before the node was removed)
         nodes = [cluster.add_node(num_cpus=1) for _ in range(2)]
         cluster.wait_for_nodes()
         run = tmp_path / "run"
         env = {**os.environ, "HF_HUB_OFFLINE": "1", "PYTHONPATH": f"{ROOT / 'src'}:{ROOT}"}
         proc = subprocess.Popen(
             [sys.executable, "-m", "boss.app.cli", "bootstrap", "household", "--checkpoint",
-             str(household_checkpoint), "--out", str(run), "--num-env-steps", "800", *FAST_RUN,
-             "--ray-address", cluster.address], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+             str(household_checkpoint), "--out", str(run), "--num-env-steps", "4000",
+             *FAST_RUN, "--ray-address", cluster.address], cwd=ROOT, env=env, stdout=subprocess.PIPE,
             stderr=subprocess.PIPE, text=True, start_new_session=True)
         try:
             _wait_for_episodes(run, proc, 3)
