@@ -346,10 +346,11 @@ def test_node_loss_workers_come_back_where_there_is_capacity(household_checkpoin
         run = tmp_path / "run"
         env = {**os.environ, "HF_HUB_OFFLINE": "1", "PYTHONPATH": f"{ROOT / 'src'}:{ROOT}"}
         proc = subprocess.Popen(
-            [sys.executable, "-m", "boss.app.cli", "bootstrap", "household", "--checkpoint",
-             str(household_checkpoint), "--out", str(run), "--num-env-steps", "4000",
-             *FAST_RUN, "--ray-address", cluster.address], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE, text=True, start_new_session=True)
+            [sys.executable, "-m", "boss.app.cli", "bootstrap", "household",
+             "--checkpoint", str(household_checkpoint), "--out", str(run),
+             "--num-env-steps", "4000", *FAST_RUN, "--ray-address", cluster.address],
+            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            start_new_session=True)
         try:
             _wait_for_episodes(run, proc, 3)
             ray.init(address=cluster.address, log_to_driver=False)

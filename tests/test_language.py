@@ -45,7 +45,8 @@ def test_embedding_loads_without_sentence_transformers(tmp_path):
     code = ("import sys; from boss.models.language import LanguageEmbedder; "
             "v = LanguageEmbedder(None).embed(['pick up the mug']); "
             "assert v.shape == (1, 384); "
-            "print(sorted(m for m in ('sentence_transformers', 'transformers') if m in sys.modules))")
+            "print(sorted(m for m in ('sentence_transformers', 'transformers') "
+            "if m in sys.modules))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 0, done.stderr

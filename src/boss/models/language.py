@@ -69,7 +69,7 @@ class LanguageEmbedder:
             with self._lock:
                 missing = [t for t in missing if t not in self._cache]  # another thread's
                 if missing:
-                    vectors = self._load_model().encode(missing, self._batch_size)
+                    vectors = self._load_model().encode(missing, batch_size=self._batch_size)
                     self._cache.update(zip(missing, vectors.astype(np.float32), strict=True))
                     self._unsaved += len(missing)
                 if self._unsaved and time.monotonic() - self._saved_at >= self._save_every_s:
