@@ -94,8 +94,9 @@ class HouseholdEncoder(nn.Module):
         The lookups are row selections (backward: one index_add, where an embedding's backward
         sorts its indices), and a cell's query matches are read from each type's scores
         (types × queries per sample) instead of dotting every embedded object with every query:
-        the same function and gradients, at about half an encoder pass's cost in this method
-        (``tests/test_household_networks.py`` holds the direct form to compare).
+        the same function and gradients, at about half the direct form's cost (forward and
+        backward, batch 64, one thread; ``tests/test_household_networks.py`` holds the direct
+        form to compare).
         """
         batch, k, cap, num_queries = len(view), self.view_size, MAX_CAPACITY, self.queries
         view = view.reshape(batch, -1, view.shape[-1]).long()  # [B, K·k·k, C]
