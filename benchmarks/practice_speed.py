@@ -50,6 +50,8 @@ from pathlib import Path
 
 from side_by_side import SHIPPED, commit_of, round_order, tree_env, write
 
+from boss.models.language import default_cache_dir
+
 ROOT = Path(__file__).resolve().parents[1]
 METHODS = {"boss-rand": ["--next-skill", "random", "--no-llm"], "boss": []}
 SUMMARY_KEYS = ("seconds", "env_steps", "episodes", "updates", "env_steps_per_s",
@@ -88,11 +90,6 @@ print(len(set(texts)))
 """
 
 
-def user_cache_dir() -> Path:
-    """The cache the runs would share without this benchmark (as boss resolves it)."""
-    return Path(os.environ.get("BOSS_CACHE_DIR") or Path.home() / ".cache" / "boss")
-
-
 def seed_cache(args, cache: Path) -> int:
     """Write the starting embedding cache into ``cache`` (this checkout's code); the number
     of texts it holds."""
@@ -118,7 +115,7 @@ def run_once(tree: Path, flags: list[str], args, out: Path, cache: Path | None =
         run_cache = out.parent / f"{out.name}-cache"
         shutil.copytree(cache / "embeddings", run_cache / "embeddings")
         # the LLM's files (the assembled GGUF, its cut vocabularies) are the user's, shared
-        models = user_cache_dir() / "models"
+        models = default_cache_dir().parent / "models"  # BOSS_CACHE_DIR/models
         models.mkdir(parents=True, exist_ok=True)
         (run_cache / "models").symlink_to(models, target_is_directory=True)
         env["BOSS_CACHE_DIR"] = str(run_cache)

@@ -332,11 +332,7 @@ def test_node_loss_workers_come_back_where_there_is_capacity(household_checkpoin
     from ray.cluster_utils import Cluster
     from ray.util.state import list_actors
 
-    from actors import launch
-
-    if ray.is_initialized():  # an earlier test's in-process `boss` kept its local Ray for reuse
-        ray.shutdown()
-        launch._started_local_ray = False
+    ray.shutdown()  # an earlier module's in-process run may have left its local Ray connected
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1})
     try:
         # 4,000 steps: long enough that the node goes while the run is still stepping (its

@@ -68,18 +68,17 @@ def test_fast_encoder_equals_the_direct_form_values_and_gradients(history, strid
     for layer in (encoder.film1, encoder.film2):  # FiLM starts as the identity: make it act
         torch.nn.init.normal_(layer.affine.weight, std=0.1)
     inputs = random_inputs(batch=12, history=history)
-    params = [p for p in encoder.parameters()]
+    names, params = zip(*encoder.named_parameters(), strict=True)
     fast = encoder(*inputs)
     direct = forward_direct(encoder, *inputs)
     torch.testing.assert_close(fast, direct, rtol=1e-5, atol=1e-5)
     weights = torch.randn_like(fast)
     fast_grads = torch.autograd.grad((fast * weights).sum(), params)
     direct_grads = torch.autograd.grad((direct * weights).sum(), params)
-    for name_param, g_fast, g_direct in zip(encoder.named_parameters(), fast_grads,
-                                            direct_grads, strict=True):
+    for name, g_fast, g_direct in zip(names, fast_grads, direct_grads, strict=True):
         torch.testing.assert_close(g_fast, g_direct, rtol=1e-4, atol=1e-5,
-                                   msg=lambda m, n=name_param[0]: f"{n}: {m}")
+                                   msg=lambda m, n=name: f"{n}: {m}")
     # the padding row of the contents' table stays untrained, as padding_idx=0 promises
     assert encoder.content_type.padding_idx == 0
-    assert torch.count_nonzero(fast_grads[[n for n, _ in encoder.named_parameters()].index(
-        "content_type.weight")][0]) == 0
+    padding_grad = dict(zip(names, fast_grads, strict=True))["content_type.weight"][0]
+    assert torch.count_nonzero(padding_grad) == 0

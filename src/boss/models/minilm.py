@@ -27,7 +27,8 @@ _POOLING = {"pooling_mode_mean_tokens": True, "pooling_mode_cls_token": False,
 
 
 class _Layer(nn.Module):
-    """One BERT encoder layer (post-LayerNorm), named as the checkpoint names its tensors."""
+    """One BERT encoder layer (post-LayerNorm); ``_LAYER_NAMES`` maps the checkpoint's
+    tensor names onto its own."""
 
     def __init__(self, hidden: int, heads: int, intermediate: int, eps: float):
         super().__init__()
@@ -71,7 +72,8 @@ class MiniLM(nn.Module):
     def forward(self, ids: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """ids, mask [B, L] (mask 1 on real tokens) -> [B, H] unit vectors."""
         positions = torch.arange(ids.shape[1], device=ids.device)
-        x = self.words(ids) + self.positions(positions) + self.token_types(torch.zeros_like(ids))
+        # one sentence per input: every token is of type 0
+        x = self.words(ids) + self.positions(positions) + self.token_types.weight[0]
         x = self.embedding_norm(x)
         attend = mask.bool()[:, None, None, :]
         for layer in self.layers:
