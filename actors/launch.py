@@ -71,6 +71,10 @@ class BootstrapRunConfig:
     rate_tolerance_updates: float = 30.0
     """Async: how many updates the learner may run ahead of or behind that ratio before
     sampling or storing waits (Reverb's error_buffer, counted in updates)."""
+    replay_capacity_rows: int = 200_000
+    """Online rows the learner's replay holds (a ring: past it the oldest are overwritten).
+    Every checkpoint's replay dump writes the whole capacity, so this also sizes a run's disk
+    use; a resumed run keeps the capacity it began with."""
     imitate: ImitateRows | None = None
     """Online rows the policy imitates: all (the paper's) or successful (rows of labels that
     succeeded; the critics learn from all). Default: successful in the kitchen, all in the
@@ -148,6 +152,9 @@ class BootstrapRunConfig:
                              "version every that many updates); use --learner-mode sync")
         if self.samples_per_insert is not None and not self.samples_per_insert > 0:
             raise ValueError("samples_per_insert must be positive")
+        if self.replay_capacity_rows < 1:
+            raise ValueError(f"replay_capacity_rows must be at least 1, got "
+                             f"{self.replay_capacity_rows}")
         if self.rate_tolerance_updates < 1:  # below half a batch, neither side could ever proceed
             raise ValueError("rate_tolerance_updates must be at least 1")
         if self.advantage_steps is not None and self.advantage_steps < 1:
@@ -434,7 +441,7 @@ def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset
         rate_tolerance_updates=run.rate_tolerance_updates, imitate=run.imitate,
         advantage_steps=run.advantage_steps, seed=loop.seed,
         num_threads=CpuPlan.learner_threads(run, cpus.learner, network),
-        num_learners=run.num_learners,
+        num_learners=run.num_learners, replay_capacity_rows=run.replay_capacity_rows,
         device=learner_device(run), cic=loop.cic if loop.next_skill == "cic" else None)
     learner = LearnerArgs(
         settings, run.checkpoint, dataset, loop.floorplan, restart_from=checkpoint,

@@ -19,9 +19,11 @@ from pathlib import Path
 
 import torch
 
+from boss.checkpoint import load_checkpoint
 from boss.config import LearnerSettings
 from boss.library import SkillLibrary
 from learner.online import OnlineLearner
+from learner.trainer import saved_replay_capacity
 
 
 def run_advantage_steps(run_checkpoint: Path) -> int:
@@ -39,7 +41,8 @@ def anatomy(pretrained: Path, run_checkpoint: Path, batches: int,
     settings = LearnerSettings(
         updates_per_episode=15, warmup_episodes=0, mode="sync", samples_per_insert=None,
         rate_tolerance_updates=30.0, imitate="all", advantage_steps=steps, seed=0,
-        num_threads=2, num_learners=1, device="cpu")
+        num_threads=2, num_learners=1, device="cpu",
+        replay_capacity_rows=saved_replay_capacity(load_checkpoint(run_checkpoint)["bootstrap"]))
     online = OnlineLearner(pretrained, None, SkillLibrary([], 0), settings,
                            resume_from=run_checkpoint)
     if not len(online.trainer.replay.online):

@@ -87,14 +87,16 @@ class MixedReplay:
                 keys = tuple(k for k in keys if k != "label_success")  # resumed from before it
         self.online.extend(transitions.select(*keys, *(("next", k) for k in self.next_keys)))
 
-    def online_bytes(self) -> int:
-        """What the online rows stored so far occupy (a dump of the buffer writes as much)."""
+    def dump_bytes(self) -> int:
+        """What a dump of the online buffer writes: TorchRL's ``dumps`` writes the storage's
+        whole capacity, however few rows are stored (0 while nothing is stored: no storage
+        yet)."""
         if not len(self.online):
             return 0
         row = self.online.storage[0]
         per_row = sum(t.numel() * t.element_size()
                       for t in row.values(include_nested=True, leaves_only=True))
-        return per_row * len(self.online)
+        return per_row * self.online.storage.max_size
 
     def stored_keys(self):
         """The keys of the online rows stored so far (a resumed replay may predate some)."""

@@ -63,7 +63,8 @@ class Trainer:
         iql = self.config.iql
         self.replay = MixedReplay(SkillDataset.load(dataset), self.table, iql.batch_size,
                                   self.history, advantage_steps=iql.advantage_steps,
-                                  gamma=iql.gamma, skill_rows=settings.cic is not None)
+                                  gamma=iql.gamma, skill_rows=settings.cic is not None,
+                                  online_capacity=settings.replay_capacity_rows)
         self.scene = get_scene(self.config.scene)
         # CIC: its discriminator reads the scene's skill-independent state features
         self.cic = (CICObjective(self.scene.state_feature_dim(self.config.observation),
@@ -368,7 +369,7 @@ class Trainer:
             try:
                 # the dump writes through memory maps, where a full disk is a SIGBUS that
                 # kills the process instead of an error: refuse before writing
-                check_free_space(tmp, self.replay.online_bytes())
+                check_free_space(tmp, self.replay.dump_bytes())
                 self.replay.online.dumps(tmp)
             except BaseException:
                 shutil.rmtree(tmp, ignore_errors=True)
@@ -380,6 +381,7 @@ class Trainer:
         return {"episodes": self.episodes, "env_steps": self.env_steps,
                 "policy_version": self.policy_version, "updates": self.updates,
                 "online_rows": self.online_rows, "trained_rows": self.trained_rows,
+                "replay_capacity_rows": self.replay.online.storage.max_size,
                 "language": list(self.table.texts),
                 "limiter": self.limiter.state_dict() if self.limiter else None}
 
@@ -390,6 +392,13 @@ class Trainer:
                 raise CheckpointError(f"checkpoint {path} names its replay {folder}, which is "
                                       "missing")
             check_replay_files(folder, state.get("replay_files"), path)
+            # a dump loads only into a storage of its own capacity
+            saved_rows = saved_replay_capacity(state)
+            if saved_rows != self.replay.online.storage.max_size:
+                raise CheckpointError(
+                    f"checkpoint {path} holds a replay of {saved_rows:,} rows' capacity: resume "
+                    f"it with --replay-capacity-rows {saved_rows} (this run asked for "
+                    f"{self.replay.online.storage.max_size:,})")
             saved = state.get("language", [])  # the replay's language ids index this table
             self.table.add(saved)
             if self.table.texts[:len(saved)] != saved:
@@ -410,6 +419,12 @@ class Trainer:
         if state.get("limiter") and self.settings.mode == "async":
             self.limiter = SampleToInsertRatio(1.0, 0.0)
             self.limiter.load_state_dict(state["limiter"])
+
+
+def saved_replay_capacity(state: dict) -> int:
+    """The online replay's capacity in rows of a checkpoint's ``bootstrap`` state (checkpoints
+    from before it was a setting held 200,000)."""
+    return state.get("replay_capacity_rows", 200_000)
 
 
 FREE_SPACE_MARGIN_BYTES = 64 * 2**20  # what the checkpoint beside a dump may take, and more

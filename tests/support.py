@@ -207,10 +207,14 @@ class ExactMatchEmbedder:
 
 # --- a learner's settings ---
 
+TEST_REPLAY_ROWS = 4096
+"""The tests' replay capacity: every checkpoint's replay dump writes the whole capacity (272
+MiB at the default 200,000 household rows), which would fill the disk over a test run."""
+
 TEST_LEARNER = LearnerSettings(
     updates_per_episode=15, warmup_episodes=0, mode="sync", samples_per_insert=None,
     rate_tolerance_updates=30.0, imitate="all", advantage_steps=1, seed=0, num_threads=1,
-    num_learners=1, device="cpu")
+    num_learners=1, device="cpu", replay_capacity_rows=TEST_REPLAY_ROWS)
 """A lone sync learner on one CPU thread that trains from its first episode."""
 
 
@@ -225,7 +229,8 @@ def run_flags(checkpoint_every_s: int) -> list[str]:
     return ["--num-workers", "2", "--envs-per-worker", "2", "--updates-per-episode", "2",
             "--warmup-episodes", "0", "--max-steps-per-primitive", "20", "--frame-every", "0",
             "--next-skill", "random", "--no-llm", "--checkpoint-every-s",
-            str(checkpoint_every_s), "--episodes-per-file", "4"]
+            str(checkpoint_every_s), "--episodes-per-file", "4",
+            "--replay-capacity-rows", str(TEST_REPLAY_ROWS)]
 
 
 FAST_RUN = run_flags(checkpoint_every_s=3)

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from support import TEST_REPLAY_ROWS
 
 from boss.episode_log import read_episodes
 
@@ -21,7 +22,7 @@ VENV_BIN = Path(sys.executable).parent
 TINY_RUN = ["--num-workers", "2", "--envs-per-worker", "2", "--updates-per-episode", "2",
             "--warmup-episodes", "0", "--max-steps-per-primitive", "20",
             "--frame-every", "10", "--llm.model", "smollm2-135m", "--llm.num-samples", "2",
-            "--checkpoint-every-s", "5"]
+            "--checkpoint-every-s", "5", "--replay-capacity-rows", str(TEST_REPLAY_ROWS)]
 
 
 @pytest.mark.slow  # ~2 min; CI runs Ray bootstrapping in the quickstart and the kitchen e2e test

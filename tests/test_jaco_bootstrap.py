@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
-from support import learner_settings
+from support import TEST_REPLAY_ROWS, learner_settings
 
 from boss.bootstrap import Bootstrapper, no_llm_callables
 from boss.config import BootstrapConfig
@@ -220,7 +220,8 @@ def test_boss_bootstrap_jaco_runs_on_ray_and_its_logs_verify(boss, jaco_checkpoi
                   "--num-env-steps", "160", "--num-workers", "1", "--envs-per-worker", "2",
                   "--no-llm", "--next-skill", "random", "--warmup-episodes", "0",
                   "--updates-per-episode", "2", "--max-steps-per-primitive", "20",
-                  "--frame-every", "10", timeout=600)
+                  "--frame-every", "10", "--replay-capacity-rows", str(TEST_REPLAY_ROWS),
+                  timeout=600)
     assert result.returncode == 0, result.stderr[-2000:]
     summary = json.loads((run / "summary.json").read_text())
     assert summary["floorplan"] == "jaco" and summary["env_steps"] >= 160
@@ -252,7 +253,8 @@ def test_pretrain_bootstrap_eval_end_to_end_through_the_cli(boss, tmp_path):
              ("bootstrap", "jaco", "--checkpoint", str(pre / "checkpoints" / "latest.pt"),
               "--out", str(run), "--num-env-steps", "120", "--num-workers", "1",
               "--envs-per-worker", "2", "--warmup-episodes", "0", "--updates-per-episode", "2",
-              "--max-steps-per-primitive", "15", "--llm.num-samples", "2")]
+              "--max-steps-per-primitive", "15", "--llm.num-samples", "2",
+              "--replay-capacity-rows", str(TEST_REPLAY_ROWS))]
     for command in steps:
         result = boss(*command, timeout=900)
         assert result.returncode == 0, (command[0], result.stderr[-2000:])

@@ -9,7 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from support import assert_no_ray_log_line
+from support import TEST_REPLAY_ROWS, assert_no_ray_log_line
 
 BOSS = str(Path(sys.executable).parent / "boss")
 
@@ -32,7 +32,8 @@ def test_a_first_run_on_a_machine_without_a_ray_token_prints_nothing_of_rays(
                  "--out", str(tmp_path / "run"), "--num-env-steps", "60", "--no-llm",
                  "--next-skill", "random", "--num-workers", "1", "--envs-per-worker", "2",
                  "--warmup-episodes", "0", "--updates-per-episode", "1",
-                 "--max-steps-per-primitive", "20", home=home)
+                 "--max-steps-per-primitive", "20",
+                 "--replay-capacity-rows", str(TEST_REPLAY_ROWS), home=home)
     assert result.returncode == 0, result.stderr[-2000:]
     token = home / ".ray" / "auth_token"
     assert token.is_file() and len(token.read_text()) == 64

@@ -11,6 +11,7 @@ import torch
 from support import (
     HEAT_MUG,
     PICK_MUG,
+    TEST_REPLAY_ROWS,
     Scripted,
     bootstrapper,
     learner_settings,
@@ -88,11 +89,12 @@ def test_log_files_are_created_never_reopened(episodes, tmp_path):
     assert next_incarnation(tmp_path, 3) == 2
 
 
-def _learner(checkpoint, **kwargs):
+def _learner(checkpoint, replay_capacity_rows=TEST_REPLAY_ROWS, **kwargs):
     from learner.online import OnlineLearner
 
     return OnlineLearner(checkpoint, None, SkillLibrary.initial("unseen-0"),
-                         learner_settings(updates_per_episode=2), **kwargs)
+                         learner_settings(updates_per_episode=2,
+                                          replay_capacity_rows=replay_capacity_rows), **kwargs)
 
 
 def test_the_ledger_stores_an_episode_once_and_a_resume_restores_replay_ledger_and_rng(
@@ -189,7 +191,7 @@ def test_a_replay_dump_that_would_fill_the_disk_is_refused_before_writing(
     online.save(path)
     online.ingest(episodes[1])
     usage = namedtuple("usage", "total used free")
-    needed = online.trainer.replay.online_bytes()
+    needed = online.trainer.replay.dump_bytes()
     assert needed > 0
     monkeypatch.setattr(trainer_module.shutil, "disk_usage",
                         lambda folder: usage(10**9, 10**9 - needed, needed))
@@ -200,6 +202,26 @@ def test_a_replay_dump_that_would_fill_the_disk_is_refused_before_writing(
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []
     again = _learner(household_checkpoint, resume_from=path)
     assert [k for k, _ in again.ledger.entries()] == [episodes[0].episode_id]
+    # the check asks for what a dump writes: the whole capacity, not the rows stored so far
+    online.save(path)
+    replay = next(p for p in tmp_path.iterdir() if p.is_dir())
+    written = sum(f.stat().st_size for f in replay.rglob("*.memmap"))
+    assert needed == written > 100 * len(online.trainer.replay.online)
+
+
+def test_a_resume_with_another_replay_capacity_is_refused_in_one_line(household_checkpoint,
+                                                                      episodes, tmp_path):
+    """A dump loads only into a storage of its own capacity: a resume asking for another is
+    refused, naming the capacity to resume with."""
+    online = _learner(household_checkpoint)
+    online.ingest(episodes[0])
+    path = tmp_path / "latest.pt"
+    online.save(path)
+    with pytest.raises(CheckpointError, match=f"--replay-capacity-rows {TEST_REPLAY_ROWS}"
+                       ) as refused:
+        _learner(household_checkpoint, replay_capacity_rows=TEST_REPLAY_ROWS // 2,
+                 resume_from=path)
+    assert "\n" not in str(refused.value)
 
 
 @pytest.fixture()

@@ -337,6 +337,9 @@ class LearnerSettings:
     """Learner ranks sharing every update (1: one learner)."""
     device: Literal["cpu", "cuda"]
     """Where every rank updates."""
+    replay_capacity_rows: int
+    """Online rows the replay holds; the oldest are overwritten past it. A checkpoint's replay
+    dump writes the whole capacity."""
     cic: CICConfig | None = None
     """CIC practice (``--next-skill cic``): batches of online rows only, each conditioned on
     the skill vector it was collected with, their rewards CIC's intrinsic ones, and a
