@@ -36,8 +36,8 @@ from boss.cic_practice import CICPractice
 from boss.envs.scene import scene_of
 from boss.episode_log import EpisodeLogWriter, episode_id
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
-from learner.checkpoint import load_learner
-from learner.replay import episode_rows
+from learner.acting import ActingNetworks
+from learner.rows import episode_rows
 
 INGEST_GROUP = "ingest"
 MAX_IN_FLIGHT = 2
@@ -116,7 +116,8 @@ class RolloutWorker:
         self.incarnation = incarnation
         self.learner = learner
         self.llm = llm
-        self.policy, checkpoint_config = load_learner(checkpoint)
+        # π and V only, as plain modules: a worker never trains (learner.acting)
+        self.policy, checkpoint_config = ActingNetworks.from_checkpoint(checkpoint)
         table = LanguageTable(LanguageEmbedder(default_cache_dir()))
         self._embedder = table.embedder
         policy, values = learner_callables(self.policy)
@@ -140,7 +141,7 @@ class RolloutWorker:
                                     incarnation)
         self.seed = config.seed
         self.llm_ms = 0.0
-        # what the learner's replay rows need (learner.replay.episode_rows): built here, once,
+        # what the learner's replay rows need (learner.rows.episode_rows): built here, once,
         # so the learner's process only stores them
         self._rows_of = functools.partial(
             episode_rows, history=checkpoint_config.network.history,

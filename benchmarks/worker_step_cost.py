@@ -2,11 +2,13 @@
 
 A worker's loop (``boss.bootstrap.Bootstrapper.step``: the policy on 4 households, their
 simulator step, V(s, z) of the step logged, a picture every ``--frame-every`` steps) with the
-shipped policy, BOSS-Rand on ``unseen-0``, one thread, no learner and no episode log: the
-work a worker does per step whatever transport carries its episodes. Each version runs in a
-subprocess on this Python's environment with its tree first on ``PYTHONPATH`` (so only boss's
-code differs), in rounds that alternate the order; after ``--warmup-steps`` steps (the
-first-skill feasibility cache fills) ``--steps`` steps are timed.
+shipped policy in what the version's worker acts with (``learner.acting.ActingNetworks``, or
+the whole learner before them), BOSS-Rand on ``unseen-0``, one thread, no learner and no
+episode log: the work a worker does per step whatever transport carries its episodes. Each
+version runs in a subprocess on this Python's environment with its tree first on
+``PYTHONPATH`` (so only boss's code differs), in rounds that alternate the order; after
+``--warmup-steps`` steps (the first-skill feasibility cache fills) ``--steps`` steps are
+timed.
 
 Prints one JSON object: per version and setting the median ms per loop step (4 env steps)
 over rounds, and the base's over this commit's (``speedup``).
@@ -39,10 +41,14 @@ from boss.library import SkillLibrary
 from boss.config import BootstrapConfig
 from boss.envs.scene import scene_of
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
-from learner.checkpoint import load_learner
-learner, cfg = load_learner(sys.argv[1])
+try:  # what the version's rollout worker acts with
+    from learner.acting import ActingNetworks
+    model, cfg = ActingNetworks.from_checkpoint(sys.argv[1])
+except ImportError:  # a version from before the acting networks: the whole learner
+    from learner.checkpoint import load_learner
+    model, cfg = load_learner(sys.argv[1])
 table = LanguageTable(LanguageEmbedder(default_cache_dir()))
-policy, values = learner_callables(learner)
+policy, values = learner_callables(model)
 propose, summarize = no_llm_callables()
 config = BootstrapConfig(floorplan="unseen-0", next_skill="random")
 out = {}

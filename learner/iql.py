@@ -39,6 +39,7 @@ from boss.envs.actions import DeltaGripper, MaskedDiscrete
 from boss.envs.scene import Scene, get_scene
 from boss.models import networks
 from boss.models.networks import critic_head
+from learner.acting import acting_state_of
 from learner.group import OverlappedGradientSum
 
 
@@ -594,6 +595,16 @@ class IQLLearner:
         self._mode(training=False)
         return self._value(self._critic_features(self._on_device(batch), grad=False)).cpu()
 
+    @property
+    def obs_keys(self) -> tuple[str, ...]:
+        """The observation keys, in the order the networks take them (then the language)."""
+        return tuple(self.critic_in_keys[:-1])
+
+    def state_values(self, obs: dict[str, torch.Tensor], language: torch.Tensor
+                     ) -> torch.Tensor:
+        """V(s, z) for each row of ``obs`` (the observation keys) and ``language``: [B]."""
+        return self.values(TensorDict({**obs, "language": language}, batch_size=[len(language)]))
+
     @torch.no_grad()
     def policy_outputs(self, *inputs):
         """The policy network on ``inputs`` (its observation keys in order, then the
@@ -633,26 +644,17 @@ class IQLLearner:
     _ACTING_PARTS = ("actor_network_params", "value_network_params")
 
     def acting_state(self) -> dict:
-        """What a rollout worker needs to act and to query V: the policy, the critic trunk and
-        the V head (no Q heads, no optimiser); CPU tensors (what is published goes to CPU
-        workers)."""
+        """What a rollout worker needs to act and to query V (:func:`learner.acting.
+        acting_state_of`: the policy, the critic trunk and the V head as plain module states;
+        no Q heads, no optimiser); CPU tensors (what is published goes to CPU workers)."""
         loss = {k: v for k, v in self.loss.state_dict().items()
                 if k.split(".", 1)[0] in self._ACTING_PARTS}
-        return self._cpu({"loss": loss, "critic_trunk": self.critic_trunk.state_dict(),
-                          "step": self.step})
+        return self._cpu(acting_state_of({"loss": loss,
+                                          "critic_trunk": self.critic_trunk.state_dict(),
+                                          "step": self.step}))
 
     def _cpu(self, state: dict) -> dict:
         return state if self.device.type == "cpu" else _on_cpu(state)
-
-    def load_acting_state(self, state: dict) -> None:
-        """Load :meth:`acting_state` (the Q heads keep what they hold: a worker never reads
-        them)."""
-        missing = self.loss.load_state_dict(state["loss"], strict=False).missing_keys
-        acting = [k for k in missing if k.split(".", 1)[0] in self._ACTING_PARTS]
-        if acting:
-            raise KeyError(f"an acting state without {acting[0]}")
-        self.critic_trunk.load_state_dict(state["critic_trunk"])
-        self.step = int(state["step"])
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self._params)

@@ -19,7 +19,6 @@ still learn one-step TD, as IQL does. With n = 1 the fields are not built and A 
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDict
 
 NSTEP_KEYS = ("nstep_return", "nstep_discount")
 
@@ -48,15 +47,16 @@ def nstep_terms(reward: torch.Tensor, terminated: torch.Tensor, first: torch.Ten
     return ret, discount, end
 
 
-def label_nstep(rows: TensorDict, steps: int, gamma: float, obs_keys) -> TensorDict:
-    """``rows`` of one label (consecutive steps, its last row the label's end) with the
-    n-step fields added."""
-    n = rows.batch_size[0]
+def label_nstep(rows: dict, steps: int, gamma: float, obs_keys) -> dict:
+    """``rows`` of one label (consecutive steps, its last row the label's end; a dict of
+    tensors with a ``"next"`` dict, as :func:`boss.episode.labelled_transitions` builds
+    them) with the n-step fields added."""
+    nxt = rows["next"]
+    n = len(nxt["reward"])
     first = torch.arange(n)
     last = torch.full((n,), n - 1)
-    ret, discount, end = nstep_terms(rows["next", "reward"].reshape(n),
-                                     rows["next", "terminated"].reshape(n), first, last,
-                                     steps, gamma)
+    ret, discount, end = nstep_terms(nxt["reward"].reshape(n), nxt["terminated"].reshape(n),
+                                     first, last, steps, gamma)
     rows["nstep_return"], rows["nstep_discount"] = ret, discount
-    rows["nstep"] = TensorDict({k: rows["next", k][end] for k in obs_keys}, batch_size=[n])
+    rows["nstep"] = {k: nxt[k][end] for k in obs_keys}
     return rows

@@ -15,27 +15,14 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorStorage
 from torchrl.data.replay_buffers import RandomSampler
 
 from boss.data.dataset import SkillDataset
-from boss.episode import Episode, labelled_transitions
 from boss.models.language import LanguageTable
 from boss.trajectory import history_index, next_history
-from learner.nstep import NSTEP_KEYS, label_nstep, nstep_terms
+from learner.nstep import NSTEP_KEYS, nstep_terms
 
 
-def episode_rows(episode: Episode, history: int, advantage_steps: int = 1, gamma: float = 0.97,
-                 obs_keys: tuple[str, ...] = ()) -> list[TensorDict]:
-    """The replay rows of each of ``episode``'s labels (``boss.trajectory``'s layout, the
-    n-step fields with ``advantage_steps > 1``), ``language_id`` -1 until the learner looks
-    the label up in its language table (:func:`with_language_ids`). A rollout worker builds
-    them once per episode, so the learner's process only stores them."""
-    parts = [TensorDict(labelled_transitions(episode, label, -1, history),
-                        batch_size=[label.end - label.start]) for label in episode.labels]
-    if episode.skill is not None:  # CIC: every row is conditioned on the episode's z
-        skill = torch.as_tensor(episode.skill, dtype=torch.float32)
-        for part in parts:
-            part["skill"] = skill.expand(len(part), -1).clone()
-    if advantage_steps > 1:
-        parts = [label_nstep(part, advantage_steps, gamma, obs_keys) for part in parts]
-    return parts
+def as_tensordicts(parts: list[dict]) -> list[TensorDict]:
+    """Rows of :func:`learner.rows.episode_rows` (one dict per label) as TensorDicts."""
+    return [TensorDict(part, batch_size=[len(part["action"])]) for part in parts]
 
 
 def with_language_ids(parts: list[TensorDict], ids: list[int]) -> list[TensorDict]:

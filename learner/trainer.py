@@ -47,7 +47,8 @@ from learner.checkpoint import load_learner
 from learner.cic import CICObjective
 from learner.group import GroupFailed
 from learner.rate_limiter import SampleToInsertRatio
-from learner.replay import MixedReplay, episode_rows, with_language_ids
+from learner.replay import MixedReplay, as_tensordicts, with_language_ids
+from learner.rows import episode_rows
 
 
 class Trainer:
@@ -148,7 +149,7 @@ class Trainer:
 
     def transitions(self, episode: Episode) -> list[TensorDict]:
         """The relabelled trajectories of ``episode`` as replay rows, one part per label: the
-        rows its worker built (``episode.rows``, :func:`~learner.replay.episode_rows`) or,
+        rows its worker built (``episode.rows``, :func:`~learner.rows.episode_rows`) or,
         for an episode without them (read back from the logs), built here."""
         started = time.perf_counter()
         if self.cic is not None:
@@ -166,14 +167,14 @@ class Trainer:
         iql = self.config.iql
         parts = episode.rows
         if parts is None or len(parts) != len(texts) or any(
-                ("nstep_return" in p.keys()) != (iql.advantage_steps > 1) for p in parts):
+                ("nstep_return" in p) != (iql.advantage_steps > 1) for p in parts):
             if not episode.frames:
                 raise ValueError(f"episode {episode.episode_id or '?'} came without its "
                                  "frames and without rows this learner can store (built "
                                  "with another --advantage-steps?)")
             parts = episode_rows(episode, self.history, iql.advantage_steps, iql.gamma,
                                  self.replay.obs_keys)
-        parts = with_language_ids(parts, ids)
+        parts = with_language_ids(as_tensordicts(parts), ids)
         self.seconds["relabel"] += time.perf_counter() - started
         return parts
 
@@ -192,7 +193,7 @@ class Trainer:
             parts = episode_rows(episode, self.history, iql.advantage_steps, iql.gamma,
                                  self.replay.obs_keys)
         self.seconds["relabel"] += time.perf_counter() - started
-        return parts
+        return as_tensordicts(parts)
 
     def store(self, episode: Episode, parts: list[TensorDict],
               on_stored: Callable[[int, int], None]) -> None:

@@ -606,14 +606,14 @@ def test_a_checkpoint_with_a_renamed_setting_fails_with_one_line(household_check
 
 
 def test_rows_a_worker_builds_are_the_rows_the_learner_would_build(household_checkpoint):
-    """A rollout worker relabels its episodes (learner.replay.episode_rows) and sends the
+    """A rollout worker relabels its episodes (learner.rows.episode_rows) and sends the
     rows without the frames; the learner stores exactly what it would have built itself, and
     refuses rows built for another --advantage-steps once the frames are gone."""
     import copy
 
     from boss.bootstrap import practise
     from learner.online import OnlineLearner
-    from learner.replay import episode_rows
+    from learner.rows import episode_rows
 
     online = OnlineLearner(household_checkpoint, None, SkillLibrary.initial("unseen-0"),
                            learner_settings(updates_per_episode=0))

@@ -112,7 +112,7 @@ def _cic_learner(checkpoint, resume_from=None, **changes):
 def _collect(online, n):
     """``n`` CIC episodes collected with the learner's own policy, with their rows."""
     from boss.bootstrap import learner_callables
-    from learner.replay import episode_rows
+    from learner.rows import episode_rows
 
     policy, _ = learner_callables(online.trainer.learner)
     practice, _ = _practice(policy=policy)

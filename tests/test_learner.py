@@ -13,6 +13,8 @@ from tiny import TINY_NETWORK
 from boss.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from boss.config import IQLConfig, NetworkConfig
 from boss.envs.household.spec import DatasetConfig
+from boss.envs.scene import get_scene
+from learner.acting import ActingNetworks
 from learner.iql import IQLLearner, NonFiniteLossError
 
 
@@ -114,10 +116,11 @@ def test_a_policy_on_the_shared_trunk_has_no_encoder_and_never_trains_the_trunk(
         expected = learner.policy(learner.critic_trunk(*obs))
     assert torch.allclose(learner.policy_outputs(*obs), expected)
     learner.update(batch)
-    worker = IQLLearner.of("household", network, IQLConfig())
+    worker = ActingNetworks(get_scene("household"), network)
     worker.load_acting_state(learner.acting_state())
     assert torch.allclose(worker.policy_outputs(*obs), learner.policy_outputs(*obs))
-    assert torch.allclose(worker.values(batch), learner.values(batch))
+    assert torch.allclose(worker.state_values({k: batch[k] for k in worker.obs_keys},
+                                              batch["language"]), learner.values(batch))
 
 
 def test_the_kitchen_refuses_a_shared_trunk():
@@ -477,3 +480,66 @@ def test_embeddings_a_worker_sent_are_taken_without_running_the_model(tmp_path):
     assert torch.equal(table.vectors[1], sent[1]) and not torch.equal(table.vectors[0], sent[0])
     with pytest.raises(ValueError, match=r"need \[1, 384\] embeddings"):
         embedder.remember(["x"], torch.rand(2, EMBEDDING_DIM))
+
+
+@pytest.mark.parametrize("scene", ["household", "jaco", "household-shared-trunk"])
+def test_a_workers_acting_networks_act_and_value_as_the_learner_does(scene):
+    """What the learner publishes (:meth:`IQLLearner.acting_state`) loads into a worker's
+    plain :class:`ActingNetworks`, which give the learner's policy outputs to the last bit and
+    its V(s, z) to float rounding (the learner runs its heads as stacked tensor ops), for both
+    action spaces and a policy on the critic's trunk."""
+    torch.manual_seed(0)
+    network = TINY
+    if scene == "household-shared-trunk":
+        scene, network = "household", NetworkConfig(**{**TINY_NETWORK, "shared_trunk": True})
+    learner = IQLLearner.of(scene, network, IQLConfig())
+    batch = household_batch(16) if scene == "household" else _jaco_batch(
+        16, torch.Generator().manual_seed(0))
+    for _ in range(3):
+        learner.update(batch)
+    worker = ActingNetworks(get_scene(scene), network)
+    worker.load_acting_state(learner.acting_state())
+    assert worker.step == learner.step == 3
+    obs = {k: batch[k] for k in worker.obs_keys}
+    ours = worker.policy_outputs(*obs.values(), batch["language"])
+    theirs = learner.policy_outputs(*obs.values(), batch["language"])
+    for a, b in zip(*((x,) if torch.is_tensor(x) else x for x in (ours, theirs)), strict=True):
+        assert torch.equal(a, b)
+    assert torch.allclose(worker.state_values(obs, batch["language"]), learner.values(batch),
+                          rtol=1e-5, atol=1e-6)
+    with pytest.raises(RuntimeError, match="Missing key"):  # strict: a head left out
+        worker.load_acting_state({**learner.acting_state(), "value_head": {}})
+
+
+def test_a_checkpoints_acting_networks_are_its_learners(household_checkpoint, jaco_checkpoint):
+    """A worker starts from its checkpoint's acting networks: the same outputs as the
+    learner :func:`load_learner` builds from it."""
+    from learner.checkpoint import load_learner
+
+    for checkpoint, batch in ((household_checkpoint, household_batch(8)),
+                              (jaco_checkpoint, _jaco_batch(8, torch.Generator().manual_seed(1)))):
+        learner, config = load_learner(checkpoint)
+        worker, worker_config = ActingNetworks.from_checkpoint(checkpoint)
+        assert worker_config == config and worker.step == learner.step
+        obs = {k: batch[k] for k in worker.obs_keys}
+        assert torch.allclose(worker.state_values(obs, batch["language"]),
+                              learner.values(batch), rtol=1e-5, atol=1e-6)
+        ours = worker.policy_outputs(*obs.values(), batch["language"])
+        theirs = learner.policy_outputs(*obs.values(), batch["language"])
+        assert all(torch.equal(a, b) for a, b in zip(
+            *((x,) if torch.is_tensor(x) else x for x in (ours, theirs)), strict=True))
+
+
+def test_a_rollout_worker_imports_neither_tensordict_nor_torchrl(household_checkpoint):
+    """A worker acts and builds its replay rows with plain torch: importing TensorDict and
+    TorchRL would cost every worker process about two seconds at its start."""
+    import subprocess
+    import sys
+
+    code = ("import sys; import actors.rollout; from learner.acting import ActingNetworks; "
+            f"ActingNetworks.from_checkpoint({str(household_checkpoint)!r}); "
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'tensordict', 'torchrl'}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "[]"

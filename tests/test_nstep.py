@@ -28,15 +28,15 @@ def test_a_labels_rows_get_the_n_step_return_its_discount_and_the_bootstrap_obse
     reward = (torch.rand(n, 1, generator=g) < 0.4).float()
     terminated = torch.zeros(n, 1, dtype=torch.bool)
     terminated[-1] = True
-    rows = TensorDict({"ee": torch.randn(n, 1, 3, generator=g),
-                       "next": {"ee": torch.randn(n, 1, 3, generator=g), "reward": reward,
-                                "terminated": terminated}}, batch_size=[n])
+    rows = {"ee": torch.randn(n, 1, 3, generator=g),
+            "next": {"ee": torch.randn(n, 1, 3, generator=g), "reward": reward,
+                     "terminated": terminated}}  # a worker's plain rows (learner.rows)
     out = label_nstep(rows, steps, gamma, ("ee",))
     for i in range(n):
         ret, discount, j = _reference(reward[:, 0], terminated[:, 0], i, steps, gamma)
         assert out["nstep_return"][i].item() == pytest.approx(ret)
         assert out["nstep_discount"][i].item() == pytest.approx(discount)
-        assert torch.equal(out["nstep", "ee"][i], rows["next", "ee"][j])
+        assert torch.equal(out["nstep"]["ee"][i], rows["next"]["ee"][j])
     assert out["nstep_discount"][-1] == 0  # the label's terminal row bootstraps nothing
 
 

@@ -287,17 +287,16 @@ class Bootstrapper(LockstepEpisodes):
         return episode
 
 
-def learner_callables(learner) -> tuple[Callable, Callable]:
-    """(policy, values) of an :class:`~learner.iql.IQLLearner` for the Bootstrapper."""
-    from tensordict import TensorDict
+def learner_callables(model) -> tuple[Callable, Callable]:
+    """(policy, values) for the Bootstrapper of a model that acts: a worker's
+    :class:`~learner.acting.ActingNetworks` or an :class:`~learner.iql.IQLLearner` (both
+    take their observation keys in ``obs_keys`` order, then the language)."""
 
     def policy(obs, language):
-        obs_keys = learner.critic_in_keys[:-1]  # then the language
-        return learner.policy_outputs(*(obs[k] for k in obs_keys), language)
+        return model.policy_outputs(*(obs[k] for k in model.obs_keys), language)
 
     def values(obs, language):
-        batch = TensorDict({**obs, "language": language}, batch_size=[len(language)])
-        return learner.values(batch)
+        return model.state_values(obs, language)
 
     return policy, values
 

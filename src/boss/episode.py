@@ -74,8 +74,9 @@ class Episode:
     episode_id: str = ""  # set by whoever logs it (``w0-i0-00012``: worker, incarnation, index)
     added_primitives: tuple[Hashable, ...] = ()  # of ``added_skill`` (hidden from the agent)
     start_state: dict = field(default_factory=dict)  # what replays it (SkillEnv.start_state)
-    # its labels' replay rows, built by the worker that collected it (learner.replay's
-    # episode_rows); None until then, and for an episode read back from the logs
+    # its labels' replay rows, built by the worker that collected it (learner.rows's
+    # episode_rows: a dict of tensors per label); None until then, and for an episode read
+    # back from the logs
     rows: list | None = None
     # its labels' sentence embeddings [labels, 384], from the same worker's embedder, so that
     # the learner's process does not run the language model on every new chain name
