@@ -41,10 +41,14 @@ from boss.library import SkillLibrary
 from boss.config import BootstrapConfig
 from boss.envs.scene import scene_of
 from boss.models.language import LanguageEmbedder, LanguageTable, default_cache_dir
-try:  # what the version's rollout worker acts with
+import learner
+from pathlib import Path
+# what the version's rollout worker acts with (this tree's: the editable install's finder
+# would find this checkout's module for a tree without one)
+if (Path(learner.__file__).parent / "acting.py").is_file():
     from learner.acting import ActingNetworks
     model, cfg = ActingNetworks.from_checkpoint(sys.argv[1])
-except ImportError:  # a version from before the acting networks: the whole learner
+else:  # a version from before the acting networks: the whole learner
     from learner.checkpoint import load_learner
     model, cfg = load_learner(sys.argv[1])
 table = LanguageTable(LanguageEmbedder(default_cache_dir()))

@@ -213,3 +213,60 @@ def test_centered_view_and_see_through_walls():
     assert xray.obs["view"][0, k // 2 - 5, k // 2, 0] == F.FLOOR
     # behind the agent (west) is visible in a centred view: the microwave wall at x=0
     assert walls.obs["view"][0, k // 2 + 5, k // 2, 0] == F.WALL
+
+
+def test_a_worlds_state_restored_steps_as_the_world_it_was_copied_from():
+    """``state_of`` copies every array with a row per env (a new one left out of
+    ``_PER_ENV`` would fail here) and ``restore`` puts it back into another slot: both then
+    step alike."""
+    from boss.envs.household.tasks import suite_floorplan
+
+    world = HouseholdWorld(3)  # 3 rows: no other array has 3 in its first axis
+    per_env = {name for name, value in vars(world).items()
+               if isinstance(value, np.ndarray) and value.shape[:1] == (3,) and name != "_b"}
+    assert per_env == set(HouseholdWorld._PER_ENV)
+    plan = F.get_floorplan("unseen-0")
+    task = suite_floorplan("unseen-0").tasks[0]
+    world.load(0, plan, task.arrangement, task.start, list(task.skills))
+    rng = np.random.default_rng(0)
+    only_0 = np.array([True, False, False])  # slots 1 and 2 hold no household yet
+    for _ in range(25):
+        world.step(np.array([int(rng.choice(np.flatnonzero(world.action_mask[0]))), 0, 0]),
+                   only_0)
+    world.restore(2, world.state_of(0))
+    for _ in range(25):
+        a = int(rng.choice(np.flatnonzero(world.action_mask[0])))
+        world.step(np.array([a, 0, a]), np.array([True, False, True]))
+        for name in (*HouseholdWorld._PER_ENV, "obs"):
+            ours, theirs = getattr(world, name), getattr(world, name)
+            if name == "obs":
+                assert all(np.array_equal(v[0], v[2]) for v in ours.values())
+            else:
+                assert np.array_equal(ours[0], theirs[2]), name
+
+
+def test_a_chain_judged_from_its_prefixs_state_is_what_the_expert_finds_from_the_start():
+    """The skill env judges a chain's feasibility from the expert's state after the chain's
+    prefix (kept from judging the prefix); it must say what ``run_expert`` says running the
+    whole chain from the start, for chains that succeed and that fail."""
+    import random
+
+    from boss.envs.household.skill_env import HouseholdSkillEnv
+    from boss.envs.household.tasks import run_expert
+
+    env = HouseholdSkillEnv("unseen-0", 1)
+    primitives = [s for _, s in env.initial_library()]
+    tasks = env.entry.tasks
+    rng = random.Random(0)
+    chains = [(p,) for p in primitives]
+    chains += [tuple(t.skills[:k]) for t in tasks for k in range(2, len(t.skills) + 1)]
+    chains += [tuple(rng.sample(primitives, k)) for k in (2, 3, 4) for _ in range(5)]
+    outcomes = []
+    for start in range(min(2, len(tasks))):
+        task = tasks[start]
+        for chain in chains:
+            expected = run_expert(env.plan, task.arrangement, task.start, list(chain),
+                                  env.max_steps_per_primitive)[2]
+            assert env.completable(start, chain) == expected, (start, chain)
+            outcomes.append(expected)
+    assert sum(outcomes) > len(chains) // 4 and not all(outcomes)

@@ -2,16 +2,17 @@
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 
 import numpy as np
 
 from boss.envs.household import floorplan as F
+from boss.envs.household.expert import Expert, SkillInfeasible
 from boss.envs.household.render import render_world
 from boss.envs.household.skills import Skill
 from boss.envs.household.spec import ACTIONS, OBS_KEYS
-from boss.envs.household.tasks import library_of, run_expert, suite_floorplan
+from boss.envs.household.state import HouseState
+from boss.envs.household.tasks import library_of, suite_floorplan
 from boss.envs.household.world import HouseholdWorld
 from boss.envs.skill_env import PractiseTask, StepResult
 
@@ -33,7 +34,11 @@ class HouseholdSkillEnv:
         self.observation_settings = observation
         self._starts = [0] * num_envs
         self._expert_world = HouseholdWorld(1, max_steps_per_skill=max_steps_per_primitive)
-        self._completable = functools.lru_cache(maxsize=None)(self._expert_completes)
+        self._expert = Expert(self.plan)
+        # (start, primitives) -> the expert's world state once it completed them from that
+        # start (None: it cannot): a chain is judged from its prefix's state, so a library of
+        # chains that share prefixes costs one primitive's expert run per new chain
+        self._after: dict[tuple, dict | None] = {}
 
     def initial_library(self) -> list[tuple[str, Skill]]:
         return library_of(self.entry)
@@ -74,9 +79,36 @@ class HouseholdSkillEnv:
         return render_world(self.world, env)
 
     def completable(self, start: int, primitives: Sequence[Skill]) -> bool:
-        return self._completable(start, tuple(primitives))
+        """Whether the expert completes ``primitives`` in order from evaluation task
+        ``start``'s start state (what :func:`~boss.envs.household.tasks.run_expert` says)."""
+        return self._expert_after(start, tuple(primitives)) is not None
 
-    def _expert_completes(self, start: int, primitives: tuple[Skill, ...]) -> bool:
-        task = self.entry.tasks[start]
-        return run_expert(self.plan, task.arrangement, task.start, list(primitives),
-                          self.max_steps_per_primitive, self._expert_world)[2]
+    def _expert_after(self, start: int, primitives: tuple[Skill, ...]) -> dict | None:
+        key = (start, primitives)
+        if key not in self._after:
+            world = self._expert_world
+            if not primitives:
+                task = self.entry.tasks[start]
+                world.load(0, self.plan, task.arrangement, task.start, skills=())
+                self._after[key] = world.state_of(0)
+            else:
+                before = self._expert_after(start, primitives[:-1])
+                self._after[key] = (None if before is None
+                                    else self._expert_completes(before, primitives[-1]))
+        return self._after[key]
+
+    def _expert_completes(self, before: dict, primitive: Skill) -> dict | None:
+        """The expert world's state after the expert completed ``primitive`` from state
+        ``before`` (None: infeasible, or out of steps), as run_expert steps a chain."""
+        world = self._expert_world
+        world.restore(0, before)
+        position = int(world.chain_pos[0])
+        world.append_skill(0, primitive)
+        while world.chain_pos[0] == position:
+            try:
+                action = self._expert.act(HouseState.of(world, 0), primitive)
+            except SkillInfeasible:
+                return None
+            if world.step(np.array([action])).timed_out[0]:
+                return None
+        return world.state_of(0)

@@ -179,6 +179,32 @@ class HouseholdWorld:
         self._front_rec = np.full(B, NO_REC, np.int64)
         self._front_walkable = np.zeros(B, bool)
 
+    # every array with a row per env (all of an env's state but its plan): what
+    # :meth:`state_of` copies
+    _PER_ENV = ("plan_slot", "cell_code", "walkable", "rec_at", "rec_type", "agent_xy",
+                "agent_dir", "held", "obj_type", "obj_rec", "obj_flags", "rec_open", "rec_on",
+                "rec_contents", "rec_feat", "chain_kind", "chain_obj", "chain_rec", "chain_len",
+                "chain_pos", "steps_since_progress", "exec_kind", "exec_obj", "exec_rec",
+                "action_mask", "_front_rec", "_front_walkable")
+
+    def state_of(self, env: int) -> dict:
+        """A copy of env slot ``env``'s whole state (:meth:`restore` puts it back, into any
+        slot of a world with the same view settings)."""
+        state = {name: getattr(self, name)[env].copy() for name in self._PER_ENV}
+        state["obs"] = {k: v[env].copy() for k, v in self.obs.items()}
+        state["plan"] = self.plans[env]
+        return state
+
+    def restore(self, env: int, state: dict) -> None:
+        """Put env slot ``env`` back in a state :meth:`state_of` copied."""
+        self._static(state["plan"])  # its visibility in this world's bank
+        self.plans[env] = state["plan"]
+        for name in self._PER_ENV:
+            getattr(self, name)[env] = state[name]
+        self.plan_slot[env] = self._bank_index[state["plan"].id]
+        for k, v in self.obs.items():
+            v[env] = state["obs"][k]
+
     # ------------------------------------------------------------------------------------------
     # loading
 
