@@ -108,11 +108,13 @@ class _Harness:
             logits[env, action] = 10.0
         return logits
 
-    def values(self, batch):
+    obs_keys = ("view", "held", "direction")
+
+    def state_values(self, obs, language):
         """Depends on the text and on the household (its facing), so that a misaligned
         batch of (household, skill) rows would show in the plan log."""
-        text = batch["language"].argmax(-1).double()
-        facing = batch["direction"][:, -1].double()
+        text = language.argmax(-1).double()
+        facing = obs["direction"][:, -1].double()
         return 0.2 + 0.005 * text + 0.1 * facing
 
 
