@@ -44,6 +44,7 @@ from boss.config import (
     load_dataclass,
 )
 from boss.envs.scene import scene_of
+from boss.inputs import check_checkpoint_file
 
 __all__ = ["BootstrapRunConfig", "CpuPlan", "RunError", "bootstrap", "read_run_config",
            "with_scene_defaults"]
@@ -159,8 +160,6 @@ class BootstrapRunConfig:
             raise ValueError("rate_tolerance_updates must be at least 1")
         if self.advantage_steps is not None and self.advantage_steps < 1:
             raise ValueError(f"advantage_steps must be at least 1, got {self.advantage_steps}")
-        from boss.checkpoint import check_checkpoint_file  # torch: lazily
-
         check_checkpoint_file(self.checkpoint)
         if self.dataset is not None and not (Path(self.dataset) / "manifest.json").is_file():
             raise FileNotFoundError(f"{self.dataset} is not a boss dataset")

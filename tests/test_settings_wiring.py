@@ -246,6 +246,11 @@ _DEFAULT_RUNS: dict[tuple[str, ...], tuple] = {}
 def skills(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("wiring") / "skills.txt"
     path.write_text("Pick up the mug.\nHeat the mug.\n")
+    # the inputs the commands' args name, there for the commands' own checks of them (the
+    # components that would read them are replaced)
+    (path.parent / "c.pt").write_bytes(b"")
+    (path.parent / "d").mkdir()
+    (path.parent / "d" / "manifest.json").write_text("{}")
     return path
 
 

@@ -16,13 +16,10 @@ import numpy as np
 import torch
 
 from boss.config import ConfigError, TrainedConfig
+from boss.inputs import CheckpointError, check_checkpoint_file
 
 FORMAT = "boss-checkpoint"
 FORMAT_VERSION = 1
-
-
-class CheckpointError(ValueError):
-    """A checkpoint is missing, unreadable or does not fit the requested configuration."""
 
 
 def trained_config(payload: dict, checkpoint: Path) -> TrainedConfig:
@@ -139,16 +136,6 @@ def portable_config(config: dict) -> dict:
     if dataset.get("content_sha256"):
         dataset["path"] = ""
     return {**config, "dataset": dataset}
-
-
-def check_checkpoint_file(path: Path) -> Path:
-    """``path``, if a file is there; CheckpointError naming what is there otherwise."""
-    path = Path(path)
-    if path.is_dir():
-        raise CheckpointError(f"checkpoint {path} is a directory, not a checkpoint file")
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint {path} does not exist")
-    return path
 
 
 def load_checkpoint(path: Path) -> dict:

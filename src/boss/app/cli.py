@@ -36,6 +36,7 @@ from boss.config import (
     TaskEvalConfig,
 )
 from boss.envs.scene import Scene, get_scene, scene_names, scene_of
+from boss.inputs import check_checkpoint_file, check_dataset_dir
 from boss.pretrained import SHIPPED
 
 # a scene named on the command line (``boss tasks household``)
@@ -160,6 +161,7 @@ class PretrainCommand:
     network: Annotated[NetworkConfig, tyro.conf.OmitArgPrefixes] = NetworkConfig()
 
     def run_command(self) -> int:
+        check_dataset_dir(self.dataset)  # before the learner's imports
         from learner.pretrain import pretrain
 
         summary = pretrain(self.dataset, self.out, self.network, self.iql, self.run,
@@ -239,6 +241,7 @@ class EvalSkillsCommand:
     """Print the report as JSON."""
 
     def run_command(self) -> int:
+        check_checkpoint_file(self.checkpoint)  # before the learner's imports
         from boss.evaluation import evaluate_skills
         from learner.checkpoint import evaluate_checkpoint
 
@@ -260,6 +263,7 @@ class EvalCommand:
     """Print the report as JSON."""
 
     def run_command(self) -> int:
+        check_checkpoint_file(self.checkpoint)  # before the learner's imports
         from boss.zero_shot import check_evaluation, evaluate_tasks, tasks_table
         from learner.checkpoint import evaluate_checkpoint
 

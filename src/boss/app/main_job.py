@@ -59,16 +59,16 @@ class MainJobConfig:
 
 def run_main_job(job: MainJobConfig, network: NetworkConfig | None = None,
                  llm: LLMConfig | None = None, progress: bool = True) -> dict:
+    if not job.pretrain:  # refused in a second: before torch and the learner import
+        SHIPPED.check_dataset_settings(job.num_trajectories, job.seed)
+        if network is not None and network != SHIPPED.network:
+            raise ValueError("network sizes are the shipped checkpoint's; pass --pretrain to "
+                             "train other networks")
     from boss.app.report import ReportConfig, run_report
     from boss.data.dataset import dataset_fingerprint
     from boss.envs.household.dataset import generate_dataset
     from learner.pretrain import pretrain
 
-    if not job.pretrain:
-        SHIPPED.check_dataset_settings(job.num_trajectories, job.seed)
-        if network is not None and network != SHIPPED.network:
-            raise ValueError("network sizes are the shipped checkpoint's; pass --pretrain to "
-                             "train other networks")
     started = time.perf_counter()
     out = Path(job.out)
     timings = {}

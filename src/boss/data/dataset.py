@@ -29,6 +29,8 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from boss.inputs import check_dataset_dir
+
 FORMAT_VERSION = 1
 # a scene's dataset says whose it is in its format: "boss-household-dataset", "boss-jaco-dataset"
 _FORMAT = re.compile(r"boss-([a-z0-9_]+)-dataset")
@@ -173,12 +175,9 @@ class SkillDataset:
 
     @classmethod
     def load(cls, path: Path) -> SkillDataset:
-        path = Path(path)
-        manifest_file = path / "manifest.json"
-        if not manifest_file.is_file():
-            raise FileNotFoundError(f"{path} is not a boss dataset: {manifest_file} is missing")
+        path = check_dataset_dir(path)
         try:
-            manifest = json.loads(manifest_file.read_text())
+            manifest = json.loads((path / "manifest.json").read_text())
             strings = json.loads((path / "strings.json").read_text())
         except (OSError, json.JSONDecodeError) as err:
             raise ValueError(f"{path} is not a readable boss dataset: {err}") from None
