@@ -14,7 +14,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-from torch import nn
 
 from boss.checkpoint import CheckpointError, load_checkpoint, trained_config
 from boss.config import NetworkConfig, TrainedConfig
@@ -74,9 +73,6 @@ class ActingNetworks:
         self.critic_trunk.load_state_dict(state["critic_trunk"])
         self.value_head.load_state_dict(state["value_head"])
         self.step = int(state["step"])
-
-    def modules(self) -> tuple[nn.Module, ...]:
-        return self.policy, self.critic_trunk, self.value_head
 
     @torch.no_grad()
     def policy_outputs(self, *inputs: torch.Tensor):
