@@ -28,3 +28,11 @@ def check_dataset_dir(path: Path) -> Path:
     if not manifest_file.is_file():
         raise FileNotFoundError(f"{path} is not a boss dataset: {manifest_file} is missing")
     return path
+
+
+def refuse_to_overwrite(out: Path, overwrite: bool) -> None:
+    """FileExistsError if ``out`` is a file or a non-empty directory, unless ``overwrite``."""
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not overwrite:
+        raise FileExistsError(f"{out} already exists and is not empty; pass --overwrite to "
+                              "replace it")

@@ -36,7 +36,7 @@ from boss.config import (
     TaskEvalConfig,
 )
 from boss.envs.scene import Scene, get_scene, scene_names, scene_of
-from boss.inputs import check_checkpoint_file, check_dataset_dir
+from boss.inputs import check_checkpoint_file, check_dataset_dir, refuse_to_overwrite
 from boss.pretrained import SHIPPED
 
 # a scene named on the command line (``boss tasks household``)
@@ -59,6 +59,7 @@ def scene_command(scene: Scene, kind: str, fields: list, run_command) -> type:
 
 def _dataset_command(scene: Scene) -> type:
     def run_command(self) -> int:
+        refuse_to_overwrite(self.out, self.overwrite)  # before the generator's imports
         manifest = scene.generate_dataset(self.out, self.config, overwrite=self.overwrite)
         print(dataset_summary(self.out, manifest, scene.dataset_rows(manifest)))
         return 0

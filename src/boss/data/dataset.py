@@ -78,12 +78,6 @@ def versions() -> dict[str, str]:
             "gymnasium": gymnasium.__version__}
 
 
-def refuse_to_overwrite(out: Path, overwrite: bool) -> None:
-    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not overwrite:
-        raise FileExistsError(f"{out} already exists and is not empty; pass --overwrite to "
-                              "replace it")
-
-
 def write_dataset(out: Path, transitions: TensorDict, trajectories: TensorDict, strings: dict,
                   manifest: Callable[[int], dict]) -> dict:
     """Write a dataset atomically into ``out``; ``manifest(bytes_of_the_tensors)`` gives the

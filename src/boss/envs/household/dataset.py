@@ -28,7 +28,6 @@ from boss.data.dataset import (
     length_text,
     measured_fields,
     percent_text,
-    refuse_to_overwrite,
     write_dataset,
 )
 from boss.envs.household import floorplan as F
@@ -44,6 +43,7 @@ from boss.envs.household.tasks import (
     sample_family_task,
 )
 from boss.envs.household.world import NUM_ACTIONS, HouseholdWorld
+from boss.inputs import refuse_to_overwrite
 
 
 @dataclass

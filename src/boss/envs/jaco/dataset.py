@@ -29,13 +29,13 @@ from boss.data.dataset import (
     length_text,
     measured_fields,
     percent_text,
-    refuse_to_overwrite,
     write_dataset,
 )
 from boss.envs.jaco import scene as S
 from boss.envs.jaco.env import JacoKitchenEnv
 from boss.envs.jaco.skills import PRIMITIVES, JacoSkill
 from boss.envs.jaco.spec import OBS_KEYS, JacoDatasetConfig
+from boss.inputs import refuse_to_overwrite
 
 ACTION_LAYOUT = ("delta_x", "delta_y", "delta_z", "gripper")
 SKILL_NAMES = tuple(str(s) for s in PRIMITIVES)
