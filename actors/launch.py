@@ -44,7 +44,7 @@ from boss.config import (
     load_dataclass,
 )
 from boss.envs.scene import scene_of
-from boss.inputs import check_checkpoint_file
+from boss.inputs import check_checkpoint_file, check_dataset_dir
 
 __all__ = ["BootstrapRunConfig", "CpuPlan", "RunError", "bootstrap", "read_run_config",
            "with_scene_defaults"]
@@ -161,8 +161,8 @@ class BootstrapRunConfig:
         if self.advantage_steps is not None and self.advantage_steps < 1:
             raise ValueError(f"advantage_steps must be at least 1, got {self.advantage_steps}")
         check_checkpoint_file(self.checkpoint)
-        if self.dataset is not None and not (Path(self.dataset) / "manifest.json").is_file():
-            raise FileNotFoundError(f"{self.dataset} is not a boss dataset")
+        if self.dataset is not None:
+            check_dataset_dir(self.dataset)
         if min(self.max_worker_restarts, self.max_learner_restarts, self.max_llm_restarts) < 0:
             raise ValueError("max_worker_restarts, max_learner_restarts and max_llm_restarts "
                              "must be >= 0")
