@@ -168,13 +168,23 @@ if __name__ == "__main__":  # python tests/test_readme_results.py: refresh the q
         print("rewrote", marker)
 
 
-# a number in prose that names where it comes from: 194.6<!-- v: FILE KEY.PATH -->
-VALUE = re.compile(r"(-?[\d,]*\.?\d+)<!-- v: (\S+) (\S+) -->")
+# a number in prose that names where it comes from: 194.6<!-- v: FILE KEY.PATH --> (a key
+# may hold spaces: a skill's name)
+VALUE = re.compile(r"(-?[\d,]*\.?\d+)<!-- v: (\S+) ([^>]+?) -->")
 
 
 def marked_values() -> list[tuple[str, str, str, str]]:
     """(page, the number as written, file, key path) for every marked number in the pages."""
     return [(page.name, *m.groups()) for page in PAGES for m in VALUE.finditer(page.read_text())]
+
+
+def test_every_value_marker_is_read():
+    """A marker the pattern cannot read (no number before it, a malformed key) would leave
+    its number unchecked."""
+    for page in PAGES:
+        text = page.read_text()
+        assert text.count("<!-- v:") == len(VALUE.findall(text)), (
+            f"{page.name}: a '<!-- v:' marker that is not NUMBER<!-- v: FILE KEY -->")
 
 
 def test_every_marked_number_in_prose_is_the_one_its_file_holds():
