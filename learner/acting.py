@@ -41,8 +41,8 @@ def acting_state_of(learner_state: dict) -> dict:
 
 class ActingNetworks:
     """π and V of a learner for acting, in evaluation mode on the CPU (dropout off). Build
-    with :meth:`of` (untrained) or :meth:`from_checkpoint`; load what the learner publishes
-    with :meth:`load_acting_state`."""
+    from a scene and its network settings (untrained) or with :meth:`from_checkpoint`; load
+    what the learner publishes with :meth:`load_acting_state`."""
 
     def __init__(self, scene: Scene, network: NetworkConfig):
         self.obs_keys = tuple(scene.obs_keys)  # the order the networks take them

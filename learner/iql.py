@@ -641,15 +641,11 @@ class IQLLearner:
 
     # what a rollout worker acts with and queries: π and V(s, z) (on the critic trunk); the Q
     # heads and their targets (two fifths of the loss's weights) stay with the learner
-    _ACTING_PARTS = ("actor_network_params", "value_network_params")
-
     def acting_state(self) -> dict:
         """What a rollout worker needs to act and to query V (:func:`learner.acting.
         acting_state_of`: the policy, the critic trunk and the V head as plain module states;
         no Q heads, no optimiser); CPU tensors (what is published goes to CPU workers)."""
-        loss = {k: v for k, v in self.loss.state_dict().items()
-                if k.split(".", 1)[0] in self._ACTING_PARTS}
-        return self._cpu(acting_state_of({"loss": loss,
+        return self._cpu(acting_state_of({"loss": self.loss.state_dict(),
                                           "critic_trunk": self.critic_trunk.state_dict(),
                                           "step": self.step}))
 

@@ -7,12 +7,11 @@ from collections.abc import Sequence
 import numpy as np
 
 from boss.envs.household import floorplan as F
-from boss.envs.household.expert import Expert, SkillInfeasible
+from boss.envs.household.expert import Expert
 from boss.envs.household.render import render_world
 from boss.envs.household.skills import Skill
 from boss.envs.household.spec import ACTIONS, OBS_KEYS
-from boss.envs.household.state import HouseState
-from boss.envs.household.tasks import library_of, suite_floorplan
+from boss.envs.household.tasks import expert_completes_current, library_of, suite_floorplan
 from boss.envs.household.world import HouseholdWorld
 from boss.envs.skill_env import PractiseTask, StepResult
 
@@ -102,13 +101,7 @@ class HouseholdSkillEnv:
         ``before`` (None: infeasible, or out of steps), as run_expert steps a chain."""
         world = self._expert_world
         world.restore(0, before)
-        position = int(world.chain_pos[0])
         world.append_skill(0, primitive)
-        while world.chain_pos[0] == position:
-            try:
-                action = self._expert.act(HouseState.of(world, 0), primitive)
-            except SkillInfeasible:
-                return None
-            if world.step(np.array([action])).timed_out[0]:
-                return None
+        if expert_completes_current(world, self._expert, primitive) is None:
+            return None
         return world.state_of(0)

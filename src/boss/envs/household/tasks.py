@@ -169,21 +169,28 @@ def run_expert(plan: F.Floorplan, arrangement, start, skills,
     world.load(0, plan, arrangement, start, skills)
     expert = Expert(plan)
     annotations, steps = [], []
-    for i, skill in enumerate(skills):
-        state = HouseState.of(world, 0)
-        annotations.append(annotate(skill, state, expert))
-        n = 0
-        while world.chain_pos[0] == i:
-            try:
-                action = expert.act(HouseState.of(world, 0), skill)
-            except SkillInfeasible:
-                return annotations, steps, False
-            outcome = world.step(np.array([action]))
-            n += 1
-            if outcome.timed_out[0]:
-                return annotations, steps, False
+    for skill in skills:
+        annotations.append(annotate(skill, HouseState.of(world, 0), expert))
+        n = expert_completes_current(world, expert, skill)
+        if n is None:
+            return annotations, steps, False
         steps.append(n)
     return annotations, steps, True
+
+
+def expert_completes_current(world, expert: Expert, skill: Skill) -> int | None:
+    """Step env 0 of ``world`` with ``expert`` until ``skill``, the chain's current one, is
+    complete: the steps it took, or None when it is infeasible or out of steps."""
+    position, n = int(world.chain_pos[0]), 0
+    while world.chain_pos[0] == position:
+        try:
+            action = expert.act(HouseState.of(world, 0), skill)
+        except SkillInfeasible:
+            return None
+        n += 1
+        if world.step(np.array([action])).timed_out[0]:
+            return None
+    return n
 
 
 def _task_from_spec(plan: F.Floorplan, spec: F.TaskSpec, world=None) -> Task:
