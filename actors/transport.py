@@ -89,7 +89,6 @@ class RayTransport:
         import ray
         from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-        from actors.learner_peers import RayLearnerPeers
         from actors.rollout import learner_concurrency
         from learner.online import OnlineLearner
         from llm_service.actor import LLMPool
@@ -108,8 +107,11 @@ class RayTransport:
                                               soft=False)
 
         # more learner ranks: rank 0 (this actor) starts them, so they share its fate
-        peers = (RayLearnerPeers(learner_cpus, name=f"boss-learner-peers-{os.urandom(6).hex()}")
-                 if settings.num_learners > 1 else None)
+        peers = None
+        if settings.num_learners > 1:  # learner.group imports TensorDict: only when it is used
+            from actors.learner_peers import RayLearnerPeers
+
+            peers = RayLearnerPeers(learner_cpus, name=f"boss-learner-peers-{os.urandom(6).hex()}")
         actor = ray.remote(**learner_concurrency(num_workers, settings.mode))(OnlineLearner)
         self.learner_handle = actor.options(
             num_cpus=learner_cpus, num_gpus=settings.gpus_per_rank,

@@ -38,7 +38,11 @@ from boss.library import LibrarySkill, SkillLibrary
 from learner.ledger import EpisodeLedger
 from learner.library_store import LibraryStore
 from learner.run_stats import RunStats
-from learner.trainer import Trainer, remove_stale_replays, replay_files
+
+# learner.trainer (TensorDict, TorchRL) is imported where a learner is built or saved, not
+# here: Ray loads an actor's class in every process that receives its handle, so each rollout
+# worker and the driver import this module, and would otherwise pay seconds of start-up for
+# libraries only the learner's process uses (tests/test_learner.py checks it)
 
 __all__ = ["OnlineLearner"]
 
@@ -47,6 +51,8 @@ class OnlineLearner:
     def __init__(self, checkpoint: Path, dataset: Path | None, library: SkillLibrary,
                  settings: LearnerSettings, resume_from: Path | None = None,
                  restart_from: Path | None = None, publish=None, peers=None):
+        from learner.trainer import Trainer
+
         self.settings = settings
         self.trainer = Trainer(checkpoint, dataset, settings, publish)
         # two threads or more on a CPU, alone: the update's actor and critic halves side by
@@ -161,6 +167,8 @@ class OnlineLearner:
         ``torch.load``-able with ``weights_only=True`` (the library is plain lists). Waits for
         the update in progress, if any; an episode still waiting to be stored is in neither
         the replay nor the ledger."""
+        from learner.trainer import remove_stale_replays, replay_files
+
         path = Path(path)
         trainer = self.trainer
         with trainer.networks, trainer.lock:

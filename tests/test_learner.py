@@ -532,11 +532,14 @@ def test_a_checkpoints_acting_networks_are_its_learners(household_checkpoint, ja
 
 def test_a_rollout_worker_imports_neither_tensordict_nor_torchrl(household_checkpoint):
     """A worker acts and builds its replay rows with plain torch: importing TensorDict and
-    TorchRL would cost every worker process about two seconds at its start."""
+    TorchRL would cost every worker process two to six seconds at its start. Ray loads the
+    class of every actor whose handle a process receives (the learner's, the LLM replicas'),
+    so their modules are imported here too, as a worker's Ray process does."""
     import subprocess
     import sys
 
     code = ("import sys; import actors.rollout; from learner.acting import ActingNetworks; "
+            "from learner.online import OnlineLearner; from llm_service.actor import LLMReplica; "
             f"ActingNetworks.from_checkpoint({str(household_checkpoint)!r}); "
             "print(sorted({m.split('.')[0] for m in sys.modules} & {'tensordict', 'torchrl'}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

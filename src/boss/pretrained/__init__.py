@@ -105,12 +105,12 @@ def dataset_for(dataset, given: Path | None = None) -> Path:
     job's dataset (runs/quickstart/dataset) when that has the content hash it records; the
     shipped policy's data, found nowhere, is regenerated there, bit for bit (about 30 s, said
     in one line). FileNotFoundError (one line) otherwise."""
-    import sys
-
-    from boss.data.dataset import dataset_fingerprint
-
     if given is not None:
         return Path(given)
+    import sys
+
+    from boss.data.dataset import dataset_fingerprint  # TensorDict: only when it must look
+
     if dataset.path and (Path(dataset.path) / "manifest.json").is_file():
         return Path(dataset.path)
     want = dataset.content_sha256
