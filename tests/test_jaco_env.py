@@ -223,3 +223,43 @@ def test_frozen_image_features_encode_each_camera():
     with pytest.raises(ValueError, match="name cameras"):
         gym.make("boss/JacoKitchen-v0", image_features=True)
     env.close()
+
+
+def _placed(world) -> dict[str, np.ndarray]:
+    bodies = world.ids.static_bodies
+    return {**{n: world.model.body_pos[bodies[n]][:2].copy() for n in ("plate", "sink", "rack")},
+            "bowl": world.data.qpos[world.ids.bowl_qpos:world.ids.bowl_qpos + 2].copy()}
+
+
+def test_a_reset_jitters_every_place_as_it_always_drew_and_keeps_footprints_apart(world):
+    """At the dataset's default jitter (2 cm) the places are the arrangement's plus one
+    uniform draw each, in the order the draws were always taken (so datasets written before
+    the overlap check keep their content); at a wide jitter they spread over the range
+    without any two footprints overlapping."""
+    from boss.envs.jaco.world import _footprints_overlap
+
+    arrangement = S.arrangement("train-0")
+    world.reset(arrangement, np.random.default_rng(7), 0.02)
+    rng = np.random.default_rng(7)
+    drawn = {n: np.asarray(xy) + rng.uniform(-0.02, 0.02, 2) for n, xy in (
+        ("plate", arrangement.plate_xy), ("sink", arrangement.sink_xy),
+        ("rack", arrangement.rack_xy), ("bowl", arrangement.bowl_xy))}
+    placed = _placed(world)
+    assert all(np.allclose(placed[n], drawn[n], atol=1e-6) for n in drawn), (placed, drawn)
+    rng = np.random.default_rng(0)
+    offsets = []
+    for _ in range(60):
+        world.reset(arrangement, rng, 0.08)
+        placed = _placed(world)
+        assert not _footprints_overlap(placed)
+        offsets.append(placed["bowl"] - np.asarray(arrangement.bowl_xy))
+    assert np.abs(offsets).max() > 0.06 and np.abs(offsets).max() <= 0.08 + 1e-6
+    assert _footprints_overlap({"bowl": np.array([0.5, 0.0]), "plate": np.array([0.6, 0.0]),
+                                "sink": np.array([0.5, -0.3]), "rack": np.array([0.5, 0.3])})
+
+
+def test_the_dataset_refuses_a_jitter_that_cannot_be_placed():
+    from boss.envs.jaco.spec import JacoDatasetConfig
+
+    with pytest.raises(ValueError, match="jitter_m must be in"):
+        JacoDatasetConfig(jitter_m=0.2).validate()

@@ -63,7 +63,8 @@ class _Recorder:
     def __init__(self, config: JacoDatasetConfig):
         self.config = config
         self.arrangements = [a.name for a in S.ARRANGEMENTS if not a.held_out]
-        self.env = JacoKitchenEnv(max_steps_per_primitive=config.max_steps_per_skill)
+        self.env = JacoKitchenEnv(jitter_m=config.jitter_m,
+                                  max_steps_per_primitive=config.max_steps_per_skill)
         self.rng = np.random.default_rng(config.seed)
         self.columns: dict[str, list] = {k: [] for k in (
             *(f"obs/{k}" for k in OBS_KEYS), *(f"next/{k}" for k in OBS_KEYS), "action",

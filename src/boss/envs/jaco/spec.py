@@ -59,8 +59,14 @@ class JacoDatasetConfig:
     """Primitives per play chain (pick, put somewhere, pick, ...); a failure ends the chain."""
     max_steps_per_skill: int = 100
     """A primitive that takes longer is cut off and stored as a failure."""
+    jitter_m: float = 0.02
+    """Every object's and fixture's table position moves by up to this much in x and in y
+    (uniform, drawn per chain, again while footprints overlap) from its training
+    arrangement's."""
 
     def validate(self) -> None:
+        if not 0.0 <= self.jitter_m <= 0.08:
+            raise ValueError(f"jitter_m must be in [0, 0.08] (m), got {self.jitter_m}")
         if self.num_trajectories < 1:
             raise ValueError(f"num_trajectories must be at least 1, got {self.num_trajectories}")
         if not self.noise_levels or any(not 0.0 <= n <= 1.0 for n in self.noise_levels):

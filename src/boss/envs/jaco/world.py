@@ -37,6 +37,38 @@ MAX_SPEED_M_S = 0.35
 DAMPING = 0.05
 
 
+def _jittered_places(arrangement: S.Arrangement, rng: np.random.Generator,
+                     jitter_m: float) -> dict[str, np.ndarray]:
+    """The bowl's, the plate's, the sink's and the rack's table positions: the arrangement's,
+    each moved by up to ``jitter_m`` in x and in y, drawn again while any two footprints
+    overlap (the arrangements' own never do, so a small jitter never redraws and keeps the
+    random stream of a draw without the check)."""
+    names = ("plate", "sink", "rack", "bowl")  # the order the draws have always taken
+    home = {"plate": arrangement.plate_xy, "sink": arrangement.sink_xy,
+            "rack": arrangement.rack_xy, "bowl": arrangement.bowl_xy}
+    for _ in range(1000):
+        places = {n: np.asarray(home[n], float)
+                  + (rng.uniform(-jitter_m, jitter_m, 2) if jitter_m else 0.0) for n in names}
+        if not _footprints_overlap(places):
+            return places
+    raise ValueError(f"no placement without overlaps in 1000 draws at jitter {jitter_m} m")
+
+
+def _footprints_overlap(places: dict[str, np.ndarray]) -> bool:
+    """Whether the bowl's or the plate's disc touches another footprint (the sink and the
+    rack stand on either side of the table, far apart)."""
+    discs = {"bowl": S.BOWL_WALL_RADIUS_M, "plate": S.PLATE_RADIUS_M}
+    boxes = {"sink": S.SINK_HALF_SIZE_M, "rack": S.RACK_HALF_SIZE_M}
+    if np.linalg.norm(places["bowl"] - places["plate"]) < discs["bowl"] + discs["plate"]:
+        return True
+    for disc, radius in discs.items():
+        for box, half in boxes.items():
+            gap = np.maximum(np.abs(places[disc] - places[box]) - np.asarray(half), 0.0)
+            if np.linalg.norm(gap) < radius:
+                return True
+    return False
+
+
 @dataclass
 class Ids:
     """Indices into the compiled model, looked up once."""
@@ -146,14 +178,11 @@ class JacoWorld:
         mujoco.mj_resetData(self.model, self.data)
         rng = rng or np.random.default_rng(0)
 
-        def jittered(xy):
-            return np.asarray(xy) + (rng.uniform(-jitter_m, jitter_m, 2) if jitter_m else 0.0)
-
-        for name, xy in (("plate", arrangement.plate_xy), ("sink", arrangement.sink_xy),
-                         ("rack", arrangement.rack_xy)):
-            self.model.body_pos[self.ids.static_bodies[name]][:2] = jittered(xy)
+        places = _jittered_places(arrangement, rng, jitter_m)
+        for name in ("plate", "sink", "rack"):
+            self.model.body_pos[self.ids.static_bodies[name]][:2] = places[name]
         bowl = self.ids.bowl_qpos
-        self.data.qpos[bowl:bowl + 3] = [*jittered(arrangement.bowl_xy), 0.001]
+        self.data.qpos[bowl:bowl + 3] = [*places["bowl"], 0.001]
         self.data.qpos[bowl + 3:bowl + 7] = [1, 0, 0, 0]
         self.data.qpos[self.ids.arm_qpos] = self.home_qpos
         self.data.qpos[self.ids.finger_qpos] = 0.2
