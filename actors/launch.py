@@ -466,12 +466,12 @@ def _run(run: BootstrapRunConfig, loop: BootstrapConfig, llm: LLMConfig, dataset
             transport = RayTransport(learner, llm_args, cpus.learner, run.budget.num_workers,
                                      run.max_learner_restarts)
         with _StopOnSignal() as stop:  # after ray.init, which installs handlers of its own
-            started = time.perf_counter()
+            started, started_at = time.perf_counter(), time.time()
             supervisor = Supervisor(transport, run, loop, cpus.worker,
                                     cpus.threads(cpus.worker), out, progress, stop, attempt)
             supervisor.run(previous)
             summary = _summarise(transport, run, loop, llm if use_llm else None, supervisor,
-                                 time.perf_counter() - started)
+                                 time.perf_counter() - started, started_at)
     finally:
         if transport is not None:
             transport.shutdown()
@@ -659,8 +659,31 @@ def _write_config(out: Path, run: BootstrapRunConfig, loop: BootstrapConfig, llm
          "llm": asdict(llm), "pretrained": pretrained.to_dict(), "attempt": attempt}, indent=2))
 
 
+def seconds_by_phase(stored_at: dict[str, float], started_at: float,
+                     seconds: float) -> dict[str, float | None]:
+    """Where this invocation's ``seconds`` went, from the learner's wall-clock times of the
+    first, the latest warm-up and the latest episode it stored (``stored_at``): ``start``
+    until the first episode was stored (Ray's actors, their imports and models, the first
+    episodes' steps), ``warmup`` from there to the warm-up's last episode (no updates yet),
+    ``practice`` from there to the last stored episode, ``finish`` after it (the updates the
+    ratio still owed, the last checkpoint). A phase this invocation did not see is None: the
+    warm-up of a run resumed after it, everything of a run that stored nothing."""
+    first, warm, last = (stored_at.get(k) for k in ("first", "warmup_last", "last"))
+    if first is None:
+        return {"start": None, "warmup": None, "practice": None, "finish": None}
+
+    def span(a: float, b: float) -> float:
+        return round(max(b - a, 0.0), 1)
+
+    return {"start": span(started_at, first),
+            "warmup": None if warm is None else span(first, warm),
+            "practice": span(first if warm is None else warm, last),
+            "finish": span(last, started_at + seconds)}
+
+
 def _summarise(transport, run: BootstrapRunConfig, loop: BootstrapConfig,
-               llm: LLMConfig | None, watch: Supervisor, seconds: float) -> dict:
+               llm: LLMConfig | None, watch: Supervisor, seconds: float,
+               started_at: float) -> dict:
     out = Path(run.out)
     results = watch.results
     library = transport.call("library_snapshot")
@@ -689,6 +712,7 @@ def _summarise(transport, run: BootstrapRunConfig, loop: BootstrapConfig,
         "episodes_sent_twice": stats["duplicates_skipped"],
         "warmup_episodes": run.budget.warmup_episodes,
         "env_steps_per_s": round(env_steps / seconds, 1),
+        "seconds_by_phase": seconds_by_phase(stats.get("stored_at", {}), started_at, seconds),
         "updates_per_s_learner": stats["updates_per_s"],
         "learner_mode": run.budget.learner_mode, "num_learners": stats["num_learners"],
         "learner_device": stats["learner_device"],

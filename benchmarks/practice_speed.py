@@ -56,7 +56,8 @@ ROOT = Path(__file__).resolve().parents[1]
 METHODS = {"boss-rand": ["--next-skill", "random", "--no-llm"], "boss": []}
 SUMMARY_KEYS = ("seconds", "env_steps", "episodes", "updates", "env_steps_per_s",
                 "updates_per_s_learner", "updates_per_trained_episode", "llm_ms_per_episode",
-                "learner_seconds", "learner_threads", "limiter_wait_s", "policy_lag_mean")
+                "learner_seconds", "learner_threads", "limiter_wait_s", "policy_lag_mean",
+                "seconds_by_phase")
 
 
 def practice_rate(run: Path, warmup_episodes: int) -> float | None:

@@ -84,6 +84,10 @@ class Trainer:
         # where the learner's time goes, in seconds (summary.json's learner_seconds): updates,
         # drawing batches, relabelling and embedding ingested episodes, publishing weights
         self.seconds = {"update": 0.0, "sample": 0.0, "relabel": 0.0, "publish": 0.0}
+        # wall-clock times (time.time(), for the driver on the same node) at which this
+        # process stored its first episode, its latest warm-up episode and its latest one:
+        # where a run's seconds go (summary.json's seconds_by_phase); not checkpointed
+        self.stored_at: dict[str, float] = {}
         self.metrics: dict[str, float] = {}
         self.lock = threading.RLock()  # replay and counters
         self.networks = threading.Lock()  # the learner's weights: one update or save at a time
@@ -212,6 +216,11 @@ class Trainer:
                 self.replay.extend_online(part)
             self.episodes += 1
             self.env_steps += episode.length
+            now = time.time()
+            self.stored_at.setdefault("first", now)
+            if self.episodes <= self.settings.warmup_episodes:
+                self.stored_at["warmup_last"] = now
+            self.stored_at["last"] = now
             self.online_rows += rows
             on_stored(self.policy_version - episode.policy_version,
                       self.learner.step - self._updates_at_version.get(
@@ -351,6 +360,7 @@ class Trainer:
                     self.updates * self._online_rows_per_batch() / self.trained_rows, 3)
                 if self.trained_rows else 0.0,
                 "learner_seconds": {k: round(v, 2) for k, v in self.seconds.items()},
+                "stored_at": dict(self.stored_at),
                 "limiter_insert_wait_s": round(limiter.insert_wait_s, 1) if limiter else 0.0,
                 "limiter_sample_wait_s": round(limiter.sample_wait_s, 1) if limiter else 0.0,
                 **{f"loss/{k}": round(v, 5) for k, v in self.metrics.items()}}

@@ -120,6 +120,10 @@ def test_quickstart_end_to_end(boss, tmp_path):
             assert summary["updates"] > 0 and summary["warmup_episodes"] == 1
             # the paper's ratio, exactly: 15 updates per episode after the warm-up
             assert summary["updates_per_trained_episode"] == 15.0, summary
+            # every second of the run in one of its phases (each rounded to 0.1 s)
+            phases = summary["seconds_by_phase"]
+            assert all(v is not None and v >= 0 for v in phases.values()), phases
+            assert abs(sum(phases.values()) - summary["seconds"]) <= 0.3, phases
             assert list((cells / name / "unseen-0" / f"seed-{seed}" / "train" / "episodes")
                         .glob("*.mcap"))
     # the household run's logs pass a strict third-party checker, and a browser shows them

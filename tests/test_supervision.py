@@ -282,3 +282,20 @@ def test_each_resumed_attempt_writes_files_of_its_own():
     assert attempt_file("ray.log", 0) == "ray.log"
     assert attempt_file("ray.log", 1) == "ray-01.log"
     assert attempt_file("library_history.jsonl", 12) == "library_history-12.jsonl"
+
+
+def test_a_runs_seconds_are_split_at_its_first_warmup_and_last_stored_episodes():
+    from actors.launch import seconds_by_phase
+
+    stored = {"first": 105.0, "warmup_last": 111.0, "last": 127.5}
+    assert seconds_by_phase(stored, 100.0, 29.0) == {
+        "start": 5.0, "warmup": 6.0, "practice": 16.5, "finish": 1.5}
+    # resumed after its warm-up: no warm-up episode stored this time
+    assert seconds_by_phase({"first": 104.0, "last": 120.0}, 100.0, 21.0) == {
+        "start": 4.0, "warmup": None, "practice": 16.0, "finish": 1.0}
+    # stopped inside the warm-up: nothing practised
+    assert seconds_by_phase({"first": 104.0, "warmup_last": 109.0, "last": 109.0}, 100.0,
+                            10.0) == {"start": 4.0, "warmup": 5.0, "practice": 0.0,
+                                      "finish": 1.0}
+    assert seconds_by_phase({}, 100.0, 3.0) == {"start": None, "warmup": None,
+                                                "practice": None, "finish": None}
