@@ -667,7 +667,9 @@ def seconds_by_phase(stored_at: dict[str, float], started_at: float,
     episodes' steps), ``warmup`` from there to the warm-up's last episode (no updates yet),
     ``practice`` from there to the last stored episode, ``finish`` after it (the updates the
     ratio still owed, the last checkpoint). A phase this invocation did not see is None: the
-    warm-up of a run resumed after it, everything of a run that stored nothing."""
+    warm-up of a run resumed after it, everything of a run that stored nothing. A learner that
+    Ray restarted during the run keeps the times of its new process only, so its ``start``
+    then reaches to its first episode after the restart."""
     first, warm, last = (stored_at.get(k) for k in ("first", "warmup_last", "last"))
     if first is None:
         return {"start": None, "warmup": None, "practice": None, "finish": None}

@@ -254,6 +254,9 @@ def test_a_reset_jitters_every_place_as_it_always_drew_and_keeps_footprints_apar
         assert not _footprints_overlap(placed)
         offsets.append(placed["bowl"] - np.asarray(arrangement.bowl_xy))
     assert np.abs(offsets).max() > 0.06 and np.abs(offsets).max() <= 0.08 + 1e-6
+    for fixed in S.ARRANGEMENTS:  # every arrangement's own places, held-out ones included
+        world.reset(fixed, np.random.default_rng(0), 0.0)
+        assert not _footprints_overlap(_placed(world)), fixed.name
     assert _footprints_overlap({"bowl": np.array([0.5, 0.0]), "plate": np.array([0.6, 0.0]),
                                 "sink": np.array([0.5, -0.3]), "rack": np.array([0.5, 0.3])})
 
