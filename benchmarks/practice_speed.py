@@ -15,7 +15,8 @@ Per run, from its ``summary.json`` and TensorBoard scalars: ``env_steps_per_s`` 
 steps over the seconds from the workers' start to the last stored episode, as the summary
 reports it), ``practice_env_steps_per_s`` (after the warm-up: steps per second between the
 first record with a trained episode and the last one, the rate a long run settles at), the
-learner's ``updates_per_trained_episode`` and ``learner_seconds``, LLM ms per episode.
+learner's ``updates_per_trained_episode`` and ``learner_seconds``, LLM ms per episode, and
+``seconds_by_phase`` (start-up, warm-up, practice, finish; its medians too).
 
 Every run starts from the same sentence-embedding cache (``BOSS_CACHE_DIR``, a fresh copy per
 run): the embeddings of the dataset's annotations and of the floorplan's initial library,
@@ -198,6 +199,14 @@ def main() -> None:
                                                      "updates_per_s_learner",
                                                      "llm_ms_per_episode")}
                    for v in versions} for m in methods}
+    # where the runs' seconds went (summary.json's seconds_by_phase; older versions have none)
+    for m in methods:
+        for v in versions:
+            phases = [x["seconds_by_phase"] for x in rounds[m][v] if x.get("seconds_by_phase")]
+            medians[m][v]["seconds_by_phase"] = {
+                k: round(statistics.median(p[k] for p in phases if p[k] is not None), 1)
+                for k in phases[0] if any(p[k] is not None for p in phases)} if phases else None
+
     def ratios(method, other):
         """This commit's medians over ``other``'s."""
         return {k: round(medians[method]["this"][k] / medians[method][other][k], 2)
