@@ -2,6 +2,7 @@
 checkpoints, replay mixing and history stacking."""
 
 import pickle
+import time
 
 import numpy as np
 import pytest
@@ -463,6 +464,28 @@ def test_the_language_table_grows_without_copying_and_the_disk_cache_is_written_
     embedder._save_unsaved()  # what runs at exit
     again = LanguageEmbedder(tmp_path)
     assert len(again._cache) == 42 and again.embed(["text 39"])[0, 0] == len("text 39")
+
+
+def test_a_batch_that_took_seconds_to_embed_is_written_at_once(tmp_path):
+    """A learner embeds its dataset's thousands of annotations in one call (45 s on 2 cores)
+    and ends by ``ray.kill``, without atexit: such a call's strings reach the disk cache at
+    once, so the next run on the machine does not embed them again; quick calls still wait."""
+    from boss.models.language import LanguageEmbedder
+
+    class _SlowModel(_CountingModel):
+        def encode(self, texts, **kwargs):
+            time.sleep(0.05)
+            return super().encode(texts, **kwargs)
+
+    cache = tmp_path / "all-MiniLM-L6-v2.npz"
+    embedder = LanguageEmbedder(tmp_path, save_every_s=3600, save_after_encode_s=10.0)
+    embedder._model = _SlowModel()
+    embedder.embed(["a", "bb"])
+    assert not cache.exists()  # 50 ms of encoding: not worth a rewrite
+    slow = LanguageEmbedder(tmp_path, save_every_s=3600, save_after_encode_s=0.01)
+    slow._model = _SlowModel()
+    slow.embed(["a", "bb", "ccc"])
+    assert cache.exists() and len(LanguageEmbedder(tmp_path)._cache) == 3
 
 
 def test_embeddings_a_worker_sent_are_taken_without_running_the_model(tmp_path):

@@ -30,14 +30,16 @@ def default_cache_dir() -> Path:
 class LanguageEmbedder:
     """Maps strings to L2-normalised 384-d float32 embeddings, each computed once.
 
-    The disk cache is rewritten at most every ``save_every_s`` seconds (and when the process
-    exits): it holds every string seen, thousands, and rewriting it for each new chain name
-    cost a learner more than embedding the name. An entry lost with a killed process is only
+    The disk cache is rewritten at most every ``save_every_s`` seconds, when one call spent
+    ``save_after_encode_s`` or more encoding, and when the process exits: it holds every
+    string seen, thousands, and rewriting it for each new chain name cost a learner more than
+    embedding the name. An entry lost with a killed process is only
     computed again. Safe to call from several threads (the learner's ingests)."""
 
     def __init__(self, cache_dir: Path | None = None, batch_size: int = 256,
-                 save_every_s: float = 60.0):
+                 save_every_s: float = 60.0, save_after_encode_s: float = 1.0):
         self._model = None
+        self._save_after_encode_s = save_after_encode_s
         self._batch_size = batch_size
         self._save_every_s = save_every_s
         self._saved_at = time.monotonic()
@@ -68,11 +70,17 @@ class LanguageEmbedder:
         if missing:
             with self._lock:
                 missing = [t for t in missing if t not in self._cache]  # another thread's
+                encode_s = 0.0
                 if missing:
+                    started = time.monotonic()
                     vectors = self._load_model().encode(missing, batch_size=self._batch_size)
+                    encode_s = time.monotonic() - started
                     self._cache.update(zip(missing, vectors.astype(np.float32), strict=True))
                     self._unsaved += len(missing)
-                if self._unsaved and time.monotonic() - self._saved_at >= self._save_every_s:
+                # a batch that took seconds to encode (a dataset's annotations) is written at
+                # once: a learner ends by ray.kill, without atexit, and would lose it
+                if self._unsaved and (encode_s >= self._save_after_encode_s or
+                                      time.monotonic() - self._saved_at >= self._save_every_s):
                     self.save()
         if not texts:
             return torch.zeros(0, EMBEDDING_DIM)
