@@ -467,9 +467,10 @@ def test_the_language_table_grows_without_copying_and_the_disk_cache_is_written_
 
 
 def test_a_batch_that_took_seconds_to_embed_is_written_at_once(tmp_path):
-    """A learner embeds its dataset's thousands of annotations in one call (45 s on 2 cores)
-    and ends by ``ray.kill``, without atexit: such a call's strings reach the disk cache at
-    once, so the next run on the machine does not embed them again; quick calls still wait."""
+    """A learner embeds its dataset's thousands of annotations in one call and ends by
+    ``ray.kill``, without atexit: such a call's strings reach the disk cache at once, so the
+    next run on the machine does not embed them again; quick calls still wait. A save keeps
+    what another process wrote to the file since this one read it."""
     from boss.models.language import LanguageEmbedder
 
     class _SlowModel(_CountingModel):
@@ -486,6 +487,10 @@ def test_a_batch_that_took_seconds_to_embed_is_written_at_once(tmp_path):
     slow._model = _SlowModel()
     slow.embed(["a", "bb", "ccc"])
     assert cache.exists() and len(LanguageEmbedder(tmp_path)._cache) == 3
+    # a process that read the cache before that write (a run's driver) keeps it when it saves
+    embedder.embed(["dddd"])
+    embedder._save_unsaved()
+    assert set(LanguageEmbedder(tmp_path)._cache) == {"a", "bb", "ccc", "dddd"}
 
 
 def test_embeddings_a_worker_sent_are_taken_without_running_the_model(tmp_path):

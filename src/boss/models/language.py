@@ -104,10 +104,20 @@ class LanguageEmbedder:
             self.save()
 
     def save(self) -> None:
-        """Write the disk cache now (atomically)."""
+        """Write the disk cache now (atomically), with what other processes wrote to it since
+        this one read it: a run's driver, learner and workers share one file, and the last to
+        write must not drop the others' strings (the learner's dataset annotations)."""
         self._saved_at, self._unsaved = time.monotonic(), 0
         if self._cache_file is None:
             return
+        if self._cache_file.exists():
+            try:
+                with np.load(self._cache_file, allow_pickle=False) as data:
+                    for text, vector in zip(data["texts"].tolist(), data["vectors"],
+                                            strict=True):
+                        self._cache.setdefault(text, vector)
+            except (OSError, ValueError, KeyError):
+                pass  # an unreadable file is replaced by this process's strings
         self._cache_file.parent.mkdir(parents=True, exist_ok=True)
         tmp = self._cache_file.with_suffix(f".tmp-{os.getpid()}.npz")
         texts = list(self._cache)
