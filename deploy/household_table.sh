@@ -23,16 +23,18 @@ cell() { $B report household --out $R/report --checkpoint $T/src/boss/pretrained
 done_() { [ -f $R/report/cells/$1/$2/seed-$3/eval.json ]; }
 publish() { $B report publish $R/report $PUB > /dev/null; echo "published $* $(date)"; }
 for S in 0 1 2 3 4; do for F in unseen-0 unseen-1 unseen-2 unseen-3; do
+  # the cells that stand alone first, each published when it ends: a machine that is lost
+  # mid-way loses at most the cell in progress
+  for M in no-bootstrap boss-rand boss-rand-llm-names oracle cic saycan saycan-p saycan-pf; do
+    done_ $M $F $S || { cell $M $F $S; publish $M $F $S; }
+  done
   if ! done_ boss $F $S || ! done_ saycan-boss $F $S || ! done_ no-bootstrap-matched $F $S; then
     # nothing is published between these three, so a lost machine never leaves a published
-    # BOSS cell whose dependants would need its run
+    # BOSS cell whose dependants would need its run (only its checkpoint and update count)
     if done_ boss $F $S && [ ! -d $R/report/cells/boss/$F/seed-$S/train ]; then
       echo "boss $F $S published without its run: its dependants cannot run"; exit 1; fi
     cell boss $F $S; cell saycan-boss $F $S; cell no-bootstrap-matched $F $S
     publish boss+saycan-boss+matched $F $S
   fi
-  for M in no-bootstrap boss-rand boss-rand-llm-names oracle cic saycan saycan-p saycan-pf; do
-    done_ $M $F $S || { cell $M $F $S; publish $M $F $S; }
-  done
 done; done
 echo "table done $(date)"
