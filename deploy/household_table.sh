@@ -21,7 +21,19 @@ done
 cell() { $B report household --out $R/report --checkpoint $T/src/boss/pretrained/household-60k.pt --dataset $D \
   --methods $1 --floorplans $2 --seeds $3 --num-env-steps 50000 --episodes-per-task 10; }
 done_() { [ -f $R/report/cells/$1/$2/seed-$3/eval.json ]; }
-publish() { $B report publish $R/report $PUB > /dev/null; echo "published $* $(date)"; }
+# publish every finished cell but a BOSS cell whose two dependants have not finished: `boss
+# report publish` copies whatever has an eval.json, so such a BOSS cell's is set aside meanwhile
+held() { ls $R/report/cells/boss/*/seed-*/eval.json.held 2>/dev/null || true; }
+restore() { for h in $(held); do mv $h ${h%.held}; done; }
+publish() {
+  for e in $(ls $R/report/cells/boss/*/seed-*/eval.json 2>/dev/null); do
+    c=${e%/eval.json}; s=${c##*seed-}; f=$(basename $(dirname $c))
+    { done_ saycan-boss $f $s && done_ no-bootstrap-matched $f $s; } || mv $e $e.held
+  done
+  if ! $B report publish $R/report $PUB > /dev/null; then restore; exit 1; fi
+  restore; echo "published $* $(date)"
+}
+restore  # what a publish that was killed set aside
 for S in 0 1 2 3 4; do for F in unseen-0 unseen-1 unseen-2 unseen-3; do
   # the cells that stand alone first, each published when it ends: a machine that is lost
   # mid-way loses at most the cell in progress
