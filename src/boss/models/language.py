@@ -33,8 +33,8 @@ class LanguageEmbedder:
     The disk cache is rewritten at most every ``save_every_s`` seconds, when one call spent
     ``save_after_encode_s`` or more encoding, and when the process exits: it holds every
     string seen, thousands, and rewriting it for each new chain name cost a learner more than
-    embedding the name. An entry lost with a killed process is only
-    computed again. Safe to call from several threads (the learner's ingests)."""
+    embedding the name. An entry lost with a killed process is only computed again. Safe to
+    call from several threads (the learner's ingests)."""
 
     def __init__(self, cache_dir: Path | None = None, batch_size: int = 256,
                  save_every_s: float = 60.0, save_after_encode_s: float = 1.0):
@@ -48,8 +48,7 @@ class LanguageEmbedder:
         self._cache: dict[str, np.ndarray] = {}
         self._cache_file = (Path(cache_dir) / f"{MODEL_NAME}.npz") if cache_dir else None
         if self._cache_file is not None and self._cache_file.exists():
-            with np.load(self._cache_file, allow_pickle=False) as data:
-                self._cache = dict(zip(data["texts"].tolist(), data["vectors"], strict=True))
+            self._cache = self._read_file()
         if self._cache_file is not None:
             atexit.register(self._save_unsaved)
 
@@ -99,6 +98,10 @@ class LanguageEmbedder:
             self._cache.update(fresh)
             self._unsaved += len(fresh)
 
+    def _read_file(self) -> dict[str, np.ndarray]:
+        with np.load(self._cache_file, allow_pickle=False) as data:
+            return dict(zip(data["texts"].tolist(), data["vectors"], strict=True))
+
     def _save_unsaved(self) -> None:
         if self._unsaved:
             self.save()
@@ -112,10 +115,7 @@ class LanguageEmbedder:
             return
         if self._cache_file.exists():
             try:
-                with np.load(self._cache_file, allow_pickle=False) as data:
-                    for text, vector in zip(data["texts"].tolist(), data["vectors"],
-                                            strict=True):
-                        self._cache.setdefault(text, vector)
+                self._cache = {**self._read_file(), **self._cache}  # known texts keep theirs
             except (OSError, ValueError, KeyError):
                 pass  # an unreadable file is replaced by this process's strings
         self._cache_file.parent.mkdir(parents=True, exist_ok=True)
